@@ -1,0 +1,73 @@
+"""The contract every diagnosis method shares.
+
+The protocol knows nothing about any one method: it builds a :class:`FitData`
+from source recordings only, calls ``fit``, then ``scores`` on windows of
+target frames, and maps score columns to class ids through ``classes``.
+"""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..frameset import FrameSet
+from ..recordings import Fault
+
+
+@dataclass
+class FitData:
+    """Source-only training data for one fold.
+
+    frames:        every source frame (quality-excluded frames included; methods that
+                   must not train on them use ``frames.quality``)
+    windows:       list of int arrays, positions into ``frames`` of the labelled source
+                   windows (ten frames each in the primary protocol; a subset under a
+                   label budget)
+    window_labels: (n_windows,) Fault ids of those windows
+    """
+
+    frames: FrameSet
+    windows: list[np.ndarray]
+    window_labels: np.ndarray
+
+    def __post_init__(self) -> None:
+        if len(self.windows) != len(self.window_labels):
+            raise ValueError(f"FitData: {len(self.windows)} windows but {len(self.window_labels)} labels")
+
+
+class Method(ABC):
+    """A diagnosis method: fit on source data, score windows of frames.
+
+    Subclasses set ``name`` and ``classes`` (the Fault ids of the score columns:
+    four faults for SCORE's directional readout, all five for native classifiers).
+    """
+
+    name: str = "method"
+    classes: tuple[int, ...] = tuple(int(f) for f in Fault)
+
+    def __init__(self, profile: str = "quick", **overrides: Any):
+        self.profile = profile
+        self.overrides = overrides
+
+    @abstractmethod
+    def fit(self, data: FitData, seed: int) -> "Method":
+        """Fit on source data only; returns self."""
+
+    @abstractmethod
+    def scores(self, frames: FrameSet, windows: list[np.ndarray]) -> np.ndarray:
+        """(n_windows, len(classes)) window scores; larger is more likely."""
+
+    def predict(self, frames: FrameSet, windows: list[np.ndarray]) -> np.ndarray:
+        """(n_windows,) predicted Fault ids (argmax over ``classes``)."""
+        s = self.scores(frames, windows)
+        return np.asarray(self.classes)[np.argmax(s, axis=1)]
+
+    def n_inference_params(self) -> int:
+        """Active inference weights plus fitted readout coefficients (paper's size count)."""
+        raise NotImplementedError
+
+    def config_dict(self) -> dict:
+        """JSON-able description of the effective configuration (for the job's config hash)."""
+        return {"name": self.name, "profile": self.profile, **self.overrides}

@@ -1,0 +1,54 @@
+"""One registry for methods, by name (``@register("score")``).
+
+Adding a method: write ``methods/<name>.py`` with a ``Method`` subclass decorated
+with ``@register("<name>")``, then add the module to ``_MODULES`` below.
+"""
+from __future__ import annotations
+
+import importlib
+from typing import Callable
+
+from .base import Method
+
+_REGISTRY: dict[str, type[Method]] = {}
+
+# Modules imported on first lookup so that registering never needs a manual import.
+_MODULES = ("scorelm.methods.score.method",
+            "scorelm.methods.rdcnn", "scorelm.methods.coral", "scorelm.methods.mixstyle",
+            "scorelm.methods.darm", "scorelm.methods.dddg", "scorelm.methods.bdc",
+            "scorelm.methods.dwcn", "scorelm.methods.radrnet")
+
+
+def register(name: str) -> Callable[[type[Method]], type[Method]]:
+    def deco(cls: type[Method]) -> type[Method]:
+        if name in _REGISTRY and _REGISTRY[name] is not cls:
+            raise ValueError(f"method {name!r} is already registered by {_REGISTRY[name].__module__}")
+        cls.name = name
+        _REGISTRY[name] = cls
+        return cls
+    return deco
+
+
+def _load_all() -> None:
+    for mod in _MODULES:
+        try:
+            importlib.import_module(mod)
+        except ModuleNotFoundError as exc:
+            if exc.name != mod:
+                raise
+
+
+def available() -> list[str]:
+    _load_all()
+    return sorted(_REGISTRY)
+
+
+def get(name: str) -> type[Method]:
+    _load_all()
+    if name not in _REGISTRY:
+        raise KeyError(f"unknown method {name!r}; registered: {', '.join(sorted(_REGISTRY))}")
+    return _REGISTRY[name]
+
+
+def create(name: str, profile: str = "quick", **overrides) -> Method:
+    return get(name)(profile=profile, **overrides)
