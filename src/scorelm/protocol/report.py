@@ -1,0 +1,330 @@
+"""The paper's tables (Markdown + CSV) and figures (PNG) from sweep records.
+
+Every number is recomputed from the raw per-window predictions stored in the job
+records; nothing is copied from elsewhere.
+"""
+from __future__ import annotations
+
+import csv
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from ..atomic import atomic_path
+from ..recordings import FAULT_NAMES, CLASS_NAMES
+from .metrics import (balanced_accuracy_4, capture_mean_recall, fault_confusion, macro_f1_4,
+                      per_class_recall, summarise)
+from .sweep import collect
+
+PCT = 100.0
+
+
+def _arrays(h: dict):
+    return np.asarray(h["true"]), np.asarray(h["pred"]), np.asarray(h["recording"], dtype=object)
+
+
+def _pooled(records: list[dict], horizon: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    ts, ps, rs = [], [], []
+    for r in records:
+        t, p, g = _arrays(r["horizons"][horizon])
+        ts.append(t), ps.append(p), rs.append(g)
+    if not ts:
+        return np.array([]), np.array([]), np.array([])
+    return np.concatenate(ts), np.concatenate(ps), np.concatenate(rs)
+
+
+def by_seed(records: list[dict]) -> dict[int, list[dict]]:
+    out: dict[int, list[dict]] = defaultdict(list)
+    for r in records:
+        out[int(r["job"]["seed"])].append(r)
+    return dict(sorted(out.items()))
+
+
+def primary_rows(records: list[dict], experiment: str = "primary") -> list[dict]:
+    """One row per method label: recall at each horizon, 10-frame BA/F1, mean and population SD over seeds."""
+    groups: dict[str, list[dict]] = defaultdict(list)
+    for r in records:
+        if r["job"]["experiment"] == experiment and r["job"]["budget"] is None and "horizons" in r:
+            groups[r["method_label"]].append(r)
+    rows = []
+    for label, recs in groups.items():
+        seeds = by_seed(recs)
+        row: dict = {"method": label, "seeds": len(seeds), "folds": len({r["job"]["target"] for r in recs}),
+                     "profile": ",".join(sorted({r["job"]["profile"] for r in recs}))}
+        horizons = sorted({h for r in recs for h in r["horizons"]}, key=int)
+        for h in horizons:
+            vals = [capture_mean_recall(*_pooled(rs, h)) for rs in seeds.values()]
+            row[f"recall_{h}"] = summarise([v * PCT for v in vals])
+            row[f"decisions_{h}"] = int(np.mean([len(_pooled(rs, h)[0]) for rs in seeds.values()]))
+        if "10" in horizons:
+            row["ba_10"] = summarise([balanced_accuracy_4(*_pooled(rs, "10")[:2]) * PCT for rs in seeds.values()])
+            row["f1_10"] = summarise([macro_f1_4(*_pooled(rs, "10")[:2]) * PCT for rs in seeds.values()])
+            t, p, _ = _pooled(recs, "10")
+            row["class_recall_10"] = {FAULT_NAMES[c - 1]: v * PCT for c, v in per_class_recall(t, p).items()}
+            row["confusion_10"] = fault_confusion(t, p).tolist()
+        n = [r.get("n_params") for r in recs if r.get("n_params")]
+        row["n_params"] = int(n[0]) if n else None
+        row["fit_seconds"] = float(np.mean([r.get("fit_seconds", np.nan) for r in recs]))
+        rows.append(row)
+    return sorted(rows, key=lambda r: (r["method"] == "score", r["method"]))
+
+
+def label_rows(records: list[dict]) -> list[dict]:
+    """Label efficiency: per method and budget, mean and SD across resample means (10-frame recall)."""
+    groups: dict[tuple[str, str], dict[int, list[dict]]] = defaultdict(lambda: defaultdict(list))
+    for r in records:
+        if r["job"]["experiment"] != "labels":
+            continue
+        b = "all" if r["job"]["budget"] is None else str(r["job"]["budget"])
+        groups[(r["method_label"], b)][int(r["job"]["resample"])].append(r)
+    rows = []
+    for (label, b), by_res in groups.items():
+        means, folds, skipped = [], set(), set()
+        for res, recs in by_res.items():
+            done = [r for r in recs if "horizons" in r]
+            skipped |= {r["job"]["target"] for r in recs if "skipped" in r}
+            folds |= {r["job"]["target"] for r in done}
+            per_seed = [capture_mean_recall(*_pooled(rs, "10")) * PCT for rs in by_seed(done).values()]
+            if per_seed:
+                means.append(float(np.mean(per_seed)))
+        m, sd = summarise(means)
+        rows.append({"method": label, "budget": b, "recall_10": (m, sd), "resamples": len(means),
+                     "folds": len(folds), "skipped_folds": sorted(skipped)})
+    order = {"1": 0, "2": 1, "5": 2, "10": 3, "20": 4, "all": 5}
+    return sorted(rows, key=lambda r: (r["method"], order.get(r["budget"], 9)))
+
+
+def selective_rows(records: list[dict], coverage: float = 0.90) -> list[dict]:
+    """Maximum-softmax selective prediction over the four cosines (temperature 1).
+
+    The threshold is the (1 - coverage) quantile of the source fault windows' maximum
+    softmax, so that 90% of source fault windows are accepted; target coverage is the
+    mean per-recording accepted fraction; selective recall averages only recordings
+    with accepted windows.
+    """
+    rows = []
+    for seed, recs in by_seed([r for r in records if r["job"]["experiment"] == "primary"
+                               and r["job"]["method"] == "score" and not r["job"]["overrides"]
+                               and r["job"]["budget"] is None and "horizons" in r]).items():
+        covs, recalls = [], []
+        for r in recs:
+            src = np.asarray(r["source_windows"]["scores"])
+            thr = np.quantile(_maxsoft(src), 1 - coverage) if len(src) else np.inf
+            h = r["horizons"]["10"]
+            s = np.asarray(h["scores"])
+            acc = _maxsoft(s) >= thr
+            covs.append(acc.mean() if len(acc) else np.nan)
+            if acc.any():
+                recalls.append(np.mean(np.asarray(h["pred"])[acc] == np.asarray(h["true"])[acc]))
+        rows.append({"seed": seed, "coverage": float(np.nanmean(covs)) * PCT,
+                     "selective_recall": float(np.mean(recalls)) * PCT if recalls else float("nan"),
+                     "recordings_accepted": len(recalls)})
+    return rows
+
+
+def _maxsoft(s: np.ndarray) -> np.ndarray:
+    if len(s) == 0:
+        return np.zeros(0)
+    e = np.exp(s - s.max(axis=1, keepdims=True))
+    return (e / e.sum(axis=1, keepdims=True)).max(axis=1)
+
+
+def gap_rows(records: list[dict]) -> list[dict]:
+    per: dict[str, dict[int, list]] = defaultdict(lambda: defaultdict(list))
+    for r in records:
+        if r["job"]["experiment"] == "primary" and "gaps" in r and r["job"]["budget"] is None:
+            for g, h in r["gaps"].items():
+                per[(r["method_label"], g)][int(r["job"]["seed"])].append(h)
+    rows = []
+    for (label, g), seeds in sorted(per.items()):
+        vals, dec = [], []
+        for hs in seeds.values():
+            t = np.concatenate([h["true"] for h in hs]) if hs else np.array([])
+            p = np.concatenate([h["pred"] for h in hs]) if hs else np.array([])
+            rec = np.concatenate([np.asarray(h["recording"], dtype=object) for h in hs]) if hs else np.array([])
+            vals.append(capture_mean_recall(t, p, rec) * PCT)
+            dec.append(len(t))
+        rows.append({"method": label, "gap": float(g) * PCT, "recall_10": summarise(vals),
+                     "decisions_per_seed": float(np.mean(dec))})
+    return rows
+
+
+# --------------------------------------------------------------------------- writing
+def _fmt(ms) -> str:
+    if isinstance(ms, tuple):
+        m, sd = ms
+        return "n/a" if m != m else f"{m:.2f} ({sd:.2f})"
+    return str(ms)
+
+
+def _write_table(out: Path, name: str, header: list[str], rows: list[list], title: str) -> str:
+    out.mkdir(parents=True, exist_ok=True)
+    with atomic_path(out / f"{name}.csv", ".csv.part") as tmp:
+        with open(tmp, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(header)
+            for r in rows:
+                w.writerow([x if not isinstance(x, tuple) else f"{x[0]:.4f}±{x[1]:.4f}" for x in r])
+    md = [f"### {title}", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    md += ["| " + " | ".join(_fmt(x) for x in r) + " |" for r in rows]
+    return "\n".join(md) + "\n"
+
+
+def write_report(run_dir: Path, out: Path | None = None, extra_sections: list[str] | None = None) -> Path:
+    """Write tables (report.md + CSVs) and figures for every record under ``run_dir``."""
+    run_dir = Path(run_dir)
+    out = Path(out) if out else run_dir / "report"
+    records = collect(run_dir)
+    sections = ["# Results", "", f"{len(records)} job records from `{run_dir}`.", ""]
+    prim = primary_rows(records)
+    if prim:
+        horizons = sorted({k.split("_")[1] for r in prim for k in r if k.startswith("recall_")}, key=int)
+        header = ["Method", "profile", "seeds"] + [f"{h}-frame recall" for h in horizons] + \
+                 ["10-frame BA", "10-frame F1", "params"]
+        rows = [[r["method"], r["profile"], r["seeds"]] + [r.get(f"recall_{h}", (np.nan, np.nan)) for h in horizons]
+                + [r.get("ba_10", (np.nan, np.nan)), r.get("f1_10", (np.nan, np.nan)), r["n_params"]] for r in prim]
+        sections.append(_write_table(out, "primary", header, rows,
+                                     "Primary: capture-mean recall (%) and pooled 10-frame BA / macro-F1, mean (population SD)"))
+        dec = [[r["method"]] + [r.get(f"decisions_{h}") for h in horizons] for r in prim]
+        sections.append(_write_table(out, "decisions", ["Method"] + [f"{h}-frame" for h in horizons], dec,
+                                     "Decisions per seed"))
+        cls = [[r["method"]] + [f"{r.get('class_recall_10', {}).get(c, float('nan')):.1f}" for c in FAULT_NAMES]
+               + [f"{r['fit_seconds']:.1f}"] for r in prim]
+        sections.append(_write_table(out, "class_recall", ["Method", *FAULT_NAMES, "fit s/fold"], cls,
+                                     "Pooled 10-frame per-class recall (%) and mean fit time"))
+        _confusion_figure(prim, out / "confusion.png")
+        _size_figure(prim, out / "size_vs_accuracy.png")
+    lab = label_rows(records)
+    if lab:
+        sections.append(_write_table(out, "labels", ["Method", "windows/class", "10-frame recall", "resamples", "folds",
+                                                      "skipped folds"],
+                                     [[r["method"], r["budget"], r["recall_10"], r["resamples"], r["folds"],
+                                       " ".join(r["skipped_folds"]) or "-"] for r in lab],
+                                     "Label efficiency: mean (SD across resample means)"))
+        _label_figure(lab, out / "labels.png")
+    sel = selective_rows(records)
+    if sel:
+        sections.append(_write_table(out, "selective", ["seed", "target coverage %", "selective recall %",
+                                                         "recordings accepted"],
+                                     [[r["seed"], f"{r['coverage']:.2f}", f"{r['selective_recall']:.2f}",
+                                       r["recordings_accepted"]] for r in sel],
+                                     "SCORE selective prediction (max softmax, 90% source coverage)"))
+    gaps = gap_rows(records)
+    if gaps:
+        sections.append(_write_table(out, "gaps", ["Method", "central gap %", "10-frame recall", "decisions/seed"],
+                                     [[r["method"], f"{r['gap']:.0f}", r["recall_10"], f"{r['decisions_per_seed']:.0f}"]
+                                      for r in gaps], "Frame-gap removal"))
+    emb = [r for r in records if "embeddings" in r]
+    if emb:
+        _tsne_figure(emb[0], out / "tsne.png")
+        sections.append(f"t-SNE figure: `tsne.png` (fold {emb[0]['job']['target']}-excluded, seed {emb[0]['job']['seed']}).\n")
+    for s in extra_sections or []:
+        sections.append(s)
+    for extra in sorted(out.glob("*.section.md")):
+        sections.append(extra.read_text())
+    out.mkdir(parents=True, exist_ok=True)
+    with atomic_path(out / "report.md", ".md.part") as tmp:
+        tmp.write_text("\n".join(sections))
+    return out / "report.md"
+
+
+# --------------------------------------------------------------------------- figures
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: Path) -> None:
+    with atomic_path(path, ".png") as tmp:
+        fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
+    _plt().close(fig)
+
+
+def _confusion_figure(rows: list[dict], path: Path) -> None:
+    plt = _plt()
+    rows = [r for r in rows if "confusion_10" in r]
+    if not rows:
+        return
+    n = len(rows)
+    cols = min(n, 3)
+    fig, axes = plt.subplots((n + cols - 1) // cols, cols, figsize=(4 * cols, 3.4 * ((n + cols - 1) // cols)),
+                             squeeze=False)
+    for ax, r in zip(axes.flat, rows):
+        cm = np.asarray(r["confusion_10"], float)
+        pct = cm / np.maximum(cm.sum(axis=1, keepdims=True), 1) * 100
+        ax.imshow(pct, vmin=0, vmax=100, cmap="Blues")
+        for i in range(pct.shape[0]):
+            for j in range(pct.shape[1]):
+                ax.text(j, i, f"{pct[i, j]:.0f}", ha="center", va="center", fontsize=7,
+                        color="white" if pct[i, j] > 60 else "black")
+        ax.set_xticks(range(5), [c[:5] for c in CLASS_NAMES], fontsize=7)
+        ax.set_yticks(range(4), [c[:5] for c in FAULT_NAMES], fontsize=7)
+        ax.set_title(r["method"], fontsize=9)
+    for ax in list(axes.flat)[n:]:
+        ax.axis("off")
+    fig.suptitle("10-frame confusion, row %, pooled over seeds")
+    _save(fig, path)
+
+
+def _size_figure(rows: list[dict], path: Path) -> None:
+    plt = _plt()
+    pts = [r for r in rows if r.get("n_params") and "recall_10" in r]
+    if not pts:
+        return
+    fig, ax = plt.subplots(figsize=(5, 3.6))
+    for r in pts:
+        m, sd = r["recall_10"]
+        ax.errorbar(r["n_params"], m, yerr=sd, fmt="o", capsize=3)
+        ax.annotate(r["method"], (r["n_params"], m), fontsize=7, xytext=(3, 3), textcoords="offset points")
+    ax.set_xscale("log")
+    ax.set_xlabel("inference coefficients")
+    ax.set_ylabel("10-frame capture-mean recall (%)")
+    _save(fig, path)
+
+
+def _label_figure(rows: list[dict], path: Path) -> None:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(5, 3.6))
+    order = ["1", "2", "5", "10", "20", "all"]
+    for method in sorted({r["method"] for r in rows}):
+        rs = {r["budget"]: r for r in rows if r["method"] == method}
+        xs = [i for i, b in enumerate(order) if b in rs]
+        ax.errorbar(xs, [rs[order[i]]["recall_10"][0] for i in xs], yerr=[rs[order[i]]["recall_10"][1] for i in xs],
+                    marker="o", capsize=3, label=method)
+    ax.set_xticks(range(len(order)), order)
+    ax.set_xlabel("labelled source windows per class")
+    ax.set_ylabel("10-frame recall (%)")
+    ax.legend(fontsize=7)
+    _save(fig, path)
+
+
+def _tsne_figure(record: dict, path: Path) -> None:
+    from sklearn.manifold import TSNE
+
+    plt = _plt()
+    e = record["embeddings"]
+    labels = np.concatenate([e["source_labels"], e["target_labels"]])
+    is_tgt = np.r_[np.zeros(len(e["source_labels"]), bool), np.ones(len(e["target_labels"]), bool)]
+    panels = [(k, np.concatenate([np.asarray(e["source"][k]), np.asarray(e["target"][k])]))
+              for k in ("before", "after") if k in e["source"]]
+    fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 4), squeeze=False)
+    for ax, (name, X) in zip(axes.flat, panels):
+        n = len(X)
+        init = np.random.default_rng(0).normal(scale=1e-4, size=(n, 2)).astype(np.float32)
+        Y = TSNE(n_components=2, metric="cosine", perplexity=min(30.0, max(2.0, (n - 1) / 3)), max_iter=1000,
+                 init=init, random_state=0).fit_transform(X)
+        for c in np.unique(labels):
+            for tgt, mk in ((False, "o"), (True, "x")):
+                sel = (labels == c) & (is_tgt == tgt)
+                if sel.any():
+                    ax.scatter(Y[sel, 0], Y[sel, 1], s=12, marker=mk,
+                               label=f"{CLASS_NAMES[c]}{' (target)' if tgt else ''}")
+        ax.set_title(f"{name} encoding ({X.shape[1]} dims)")
+    axes.flat[0].legend(fontsize=6)
+    _save(fig, path)

@@ -1,0 +1,324 @@
+"""Sweeps: jobs (method, fold, seed, budget, resample) run through any registered method.
+
+Each job fits on source recordings only and writes one JSON record with its raw
+per-window scores and predictions at every horizon, the config hash and the data
+identity. Records are written atomically under ``<out>/jobs/``; a record's
+existence with ``"done": true`` is its done marker, so an interrupted sweep resumes
+where it stopped (DomainBed style). Executors: ``local`` (sequential),
+``process`` (a process pool) and ``ray`` (``ray.init(address=...)``).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable
+
+import numpy as np
+
+from ..atomic import write_json
+from ..frameset import FrameSet
+from ..methods import registry
+from ..methods.base import FitData
+from .budgets import load_or_draw, select
+from .folds import Fold, get_fold, make_folds
+from .windows import CENTRE_WINDOW, HORIZONS, make_windows, remove_central_gap, window_labels
+
+GAP_FRACTIONS: tuple[float, ...] = (0.0, 0.05, 0.10, 0.25)   # paper, "Central frame-gap removal"
+
+
+@dataclass(frozen=True)
+class Job:
+    """One fit-and-evaluate unit."""
+
+    method: str
+    target: str
+    seed: int
+    profile: str = "quick"
+    budget: int | None = None          # labelled source windows per class; None = all
+    resample: int = 0                  # which stored label selection
+    overrides: tuple[tuple[str, object], ...] = ()
+    experiment: str = "primary"
+    gaps: bool = False                 # also score the frame-gap windows
+    keep_embeddings: bool = False      # store window embeddings (t-SNE), methods that expose them
+
+    @property
+    def method_label(self) -> str:
+        if not self.overrides:
+            return self.method
+        return self.method + "[" + ",".join(f"{k}={v}" for k, v in self.overrides) + "]"
+
+    @property
+    def key(self) -> str:
+        b = "all" if self.budget is None else str(self.budget)
+        return f"{self.experiment}__{self.method_label}__{self.target}__s{self.seed}__b{b}r{self.resample}"
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["overrides"] = [list(kv) for kv in self.overrides]
+        return d
+
+
+@dataclass
+class SweepContext:
+    """Where a sweep reads and writes."""
+
+    token_dir: Path
+    out_dir: Path
+    horizons: tuple[int, ...] = HORIZONS
+    iq_factory: Callable[[], object] | None = None   # picklable callable giving a FrameSource for raw IQ
+    selection_seed: int = 0
+
+    @property
+    def jobs_dir(self) -> Path:
+        return Path(self.out_dir) / "jobs"
+
+    def record_path(self, job: Job) -> Path:
+        return self.jobs_dir / f"{_safe(job.key)}.json"
+
+
+# --------------------------------------------------------------------------- data per process
+_FRAMES_CACHE: dict[str, FrameSet] = {}
+
+
+def load_frames(ctx: SweepContext) -> FrameSet:
+    key = str(Path(ctx.token_dir).resolve())
+    if key not in _FRAMES_CACHE:
+        from ..io.stores import load_frameset
+
+        iq = ctx.iq_factory() if ctx.iq_factory is not None else None
+        _FRAMES_CACHE[key] = load_frameset(ctx.token_dir, iq_source=iq)
+    return _FRAMES_CACHE[key]
+
+
+def data_identity(frames: FrameSet) -> str:
+    """Hash of what the frames are: recordings, frame indices, labels and a token checksum."""
+    h = hashlib.sha256()
+    for rec in frames.recordings():
+        p = frames.of_recording(rec)
+        h.update(rec.encode())
+        h.update(np.ascontiguousarray(frames.index[p]).tobytes())
+        h.update(np.ascontiguousarray(frames.labels[p]).tobytes())
+        h.update(np.ascontiguousarray(frames.quality[p]).tobytes())
+        h.update(np.float64(np.sum(frames.tokens[p], dtype=np.float64)).tobytes())
+    return h.hexdigest()[:16]
+
+
+def guarded(frames: FrameSet, allowed: Iterable[str]) -> FrameSet:
+    """A FrameSet whose raw-IQ reader refuses any recording outside ``allowed``."""
+    allowed = set(allowed)
+    inner = frames.iq_reader
+    if inner is None:
+        return frames
+
+    def reader(rec: str, index: int):
+        if rec not in allowed:
+            raise PermissionError(f"fit tried to read recording {rec!r}, which is not a source recording of this fold")
+        return inner(rec, index)
+
+    out = frames.subset(np.arange(len(frames)))
+    out.iq_reader = reader
+    return out
+
+
+def source_fit_data(frames: FrameSet, fold: Fold, budget: int | None = None, resample: int = 0,
+                    selections: dict | None = None) -> tuple[FitData, list[np.ndarray], np.ndarray] | None:
+    """FitData for one fold from source recordings only.
+
+    Returns (fit_data, all source ten-frame windows, their labels), or None when a budget
+    cannot be met by the fold's source windows.
+    """
+    src_pos = np.flatnonzero(np.isin(frames.recording, fold.source))
+    src = guarded(frames.subset(src_pos), fold.source)
+    windows = make_windows(src, CENTRE_WINDOW)
+    labels = window_labels(src, windows)
+    if budget is None:
+        chosen = np.arange(len(windows))
+    else:
+        if selections is None:
+            raise ValueError("a label budget needs stored selections")
+        chosen = select(selections, fold.target, resample, budget, labels)
+        if chosen is None:
+            return None
+    data = FitData(src, [windows[i] for i in chosen], labels[chosen])
+    return data, windows, labels
+
+
+def selections_for(ctx: SweepContext, frames: FrameSet) -> dict:
+    by_fold = {}
+    for fold in make_folds(frames.recordings()):
+        src = frames.subset(np.flatnonzero(np.isin(frames.recording, fold.source)))
+        by_fold[fold.target] = window_labels(src, make_windows(src, CENTRE_WINDOW))
+    return load_or_draw(Path(ctx.out_dir) / "label_selections.json", by_fold, seed=ctx.selection_seed)
+
+
+# --------------------------------------------------------------------------- one job
+def _score_windows(method, frames: FrameSet, windows: list[np.ndarray]) -> dict:
+    if not windows:
+        return {"scores": [], "pred": [], "true": [], "recording": [], "start_index": []}
+    s = np.asarray(method.scores(frames, windows), dtype=np.float64)
+    if s.shape != (len(windows), len(method.classes)):
+        raise ValueError(f"{method.name}.scores returned shape {s.shape}; expected {(len(windows), len(method.classes))}")
+    if not np.all(np.isfinite(s)):
+        raise FloatingPointError(f"{method.name}.scores returned non-finite values")
+    pred = np.asarray(method.classes)[np.argmax(s, axis=1)]
+    return {"scores": s.round(7).tolist(), "pred": pred.tolist(),
+            "true": window_labels(frames, windows).tolist(),
+            "recording": [str(frames.recording[w[0]]) for w in windows],
+            "start_index": [int(frames.index[w[0]]) for w in windows]}
+
+
+def run_job(job: Job, ctx: SweepContext, force: bool = False) -> dict:
+    """Fit one method on one fold's source data and score its target windows; write the record."""
+    path = ctx.record_path(job)
+    if not force and is_done(path):
+        return json.loads(path.read_text())
+    try:
+        import torch
+
+        torch.set_num_threads(max(1, int(os.environ.get("SCORELM_THREADS", "1"))))
+    except ImportError:
+        pass
+    frames = load_frames(ctx)
+    fold = get_fold(job.target, frames.recordings())
+    selections = selections_for(ctx, frames) if job.budget is not None else None
+    built = source_fit_data(frames, fold, job.budget, job.resample, selections)
+    ident = data_identity(frames)
+    method = registry.create(job.method, profile=job.profile, **dict(job.overrides))
+    record: dict = {"job": job.to_dict(), "key": job.key, "method_label": job.method_label,
+                    "data_identity": ident, "classes": list(method.classes)}
+    if built is None:
+        record.update(done=True, skipped=f"fold {fold.target} has fewer than {job.budget} source windows in a class")
+        write_json(path, record)
+        return record
+    data, src_windows, src_labels = built
+    t0 = time.perf_counter()
+    method.fit(data, job.seed)
+    record["fit_seconds"] = time.perf_counter() - t0
+    record["config"] = method.config_dict()
+    record["config_hash"] = hashlib.sha256(json.dumps([job.to_dict(), record["config"], ident],
+                                                      sort_keys=True, default=str).encode()).hexdigest()[:16]
+    record["n_train_windows"] = len(data.windows)
+    try:
+        record["n_params"] = int(method.n_inference_params())
+    except NotImplementedError:
+        record["n_params"] = None
+    tgt = frames.subset(frames.of_recording(fold.target))
+    t0 = time.perf_counter()
+    record["horizons"] = {str(h): _score_windows(method, tgt, make_windows(tgt, h)) for h in ctx.horizons}
+    record["score_seconds"] = time.perf_counter() - t0
+    fault_src = [w for w, y in zip(src_windows, src_labels) if y != 0]
+    record["source_windows"] = _score_windows(method, data.frames, fault_src)
+    if job.gaps:
+        all_t = np.arange(len(tgt))
+        record["gaps"] = {f"{g:.2f}": _score_windows(method, tgt, make_windows(tgt, CENTRE_WINDOW,
+                                                                                 remove_central_gap(tgt, all_t, g)))
+                          for g in GAP_FRACTIONS}
+    if job.keep_embeddings and hasattr(method, "window_embeddings"):
+        tw = make_windows(tgt, CENTRE_WINDOW)
+        record["embeddings"] = {
+            "source": method.window_embeddings(data.frames, src_windows),
+            "source_labels": src_labels.tolist(),
+            "target": method.window_embeddings(tgt, tw),
+            "target_labels": window_labels(tgt, tw).tolist(),
+        }
+    record["done"] = True
+    write_json(path, record)
+    return record
+
+
+def is_done(path: Path) -> bool:
+    try:
+        return bool(json.loads(Path(path).read_text()).get("done"))
+    except (FileNotFoundError, json.JSONDecodeError):
+        return False
+
+
+# --------------------------------------------------------------------------- executors
+def _run_one(args):
+    job, ctx = args
+    return run_job(job, ctx)
+
+
+def run_sweep(jobs: list[Job], ctx: SweepContext, executor: str = "local", workers: int = 1,
+              address: str | None = None, progress: Callable[[Job, dict], None] | None = None) -> list[dict]:
+    """Run every job not yet done; returns all records (old and new), in job order."""
+    Path(ctx.jobs_dir).mkdir(parents=True, exist_ok=True)
+    todo = [j for j in jobs if not is_done(ctx.record_path(j))]
+    if executor == "local" or (executor == "process" and workers <= 1):
+        for j in todo:
+            rec = run_job(j, ctx)
+            if progress:
+                progress(j, rec)
+    elif executor == "process":
+        import concurrent.futures as cf
+        import multiprocessing as mp
+
+        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+            futs = {pool.submit(_run_one, (j, ctx)): j for j in todo}
+            for fut in cf.as_completed(futs):
+                rec = fut.result()
+                if progress:
+                    progress(futs[fut], rec)
+    elif executor == "ray":
+        try:
+            import ray
+        except ImportError as exc:
+            raise RuntimeError("the ray executor needs `pip install 'ray[default]'`") from exc
+        if not ray.is_initialized():
+            if address:
+                ray.init(address=address)
+            else:
+                ray.init(num_cpus=max(1, workers), include_dashboard=False)
+        remote = ray.remote(_run_one)
+        refs = {remote.remote((j, ctx)): j for j in todo}
+        pending = list(refs)
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            for r in done:
+                rec = ray.get(r)
+                if progress:
+                    progress(refs[r], rec)
+    else:
+        raise ValueError(f"unknown executor {executor!r}; choose local, process or ray")
+    records = [json.loads(ctx.record_path(j).read_text()) for j in jobs]
+    write_results_jsonl(ctx, records)
+    return records
+
+
+def write_results_jsonl(ctx: SweepContext, records: list[dict]) -> Path:
+    """All records of the sweep, one JSON line each (atomically replaced)."""
+    from ..atomic import atomic_path
+
+    target = Path(ctx.out_dir) / "results.jsonl"
+    with atomic_path(target, ".jsonl.part") as tmp:
+        with open(tmp, "w") as fh:
+            for r in records:
+                fh.write(json.dumps(r, sort_keys=True) + "\n")
+    return target
+
+
+def collect(out_dir: Path) -> list[dict]:
+    """Every done record under ``<out_dir>/jobs``."""
+    recs = []
+    for p in sorted((Path(out_dir) / "jobs").glob("*.json")):
+        try:
+            r = json.loads(p.read_text())
+        except json.JSONDecodeError:
+            continue
+        if r.get("done"):
+            recs.append(r)
+    return recs
+
+
+def primary_jobs(methods: list[str], targets: list[str], seeds: list[int], profile: str,
+                 gaps_for: tuple[str, ...] = ("score",)) -> list[Job]:
+    return [Job(m, t, s, profile, gaps=m in gaps_for, keep_embeddings=(m == "score" and t == "blockage1" and s == 0))
+            for m in methods for t in targets for s in seeds]
+
+
+def _safe(key: str) -> str:
+    return "".join(ch if ch.isalnum() or ch in "._-=[]," else "_" for ch in key)

@@ -1,0 +1,95 @@
+import json
+
+import numpy as np
+import pytest
+
+from scorelm.methods.base import Method
+from scorelm.methods.registry import register
+from scorelm.protocol import sweep
+from scorelm.protocol.report import write_report
+from scorelm.protocol.sweep import Job, SweepContext, run_sweep, source_fit_data
+from scorelm.protocol.folds import get_fold
+
+
+FITS: list[tuple[str, int]] = []
+
+
+@register("toy_centroid")
+class ToyCentroid(Method):
+    """Nearest class centroid on peak-mean tokens; records what it was fitted on."""
+
+    def fit(self, data, seed):
+        FITS.append((",".join(sorted(set(data.frames.recording.tolist()))), seed))
+        self.seen = set(data.frames.recording.tolist())
+        z = data.frames.tokens.mean(axis=1)
+        self.centres = np.stack([np.mean([z[w].mean(0) for w, y in zip(data.windows, data.window_labels) if y == c], 0)
+                                 for c in self.classes])
+        return self
+
+    def scores(self, frames, windows):
+        z = np.stack([frames.tokens[w].mean(axis=(0, 1)) for w in windows])
+        return -((z[:, None, :] - self.centres[None]) ** 2).sum(-1)
+
+    def n_inference_params(self):
+        return int(self.centres.size)
+
+
+@pytest.fixture
+def ctx(tmp_path, make_frameset):
+    c = SweepContext(token_dir=tmp_path / "tokens", out_dir=tmp_path / "run", horizons=(1, 10))
+    sweep._FRAMES_CACHE[str(c.token_dir.resolve())] = make_frameset()
+    return c
+
+
+def test_fit_never_sees_the_target_recording(ctx):
+    FITS.clear()
+    jobs = [Job("toy_centroid", t, 0, "ci") for t in ("vibration1", "blockage2")]
+    run_sweep(jobs, ctx)
+    assert "vibration1" not in FITS[0][0] and "vibration2" in FITS[0][0] and "healthy" in FITS[0][0]
+    assert "blockage2" not in FITS[1][0]
+
+
+def test_guarded_iq_reader_refuses_the_target(ctx, make_frameset):
+    frames = make_frameset()
+    frames.iq_reader = lambda rec, i: np.zeros(1)
+    data, _, _ = source_fit_data(frames, get_fold("degradation1"))
+    data.frames.iq(0)
+    data.frames.recording[0] = "degradation1"
+    with pytest.raises(PermissionError, match="degradation1"):
+        data.frames.iq(0)
+
+
+def test_records_hold_raw_scores_and_a_done_marker(ctx):
+    rec = run_sweep([Job("toy_centroid", "misalignment1", 3, "ci")], ctx)[0]
+    assert rec["done"] and rec["classes"] == [0, 1, 2, 3, 4]
+    h = rec["horizons"]["10"]
+    assert len(h["scores"]) == len(h["pred"]) == 4 and all(t == 2 for t in h["true"])
+    assert rec["config_hash"] and rec["data_identity"]
+    lines = (ctx.out_dir / "results.jsonl").read_text().splitlines()
+    assert json.loads(lines[0])["key"] == rec["key"]
+
+
+def test_interrupted_sweep_resumes_without_refitting_done_jobs(ctx):
+    FITS.clear()
+    jobs = [Job("toy_centroid", t, 1, "ci") for t in ("vibration1", "vibration2", "blockage1")]
+    run_sweep(jobs, ctx)
+    assert len(FITS) == 3
+    ctx.record_path(jobs[1]).unlink()           # as if interrupted before job 2 finished
+    run_sweep(jobs, ctx)
+    assert len(FITS) == 4 and FITS[-1][1] == 1
+
+
+def test_label_budget_trains_on_that_many_windows_per_class_and_skips_short_folds(ctx):
+    r = run_sweep([Job("toy_centroid", "vibration1", 0, "ci", budget=2, experiment="labels")], ctx)[0]
+    assert r["n_train_windows"] == 2 * 5
+    r = run_sweep([Job("toy_centroid", "vibration1", 0, "ci", budget=20, experiment="labels")], ctx)[0]
+    assert "skipped" in r
+
+
+def test_report_writes_primary_table_and_figures(ctx):
+    jobs = [Job("toy_centroid", t, s, "ci", gaps=True) for t in ("vibration1", "blockage1") for s in (0, 1)]
+    run_sweep(jobs, ctx)
+    md = write_report(ctx.out_dir)
+    text = md.read_text()
+    assert "toy_centroid" in text and "Primary" in text and "Frame-gap" in text
+    assert (md.parent / "primary.csv").exists() and (md.parent / "confusion.png").exists()
