@@ -1,0 +1,318 @@
+"""The ``scorelm`` command.
+
+    scorelm info                                 radar constants, token layout, parameter counts
+    scorelm simulate --profile quick --seed 0 --out runs/campaign [--store-iq]
+    scorelm extract --input runs/campaign --out runs/tokens
+    scorelm summary --tokens runs/tokens [--figures DIR]
+    scorelm evaluate --methods score --tokens runs/tokens --out runs/eval --profile quick --seeds 0
+    scorelm report --run runs/eval
+    scorelm train --recordings runs/tokens --out bundle
+    scorelm diagnose --bundle bundle INPUT [--json]
+    scorelm lm info | lm evaluate ...
+    scorelm ask --bundle bundle INPUT "question"
+    scorelm demo --profile quick --out runs/demo
+"""
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.table import Table
+
+from .profiles import DEFAULT_PROFILE_NAME, check_profile
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, help="Radar hardware-fault diagnosis (SCORE) "
+                  "and maintenance guidance through a local language model (SCORE-LM).")
+lm_app = typer.Typer(no_args_is_help=True, help="The score-to-language interface.")
+app.add_typer(lm_app, name="lm")
+console = Console()
+
+
+def _progress() -> Progress:
+    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                    TimeRemainingColumn(), console=console, transient=False)
+
+
+class _RecordingBars:
+    """A rich progress bar per recording for ``(recording, done, total)`` callbacks."""
+
+    def __init__(self, progress: Progress, verb: str):
+        self.p, self.verb, self.tasks = progress, verb, {}
+
+    def __call__(self, rec: str, done: int, total: int) -> None:
+        if rec not in self.tasks:
+            self.tasks[rec] = self.p.add_task(f"{self.verb} {rec}", total=total)
+        self.p.update(self.tasks[rec], completed=done)
+
+
+def _workers(workers: int) -> int:
+    return workers if workers > 0 else max(1, os.cpu_count() or 1)
+
+
+# --------------------------------------------------------------------------- info
+@app.command()
+def info() -> None:
+    """Radar constants, token layout and model parameter counts."""
+    from .radar import DEFAULT_GEOMETRY as g, DEFAULT_PROFILE as p, TokenLayout
+
+    lay = TokenLayout.for_radar(p, g)
+    t = Table(title="Radar (MMWCAS cascade)")
+    t.add_column("quantity"), t.add_column("value")
+    for k, v in [("frame (loops, samples, channels)", g.frame_shape(p)), ("devices x RX / TX", f"{g.n_devices} x {g.rx_per_device} / {g.n_tx}"),
+                 ("range resolution", f"{p.range_resolution_m:.4f} m"), ("max range", f"{p.max_range_m:.2f} m"),
+                 ("loop time", f"{p.loop_time_s(g.n_tx) * 1e6:.0f} us"), ("max speed", f"{p.max_speed_m_s(g.n_tx):.2f} m/s"),
+                 ("token width (temporal + descriptors)", f"{lay.token_width} = {lay.temporal_width} + {lay.descriptor_width}")]:
+        t.add_row(k, str(v))
+    console.print(t)
+    t = Table(title="Parameter counts (inference)")
+    t.add_column("model"), t.add_column("parameters", justify="right")
+    for label, count in _model_counts():
+        t.add_row(label, f"{count:,}" if isinstance(count, int) else str(count))
+    console.print(t)
+
+
+def _model_counts() -> list[tuple[str, object]]:
+    rows: list[tuple[str, object]] = []
+    try:
+        from .methods.score.encoder import build_encoder, count_parameters
+
+        for variant in ("full", "physical_only", "temporal_only", "no_legacy"):
+            rows.append((f"SCORE encoder ({variant})", count_parameters(build_encoder(variant))))
+        rows.append(("SCORE readout (5 x 128 centre/direction coefficients)", 640))
+        rows.append(("SCORE deployed (full encoder + readout)", rows[0][1] + 640))
+    except ImportError as exc:
+        rows.append(("SCORE", f"unavailable: {exc}"))
+    try:
+        from .methods import registry
+
+        for name in registry.available():
+            if name == "score":
+                continue
+            m = registry.create(name, profile="paper")
+            counter = getattr(m, "paper_param_count", None)
+            if callable(counter):
+                rows.append((name, counter()))
+    except Exception as exc:  # a competitor failing to build must not hide the rest
+        rows.append(("competitors", f"unavailable: {exc}"))
+    return rows
+
+
+# --------------------------------------------------------------------------- data
+@app.command()
+def simulate(profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | paper"),
+             seed: int = typer.Option(0, help="campaign seed"),
+             out: Path = typer.Option(Path("runs/campaign"), help="output folder"),
+             store_iq: bool = typer.Option(False, help="also store every IQ frame (HDF5); otherwise frames are "
+                                                       "regenerated deterministically on demand"),
+             workers: int = typer.Option(0, help="processes (0 = all cores)")) -> None:
+    """Simulate the nine-recording Rad-R-like campaign."""
+    from .pipeline import write_campaign
+
+    check_profile(profile)
+    with _progress() as p:
+        write_campaign(out, profile, seed, store_iq=store_iq, workers=_workers(workers),
+                       progress=_RecordingBars(p, "simulate"))
+    console.print(f"campaign written to [bold]{out}[/bold]")
+
+
+@app.command()
+def extract(input: Path = typer.Option(..., "--input", help="campaign folder, IQ store, Rad-R cache or TI capture"),
+            out: Path = typer.Option(Path("runs/tokens"), help="token-store folder"),
+            workers: int = typer.Option(0, help="processes (0 = all cores)")) -> None:
+    """Run SCORE's fixed front end once and write one token store per recording (resumable)."""
+    from .pipeline import extract_tokens, open_source
+
+    src = open_source(input)
+    t0 = time.perf_counter()
+    with _progress() as p:
+        paths = extract_tokens(src, out, workers=_workers(workers), progress=_RecordingBars(p, "extract"))
+    console.print(f"{len(paths)} token stores in [bold]{out}[/bold] ({time.perf_counter() - t0:.1f} s)")
+
+
+@app.command()
+def summary(tokens: Path = typer.Option(Path("runs/tokens"), help="token-store folder"),
+            figures: Optional[Path] = typer.Option(None, help="write one RD-map PNG per recording here")) -> None:
+    """Per-recording table of frames, valid frames, peaks and fault-signature statistics."""
+    _print_summary(tokens, figures)
+
+
+def _print_summary(tokens: Path, figures: Optional[Path]) -> list[dict]:
+    from .io.stores import load_frameset
+    from .summary import rd_figure, recording_summary
+
+    frames = load_frameset(tokens)
+    rows = recording_summary(frames)
+    t = Table(title=f"Recordings in {tokens}")
+    cols = [("recording", "recording", "{}"), ("frames", "frames", "{}"), ("valid", "valid_frames", "{}"),
+            ("mean peaks", "mean_peaks", "{:.1f}"), ("noise floor dB", "noise_floor_db", "{:.1f}"),
+            ("peak over floor dB", "peak_level_db", "{:.1f}"), ("Doppler spread bins", "doppler_spread_bins", "{:.2f}"),
+            ("device spread dB", "device_spread_db", "{:.2f}")]
+    for c, _, _ in cols:
+        t.add_column(c, justify="right")
+    for r in rows:
+        t.add_row(*[f.format(r[k]) for _, k, f in cols])
+    console.print(t)
+    if figures:
+        for r in rows:
+            rd_figure(frames, r["recording"], Path(figures) / f"rd_{r['recording']}.png")
+        console.print(f"RD-map figures in [bold]{figures}[/bold]")
+    return rows
+
+
+# --------------------------------------------------------------------------- evaluation
+EXPERIMENTS = ("primary", "labels", "ablations")
+
+
+def _jobs(methods: list[str], experiments: list[str], seeds: list[int], profile: str, targets: list[str]):
+    from .protocol.budgets import BUDGETS, N_RESAMPLES
+    from .protocol.sweep import Job, primary_jobs
+
+    jobs = []
+    if "primary" in experiments:
+        jobs += primary_jobs(methods, targets, seeds, profile)
+    if "labels" in experiments:
+        for m in methods:
+            for b in BUDGETS:
+                for r in range(N_RESAMPLES if b is not None else 1):
+                    jobs += [Job(m, t, s, profile, budget=b, resample=r, experiment="labels")
+                             for t in targets for s in seeds]
+    if "ablations" in experiments and "score" in methods:
+        for variant in ("physical_only", "temporal_only", "no_legacy"):
+            jobs += [Job("score", t, s, profile, overrides=(("variant", variant),)) for t in targets for s in seeds]
+    return jobs
+
+
+@app.command()
+def evaluate(methods: str = typer.Option("score", help="comma-separated registered methods, or 'all'"),
+             tokens: Path = typer.Option(Path("runs/tokens"), help="token-store folder"),
+             out: Path = typer.Option(Path("runs/eval"), help="run folder (records, results.jsonl)"),
+             profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | paper"),
+             seeds: str = typer.Option("0", help="comma-separated seeds, e.g. 0,1,2,3,4"),
+             experiments: str = typer.Option("primary", help=f"comma-separated: {', '.join(EXPERIMENTS)}"),
+             folds: str = typer.Option("all", help="comma-separated target recordings, or 'all'"),
+             executor: str = typer.Option("local", help="local | process | ray"),
+             workers: int = typer.Option(1, help="processes for the process/ray executors"),
+             address: Optional[str] = typer.Option(None, help="Ray cluster address"),
+             campaign: Optional[Path] = typer.Option(None, help="campaign/IQ input, for methods that read raw IQ")) -> None:
+    """Run the capture-excluded protocol for the given methods (resumable)."""
+    from .methods import registry
+    from .protocol.folds import make_folds
+    from .protocol.sweep import SweepContext, load_frames, run_sweep
+
+    check_profile(profile)
+    names = registry.available() if methods == "all" else [m.strip() for m in methods.split(",")]
+    for n in names:
+        registry.get(n)
+    exps = [e.strip() for e in experiments.split(",")]
+    bad = [e for e in exps if e not in EXPERIMENTS]
+    if bad:
+        raise typer.BadParameter(f"unknown experiments {bad}; choose from {EXPERIMENTS}")
+    ctx = SweepContext(token_dir=tokens, out_dir=out, iq_factory=_IQFactory(campaign) if campaign else None)
+    frames = load_frames(ctx)
+    targets = [f.target for f in make_folds(frames.recordings())] if folds == "all" else folds.split(",")
+    jobs = _jobs(names, exps, [int(s) for s in seeds.split(",")], profile, targets)
+    with _progress() as p:
+        task = p.add_task(f"{len(jobs)} jobs", total=len(jobs))
+        p.update(task, completed=sum(1 for j in jobs if ctx.record_path(j).exists()))
+        run_sweep(jobs, ctx, executor=executor, workers=workers, address=address,
+                  progress=lambda j, r: p.update(task, advance=1, description=f"{j.method_label} {j.target} s{j.seed}"))
+    _print_primary(out)
+
+
+class _IQFactory:
+    """Picklable factory giving workers the raw-IQ source."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+
+    def __call__(self):
+        from .pipeline import open_source
+
+        return open_source(self.path)
+
+
+def _print_primary(run: Path) -> None:
+    from .protocol.report import primary_rows
+    from .protocol.sweep import collect
+
+    rows = primary_rows(collect(run))
+    if not rows:
+        return
+    t = Table(title="Capture-mean recall (%), mean (population SD) over seeds")
+    hs = sorted({k.split("_")[1] for r in rows for k in r if k.startswith("recall_")}, key=int)
+    for c in ["method", *[f"{h} fr" for h in hs], "BA 10", "F1 10", "params"]:
+        t.add_column(c, justify="right")
+    f = lambda v: f"{v[0]:.2f} ({v[1]:.2f})"
+    for r in rows:
+        t.add_row(r["method"], *[f(r[f"recall_{h}"]) for h in hs], f(r["ba_10"]), f(r["f1_10"]),
+                  f"{r['n_params']:,}" if r["n_params"] else "-")
+    console.print(t)
+
+
+@app.command()
+def report(run: Path = typer.Option(Path("runs/eval"), help="run folder"),
+           out: Optional[Path] = typer.Option(None, help="report folder (default RUN/report)")) -> None:
+    """Write the paper's tables (Markdown, CSV) and figures (PNG) from a run's records."""
+    from .protocol.report import write_report
+
+    path = write_report(run, out)
+    console.print(f"report: [bold]{path}[/bold]")
+
+
+# --------------------------------------------------------------------------- demo
+@app.command()
+def demo(profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | paper"),
+         out: Path = typer.Option(Path("runs/demo"), help="output folder"),
+         seed: int = typer.Option(0, help="campaign and model seed"),
+         workers: int = typer.Option(0, help="processes (0 = all cores)"),
+         language: bool = typer.Option(True, help="run the language step")) -> None:
+    """Main job: simulate -> extract -> summary and figures -> SCORE on all folds -> report -> language."""
+    from .pipeline import extract_tokens, write_campaign, load_campaign
+
+    check_profile(profile)
+    out = Path(out)
+    t0 = time.perf_counter()
+    console.rule(f"[bold]SCORE-LM demo[/bold] (profile {profile}, seed {seed})")
+    write_campaign(out / "campaign", profile, seed)
+    src = load_campaign(out / "campaign")
+    with _progress() as p:
+        extract_tokens(src, out / "tokens", workers=_workers(workers), progress=_RecordingBars(p, "simulate+extract"))
+    console.print(f"front end done in {time.perf_counter() - t0:.0f} s")
+    _print_summary(out / "tokens", out / "figures")
+    try:
+        from .methods import registry
+
+        registry.get("score")
+    except (KeyError, ImportError):
+        console.print("[yellow]SCORE is not available in this build; stopping after the front end[/yellow]")
+        return
+    evaluate(methods="score", tokens=out / "tokens", out=out / "eval", profile=profile, seeds=str(seed),
+             experiments="primary", folds="all", executor="process" if _workers(workers) > 1 else "local",
+             workers=_workers(workers), address=None, campaign=None)
+    report(run=out / "eval", out=out / "report")
+    if language:
+        _demo_language(out, profile, seed)
+    console.print(f"demo finished in {time.perf_counter() - t0:.0f} s; results in [bold]{out}[/bold]")
+
+
+def _demo_language(out: Path, profile: str, seed: int) -> None:
+    try:
+        from .language.demo import run_language_demo
+    except ImportError as exc:
+        console.print(f"[yellow]language step unavailable: {exc}[/yellow]")
+        return
+    run_language_demo(out, profile, seed, console)
+
+
+def main() -> None:  # pragma: no cover
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

@@ -1,0 +1,220 @@
+"""Stage runners: open any input as a FrameSource, simulate a campaign, extract token stores.
+
+Token extraction runs once per recording, in parallel over frames, and is
+resumable: a recording whose complete store already exists with the same
+configuration hash is skipped; a store is only ever visible under its final
+name once every frame is written.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import asdict
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .atomic import write_json
+from .errors import DataError
+from .recordings import FrameSource
+
+CAMPAIGN_MANIFEST = "campaign.json"
+
+ProgressFn = Callable[[str, int, int], None]   # (recording, frames done, frames total)
+
+
+# --------------------------------------------------------------------------- inputs
+def open_source(path: str | Path, skip_first_frame: bool | None = None) -> FrameSource:
+    """A FrameSource for a simulated campaign folder, an IQ store, a Rad-R cache or a TI capture folder."""
+    path = Path(path)
+    if not path.exists():
+        raise DataError(path, "input does not exist; expected a campaign folder, an IQ store, "
+                              "a Rad-R training_cache.h5 or a TI capture folder")
+    if path.is_dir() and (path / CAMPAIGN_MANIFEST).exists():
+        iq_dir = path / "iq"
+        if iq_dir.is_dir() and any(iq_dir.glob("*.h5")):
+            from .io.stores import IQStore
+
+            return IQStore(iq_dir)
+        return load_campaign(path)
+    if path.is_dir() and any(path.glob("*_data.bin")):
+        from .io.cascade import CascadeCapture
+
+        kw = {} if skip_first_frame is None else {"skip_first_frame": skip_first_frame}
+        return CascadeCapture(path, **kw)
+    if path.is_dir() and any(path.glob("*.h5")):
+        from .io.stores import IQStore
+
+        return IQStore(path)
+    if path.is_file() and path.suffix in (".h5", ".hdf5"):
+        import h5py
+
+        with h5py.File(path, "r") as fh:
+            keys = set(fh.keys())
+        if "iq" in keys and "frames" in keys:
+            from .io.stores import IQStore
+
+            return IQStore(path)
+        from .io.radr import RadRCache
+
+        return RadRCache(path)
+    raise DataError(path, "unrecognised input; expected a folder with campaign.json, *_data.bin + *_idx.bin, "
+                          "IQ-store .h5 files, or a Rad-R training_cache.h5")
+
+
+def source_identity(source: FrameSource) -> str:
+    ident = getattr(source, "identity", None)
+    if callable(ident):
+        return str(ident())
+    if isinstance(ident, str):
+        return ident
+    return type(source).__name__
+
+
+# --------------------------------------------------------------------------- simulation
+def write_campaign(out_dir: str | Path, profile: str, seed: int, store_iq: bool = False, workers: int = 1,
+                   progress: ProgressFn | None = None, recordings: list[str] | None = None) -> Path:
+    """Write a campaign manifest (and optionally its IQ stores) to ``out_dir``.
+
+    The manifest alone is enough to regenerate every frame deterministically.
+    """
+    from .simulate.campaign import CampaignConfig, SimulatedCampaign
+
+    out_dir = Path(out_dir)
+    cfg = CampaignConfig.for_profile(profile)
+    camp = SimulatedCampaign(cfg, seed=seed)
+    names = recordings or camp.recordings()
+    write_json(out_dir / CAMPAIGN_MANIFEST, {"profile": profile, "seed": seed, "recordings": list(names),
+                                             "frames_per_recording": cfg.frames_per_recording})
+    if store_iq:
+        from .io.stores import IQStoreWriter, is_complete
+
+        for rec in names:
+            target = out_dir / "iq" / f"{rec}.h5"
+            if is_complete(target):
+                continue
+            infos = camp.frame_infos(rec)
+            shape = camp.geometry.frame_shape(camp.profile)
+            frames_iter = _parallel_map(_sim_chunk, camp, rec, len(infos), workers)
+            with IQStoreWriter(target, rec, len(infos), shape, {"source": source_identity(camp)}) as w:
+                for pos, frame in frames_iter:
+                    w.write(pos, frame, infos[pos])
+                    if progress:
+                        progress(rec, pos + 1, len(infos))
+    return out_dir
+
+
+def load_campaign(folder: str | Path):
+    from .simulate.campaign import CampaignConfig, SimulatedCampaign
+
+    m = json.loads((Path(folder) / CAMPAIGN_MANIFEST).read_text())
+    cfg = CampaignConfig.for_profile(m["profile"])
+    return SimulatedCampaign(cfg, seed=int(m["seed"]), recordings=m.get("recordings"))
+
+
+# --------------------------------------------------------------------------- extraction
+_WORKER: dict = {}
+
+
+def _init_worker(source, fe_args) -> None:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    from .dsp.frontend import FrontEnd
+
+    _WORKER["source"] = source
+    _WORKER["frontend"] = FrontEnd(*fe_args) if fe_args is not None else None
+
+
+def _extract_chunk(args):
+    """Front end over one chunk of a recording's frames, in a worker: [(position, FrameTokens)]."""
+    rec, positions = args
+    src, fe = _WORKER["source"], _WORKER["frontend"]
+    infos = _WORKER.setdefault("infos", {})
+    if rec not in infos:
+        infos[rec] = src.frame_infos(rec)
+    res = []
+    for p in positions:
+        try:
+            res.append((p, fe.process(src.read(rec, p), infos[rec][p].ego_speed_m_s)))
+        except DataError as exc:
+            raise DataError(exc.where, f"{exc.problem} (recording {rec}, frame {p})") from None
+    return res
+
+
+def _sim_chunk(args):
+    rec, positions = args
+    return [(p, _WORKER["source"].read(rec, p)) for p in positions]
+
+
+def _parallel_map(fn, source, rec: str, n: int, workers: int, fe_args=None):
+    """Yield (position, result) in position order, computing chunks of ``fn`` in a process pool."""
+    chunk = 4
+    tasks = [(rec, list(range(i, min(n, i + chunk)))) for i in range(0, n, chunk)]
+    if workers <= 1:
+        _init_worker(source, fe_args)
+        for t in tasks:
+            yield from fn(t)
+        return
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork"),
+                                initializer=_init_worker, initargs=(source, fe_args)) as pool:
+        yield from (item for res in pool.map(fn, tasks) for item in res)
+
+
+def frontend_hash(fe_config, source: FrameSource) -> str:
+    payload = json.dumps({"frontend": asdict(fe_config), "source": source_identity(source)}, sort_keys=True,
+                         default=str)
+    return hashlib.sha256(payload.encode()).hexdigest()[:16]
+
+
+def extract_tokens(source: FrameSource, out_dir: str | Path, recordings: list[str] | None = None,
+                   workers: int = 1, progress: ProgressFn | None = None, profile=None, geometry=None,
+                   fe_config=None) -> list[Path]:
+    """Build one token store per recording under ``out_dir`` (resumable, atomic).
+
+    Args:
+        source: any FrameSource.
+        workers: processes for the front end (frames are independent).
+        profile, geometry: radar description (default: the source's own ``profile``/``geometry``).
+    Returns:
+        paths of the complete token stores, in recording order.
+    """
+    from .dsp.frontend import FrontEndConfig
+    from .io.stores import TokenStoreWriter, is_complete
+    from .radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE, TokenLayout
+
+    profile = profile or getattr(source, "profile", DEFAULT_PROFILE)
+    geometry = geometry or getattr(source, "geometry", DEFAULT_GEOMETRY)
+    fe_config = fe_config or FrontEndConfig()
+    layout = TokenLayout.for_radar(profile, geometry, fe_config.max_peaks)
+    n_range = fe_config.range_bin_hi - fe_config.range_bin_lo
+    chash = frontend_hash(fe_config, source)
+    out_dir = Path(out_dir)
+    paths = []
+    for rec in recordings or source.recordings():
+        target = out_dir / f"{rec}.h5"
+        paths.append(target)
+        if is_complete(target, chash):
+            if progress:
+                n = len(source.frame_infos(rec))
+                progress(rec, n, n)
+            continue
+        infos = source.frame_infos(rec)
+        meta = {"config_hash": chash, "frontend": json.dumps(asdict(fe_config), default=str),
+                "source": source_identity(source), "geometry": json.dumps(geometry.to_dict())}
+        with TokenStoreWriter(target, rec, len(infos), layout, geometry.n_devices, profile.n_loops, n_range,
+                              meta) as w:
+            for pos, ft in _parallel_map(_extract_chunk, source, rec, len(infos), workers,
+                                         (profile, geometry, fe_config)):
+                info = infos[pos]
+                if not ft.quality_ok and info.quality_ok:
+                    from dataclasses import replace
+
+                    info = replace(info, quality_ok=False)
+                w.write(pos, ft.tokens, ft.mask, ft.peaks, ft.rd_maps, info)
+                if progress:
+                    progress(rec, pos + 1, len(infos))
+    return paths
