@@ -1,0 +1,275 @@
+"""Selective scan of the SCORE temporal branch (paper eqs. 2-3).
+
+For every sequence ``b`` and inner channel ``i`` the state ``s`` (``d_state`` wide) obeys
+
+    s_t = exp(Delta_t A_i) * s_{t-1} + Delta_t B_t u_t          (s_0 = 0)
+    y_t = C_t . s_t + D_i u_t
+
+with ``B_t, C_t`` shared over inner channels. Shapes (all one floating dtype):
+
+    u      (batch, L, d_inner)   content stream after the causal convolution and SiLU
+    delta  (batch, L, d_inner)   positive step sizes Delta (already through softplus)
+    A      (d_inner, d_state)    negative state rates (A = -exp(A_log))
+    B, C   (batch, L, d_state)   input-dependent input/readout vectors
+    D      (d_inner,)            skip gains
+    ->  y  (batch, L, d_inner)
+
+``selective_scan_ref`` is the plain PyTorch twin (autograd through a Python loop).
+``selective_scan`` is the fast path:
+
+* CUDA tensors with ``mamba_ssm`` importable: ``selective_scan_fn`` (its shared B/C
+  layout is (batch, d_state, L); converted here).
+* otherwise a ``torch.autograd.Function`` whose forward and hand-written reverse-time
+  backward are numba kernels. The kernels walk one sequence at a time with the state laid
+  out (d_state, d_inner) so that the inner loop runs over contiguous channels (vectorised,
+  no horizontal sums); the backward recomputes the forward states of one sequence into a
+  small buffer (L x d_state x d_inner, 256 KiB at paper sizes) instead of storing
+  (batch, L, d_inner, d_state) tensors between passes. In float32 the kernels use a
+  vectorisable exponential (Cody-Waite reduction + degree-6 polynomial, relative error
+  below 3e-7); float64 uses ``math.exp``.
+"""
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+import torch
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
+
+try:  # optional CUDA kernels (soft import)
+    from mamba_ssm.ops.selective_scan_interface import selective_scan_fn as _mamba_scan_fn
+except Exception:  # pragma: no cover - depends on the installation
+    _mamba_scan_fn = None
+
+__all__ = ["selective_scan", "selective_scan_ref", "check_scan_shapes", "has_mamba_cuda"]
+
+
+def has_mamba_cuda() -> bool:
+    """True when the CUDA ``mamba_ssm`` selective-scan kernel is importable."""
+    return _mamba_scan_fn is not None
+
+
+def check_scan_shapes(u, delta, A, B, C, D) -> None:
+    """Raise ValueError naming the argument whose shape does not fit ``u``."""
+    if u.dim() != 3:
+        raise ValueError(f"selective_scan: `u` must be (batch, L, d_inner); got shape {tuple(u.shape)}")
+    bsz, length, d_inner = u.shape
+    if A.dim() != 2 or A.shape[0] != d_inner:
+        raise ValueError(f"selective_scan: `A` must be ({d_inner}, d_state); got {tuple(A.shape)}")
+    d_state = A.shape[1]
+    expected = {"delta": (delta, (bsz, length, d_inner)), "B": (B, (bsz, length, d_state)),
+                "C": (C, (bsz, length, d_state)), "D": (D, (d_inner,))}
+    for name, (t, shape) in expected.items():
+        if tuple(t.shape) != shape:
+            raise ValueError(f"selective_scan: `{name}` must have shape {shape}; got {tuple(t.shape)}")
+
+
+# ----------------------------------------------------------------------------------------
+# Reference twin
+# ----------------------------------------------------------------------------------------
+def selective_scan_ref(u: torch.Tensor, delta: torch.Tensor, A: torch.Tensor, B: torch.Tensor,
+                       C: torch.Tensor, D: torch.Tensor) -> torch.Tensor:
+    """Plain PyTorch loop over time; (batch, L, d_inner). Differentiable by autograd."""
+    check_scan_shapes(u, delta, A, B, C, D)
+    bsz, length, d_inner = u.shape
+    d_state = A.shape[1]
+    decay = torch.exp(delta.unsqueeze(-1) * A)                        # (b, L, i, n)
+    drive = (delta * u).unsqueeze(-1) * B.unsqueeze(2)                # (b, L, i, n)
+    s = u.new_zeros(bsz, d_inner, d_state)
+    ys = []
+    for t in range(length):
+        s = decay[:, t] * s + drive[:, t]
+        ys.append(torch.einsum("bin,bn->bi", s, C[:, t]))
+    return torch.stack(ys, dim=1) + u * D
+
+
+# ----------------------------------------------------------------------------------------
+# numba kernels
+# ----------------------------------------------------------------------------------------
+@intrinsic
+def _i32_as_f32(typingctx, x):
+    """Reinterpret the bits of an int32 as a float32 (LLVM bitcast; vectorises)."""
+    sig = types.float32(types.int32)
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.FloatType())
+
+    return sig, codegen
+
+
+@nb.njit(inline="always", fastmath=True)
+def _exp_f32(x):
+    """exp(x) in float32: x = k ln2 + r, |r| <= ln2/2, exp(r) by a degree-6 polynomial."""
+    x = min(max(x, np.float32(-87.0)), np.float32(88.0))
+    k = math.floor(x * np.float32(1.4426950408889634) + np.float32(0.5))
+    r = x - k * np.float32(0.693145751953125) - k * np.float32(1.428606765330187e-06)
+    p = np.float32(1.0 / 720.0)
+    p = p * r + np.float32(1.0 / 120.0)
+    p = p * r + np.float32(1.0 / 24.0)
+    p = p * r + np.float32(1.0 / 6.0)
+    p = p * r + np.float32(0.5)
+    p = p * r + np.float32(1.0)
+    p = p * r + np.float32(1.0)
+    return p * _i32_as_f32((np.int32(k) + np.int32(127)) << np.int32(23))
+
+
+@nb.njit(inline="always")
+def _exp_f64(x):
+    return math.exp(x)
+
+
+def _make_kernels(expfn):
+    @nb.njit(fastmath=True, cache=True)
+    def forward(u, delta, AT, B, C, D, y):
+        """u, delta, y (b, L, i); AT (n, i); B, C (b, L, n); D (i,)."""
+        bsz, length, d_inner = u.shape
+        d_state = AT.shape[0]
+        s = np.zeros((d_state, d_inner), u.dtype)
+        for b in range(bsz):
+            s[:, :] = 0
+            for t in range(length):
+                ut = u[b, t]
+                dt = delta[b, t]
+                yt = y[b, t]
+                for i in range(d_inner):
+                    yt[i] = D[i] * ut[i]
+                for n in range(d_state):
+                    bn = B[b, t, n]
+                    cn = C[b, t, n]
+                    sn = s[n]
+                    an = AT[n]
+                    for i in range(d_inner):
+                        v = expfn(dt[i] * an[i]) * sn[i] + dt[i] * ut[i] * bn
+                        sn[i] = v
+                        yt[i] += cn * v
+
+    @nb.njit(fastmath=True, cache=True)
+    def backward(u, delta, AT, B, C, D, gy, du, ddelta, dAT, dB, dC, dD):
+        """Reverse-time backward; dAT (n, i) and dD (i,) are float64 accumulators.
+
+        With h_t = dL/ds_t = C_t gy_t + exp(Delta_{t+1} A) h_{t+1}:
+        dC_t = sum_i gy_t s_t, dB_t = sum_i h_t Delta_t u_t, du_t = D gy_t + sum_n h_t Delta_t B_t,
+        dDelta_t = sum_n h_t (s_{t-1} exp(Delta_t A) A + B_t u_t), dA = sum_{b,t} h_t s_{t-1} exp(Delta_t A) Delta_t.
+        """
+        bsz, length, d_inner = u.shape
+        d_state = AT.shape[0]
+        S = np.zeros((length + 1, d_state, d_inner), u.dtype)  # S[t + 1] = s_t, S[0] = s_0 = 0
+        E = np.empty((length, d_state, d_inner), u.dtype)      # decays exp(Delta_t A)
+        h = np.empty((d_state, d_inner), u.dtype)              # dL/ds_t
+        dAT_b = np.empty((d_state, d_inner), u.dtype)
+        dD_b = np.empty(d_inner, u.dtype)
+        dtu = np.empty(d_inner, u.dtype)
+        ddt = np.empty(d_inner, u.dtype)
+        dut = np.empty(d_inner, u.dtype)
+        zero = u[0, 0, 0] * 0
+        for b in range(bsz):
+            # recompute the forward states of sequence b
+            for t in range(length):
+                for i in range(d_inner):
+                    dtu[i] = delta[b, t, i] * u[b, t, i]
+                for n in range(d_state):
+                    bn = B[b, t, n]
+                    for i in range(d_inner):
+                        e = expfn(delta[b, t, i] * AT[n, i])
+                        E[t, n, i] = e
+                        S[t + 1, n, i] = e * S[t, n, i] + dtu[i] * bn
+            h[:, :] = 0
+            dAT_b[:, :] = 0
+            dD_b[:] = 0
+            for t in range(length - 1, -1, -1):
+                for i in range(d_inner):
+                    dD_b[i] += gy[b, t, i] * u[b, t, i]
+                    dut[i] = gy[b, t, i] * D[i]
+                    ddt[i] = 0
+                    dtu[i] = delta[b, t, i] * u[b, t, i]
+                for n in range(d_state):
+                    bn = B[b, t, n]
+                    cn = C[b, t, n]
+                    acc_c = zero
+                    for i in range(d_inner):
+                        acc_c += gy[b, t, i] * S[t + 1, n, i]
+                    acc_b = zero
+                    for i in range(d_inner):
+                        hv = h[n, i] + gy[b, t, i] * cn
+                        acc_b += hv * dtu[i]
+                        h[n, i] = hv
+                    dC[b, t, n] = acc_c
+                    dB[b, t, n] = acc_b
+                    for i in range(d_inner):
+                        hv = h[n, i]
+                        da = hv * S[t, n, i] * E[t, n, i]          # dL/d(Delta_t A_i,n)
+                        ddt[i] += da * AT[n, i] + hv * bn * u[b, t, i]
+                        dAT_b[n, i] += da * delta[b, t, i]
+                        dut[i] += hv * delta[b, t, i] * bn
+                        h[n, i] = hv * E[t, n, i]                  # carry to t - 1
+                for i in range(d_inner):
+                    du[b, t, i] = dut[i]
+                    ddelta[b, t, i] = ddt[i]
+            for n in range(d_state):
+                for i in range(d_inner):
+                    dAT[n, i] += dAT_b[n, i]
+            for i in range(d_inner):
+                dD[i] += dD_b[i]
+
+    return forward, backward
+
+
+_KERNELS = {np.dtype(np.float32): _make_kernels(_exp_f32), np.dtype(np.float64): _make_kernels(_exp_f64)}
+
+
+def _np(t: torch.Tensor) -> np.ndarray:
+    return np.ascontiguousarray(t.detach().cpu().numpy())
+
+
+class _SelectiveScanCPU(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, u, delta, A, B, C, D):
+        fwd, _ = _KERNELS[np.dtype(torch.empty((), dtype=u.dtype).numpy().dtype)]
+        un, dn, ATn, Bn, Cn, Dn = _np(u), _np(delta), _np(A.t()), _np(B), _np(C), _np(D)
+        y = np.empty_like(un)
+        fwd(un, dn, ATn, Bn, Cn, Dn, y)
+        ctx.save_for_backward(u, delta, A, B, C, D)
+        return torch.from_numpy(y).to(u.device)
+
+    @staticmethod
+    def backward(ctx, gy):
+        u, delta, A, B, C, D = ctx.saved_tensors
+        _, bwd = _KERNELS[np.dtype(torch.empty((), dtype=u.dtype).numpy().dtype)]
+        un, dn, ATn, Bn, Cn, Dn = _np(u), _np(delta), _np(A.t()), _np(B), _np(C), _np(D)
+        gyn = _np(gy.to(u.dtype))
+        du, ddelta = np.empty_like(un), np.empty_like(dn)
+        dB, dC = np.empty_like(Bn), np.empty_like(Cn)
+        dAT = np.zeros(ATn.shape, np.float64)
+        dD = np.zeros(Dn.shape, np.float64)
+        bwd(un, dn, ATn, Bn, Cn, Dn, gyn, du, ddelta, dAT, dB, dC, dD)
+        dev, dt = u.device, u.dtype
+        return (torch.from_numpy(du).to(dev), torch.from_numpy(ddelta).to(dev),
+                torch.from_numpy(dAT.T.copy()).to(dev, dt), torch.from_numpy(dB).to(dev),
+                torch.from_numpy(dC).to(dev), torch.from_numpy(dD).to(dev, dt))
+
+
+def _mamba_cuda(u, delta, A, B, C, D):
+    """Call mamba_ssm's CUDA kernel; its layout is channels-first (batch, dim, L)."""
+    y = _mamba_scan_fn(u.transpose(1, 2).contiguous(), delta.transpose(1, 2).contiguous(), A.contiguous(),
+                       B.transpose(1, 2).contiguous(), C.transpose(1, 2).contiguous(), D.contiguous(),
+                       z=None, delta_bias=None, delta_softplus=False)
+    return y.transpose(1, 2)
+
+
+def selective_scan(u: torch.Tensor, delta: torch.Tensor, A: torch.Tensor, B: torch.Tensor,
+                   C: torch.Tensor, D: torch.Tensor) -> torch.Tensor:
+    """Fast selective scan; same contract and result as :func:`selective_scan_ref`."""
+    check_scan_shapes(u, delta, A, B, C, D)
+    dtypes = {t.dtype for t in (u, delta, A, B, C, D)}
+    if len(dtypes) != 1:
+        raise ValueError(f"selective_scan: all inputs must share one dtype; got {sorted(map(str, dtypes))}")
+    if u.is_cuda:
+        if _mamba_scan_fn is not None:
+            return _mamba_cuda(u, delta, A, B, C, D)
+        return selective_scan_ref(u, delta, A, B, C, D)
+    if u.dtype not in (torch.float32, torch.float64):
+        return selective_scan_ref(u, delta, A, B, C, D)
+    return _SelectiveScanCPU.apply(u, delta, A, B, C, D)
