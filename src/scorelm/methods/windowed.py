@@ -1,0 +1,110 @@
+"""Window-level supervision for the sequence competitors (BDC, DWCN).
+
+Paper, "Label budgets and component controls": one label supervises a ten-frame
+window; BDC and DWCN use batches of 16 windows and their classification losses act
+on *window-mean logits*, while their per-frame terms (BDC's covariance and
+whitening, DWCN's perturbation loss) stay per frame. This module turns
+``FitData.windows`` into such training units:
+
+    training_windows(data) -> TrainingWindows(frames, labels)
+    TrainingWindows.batch(window_ids, rng, max_frames) -> WindowBatch(positions, owner, labels)
+    window_mean(frame_values, owner, n_windows) -> (n_windows, ...) means
+
+Frames whose ``quality`` is False are skipped (a window left with no frame is
+dropped); the domain bookkeeping of ``common.training_examples`` is not needed here.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+import torch
+
+from ..errors import DataError
+from .base import FitData
+from .common import N_CLASSES
+
+
+@dataclass(frozen=True)
+class WindowBatch:
+    """Frames of a batch of windows.
+
+    positions: (M,) int64  frame positions into ``FitData.frames``
+    owner:     (M,) int64  index 0..B-1 of the window each frame belongs to
+    labels:    (B,) int64  Fault id of each window
+    """
+
+    positions: np.ndarray
+    owner: np.ndarray
+    labels: np.ndarray
+
+
+@dataclass(frozen=True)
+class TrainingWindows:
+    """Labelled source windows reduced to their usable frames.
+
+    frames: list of (n_i,) int64 frame positions (quality frames only, n_i >= 1)
+    labels: (n_windows,) int64 Fault ids
+    """
+
+    frames: tuple[np.ndarray, ...]
+    labels: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def all_positions(self) -> np.ndarray:
+        """(N,) unique frame positions used by any window (for source-only standardisation)."""
+        return np.unique(np.concatenate(self.frames))
+
+    def batch(self, window_ids: np.ndarray, rng: np.random.Generator,
+              max_frames: Optional[int] = None) -> WindowBatch:
+        """Frames of windows ``window_ids``; at most ``max_frames`` frames per window,
+        drawn without replacement by ``rng`` (all frames, in order, when None)."""
+        pos, own = [], []
+        for b, w in enumerate(np.asarray(window_ids, dtype=np.int64)):
+            f = self.frames[int(w)]
+            if max_frames is not None and len(f) > max_frames:
+                f = np.sort(rng.choice(f, size=max_frames, replace=False))
+            pos.append(f)
+            own.append(np.full(len(f), b, dtype=np.int64))
+        return WindowBatch(np.concatenate(pos), np.concatenate(own),
+                           self.labels[np.asarray(window_ids, dtype=np.int64)])
+
+
+def training_windows(data: FitData, skip_bad_quality: bool = True) -> TrainingWindows:
+    """Windows of ``data`` with their labels; quality-excluded frames removed.
+
+    Raises DataError when a position is out of range, a label is not a Fault id, or no
+    window keeps a usable frame.
+    """
+    n = len(data.frames)
+    frames, labels = [], []
+    for w, lab in zip(data.windows, np.asarray(data.window_labels)):
+        w = np.asarray(w, dtype=np.int64).ravel()
+        if len(w) and (w.min() < 0 or w.max() >= n):
+            raise DataError("FitData.windows", f"frame positions must lie in 0..{n - 1}; found {w.min()}..{w.max()}")
+        if not 0 <= int(lab) < N_CLASSES:
+            raise DataError("FitData.window_labels", f"labels must be Fault ids 0..{N_CLASSES - 1}; found {int(lab)}")
+        if skip_bad_quality:
+            w = w[np.asarray(data.frames.quality)[w].astype(bool)]
+        if len(w):
+            frames.append(w)
+            labels.append(int(lab))
+    if not frames:
+        raise DataError("FitData", "no usable training window: every window is empty or quality-excluded")
+    return TrainingWindows(tuple(frames), np.asarray(labels, dtype=np.int64))
+
+
+def window_mean(values: torch.Tensor, owner: torch.Tensor, n_windows: int) -> torch.Tensor:
+    """Mean of per-frame ``values`` (M, ...) over each window: returns (n_windows, ...).
+
+    owner: (M,) int64 window index of every frame; each window must own >= 1 frame.
+    """
+    owner = torch.as_tensor(owner, dtype=torch.long)
+    out = values.new_zeros((n_windows, *values.shape[1:])).index_add(0, owner, values)
+    counts = torch.bincount(owner, minlength=n_windows).to(values.dtype)
+    if bool((counts == 0).any()):
+        raise ValueError("window_mean: a window owns no frame")
+    return out / counts.view(-1, *([1] * (values.dim() - 1)))
