@@ -1,0 +1,198 @@
+"""SCORE's fixed signal front end: one canonical frame -> per-peak tokens.
+
+``FrontEnd(profile, geometry, config).process(frame, ego_speed_m_s)`` runs, on one
+thread, the steps of the paper's "Scatterer-conditioned tokens" section:
+spectra (:mod:`.spectra`), peak detection (:mod:`.detect`), tokens (:mod:`.tokens`)
+and the quality flag (:mod:`.quality`). :mod:`.reference` is its plain twin.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from ..errors import DataError, check_shape
+from ..profiles import check_profile
+from ..radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE, CascadeGeometry, ChirpProfile, TokenLayout
+from .detect import select_peaks
+from .quality import require_finite, screened_quality_ok
+from .spectra import compute_spectra
+from .tokens import build_tokens
+
+#: Bumped whenever the front end's numerical definition changes (part of ``config_hash``).
+FRONTEND_VERSION = 1
+
+
+@dataclass(frozen=True)
+class FrontEndConfig:
+    """Fixed front-end settings (paper, "Scatterer-conditioned tokens"), the same for every profile."""
+
+    range_bin_lo: int = 8               # "retains bins 8--127": first kept range bin
+    range_bin_hi: int = 128             # ... exclusive end (bin 127 is the last kept)
+    neighbourhood: int = 3              # "a 3x3 local-maximum detector"
+    threshold_db: float = 12.0          # "more than 12 dB above ..."
+    noise_percentile: float = 5.0       # "... the map's fifth-percentile level"
+    max_peaks: int = 16                 # "retaining at most 16"
+    response_half_width: int = 4        # nine range / nine Doppler response samples = 2*4+1
+    response_floor_db: float = -60.0    # not in the paper: clip of the relative responses, dB
+    self_ref_eps: float = 1e-6          # eq. (1) epsilon, ADC units (not given in the paper)
+    magnitude_floor: float = 1e-12      # not in the paper: magnitude floor before 20 log10, ADC units
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.range_bin_lo < self.range_bin_hi:
+            raise ValueError(f"FrontEndConfig: need 0 <= range_bin_lo < range_bin_hi; got {self.range_bin_lo}, {self.range_bin_hi}")
+        if self.neighbourhood < 1 or self.neighbourhood % 2 == 0:
+            raise ValueError(f"FrontEndConfig.neighbourhood must be odd and positive; got {self.neighbourhood}")
+        if self.max_peaks < 1:
+            raise ValueError(f"FrontEndConfig.max_peaks must be >= 1; got {self.max_peaks}")
+        if not 0 <= self.noise_percentile <= 100:
+            raise ValueError(f"FrontEndConfig.noise_percentile must be in [0, 100]; got {self.noise_percentile}")
+        if self.response_half_width < 0:
+            raise ValueError(f"FrontEndConfig.response_half_width must be >= 0; got {self.response_half_width}")
+        if not self.response_floor_db < 0:
+            raise ValueError(f"FrontEndConfig.response_floor_db must be negative; got {self.response_floor_db}")
+        if not (self.self_ref_eps > 0 and self.magnitude_floor > 0):
+            raise ValueError("FrontEndConfig: self_ref_eps and magnitude_floor must be positive")
+
+    @classmethod
+    def for_profile(cls, name: str) -> "FrontEndConfig":
+        """The front end is fixed processing: every profile uses the paper's settings."""
+        check_profile(name)
+        return cls()
+
+    @classmethod
+    def for_radar(cls, profile: ChirpProfile, **overrides) -> "FrontEndConfig":
+        """Paper settings with the kept range band scaled to ``profile.n_samples`` (8..127 of 256).
+
+        For the paper's 256 samples this is exactly the default; it lets small test
+        profiles and other chips keep the same fraction of the range spectrum.
+        """
+        scale = profile.n_samples / 256
+        kw = dict(range_bin_lo=max(0, int(round(8 * scale))), range_bin_hi=max(1, int(round(128 * scale))))
+        kw.update(overrides)
+        return cls(**kw)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def config_hash(self) -> str:
+        """12-hex-digit digest of the settings and ``FRONTEND_VERSION`` (names token stores)."""
+        blob = json.dumps({"version": FRONTEND_VERSION, **self.to_dict()}, sort_keys=True)
+        return hashlib.sha256(blob.encode()).hexdigest()[:12]
+
+
+@dataclass
+class FrameTokens:
+    """Front-end output of one frame (P = max peaks, W = token width, D devices, L loops, R kept bins).
+
+    tokens:        (P, W)    float32  [vec(Q) ; p] per peak, zero rows for padding
+    mask:          (P,)      bool     valid peaks
+    peaks:         (P, 2)    int16    (shifted Doppler row, kept range index); -1 padding
+    rd_maps:       (D, L, R) float32  per-device RD maps, dB (zero Doppler at row L // 2)
+    quality_ok:    bool               False when a receiving device is all zero
+    fallback_used: bool               no local maximum passed the 12 dB threshold
+    noise_floor_db: float             detection map's 5th-percentile level, dB
+    """
+
+    tokens: np.ndarray
+    mask: np.ndarray
+    peaks: np.ndarray
+    rd_maps: np.ndarray
+    quality_ok: bool
+    fallback_used: bool
+    noise_floor_db: float = float("nan")
+
+
+@dataclass
+class BatchTokens:
+    """Front-end output of F frames: the :class:`FrameTokens` fields stacked on a leading axis F."""
+
+    tokens: np.ndarray          # (F, P, W) float32
+    mask: np.ndarray            # (F, P) bool
+    peaks: np.ndarray           # (F, P, 2) int16
+    rd_maps: np.ndarray         # (F, D, L, R) float32 dB
+    quality_ok: np.ndarray      # (F,) bool
+    fallback_used: np.ndarray   # (F,) bool
+    noise_floor_db: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (F,) dB
+
+    def __len__(self) -> int:
+        return len(self.tokens)
+
+    @staticmethod
+    def stack(items: Sequence[FrameTokens]) -> "BatchTokens":
+        return BatchTokens(
+            tokens=np.stack([t.tokens for t in items]), mask=np.stack([t.mask for t in items]),
+            peaks=np.stack([t.peaks for t in items]), rd_maps=np.stack([t.rd_maps for t in items]),
+            quality_ok=np.array([t.quality_ok for t in items], bool),
+            fallback_used=np.array([t.fallback_used for t in items], bool),
+            noise_floor_db=np.array([t.noise_floor_db for t in items], float))
+
+
+def validate_radar_config(profile: ChirpProfile, geometry: CascadeGeometry, config: FrontEndConfig) -> TokenLayout:
+    """Check ``config`` against the radar; returns the token layout."""
+    if config.range_bin_hi > profile.n_samples:
+        raise ValueError(f"FrontEndConfig.range_bin_hi={config.range_bin_hi} exceeds the profile's "
+                         f"{profile.n_samples} range bins; use FrontEndConfig.for_radar(profile)")
+    layout = TokenLayout.for_radar(profile, geometry, max_peaks=config.max_peaks)
+    n_resp = 2 * config.response_half_width + 1
+    if n_resp != layout.n_range_samples or n_resp != layout.n_doppler_samples:
+        raise ValueError(f"FrontEndConfig.response_half_width={config.response_half_width} gives {n_resp} "
+                         f"response samples; TokenLayout expects {layout.n_range_samples}")
+    return layout
+
+
+class FrontEnd:
+    """The fast front end for one radar (profile + geometry)."""
+
+    def __init__(self, profile: ChirpProfile = DEFAULT_PROFILE, geometry: CascadeGeometry = DEFAULT_GEOMETRY,
+                 config: FrontEndConfig | None = None):
+        self.profile = profile
+        self.geometry = geometry
+        self.config = config if config is not None else FrontEndConfig()
+        self.layout = validate_radar_config(profile, geometry, self.config)
+        self.frame_shape = geometry.frame_shape(profile)
+
+    @property
+    def n_range_bins(self) -> int:
+        return self.config.range_bin_hi - self.config.range_bin_lo
+
+    def process(self, frame: np.ndarray, ego_speed_m_s: float = float("nan"), where: str = "") -> FrameTokens:
+        """Tokens of one frame.
+
+        frame:         (L, S, C) complex ADC samples (complex64 preferred; others are cast).
+        ego_speed_m_s: the frame's ego speed, m/s; NaN when unavailable.
+        where:         optional source name for error messages (file, recording).
+        """
+        check_shape(frame, self.frame_shape, "frame", where)
+        if frame.dtype != np.complex64:
+            if not np.issubdtype(frame.dtype, np.number):
+                raise DataError(where or "frame", f"`frame` must be complex; got dtype {frame.dtype}")
+            frame = frame.astype(np.complex64)
+        cfg = self.config
+        spec = compute_spectra(frame, self.geometry, cfg.range_bin_lo, cfg.range_bin_hi, cfg.magnitude_floor)
+        if not np.isfinite(spec.detection_map).all():
+            require_finite(frame, "frame", where)
+            raise DataError(where or "frame", "`frame` overflows float32 in its range-Doppler spectrum; "
+                            "expected ADC-scale samples")
+        det = select_peaks(spec.detection_map, spec.detection_db, cfg.max_peaks, cfg.threshold_db,
+                           cfg.noise_percentile, cfg.neighbourhood)
+        tokens = build_tokens(spec, det, ego_speed_m_s, self.profile, self.geometry, self.layout, cfg)
+        return FrameTokens(tokens=tokens, mask=det.mask, peaks=det.peaks, rd_maps=spec.rd_maps_db,
+                           quality_ok=screened_quality_ok(frame, self.geometry, spec.device_mag),
+                           fallback_used=det.fallback_used, noise_floor_db=det.noise_floor_db)
+
+    def process_many(self, frames: Iterable[np.ndarray], ego_speeds_m_s: Iterable[float] | None = None,
+                     where: str = "") -> BatchTokens:
+        """Loop :meth:`process` over frames ((F, L, S, C) array or any iterable of frames)."""
+        frames = list(frames) if not isinstance(frames, np.ndarray) else frames
+        n = len(frames)
+        speeds = np.full(n, np.nan) if ego_speeds_m_s is None else np.asarray(list(ego_speeds_m_s), float)
+        if speeds.shape != (n,):
+            raise DataError(where or "ego_speeds_m_s", f"`ego_speeds_m_s` must have shape ({n},); got {speeds.shape}")
+        if n == 0:
+            raise DataError(where or "frames", "`frames` is empty; expected at least one frame")
+        return BatchTokens.stack([self.process(frames[i], speeds[i], f"{where}[{i}]" if where else f"frames[{i}]")
+                                  for i in range(n)])
