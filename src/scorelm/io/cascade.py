@@ -399,15 +399,15 @@ class CascadeCapture:
         g, p = self.geometry, self.profile
         R = g.rx_per_device
         count = self.frame_bytes // 2
-        out = np.empty((p.n_loops, p.n_samples, g.n_tx, g.n_rx), np.complex64)
+        # Gather devices side by side in file order (loop, slot, sample, device, rx, I/Q), then one
+        # transpose to (loop, sample, slot, device, rx) = canonical (loop, sample, slot * n_rx + rx).
+        buf = np.empty((p.n_loops, g.n_tx, p.n_samples, g.n_devices, R, 2), np.float32)
         for d, path in enumerate(seg.data):
             raw = np.fromfile(path, dtype="<i2", count=count, offset=seg.index[d].entries[k].offset)
             if raw.size != count:
                 raise DataError(path, f"frame {k}: expected {count} int16 values; read {raw.size}")
-            raw = raw.reshape(p.n_loops, g.n_tx, p.n_samples, R, 2).transpose(0, 2, 1, 3, 4)
-            dst = out[:, :, :, d * R:(d + 1) * R]
-            dst.real = raw[..., 0]
-            dst.imag = raw[..., 1]
+            buf[:, :, :, d] = raw.reshape(p.n_loops, g.n_tx, p.n_samples, R, 2)
+        out = np.ascontiguousarray(buf.view(np.complex64)[..., 0].transpose(0, 2, 1, 3, 4))
         return out.reshape(p.n_loops, p.n_samples, g.n_channels)
 
     def __iter__(self) -> Iterator[tuple[np.ndarray, FrameInfo]]:
