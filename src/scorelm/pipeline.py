@@ -89,10 +89,10 @@ def write_campaign(out_dir: str | Path, profile: str, seed: int, store_iq: bool 
     write_json(out_dir / CAMPAIGN_MANIFEST, {"profile": profile, "seed": seed, "recordings": list(names),
                                              "frames_per_recording": cfg.frames_per_recording})
     if store_iq:
-        from .io.stores import IQStoreWriter, is_complete
+        from .io.stores import IQStoreWriter, iq_store_path, is_complete
 
         for rec in names:
-            target = out_dir / "iq" / f"{rec}.h5"
+            target = iq_store_path(out_dir / "iq", rec)
             if is_complete(target):
                 continue
             infos = camp.frame_infos(rec)
@@ -183,7 +183,7 @@ def extract_tokens(source: FrameSource, out_dir: str | Path, recordings: list[st
         paths of the complete token stores, in recording order.
     """
     from .dsp.frontend import FrontEndConfig
-    from .io.stores import TokenStoreWriter, is_complete
+    from .io.stores import TokenStoreWriter, is_complete, token_store_path
     from .radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE, TokenLayout
 
     profile = profile or getattr(source, "profile", DEFAULT_PROFILE)
@@ -195,7 +195,7 @@ def extract_tokens(source: FrameSource, out_dir: str | Path, recordings: list[st
     out_dir = Path(out_dir)
     paths = []
     for rec in recordings or source.recordings():
-        target = out_dir / f"{rec}.h5"
+        target = token_store_path(out_dir, rec)
         paths.append(target)
         if is_complete(target, chash):
             if progress:
