@@ -1,0 +1,86 @@
+import numpy as np
+import pytest
+
+from scorelm.dsp import FrontEnd, FrontEndConfig, reference_process
+from scorelm.errors import DataError
+from scorelm.radar import CascadeGeometry, ChirpProfile
+
+from .conftest import Scatterer, make_frame
+
+
+def _assert_same(fast, ref, atol=2e-3):
+    assert np.array_equal(fast.peaks, ref.peaks)
+    assert np.array_equal(fast.mask, ref.mask)
+    assert fast.quality_ok == ref.quality_ok
+    assert fast.fallback_used == ref.fallback_used
+    assert fast.tokens.dtype == np.float32 and fast.tokens.shape == ref.tokens.shape
+    np.testing.assert_allclose(fast.tokens, ref.tokens, rtol=1e-3, atol=atol)
+    np.testing.assert_allclose(fast.rd_maps, ref.rd_maps, atol=1e-2)
+    assert fast.noise_floor_db == pytest.approx(ref.noise_floor_db, abs=1e-3)
+
+
+def _scene(rng, n):
+    return [Scatterer(rng.uniform(9, 126), rng.uniform(-20, 20), rng.uniform(2, 30), rng.uniform(-0.8, 0.8),
+                      rng.uniform(0, 6.28)) for _ in range(n)]
+
+
+def test_fast_front_end_matches_the_reference_on_an_mmwcas_frame():
+    profile, geo = ChirpProfile(), CascadeGeometry.mmwcas()
+    rng = np.random.default_rng(7)
+    scene = _scene(rng, 6) + [Scatterer(40, 0, 20.0, 0.1), Scatterer(70, 5, 8.0, -0.4)]
+    frame = make_frame(profile, geo, scene, noise_std=0.5, seed=1)
+    fast = FrontEnd(profile, geo).process(frame, 0.8)
+    ref = reference_process(frame, 0.8, profile, geo)
+    assert fast.tokens.shape == (16, 566) and fast.rd_maps.shape == (4, 64, 120)
+    assert fast.peaks.dtype == np.int16 and fast.mask.dtype == bool
+    assert fast.mask.sum() >= 8
+    _assert_same(fast, ref)
+
+
+@pytest.mark.parametrize("case", ["fallback", "zero_device", "single_chip", "nan_speed"])
+def test_fast_front_end_matches_the_reference_on_small_frames(small_profile, mmwcas, case):
+    geo = CascadeGeometry.single_chip(3) if case == "single_chip" else mmwcas
+    cfg = FrontEndConfig.for_radar(small_profile)
+    rng = np.random.default_rng(11)
+    scene = [] if case == "fallback" else [Scatterer(rng.uniform(3, 31), rng.uniform(-7, 7), rng.uniform(1, 5),
+                                                      rng.uniform(-0.5, 0.5)) for _ in range(5)]
+    frame = make_frame(small_profile, geo, scene, noise_std=0.3, seed=2)
+    if case == "zero_device":
+        frame[:, :, geo.device_channels(1)] = 0
+    speed = np.nan if case == "nan_speed" else 0.2
+    fast = FrontEnd(small_profile, geo, cfg).process(frame, speed)
+    ref = reference_process(frame, speed, small_profile, geo, cfg)
+    assert fast.fallback_used == (case == "fallback")
+    _assert_same(fast, ref, atol=5e-3)
+
+
+def test_process_many_stacks_frames_in_order(small_frontend, small_profile, mmwcas):
+    frames = np.stack([make_frame(small_profile, mmwcas, [Scatterer(8 + 4 * i, i, 10.0)], 0.01) for i in range(3)])
+    batch = small_frontend.process_many(frames, [0.1, np.nan, 0.3])
+    assert len(batch) == 3 and batch.tokens.shape == (3, 16, small_frontend.layout.token_width)
+    assert batch.rd_maps.shape == (3, mmwcas.n_devices, small_profile.n_loops, small_frontend.n_range_bins)
+    for i in range(3):
+        one = small_frontend.process(frames[i], [0.1, np.nan, 0.3][i])
+        np.testing.assert_array_equal(batch.tokens[i], one.tokens)
+        np.testing.assert_array_equal(batch.peaks[i], one.peaks)
+    assert batch.quality_ok.all() and not batch.fallback_used.any()
+    with pytest.raises(DataError, match="ego_speeds_m_s"):
+        small_frontend.process_many(frames, [0.1])
+
+
+def test_config_defaults_hash_and_validation():
+    cfg = FrontEndConfig()
+    assert (cfg.range_bin_lo, cfg.range_bin_hi, cfg.threshold_db, cfg.max_peaks) == (8, 128, 12.0, 16)
+    assert FrontEndConfig.for_profile("ci") == cfg and FrontEndConfig.for_radar(ChirpProfile()) == cfg
+    assert cfg.config_hash() == FrontEndConfig().config_hash() and len(cfg.config_hash()) == 12
+    assert cfg.config_hash() != FrontEndConfig(threshold_db=10.0).config_hash()
+    with pytest.raises(ValueError):
+        FrontEndConfig(range_bin_lo=130, range_bin_hi=128)
+    with pytest.raises(ValueError):
+        FrontEndConfig(neighbourhood=4)
+    with pytest.raises(ValueError, match="range_bin_hi"):
+        FrontEnd(ChirpProfile(n_samples=64, n_loops=16), CascadeGeometry.mmwcas(), FrontEndConfig())
+    with pytest.raises(ValueError, match="response_half_width"):
+        FrontEnd(config=FrontEndConfig(response_half_width=3))
+    with pytest.raises(ValueError, match="unknown profile"):
+        FrontEndConfig.for_profile("huge")
