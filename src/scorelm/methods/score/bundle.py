@@ -1,0 +1,77 @@
+"""Save and load a fitted SCORE (encoder + standardiser + directional readout).
+
+A bundle is a folder with two files, never a pickle:
+
+    weights.safetensors   encoder.<name> (its state dict), standardiser.mean / .scale (W,),
+                          readout.mu0 (128,), readout.directions (4, 128)
+    config.json           ScoreConfig, EncoderConfig, readout classes, seed, profile, format version
+
+Both files are written atomically (temporary file + rename).
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors.numpy import load_file, save_file
+
+from ...atomic import atomic_path, write_json
+from ...errors import DataError
+from .encoder import EncoderConfig, ScoreEncoder
+from .method import ScoreConfig, ScoreMethod
+from .pretrain import Standardiser
+from .readout import DirectionalReadout
+
+FORMAT = "scorelm.score.bundle/1"
+WEIGHTS = "weights.safetensors"
+CONFIG = "config.json"
+
+
+def save_bundle(method: ScoreMethod, folder: str | Path) -> Path:
+    """Write ``method``'s fitted parts to ``folder``; returns the folder."""
+    method._check_fitted()
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    tensors = {f"encoder.{k}": v.detach().cpu().numpy().copy() for k, v in method.encoder.state_dict().items()}
+    tensors["standardiser.mean"] = method.standardiser.mean
+    tensors["standardiser.scale"] = method.standardiser.scale
+    tensors["readout.mu0"] = method.readout.mu0
+    tensors["readout.directions"] = method.readout.directions
+    with atomic_path(folder / WEIGHTS, ".safetensors.part") as tmp:
+        save_file({k: np.ascontiguousarray(v) for k, v in tensors.items()}, str(tmp))
+    write_json(folder / CONFIG, {"format": FORMAT, "profile": method.profile, "seed": method.seed,
+                                 "score_config": method.config.to_dict(),
+                                 "encoder_config": method.encoder.cfg.to_dict(),
+                                 "classes": list(method.readout.classes)})
+    return folder
+
+
+def load_bundle(folder: str | Path) -> ScoreMethod:
+    """Rebuild a fitted :class:`ScoreMethod` from :func:`save_bundle`'s folder."""
+    folder = Path(folder)
+    cfg_path, w_path = folder / CONFIG, folder / WEIGHTS
+    for p in (cfg_path, w_path):
+        if not p.is_file():
+            raise DataError(p, "missing; expected a SCORE bundle folder written by save_bundle")
+    meta = json.loads(cfg_path.read_text())
+    if meta.get("format") != FORMAT:
+        raise DataError(cfg_path, f"format must be {FORMAT!r}; got {meta.get('format')!r}")
+    tensors = load_file(str(w_path))
+    score_cfg = ScoreConfig.from_dict(meta["score_config"])
+    method = ScoreMethod(profile=meta["profile"], variant=score_cfg.variant)
+    method.config = score_cfg
+    encoder = ScoreEncoder(EncoderConfig(**meta["encoder_config"]))
+    state = {k[len("encoder."):]: torch.from_numpy(v) for k, v in tensors.items() if k.startswith("encoder.")}
+    try:
+        encoder.load_state_dict(state, strict=True)
+    except RuntimeError as exc:
+        raise DataError(w_path, f"encoder weights do not match the saved encoder config: {exc}") from exc
+    encoder.eval()
+    method.encoder = encoder
+    method.standardiser = Standardiser(tensors["standardiser.mean"], tensors["standardiser.scale"])
+    method.readout = DirectionalReadout(tensors["readout.mu0"], tensors["readout.directions"],
+                                        tuple(int(c) for c in meta["classes"]))
+    method.seed = meta.get("seed")
+    return method

@@ -1,0 +1,186 @@
+"""SCORE as a registered diagnosis method (``registry.create("score")``).
+
+fit(data, seed):
+  1. Standardiser on the valid tokens of ALL source frames, quality-excluded frames
+     included (paper, branch-removal paragraph: "Source-frame selection and normalization
+     match original SCORE pretraining, including frames excluded later by the readout
+     quality mask").
+  2. Source-only self-supervised pretraining on those same frames (pretrain.py).
+  3. Frame embeddings z_f of the source frames; window means of ``data.windows``;
+     directional centres from ``data.window_labels`` (readout.py). The labelled windows
+     are the only place labels enter.
+
+scores(frames, windows) -> (n_windows, 4) cosine similarities r_{w,c}, columns in
+``classes = (1, 2, 3, 4)`` (vibration, misalignment, blockage, degradation); there is no
+Healthy column, at any window length.
+
+Fitted parts for the language stage: ``standardiser``, ``encoder``, ``readout``, and
+``embed(frames)`` / ``window_scores(frame_z, windows)``.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any, Optional
+
+import numpy as np
+import torch
+
+from ...errors import DataError
+from ...frameset import FrameSet
+from ...profiles import check_profile
+from ...radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE, TokenLayout
+from ..base import FitData, Method
+from ..registry import register
+from .encoder import VARIANTS, EncoderConfig, ScoreEncoder, count_parameters, embed_frames
+from .pretrain import PretrainConfig, ProgressFn, Standardiser, pretrain
+from .readout import FAULT_CLASSES, DirectionalReadout, window_means
+
+_PRETRAIN_FIELDS = set(PretrainConfig.__dataclass_fields__)
+
+
+@dataclass(frozen=True)
+class ScoreConfig:
+    """Everything that defines one SCORE fit."""
+
+    variant: str = "full"                 # Table "ablation": full | physical_only | temporal_only | no_legacy
+    pretrain: PretrainConfig = field(default_factory=PretrainConfig)
+    std_floor: float = 1e-6               # standardiser: coordinates with smaller std are only centred
+    embed_batch_frames: int = 256         # frames per no-grad embedding batch (memory only; no effect on results)
+
+    def __post_init__(self) -> None:
+        if self.variant not in VARIANTS:
+            raise ValueError(f"ScoreConfig.variant must be one of {VARIANTS}; got {self.variant!r}")
+        if self.std_floor < 0 or self.embed_batch_frames < 1:
+            raise ValueError("ScoreConfig: std_floor must be >= 0 and embed_batch_frames >= 1")
+
+    @classmethod
+    def for_profile(cls, name: str, **overrides: Any) -> "ScoreConfig":
+        check_profile(name)
+        pre_kw = {k: v for k, v in overrides.items() if k in _PRETRAIN_FIELDS}
+        own = {k: v for k, v in overrides.items() if k not in _PRETRAIN_FIELDS}
+        unknown = set(own) - set(cls.__dataclass_fields__) - {"layout"}
+        if unknown:
+            raise ValueError(f"ScoreConfig: unknown options {sorted(unknown)}")
+        own.pop("layout", None)
+        return cls(pretrain=PretrainConfig.for_profile(name, **pre_kw), **own)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["pretrain"] = self.pretrain.to_dict()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ScoreConfig":
+        d = dict(d)
+        return cls(pretrain=PretrainConfig(**d.pop("pretrain")), **d)
+
+
+def _layout_from(frames: FrameSet, override: Any) -> TokenLayout:
+    """Token layout of ``frames``: an explicit override, the store's meta, or the MMWCAS default."""
+    if isinstance(override, TokenLayout):
+        return override
+    if isinstance(override, dict):
+        return TokenLayout(**override)
+    meta = frames.meta.get("layout") if isinstance(frames.meta, dict) else None
+    if isinstance(meta, dict):
+        try:
+            return TokenLayout(**{k: v for k, v in meta.items() if k in TokenLayout.__dataclass_fields__})
+        except TypeError:
+            pass
+    return TokenLayout.for_radar(DEFAULT_PROFILE, DEFAULT_GEOMETRY, max_peaks=frames.tokens.shape[1])
+
+
+@register("score")
+class ScoreMethod(Method):
+    """SCORE: shared peak encoder + source-only SSL + directional readout."""
+
+    classes = FAULT_CLASSES
+
+    def __init__(self, profile: str = "quick", **overrides: Any):
+        super().__init__(profile, **overrides)
+        self.config = ScoreConfig.for_profile(profile, **overrides)
+        self._layout_override = overrides.get("layout")
+        self.encoder: Optional[ScoreEncoder] = None
+        self.standardiser: Optional[Standardiser] = None
+        self.readout: Optional[DirectionalReadout] = None
+        self.history: list[dict] = []
+        self.seed: Optional[int] = None
+        self.progress: Optional[ProgressFn] = None
+
+    # --- fitting -----------------------------------------------------------------------
+    def encoder_config(self, frames: FrameSet) -> EncoderConfig:
+        layout = _layout_from(frames, self._layout_override)
+        cfg = EncoderConfig.from_layout(layout, variant=self.config.variant)
+        if frames.tokens.shape[2] != cfg.token_width:
+            raise DataError("frames.tokens", f"token width must be {cfg.token_width} for layout {layout}; "
+                                             f"got {frames.tokens.shape[2]}")
+        return cfg
+
+    def fit(self, data: FitData, seed: int) -> "ScoreMethod":
+        frames = data.frames
+        enc_cfg = self.encoder_config(frames)
+        self.standardiser = Standardiser.fit(frames.tokens, frames.mask, self.config.std_floor)
+        x = self.standardiser.transform(frames.tokens)
+        self.encoder, info = pretrain(x, frames.mask, enc_cfg, self.config.pretrain, seed, self.progress)
+        self.history = info["history"]
+        self.seed = int(seed)
+        z = self._embed_standardised(x, frames.mask)
+        self.readout = DirectionalReadout.fit(window_means(z, data.windows), np.asarray(data.window_labels),
+                                              classes=self.classes)
+        return self
+
+    def _check_fitted(self) -> None:
+        if self.encoder is None or self.standardiser is None or self.readout is None:
+            raise RuntimeError("ScoreMethod: call fit() (or load_bundle) before scoring")
+
+    # --- inference ---------------------------------------------------------------------
+    def _embed_standardised(self, x: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        out = np.zeros((x.shape[0], self.encoder.embed_dim), np.float32)
+        step = self.config.embed_batch_frames
+        self.encoder.eval()
+        with torch.no_grad():
+            for s in range(0, x.shape[0], step):
+                out[s:s + step] = embed_frames(self.encoder, torch.from_numpy(np.ascontiguousarray(x[s:s + step])),
+                                               torch.from_numpy(np.asarray(mask[s:s + step], bool))).numpy()
+        return out
+
+    def embed(self, frames: FrameSet) -> np.ndarray:
+        """z_f: (F, 128) frame embeddings (no grad, batched)."""
+        self._check_fitted()
+        if frames.tokens.shape[2] != self.standardiser.width:
+            raise DataError("frames.tokens", f"token width must be {self.standardiser.width}; got {frames.tokens.shape[2]}")
+        return self._embed_standardised(self.standardiser.transform(frames.tokens), frames.mask)
+
+    def window_scores(self, frame_z: np.ndarray, windows: list[np.ndarray]) -> np.ndarray:
+        """r_w: frame embeddings (F, 128) and windows (positions) -> (n_windows, 4)."""
+        self._check_fitted()
+        return self.readout.scores(window_means(frame_z, windows))
+
+    def scores(self, frames: FrameSet, windows: list[np.ndarray]) -> np.ndarray:
+        self._check_fitted()
+        if len(windows) == 0:
+            return np.zeros((0, len(self.classes)))
+        used = np.unique(np.concatenate([np.asarray(w, np.int64) for w in windows]))
+        if used.size and (used[0] < 0 or used[-1] >= len(frames)):
+            raise DataError("windows", f"positions must lie in [0, {len(frames)}); got {used[0]}..{used[-1]}")
+        z = np.zeros((len(frames), self.encoder.embed_dim), np.float32)
+        z[used] = self.embed(frames.subset(used))
+        return self.window_scores(z, windows)
+
+    # --- bookkeeping -------------------------------------------------------------------
+    def n_inference_params(self) -> int:
+        """Encoder parameters + readout coefficients (38,880 + 640 = 39,520 for the full model).
+
+        Before fitting, the count is that of the encoder the configured layout would build.
+        """
+        if self.encoder is None or self.readout is None:
+            layout = self._layout_override
+            if isinstance(layout, dict):
+                layout = TokenLayout(**layout)
+            cfg = EncoderConfig.from_layout(layout or TokenLayout.for_radar(DEFAULT_PROFILE, DEFAULT_GEOMETRY),
+                                            variant=self.config.variant)
+            return count_parameters(ScoreEncoder(cfg)) + (1 + len(self.classes)) * cfg.embed_dim
+        return count_parameters(self.encoder) + self.readout.n_coefficients
+
+    def config_dict(self) -> dict:
+        return {"name": self.name, "profile": self.profile, **self.config.to_dict()}
