@@ -1,0 +1,107 @@
+import numpy as np
+import pytest
+
+from scorelm.errors import DataError
+from scorelm.recordings import RECORDING_NAMES, FrameSource, recording_spec
+from scorelm.simulate import CampaignConfig, SimulatedCampaign, stable_seed
+
+from simulate_helpers import TINY_PROFILE
+
+
+def _tiny(**kw):
+    kw.setdefault("frames_per_recording", 6)
+    return CampaignConfig(profile=TINY_PROFILE, max_scatterers=48, **kw)
+
+
+def test_default_campaign_is_the_papers_nine_recordings_and_a_frame_source():
+    c = SimulatedCampaign(_tiny(), seed=0)
+    assert c.recordings() == list(RECORDING_NAMES)
+    assert isinstance(c, FrameSource)
+    for rec in c.recordings():
+        infos = c.frame_infos(rec)
+        spec = recording_spec(rec)
+        assert len(infos) == 6
+        assert all(i.fault == int(spec.fault) and i.severity == spec.severity and i.recording == rec for i in infos)
+        np.testing.assert_allclose([i.time_s for i in infos], np.arange(6) * 0.3)
+        assert all(np.isnan(i.ego_speed_m_s) or 0 <= i.ego_speed_m_s < 2 for i in infos)
+
+
+def test_same_seed_recording_and_position_give_the_same_frame_in_any_order():
+    a = SimulatedCampaign(_tiny(), seed=3)
+    b = SimulatedCampaign(_tiny(), seed=3)
+    fa = {i: a.read("vibration2", i) for i in (4, 1, 2)}
+    fb = {i: b.read("vibration2", i) for i in (1, 2, 4)}
+    for i in fa:
+        np.testing.assert_array_equal(fa[i], fb[i])
+    # a recording's frames do not depend on which other recordings were touched first
+    a.read("blockage1", 0)
+    np.testing.assert_array_equal(a.read("degradation2", 5), b.read("degradation2", 5))
+    assert not np.array_equal(a.read("vibration2", 1), a.read("vibration2", 2))
+    c = SimulatedCampaign(_tiny(), seed=4)
+    assert not np.array_equal(c.read("vibration2", 1), fa[1])
+
+
+def test_recordings_draw_their_own_scene_and_seeds_are_stable():
+    c = SimulatedCampaign(_tiny(), seed=0)
+    assert c.recording_seed("healthy") != c.recording_seed("vibration1")
+    assert c.recording_seed("vib1") == c.recording_seed("vibration1") == stable_seed("recording", 0, "vibration1")
+    assert stable_seed("recording", 0, "healthy") == stable_seed("recording", 0, "healthy")
+    w1, w2 = c.state("healthy").world, c.state("blockage1").world
+    assert w1.points.shape != w2.points.shape or not np.allclose(w1.points, w2.points)
+    assert c.state("healthy").mount.yaw_rad != c.state("vibration1").mount.yaw_rad
+
+
+def test_recording_subset_and_bad_names_fail_clearly():
+    c = SimulatedCampaign(_tiny(recording_names=("healthy", "yaw2")), seed=0)
+    assert c.recordings() == ["healthy", "misalignment2"]
+    with pytest.raises(DataError, match="not in this campaign"):
+        c.read("blockage1", 0)
+    with pytest.raises(DataError, match="position"):
+        c.read("healthy", 6)
+    with pytest.raises(ValueError, match="duplicates"):
+        _tiny(recording_names=("healthy", "normal"))
+
+
+def test_read_with_own_fault_equals_read_and_int16_matches_complex():
+    c = SimulatedCampaign(_tiny(), seed=1)
+    np.testing.assert_array_equal(c.read_with_fault("misalignment1", 2, "misalignment1"), c.read("misalignment1", 2))
+    iq = c.read_int16("blockage2", 2)
+    f = c.read("blockage2", 2)
+    assert iq.dtype == np.int16 and iq.shape == (*f.shape, 2)
+    np.testing.assert_array_equal(iq[..., 0], f.real)
+    np.testing.assert_array_equal(iq[..., 1], f.imag)
+
+
+def test_scatterers_are_the_ground_truth_of_the_frame():
+    c = SimulatedCampaign(_tiny(), seed=2)
+    sc = c.scatterers("healthy", 3)
+    assert 0 < len(sc) <= 48
+    assert np.all(sc.range_m < TINY_PROFILE.max_range_m)
+    # static scene: at most the ego speed in radial speed (plus slow movers)
+    v = c.state("healthy").track.speed_m_s[3]
+    static = sc.kind <= 3
+    assert np.all(np.abs(sc.velocity_m_s[static]) <= v + 1e-9)
+
+
+def test_profiles_give_real_shapes():
+    ci = CampaignConfig.for_profile("ci")
+    assert ci.frames_per_recording == 12
+    assert CampaignConfig.for_profile("quick").frames_per_recording == 100
+    paper = CampaignConfig.for_profile("paper")
+    assert paper.frames_per_recording == 200 and paper.faults.zero_device_frames == 10
+    assert paper.frame_interval_s == pytest.approx(0.3)
+    frame = SimulatedCampaign(ci, seed=0).read("healthy", 0)
+    assert frame.shape == ci.geometry.frame_shape(ci.profile) == (ci.profile.n_loops, ci.profile.n_samples,
+                                                                   ci.geometry.n_channels)
+    assert frame.dtype == np.complex64
+    with pytest.raises(ValueError):
+        CampaignConfig.for_profile("huge")
+
+
+def test_single_chip_geometry_runs_through_the_same_code():
+    from scorelm.radar import CascadeGeometry
+    g = CascadeGeometry.single_chip(3)
+    c = SimulatedCampaign(CampaignConfig(frames_per_recording=4, profile=TINY_PROFILE, geometry=g), seed=0)
+    for rec in c.recordings():
+        f = c.read(rec, 1)
+        assert f.shape == (16, 64, 12) and np.isfinite(f).all()
