@@ -37,7 +37,7 @@ import numpy as np
 import torch
 from llvmlite import ir
 from numba import types
-from numba.extending import intrinsic
+from numba.extending import intrinsic, overload
 
 try:  # optional CUDA kernels (soft import)
     from mamba_ssm.ops.selective_scan_interface import selective_scan_fn as _mamba_scan_fn
@@ -116,108 +116,113 @@ def _exp_f32(x):
     return p * _i32_as_f32((np.int32(k) + np.int32(127)) << np.int32(23))
 
 
-@nb.njit(inline="always")
-def _exp_f64(x):
+def _exp(x):
+    """Type-dispatched exponential for the kernels (float32: polynomial, float64: libm)."""
     return math.exp(x)
 
 
-def _make_kernels(expfn):
-    @nb.njit(fastmath=True, cache=True)
-    def forward(u, delta, AT, B, C, D, y):
-        """u, delta, y (b, L, i); AT (n, i); B, C (b, L, n); D (i,)."""
-        bsz, length, d_inner = u.shape
-        d_state = AT.shape[0]
-        s = np.zeros((d_state, d_inner), u.dtype)
-        for b in range(bsz):
-            s[:, :] = 0
-            for t in range(length):
-                ut = u[b, t]
-                dt = delta[b, t]
-                yt = y[b, t]
-                for i in range(d_inner):
-                    yt[i] = D[i] * ut[i]
-                for n in range(d_state):
-                    bn = B[b, t, n]
-                    cn = C[b, t, n]
-                    sn = s[n]
-                    an = AT[n]
-                    for i in range(d_inner):
-                        v = expfn(dt[i] * an[i]) * sn[i] + dt[i] * ut[i] * bn
-                        sn[i] = v
-                        yt[i] += cn * v
+@overload(_exp, inline="always")
+def _exp_overload(x):
+    if isinstance(x, types.Float) and x.bitwidth == 32:
+        return lambda x: _exp_f32(x)
+    return lambda x: math.exp(x)
 
-    @nb.njit(fastmath=True, cache=True)
-    def backward(u, delta, AT, B, C, D, gy, du, ddelta, dAT, dB, dC, dD):
-        """Reverse-time backward; dAT (n, i) and dD (i,) are float64 accumulators.
 
-        With h_t = dL/ds_t = C_t gy_t + exp(Delta_{t+1} A) h_{t+1}:
-        dC_t = sum_i gy_t s_t, dB_t = sum_i h_t Delta_t u_t, du_t = D gy_t + sum_n h_t Delta_t B_t,
-        dDelta_t = sum_n h_t (s_{t-1} exp(Delta_t A) A + B_t u_t), dA = sum_{b,t} h_t s_{t-1} exp(Delta_t A) Delta_t.
-        """
-        bsz, length, d_inner = u.shape
-        d_state = AT.shape[0]
-        S = np.zeros((length + 1, d_state, d_inner), u.dtype)  # S[t + 1] = s_t, S[0] = s_0 = 0
-        E = np.empty((length, d_state, d_inner), u.dtype)      # decays exp(Delta_t A)
-        h = np.empty((d_state, d_inner), u.dtype)              # dL/ds_t
-        dAT_b = np.empty((d_state, d_inner), u.dtype)
-        dD_b = np.empty(d_inner, u.dtype)
-        dtu = np.empty(d_inner, u.dtype)
-        ddt = np.empty(d_inner, u.dtype)
-        dut = np.empty(d_inner, u.dtype)
-        zero = u[0, 0, 0] * 0
-        for b in range(bsz):
-            # recompute the forward states of sequence b
-            for t in range(length):
-                for i in range(d_inner):
-                    dtu[i] = delta[b, t, i] * u[b, t, i]
-                for n in range(d_state):
-                    bn = B[b, t, n]
-                    for i in range(d_inner):
-                        e = expfn(delta[b, t, i] * AT[n, i])
-                        E[t, n, i] = e
-                        S[t + 1, n, i] = e * S[t, n, i] + dtu[i] * bn
-            h[:, :] = 0
-            dAT_b[:, :] = 0
-            dD_b[:] = 0
-            for t in range(length - 1, -1, -1):
-                for i in range(d_inner):
-                    dD_b[i] += gy[b, t, i] * u[b, t, i]
-                    dut[i] = gy[b, t, i] * D[i]
-                    ddt[i] = 0
-                    dtu[i] = delta[b, t, i] * u[b, t, i]
-                for n in range(d_state):
-                    bn = B[b, t, n]
-                    cn = C[b, t, n]
-                    acc_c = zero
-                    for i in range(d_inner):
-                        acc_c += gy[b, t, i] * S[t + 1, n, i]
-                    acc_b = zero
-                    for i in range(d_inner):
-                        hv = h[n, i] + gy[b, t, i] * cn
-                        acc_b += hv * dtu[i]
-                        h[n, i] = hv
-                    dC[b, t, n] = acc_c
-                    dB[b, t, n] = acc_b
-                    for i in range(d_inner):
-                        hv = h[n, i]
-                        da = hv * S[t, n, i] * E[t, n, i]          # dL/d(Delta_t A_i,n)
-                        ddt[i] += da * AT[n, i] + hv * bn * u[b, t, i]
-                        dAT_b[n, i] += da * delta[b, t, i]
-                        dut[i] += hv * delta[b, t, i] * bn
-                        h[n, i] = hv * E[t, n, i]                  # carry to t - 1
-                for i in range(d_inner):
-                    du[b, t, i] = dut[i]
-                    ddelta[b, t, i] = ddt[i]
-            for n in range(d_state):
-                for i in range(d_inner):
-                    dAT[n, i] += dAT_b[n, i]
+@nb.njit(fastmath=True, cache=True)
+def _forward_kernel(u, delta, AT, B, C, D, y):
+    """u, delta, y (b, L, i); AT (n, i); B, C (b, L, n); D (i,)."""
+    bsz, length, d_inner = u.shape
+    d_state = AT.shape[0]
+    s = np.zeros((d_state, d_inner), u.dtype)
+    for b in range(bsz):
+        s[:, :] = 0
+        for t in range(length):
+            ut = u[b, t]
+            dt = delta[b, t]
+            yt = y[b, t]
             for i in range(d_inner):
-                dD[i] += dD_b[i]
+                yt[i] = D[i] * ut[i]
+            for n in range(d_state):
+                bn = B[b, t, n]
+                cn = C[b, t, n]
+                sn = s[n]
+                an = AT[n]
+                for i in range(d_inner):
+                    v = _exp(dt[i] * an[i]) * sn[i] + dt[i] * ut[i] * bn
+                    sn[i] = v
+                    yt[i] += cn * v
 
-    return forward, backward
+@nb.njit(fastmath=True, cache=True)
+def _backward_kernel(u, delta, AT, B, C, D, gy, du, ddelta, dAT, dB, dC, dD):
+    """Reverse-time backward; dAT (n, i) and dD (i,) are float64 accumulators.
+
+    With h_t = dL/ds_t = C_t gy_t + exp(Delta_{t+1} A) h_{t+1}:
+    dC_t = sum_i gy_t s_t, dB_t = sum_i h_t Delta_t u_t, du_t = D gy_t + sum_n h_t Delta_t B_t,
+    dDelta_t = sum_n h_t (s_{t-1} exp(Delta_t A) A + B_t u_t), dA = sum_{b,t} h_t s_{t-1} exp(Delta_t A) Delta_t.
+    """
+    bsz, length, d_inner = u.shape
+    d_state = AT.shape[0]
+    S = np.zeros((length + 1, d_state, d_inner), u.dtype)  # S[t + 1] = s_t, S[0] = s_0 = 0
+    E = np.empty((length, d_state, d_inner), u.dtype)      # decays exp(Delta_t A)
+    h = np.empty((d_state, d_inner), u.dtype)              # dL/ds_t
+    dAT_b = np.empty((d_state, d_inner), u.dtype)
+    dD_b = np.empty(d_inner, u.dtype)
+    dtu = np.empty(d_inner, u.dtype)
+    ddt = np.empty(d_inner, u.dtype)
+    dut = np.empty(d_inner, u.dtype)
+    zero = u[0, 0, 0] * 0
+    for b in range(bsz):
+        # recompute the forward states of sequence b
+        for t in range(length):
+            for i in range(d_inner):
+                dtu[i] = delta[b, t, i] * u[b, t, i]
+            for n in range(d_state):
+                bn = B[b, t, n]
+                for i in range(d_inner):
+                    e = _exp(delta[b, t, i] * AT[n, i])
+                    E[t, n, i] = e
+                    S[t + 1, n, i] = e * S[t, n, i] + dtu[i] * bn
+        h[:, :] = 0
+        dAT_b[:, :] = 0
+        dD_b[:] = 0
+        for t in range(length - 1, -1, -1):
+            for i in range(d_inner):
+                dD_b[i] += gy[b, t, i] * u[b, t, i]
+                dut[i] = gy[b, t, i] * D[i]
+                ddt[i] = 0
+                dtu[i] = delta[b, t, i] * u[b, t, i]
+            for n in range(d_state):
+                bn = B[b, t, n]
+                cn = C[b, t, n]
+                acc_c = zero
+                for i in range(d_inner):
+                    acc_c += gy[b, t, i] * S[t + 1, n, i]
+                acc_b = zero
+                for i in range(d_inner):
+                    hv = h[n, i] + gy[b, t, i] * cn
+                    acc_b += hv * dtu[i]
+                    h[n, i] = hv
+                dC[b, t, n] = acc_c
+                dB[b, t, n] = acc_b
+                for i in range(d_inner):
+                    hv = h[n, i]
+                    da = hv * S[t, n, i] * E[t, n, i]          # dL/d(Delta_t A_i,n)
+                    ddt[i] += da * AT[n, i] + hv * bn * u[b, t, i]
+                    dAT_b[n, i] += da * delta[b, t, i]
+                    dut[i] += hv * delta[b, t, i] * bn
+                    h[n, i] = hv * E[t, n, i]                  # carry to t - 1
+            for i in range(d_inner):
+                du[b, t, i] = dut[i]
+                ddelta[b, t, i] = ddt[i]
+        for n in range(d_state):
+            for i in range(d_inner):
+                dAT[n, i] += dAT_b[n, i]
+        for i in range(d_inner):
+            dD[i] += dD_b[i]
 
 
-_KERNELS = {np.dtype(np.float32): _make_kernels(_exp_f32), np.dtype(np.float64): _make_kernels(_exp_f64)}
+_KERNELS = {np.dtype(np.float32): (_forward_kernel, _backward_kernel),
+            np.dtype(np.float64): (_forward_kernel, _backward_kernel)}
 
 
 def _np(t: torch.Tensor) -> np.ndarray:

@@ -1,0 +1,53 @@
+import numpy as np
+import pytest
+from scorelm.methods import registry
+from scorelm.methods.score.method import ScoreMethod
+
+
+def fit_tiny(fit_split, seed=0, **kw):
+    data, tgt, tw, tl = fit_split()
+    m = registry.create("score", profile="ci", **{"epochs": 2, "batch_frames": 16, **kw})
+    m.fit(data, seed=seed)
+    return m, tgt, tw, tl
+
+
+def test_registry_creates_score_with_four_fault_columns():
+    m = registry.create("score", profile="ci")
+    assert isinstance(m, ScoreMethod) and m.classes == (1, 2, 3, 4)
+    assert m.n_inference_params() == 39_520
+    assert registry.create("score", profile="ci", variant="physical_only").n_inference_params() == 16_256 + 640
+
+
+def test_fit_and_score_separable_held_out_recordings(fit_split):
+    m, tgt, tw, tl = fit_tiny(fit_split)
+    s = m.scores(tgt, tw)
+    assert s.shape == (len(tw), 4) and np.all(np.abs(s) <= 1 + 1e-9)
+    assert np.mean(m.predict(tgt, tw) == tl) >= 0.9
+    one_frame = [w[:1] for w in tw]                             # same rule at any window length
+    assert np.mean(m.predict(tgt, one_frame) == tl) >= 0.75
+
+
+def test_same_seed_gives_identical_scores(fit_split):
+    a, tgt, tw, _ = fit_tiny(fit_split, seed=5)
+    b, _, _, _ = fit_tiny(fit_split, seed=5)
+    assert np.array_equal(a.scores(tgt, tw), b.scores(tgt, tw))
+
+
+@pytest.mark.parametrize("variant", ["physical_only", "temporal_only", "no_legacy"])
+def test_variants_fit_and_score(fit_split, variant):
+    m, tgt, tw, tl = fit_tiny(fit_split, variant=variant, epochs=1)
+    assert m.scores(tgt, tw).shape == (len(tw), 4)
+    assert m.encoder.cfg.variant == variant
+
+
+def test_embed_gives_one_128_vector_per_frame(fit_split):
+    m, tgt, tw, _ = fit_tiny(fit_split, epochs=1)
+    z = m.embed(tgt)
+    assert z.shape == (len(tgt), 128) and np.all(np.isfinite(z))
+    np.testing.assert_allclose(m.window_scores(z, tw), m.scores(tgt, tw), atol=1e-6)
+
+
+def test_scoring_before_fit_is_an_error(fit_split):
+    _, tgt, tw, _ = fit_split()
+    with pytest.raises(RuntimeError, match="fit"):
+        registry.create("score", profile="ci").scores(tgt, tw)
