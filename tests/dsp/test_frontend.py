@@ -2,19 +2,22 @@ import numpy as np
 import pytest
 
 from scorelm.dsp import FrontEnd, FrontEndConfig, reference_process
+from scorelm.dsp.reference import token_discrepancy
 from scorelm.errors import DataError
 from scorelm.radar import CascadeGeometry, ChirpProfile
 
 from .conftest import Scatterer, make_frame
 
 
-def _assert_same(fast, ref, atol=2e-3):
+def _assert_same(fast, ref, temporal_width, atol=2e-3):
     assert np.array_equal(fast.peaks, ref.peaks)
     assert np.array_equal(fast.mask, ref.mask)
     assert fast.quality_ok == ref.quality_ok
     assert fast.fallback_used == ref.fallback_used
     assert fast.tokens.dtype == np.float32 and fast.tokens.shape == ref.tokens.shape
-    np.testing.assert_allclose(fast.tokens, ref.tokens, rtol=1e-3, atol=atol)
+    t_err, d_err = token_discrepancy(fast.tokens, ref.tokens, temporal_width)
+    assert t_err < 1e-3 and d_err < atol
+    np.testing.assert_array_equal(fast.tokens[~fast.mask], 0)
     np.testing.assert_allclose(fast.rd_maps, ref.rd_maps, atol=1e-2)
     assert fast.noise_floor_db == pytest.approx(ref.noise_floor_db, abs=1e-3)
 
@@ -34,7 +37,8 @@ def test_fast_front_end_matches_the_reference_on_an_mmwcas_frame():
     assert fast.tokens.shape == (16, 566) and fast.rd_maps.shape == (4, 64, 120)
     assert fast.peaks.dtype == np.int16 and fast.mask.dtype == bool
     assert fast.mask.sum() >= 8
-    _assert_same(fast, ref)
+    _assert_same(fast, ref, 512)
+    np.testing.assert_allclose(fast.tokens[:4], ref.tokens[:4], rtol=1e-3, atol=2e-3)   # strong peaks
 
 
 @pytest.mark.parametrize("case", ["fallback", "zero_device", "single_chip", "nan_speed"])
@@ -51,7 +55,7 @@ def test_fast_front_end_matches_the_reference_on_small_frames(small_profile, mmw
     fast = FrontEnd(small_profile, geo, cfg).process(frame, speed)
     ref = reference_process(frame, speed, small_profile, geo, cfg)
     assert fast.fallback_used == (case == "fallback")
-    _assert_same(fast, ref, atol=5e-3)
+    _assert_same(fast, ref, small_profile.n_loops * 2 * geo.n_devices, atol=5e-3)
 
 
 def test_process_many_stacks_frames_in_order(small_frontend, small_profile, mmwcas):

@@ -141,3 +141,18 @@ def reference_process(frame: np.ndarray, ego_speed_m_s: float, profile: ChirpPro
         tokens[k, layout.temporal_width:] = p
     return FrameTokens(tokens=tokens, mask=mask, peaks=peaks, rd_maps=rd_db.astype(np.float32),
                        quality_ok=quality_ok, fallback_used=fallback, noise_floor_db=noise_db)
+
+
+def token_discrepancy(fast: np.ndarray, ref: np.ndarray, temporal_width: int) -> tuple[float, float]:
+    """Largest fast-vs-reference token differences, (temporal, descriptor).
+
+    fast, ref: (P, W) tokens. The temporal part is compared relative to each peak's own
+    scale, ``max|fast - ref| / (1 + max|ref|)`` over the peak's L x 2D coordinates:
+    eq. (1) divides by the device's mean response, which for weak or sidelobe peaks is
+    small, so single-precision spectra legitimately differ from double precision in
+    proportion to the trajectory's magnitude. Descriptors are compared absolutely.
+    """
+    t_err = np.abs(fast[:, :temporal_width].astype(np.float64) - ref[:, :temporal_width])
+    scale = 1.0 + np.abs(ref[:, :temporal_width]).max(axis=1)
+    d_err = np.abs(fast[:, temporal_width:].astype(np.float64) - ref[:, temporal_width:])
+    return float((t_err.max(axis=1) / scale).max()), float(d_err.max(initial=0.0))

@@ -61,6 +61,29 @@ from .spectra import Spectra, signed_doppler, unshifted_index
 if TYPE_CHECKING:  # pragma: no cover
     from .frontend import FrontEndConfig
 
+try:  # numba is a declared dependency; the NumPy expression below is the fallback
+    import numba as _nb
+except ImportError:  # pragma: no cover
+    _nb = None
+
+if _nb is not None:
+    @_nb.njit(cache=True, nogil=True)
+    def _device_sum_kernel(cube, cols, n_tx, n_dev, rpd):  # pragma: no cover - compiled
+        n_l = cube.shape[0]
+        n_rx = n_dev * rpd
+        out = np.zeros((n_l, cols.size, n_dev), np.complex128)
+        for p in range(cols.size):
+            r = cols[p]
+            for l in range(n_l):
+                for t in range(n_tx):
+                    for d in range(n_dev):
+                        base = t * n_rx + d * rpd
+                        acc = 0j
+                        for k in range(rpd):
+                            acc += cube[l, r, base + k]
+                        out[l, p, d] += acc
+        return out
+
 
 def device_trajectories(range_cube: np.ndarray, rows: np.ndarray, cols: np.ndarray,
                         geometry: CascadeGeometry) -> np.ndarray:
@@ -72,8 +95,11 @@ def device_trajectories(range_cube: np.ndarray, rows: np.ndarray, cols: np.ndarr
     """
     n_l = range_cube.shape[0]
     g = geometry
-    samples = range_cube[:, cols, :].astype(np.complex128)            # (L, n, C)
-    dev = samples.reshape(n_l, cols.size, g.n_tx, g.n_devices, g.rx_per_device).sum(axis=(2, 4))
+    if _nb is not None and range_cube.dtype == np.complex64:
+        dev = _device_sum_kernel(range_cube, cols, g.n_tx, g.n_devices, g.rx_per_device)   # (L, n, D)
+    else:
+        samples = range_cube[:, cols, :].astype(np.complex128)                            # (L, n, C)
+        dev = samples.reshape(n_l, cols.size, g.n_tx, g.n_devices, g.rx_per_device).sum(axis=(2, 4))
     kd = signed_doppler(rows.astype(np.int64), n_l)
     demod = np.exp(-2j * np.pi * np.outer(np.arange(n_l), kd) / n_l)   # (L, n)
     return (dev * demod[:, :, None]).transpose(1, 0, 2)
