@@ -151,3 +151,16 @@ def test_near_field_return_sits_in_range_bin_zero_and_is_attenuated_by_the_if_hi
     spec = np.abs(np.fft.fft(with_hpf, axis=1)).mean(axis=(0, 2))
     assert int(np.argmax(spec)) in (0, 1)
     assert np.abs(with_hpf).max() < 1000 * 10 ** (-30 / 20)       # 16 kHz beat vs 175/350 kHz corners: > 30 dB down
+
+
+def test_fused_noise_adc_kernel_equals_numpy_twin():
+    rng = np.random.default_rng(0)
+    shape = (8, 64, 12)
+    frame = (rng.normal(0, 3000, shape) + 1j * rng.normal(0, 3000, shape)).astype(np.complex64)
+    frame[0, 0, 0] = 40000 - 40000j                                   # clips both ways
+    std = rng.uniform(5, 10, shape[2])
+    dc = rng.normal(0, 3, shape[2]) + 1j * rng.normal(0, 3, shape[2])
+    fused = add_noise_and_quantize(frame.copy(), std, np.random.default_rng(5), dc, fused=True)
+    plain = add_noise_and_quantize(frame.copy(), std, np.random.default_rng(5), dc, fused=False)
+    np.testing.assert_array_equal(fused, plain)
+    assert fused[0, 0, 0] == 32767 - 32768j

@@ -67,8 +67,10 @@ class CampaignConfig:
         quick: 100 frames; paper: 200 frames (the cache's 200 per capture), 10-frame quality run."""
         check_profile(name)
         if name == "ci":
+            # full-size radar so downstream shapes are real; fewer scatterers; a 3-frame quality run
+            # (10 of 12 frames would leave blockage2 almost empty)
             base = dict(frames_per_recording=12, max_scatterers=64,
-                        faults=FaultConfig(zero_device_frames=3))   # leave most of a 12-frame recording valid
+                        faults=FaultConfig(zero_device_frames=3))
         elif name == "quick":
             base = dict(frames_per_recording=100)
         else:

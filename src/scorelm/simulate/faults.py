@@ -67,7 +67,9 @@ class FaultConfig:
     # Foil over a patch: ~20-30 dB residual coupling through the edges/gap (not a perfect shield).
     foil_loss_db: tuple[float, float] = (20.0, 30.0)
     foil_phase_jitter_rad: float = 0.15             # frame-to-frame foil flex / gap change (1 sigma)
-    # Quality exclusion: a run of frames with one receiving device all zero (capture-card dropout).
+    # Quality exclusion (paper "Cache and capture exclusions"): ten consecutive blockage frames with
+    # one receiving device all zero (a capture-card dropout of that device). The paper does not say
+    # which blockage capture; it is placed in blockage2 here, at a seed-chosen start and device.
     zero_device_frames: int = 10
     zero_device_recording: str = "blockage2"
 
@@ -77,6 +79,8 @@ class FaultConfig:
                 raise ValueError(f"FaultConfig.{name} must lie in (0, 1); got {getattr(self, name)}")
         if self.zero_device_frames < 0:
             raise ValueError(f"FaultConfig.zero_device_frames must be >= 0; got {self.zero_device_frames}")
+        from ..recordings import canonical_name
+        object.__setattr__(self, "zero_device_recording", canonical_name(self.zero_device_recording))
 
 
 @dataclass

@@ -329,50 +329,101 @@ def synthesize_reference(synth: FMCWSynthesizer, sc: Scatterers, channel_gain=No
 # --------------------------------------------------------------------------------------------
 # Noise and ADC
 # --------------------------------------------------------------------------------------------
+_IRWIN_HALL_SCALE = np.float32(1.0 / np.sqrt(4 * (256 ** 2 - 1) / 12.0))   # 1 / std of a sum of 4 int8 uniforms
+_IRWIN_HALL_SHIFT = np.float32(2.0)                                         # minus the sum's mean (4 x -0.5)
+
+
+def _raw_int8(rng: np.random.Generator, size: int) -> np.ndarray:
+    """(4, size) int8 uniform values from the generator's raw 64-bit output (the cheapest draw)."""
+    n_raw = (4 * size + 7) // 8
+    return rng.bit_generator.random_raw(n_raw).view(np.int8)[: 4 * size].reshape(4, size)
+
+
 def gaussian_noise_fast(rng: np.random.Generator, size: int) -> np.ndarray:
-    """(size,) float32 approximately standard-normal samples from raw random bytes.
+    """(size,) float32 approximately standard-normal samples from the generator's raw 64-bit output.
 
     Sum of four independent uniform int8 values (Irwin-Hall, n = 4), scaled to unit variance:
     exact mean and variance, excess kurtosis -0.3, tails cut at 3.46 sigma. After the 256 x 64
     range-Doppler FFT every noise bin is a sum of 16k such samples and is Gaussian to high accuracy.
     About 4x cheaper than ``Generator.standard_normal`` (the reference twin, ``exact_noise=True``).
     """
-    b = np.frombuffer(rng.bytes(4 * size), dtype=np.int8).reshape(4, size)
-    s = b[0].astype(np.int16)
-    s += b[1]
+    b = _raw_int8(rng, size)
+    s = np.add(b[0], b[1], dtype=np.int16)
     s += b[2]
     s += b[3]
     out = s.astype(np.float32)
-    # var(int8 uniform on -128..127) = (256^2 - 1) / 12; mean -0.5 each
-    out += 2.0
-    out *= np.float32(1.0 / np.sqrt(4 * (256 ** 2 - 1) / 12.0))
+    out += _IRWIN_HALL_SHIFT
+    out *= _IRWIN_HALL_SCALE
     return out
+
+
+try:  # one fused pass over the frame (noise, DC, rounding, clipping); numpy twin below
+    import numba as _numba
+
+    @_numba.njit(cache=True, nogil=True)
+    def _noise_adc_kernel(f, raw, std, dc, lo, hi, shift, scale):  # pragma: no cover - compiled
+        n_rows, n_cols = f.shape
+        for i in range(n_rows):
+            base = i * n_cols
+            for j in range(n_cols):
+                k = base + j
+                s = np.int16(np.int16(raw[0, k]) + np.int16(raw[1, k]))
+                s = np.int16(s + np.int16(raw[2, k]))
+                s = np.int16(s + np.int16(raw[3, k]))
+                v = (np.float32(s) + shift) * scale
+                v = v * std[j]
+                x = f[i, j] + v
+                x = x + dc[j]
+                x = np.float32(np.rint(x))
+                if x < lo:
+                    x = lo
+                elif x > hi:
+                    x = hi
+                f[i, j] = x
+except ImportError:  # pragma: no cover - numba is a declared dependency
+    _noise_adc_kernel = None
 
 
 def add_noise_and_quantize(frame: np.ndarray, noise_std_counts: np.ndarray | float, rng: np.random.Generator,
                            dc_offset: np.ndarray | None = None, full_scale: int = 32767,
-                           exact_noise: bool = False, as_int16: bool = False) -> np.ndarray:
+                           exact_noise: bool = False, as_int16: bool = False, fused: bool | None = None) -> np.ndarray:
     """Add thermal noise and DC offset, round to integers and clip at the ADC full scale, in place.
 
     frame            complex64 (L, S, C) noise-free IF, counts (modified in place)
     noise_std_counts scalar or (C,) noise std per I/Q component, counts
     dc_offset        (C,) complex per-channel ADC DC offset, counts
+    exact_noise      draw Gaussian noise with ``Generator.standard_normal`` (reference) instead of the
+                     four-uniform sum
+    fused            use the one-pass compiled kernel (default: whenever available and not exact_noise);
+                     it gives the same values as the numpy path
     Returns the quantised frame as complex64 (L, S, C), or int16 (L, S, C, 2) [I, Q] if ``as_int16``.
     """
     if frame.dtype != np.complex64 or not frame.flags.c_contiguous:
         frame = np.ascontiguousarray(frame, np.complex64)
     L, S, C = frame.shape
     f = frame.view(np.float32).reshape(L, S, C, 2)
-    n = rng.standard_normal(f.size, dtype=np.float32) if exact_noise else gaussian_noise_fast(rng, f.size)
-    n = n.reshape(L, S, C, 2)
     std = np.broadcast_to(np.asarray(noise_std_counts, np.float32), (C,))
-    n *= std[None, None, :, None]
-    f += n
+    dc = np.zeros((C, 2), np.float32)
     if dc_offset is not None:
-        dc = np.asarray(dc_offset, complex).reshape(C)
-        f += np.stack([dc.real, dc.imag], axis=1).astype(np.float32)[None, None]
-    np.rint(f, out=f)
-    np.clip(f, -full_scale - 1, full_scale, out=f)
+        d = np.asarray(dc_offset, complex).reshape(C)
+        dc = np.stack([d.real, d.imag], axis=1).astype(np.float32)
+    lo, hi = np.float32(-full_scale - 1), np.float32(full_scale)
+    if fused is None:
+        fused = _noise_adc_kernel is not None and not exact_noise
+    if fused:
+        if exact_noise or _noise_adc_kernel is None:
+            raise ValueError("add_noise_and_quantize: the fused kernel needs numba and the fast noise")
+        std2 = np.repeat(std, 2).astype(np.float32)
+        _noise_adc_kernel(f.reshape(L * S, 2 * C), _raw_int8(rng, f.size), std2, dc.reshape(-1),
+                          lo, hi, _IRWIN_HALL_SHIFT, _IRWIN_HALL_SCALE)
+    else:
+        n = rng.standard_normal(f.size, dtype=np.float32) if exact_noise else gaussian_noise_fast(rng, f.size)
+        n = n.reshape(L, S, C, 2)
+        n *= std[None, None, :, None]
+        f += n
+        f += dc[None, None]
+        np.rint(f, out=f)
+        np.clip(f, lo, hi, out=f)
     if as_int16:
         return f.astype(np.int16)
     return frame

@@ -22,7 +22,7 @@ import numpy as np
 from ..radar import CascadeGeometry, ChirpProfile
 from .fmcw import LinkBudget, Scatterers
 
-KIND_NAMES: tuple[str, ...] = ("ground", "car", "pole", "wall", "pedestrian", "moving_car", "radome")
+KIND_NAMES: tuple[str, ...] = ("ground", "car", "pole", "wall", "pedestrian", "moving_car")   # 0-3 static
 KIND = {name: i for i, name in enumerate(KIND_NAMES)}
 
 
