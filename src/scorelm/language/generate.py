@@ -110,3 +110,11 @@ def greedy_reference(iface: LanguageInterface, scores: np.ndarray, question: str
             if nxt in stop:
                 break
     return _finish(iface, ids, stop, max_new_tokens, t0, adapters)
+
+
+@torch.no_grad()
+def prompt_logits(iface: LanguageInterface, scores: np.ndarray, question: str, adapters: bool = True) -> torch.Tensor:
+    """Next-token logits (vocab,) after the prompt: the first decoding step, with or without adapters."""
+    with _adapter_context(iface, adapters):
+        embeds = _prompt_embeds(iface, scores, question)
+        return iface.backbone.lm()(inputs_embeds=embeds, use_cache=False).logits[0, -1].float().cpu()

@@ -20,6 +20,7 @@ import resource
 import shutil
 import tempfile
 import time
+import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
@@ -163,7 +164,9 @@ def release_adapter(backbone: Backbone, name: str) -> None:
         backbone.model = backbone.peft.unload()
         backbone.peft = None
     else:
-        backbone.peft.delete_adapter(name)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # peft notes the active adapter switch
+            backbone.peft.delete_adapter(name)
         remaining = list(backbone.peft.peft_config)
         backbone.peft.set_adapter(remaining[0])
 
@@ -186,6 +189,7 @@ def base_fingerprint(backbone: Backbone) -> dict[str, str]:
         if "lora_" in n:
             continue
         t = p.detach().to("cpu").contiguous()
+        n = n.replace(".base_layer", "")  # same key with or without LoRA wrappers
         out[n] = hashlib.sha256(t.view(torch.uint8).numpy().tobytes() if t.dtype == torch.bfloat16
                                 else t.numpy().tobytes()).hexdigest()
     return out

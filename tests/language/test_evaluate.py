@@ -1,0 +1,36 @@
+import json
+
+from scorelm.language.evaluate import (LanguageEvalConfig, run_maintenance_evaluation, run_projector_study,
+                                       synthetic_fold_windows)
+from scorelm.language.train import LMTrainConfig
+
+
+def test_maintenance_evaluation_writes_every_variant_and_resumes_from_checkpoints(tiny, tmp_path):
+    tcfg = LMTrainConfig.for_profile("ci")
+    ecfg = LanguageEvalConfig.for_profile("ci")
+    fw = synthetic_fold_windows(seed=0, windows_per_recording=6)
+    s = run_maintenance_evaluation(tiny, fw, tmp_path, tcfg, ecfg)
+    recs = [json.loads(l) for l in (tmp_path / "maintenance_answers.jsonl").read_text().splitlines()]
+    assert len(recs) == ecfg.n_questions * 4
+    assert {r["variant"] for r in recs} == {"adapted", "lora_removed", "renderer", "guarded"}
+    for v in s["variants"].values():
+        assert v["n"] == ecfg.n_questions and v["canonical_n"] == len(ecfg.folds) * ecfg.n_windows_per_recording
+    assert s["variants"]["renderer"]["agree"] == ecfg.n_questions
+    assert s["variants"]["guarded"]["agree"] == ecfg.n_questions  # the guard restores every disagreement
+    assert all(r["checkpoint"]["adapter_sha256"] for r in recs if r["variant"] == "adapted")
+    table = (tmp_path / "language_tables.md").read_text()
+    assert "LoRA vs removed" in table and "Backbone row" in table
+    again = run_maintenance_evaluation(tiny, fw, tmp_path, tcfg, ecfg)
+    recs2 = [json.loads(l) for l in (tmp_path / "maintenance_answers.jsonl").read_text().splitlines()]
+    assert [r["text"] for r in recs2] == [r["text"] for r in recs]
+    assert again["folds"][0]["identity"]["adapter_sha256"] == s["folds"][0]["identity"]["adapter_sha256"]
+
+
+def test_projector_study_trains_every_variant(tiny, tmp_path):
+    tcfg = LMTrainConfig(epochs=1, lr=3e-3, max_updates=1, grad_accum=1)
+    ecfg = LanguageEvalConfig.for_profile("ci")
+    s = run_projector_study(tiny, synthetic_fold_windows(seed=0, windows_per_recording=6), tmp_path, tcfg, ecfg,
+                            variants=(("sigmoid", "linear"), ("raw", "mlp")))
+    assert [(r["transform"], r["kind"]) for r in s["rows"]] == [("sigmoid", "linear"), ("raw", "mlp")]
+    assert all(r["n"] == ecfg.n_diagnosis for r in s["rows"])
+    assert "Projector study" in (tmp_path / "language_tables.md").read_text()

@@ -1,0 +1,45 @@
+import torch
+
+from scorelm.language.projector import ProjectorConfig
+from scorelm.language.train import (LMTrainConfig, answer_loss, base_fingerprint, lm_info, load_interface,
+                                    probe_logits, train_interface)
+
+
+def _cfg(**kw):
+    return LMTrainConfig(**{**dict(epochs=1, lr=1e-2, max_updates=8, grad_accum=2), **kw})
+
+
+def test_paper_profile_gives_120_updates_for_240_pairs():
+    cfg = LMTrainConfig.for_profile("paper")
+    assert cfg.n_updates(240) == 120
+    assert (cfg.lr, cfg.weight_decay, cfg.grad_accum, cfg.lora_rank, cfg.lora_alpha, cfg.lora_dropout) == \
+        (5e-5, 0.01, 4, 8, 32, 0.1)
+
+
+def test_few_updates_reduce_the_answer_loss_and_keep_the_base_frozen(tiny, pairs):
+    before = base_fingerprint(tiny)
+    iface = train_interface(tiny, pairs, ProjectorConfig(tiny.d_model, hidden=(16, 32)), _cfg(), "t")
+    with torch.no_grad():
+        iface.backbone.peft.eval()
+        after_loss = sum(float(answer_loss(tiny, iface.projector, p)) for p in pairs) / len(pairs)
+    assert after_loss < iface.history[0]["loss"] - 0.2
+    assert base_fingerprint(tiny) == before
+    assert iface.checks["base_unchanged"] and iface.checks["finite_losses_gradients_updates"]
+    trainable = [n for n, p in tiny.peft.named_parameters() if p.requires_grad]
+    assert trainable and all("lora_" in n for n in trainable)
+    info = lm_info(iface)
+    assert info["lora_parameters"] > 0 and info["trainable_parameters"] == info["lora_parameters"] + \
+        info["projector_parameters"]
+
+
+def test_checkpoint_reload_gives_identical_logits(tiny, pairs, tmp_path):
+    iface = train_interface(tiny, pairs, ProjectorConfig(tiny.d_model, hidden=(16, 32)), _cfg(max_updates=2), "t",
+                            checkpoint_dir=tmp_path / "ck")
+    assert iface.checks["reload_max_abs_logit_diff"] == 0.0
+    assert {p.name for p in (tmp_path / "ck").iterdir()} >= {"projector.safetensors", "adapter", "interface.json"}
+    ref = probe_logits(iface, pairs[0])
+    other = load_interface(tmp_path / "ck", tiny, adapter_name="again")
+    assert torch.equal(probe_logits(other, pairs[0]), ref)
+    other.release()
+    iface.release()
+    assert tiny.peft is None
