@@ -4,7 +4,8 @@ After GuoweiaaZhang/DDDG, adapted from 1-D vibration signals to the four-device 
 maps (paper, "Classifier competitors"; spec/competitors.md). Pieces:
 
 * **RandMix** (:class:`RandMix`, no learned weights): four branches, each a random
-  k x k convolution (k = 3, 5, 7, 9; weights redrawn for every batch), instance
+  depthwise k x k convolution per receiving device (k = 3, 5, 7, 9; upstream filters
+  its single signal channel alike; weights redrawn for every batch), instance
   normalisation re-styled with a random affine (AdaIN with a random style), a random
   transposed convolution back to the map size and a ReLU; the branches and the input
   are mixed with weight 0.2 each. The mixed batch is re-standardised per channel
@@ -91,14 +92,14 @@ class RandMix(nn.Module):
         mixed = self.weight * x
         for k in self.kernel_sizes:
             kk = k if min(h, w) >= k else max(1, min(h, w) - (1 - min(h, w) % 2))   # odd, fits the map
-            w_down = torch.randn(d, d, kk, kk) / (d * kk * kk) ** 0.5
-            w_up = torch.randn(d, d, kk, kk) / (d * kk * kk) ** 0.5
-            down = F.conv2d(noisy, w_down)
+            w_down = torch.randn(d, 1, kk, kk) / kk
+            w_up = torch.randn(d, 1, kk, kk) / kk
+            down = F.conv2d(noisy, w_down, groups=d)
             down = F.instance_norm(down)
             gamma = torch.randn(b, d, 1, 1)
             beta = torch.randn(b, d, 1, 1)
             styled = (1 + gamma) * down + beta
-            up = F.relu(F.conv_transpose2d(styled, w_up))
+            up = F.relu(F.conv_transpose2d(styled, w_up, groups=d))
             mixed = mixed + self.weight * up
         mean = mixed.mean(dim=(0, 2, 3), keepdim=True)
         std = mixed.std(dim=(0, 2, 3), keepdim=True).clamp_min(1e-6)
@@ -109,6 +110,7 @@ class DDDGBackbone(nn.Module):
     """Radar CNN with a learnable channel mask after its second block.
 
     split(x): (B, D, L, R) -> (invariant, specific), each (B, 32, L/4, R/4)
+    head(invariant) -> (B, FEATURE_DIM)
     forward(x): (B, D, L, R) -> (B, FEATURE_DIM) features of the invariant part.
     """
 
@@ -128,9 +130,13 @@ class DDDGBackbone(nn.Module):
         wts = torch.softmax(self.channel_mask / self.tau, dim=0)
         return h * wts[0].view(1, -1, 1, 1), h * wts[1].view(1, -1, 1, 1)
 
+    def head(self, inv: torch.Tensor) -> torch.Tensor:
+        """invariant part (B, 32, L/4, R/4) -> features (B, FEATURE_DIM)."""
+        return torch.flatten(self.pool(self.block4(self.block3(inv))), 1)
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         inv, _ = self.split(x)
-        return torch.flatten(self.pool(self.block4(self.block3(inv))), 1)
+        return self.head(inv)
 
 
 def make_classifier(in_dim: int = FEATURE_DIM, hidden: int = CLASSIFIER_HIDDEN, n_classes: int = N_CLASSES) -> nn.Module:
@@ -177,9 +183,13 @@ class RecurrentGumbelMasker(nn.Module):
 
     def forward(self, f: torch.Tensor) -> torch.Tensor:
         logits = self.norm(self.layers(f))
+        # Gumbel(0, 1) noise for all k samples at once: -log(Exp(1))
+        u = torch.rand((self.k,) + tuple(logits.shape), dtype=logits.dtype).clamp_(1e-10, 1.0)
+        gumbel = -torch.log(-torch.log(u))
         z = torch.zeros_like(logits)
-        for _ in range(self.k):
-            logits = F.gumbel_softmax(logits, tau=self.tau, hard=False, dim=1)
+        for i in range(self.k):
+            # each soft sample becomes the next sample's logits (recurrent); keep the running maximum
+            logits = torch.softmax((logits + gumbel[i]) / self.tau, dim=1)
             z = torch.maximum(z, logits)
         return z
 
@@ -226,9 +236,10 @@ class DDDGConfig:
 
     @classmethod
     def for_profile(cls, name: str, **overrides: Any) -> "DDDGConfig":
-        """"paper": 100 epochs; "quick": 5 epochs (2 of them warm-up); "ci": 1 epoch, 8 Gumbel steps."""
+        """"paper": 100 epochs; "quick": 2 epochs (no warm-up epoch: int(0.41 * 2) = 0), since one
+        DDDG epoch costs about seven RD-CNN epochs; "ci": 1 epoch, 8 Gumbel steps."""
         check_profile(name)
-        base = {"paper": cls(), "quick": cls(epochs=5), "ci": cls(epochs=1, batch_size=16, gumbel_steps=8)}[name]
+        base = {"paper": cls(), "quick": cls(epochs=2), "ci": cls(epochs=1, batch_size=16, gumbel_steps=8)}[name]
         return dataclasses.replace(base, **overrides)
 
 
@@ -310,8 +321,9 @@ class DDDG(Method):
         cfg = self.config
         # (1) backbone, projector, masked and fault classifiers
         nets.zero_grad(set_to_none=True)
-        inv, spec = nets.backbone.split(x)
-        inv_a, spec_a = nets.backbone.split(x_aug)
+        n = len(x)
+        inv_all, spec_all = nets.backbone.split(xx)          # xx = [x; x_aug]
+        inv, inv_a, spec, spec_a = inv_all[:n], inv_all[n:], spec_all[:n], spec_all[n:]
         e_inv, _, _ = nets.projector(inv)
         e_inv_a, _, _ = nets.projector(inv_a)
         _, mu, logvar = nets.projector(spec)
@@ -320,9 +332,10 @@ class DDDG(Method):
         l1 = F.l1_loss(e_inv, e_inv_a) + F.l1_loss(e_inv_a, e_inv)
         club = club_bound(mu, logvar, e_spec_a, torch.randperm(len(mu)))
         l_dc = 10.0 * l1 + 0.001 * club + nll
-        feats = nets.backbone(xx)
+        feats = nets.backbone.head(inv_all)
         if use_masks:
-            m = nets.masker(feats.detach()).detach()
+            with torch.no_grad():
+                m = nets.masker(feats.detach())
             m_masked, m_fault = m, 1.0 - m
         else:
             m_masked = m_fault = torch.ones_like(feats)
