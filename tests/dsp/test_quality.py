@@ -52,3 +52,14 @@ def test_wrong_shape_names_the_argument_and_both_shapes(small_frontend, small_pr
     msg = str(err.value)
     assert f"`frame` must have shape ({small_profile.n_loops}, {small_profile.n_samples}, 192)" in msg
     assert f"got ({small_profile.n_loops}, {small_profile.n_samples}, 96)" in msg and "slave2_0000_data.bin" in msg
+
+
+def test_all_zero_frame_is_bad_quality_but_finite_and_matches_reference(small_frontend, small_profile, mmwcas):
+    frame = np.zeros(mmwcas.frame_shape(small_profile), np.complex64)
+    out = small_frontend.process(frame, None)
+    ref = reference_process(frame, np.nan, small_profile, mmwcas, small_frontend.config)
+    assert not out.quality_ok and not ref.quality_ok
+    assert out.fallback_used and ref.fallback_used
+    assert np.array_equal(out.peaks, ref.peaks)
+    assert np.all(np.isfinite(out.tokens))
+    np.testing.assert_allclose(out.tokens, ref.tokens, atol=1e-6)

@@ -4,6 +4,13 @@
 thread, the steps of the paper's "Scatterer-conditioned tokens" section:
 spectra (:mod:`.spectra`), peak detection (:mod:`.detect`), tokens (:mod:`.tokens`)
 and the quality flag (:mod:`.quality`). :mod:`.reference` is its plain twin.
+
+Where the time goes (one thread, MMWCAS frame): the range FFT of all 12,288 chirps
+(``scipy.fft``, complex64, about 60%) and the Doppler FFT of the 120 kept bins (about
+25%) dominate; the ADC-mean subtraction is folded into the discarded bin 0, the
+per-device magnitude sums and the fftshift are one fused numba pass over the Doppler
+cube, trajectories reuse the range-FFT cube, and the quality and finiteness checks are
+screened on the spectra instead of rescanning the raw frame.
 """
 from __future__ import annotations
 
@@ -159,11 +166,11 @@ class FrontEnd:
     def n_range_bins(self) -> int:
         return self.config.range_bin_hi - self.config.range_bin_lo
 
-    def process(self, frame: np.ndarray, ego_speed_m_s: float = float("nan"), where: str = "") -> FrameTokens:
+    def process(self, frame: np.ndarray, ego_speed_m_s: float | None = float("nan"), where: str = "") -> FrameTokens:
         """Tokens of one frame.
 
         frame:         (L, S, C) complex ADC samples (complex64 preferred; others are cast).
-        ego_speed_m_s: the frame's ego speed, m/s; NaN when unavailable.
+        ego_speed_m_s: the frame's ego speed, m/s; NaN (or None) when unavailable.
         where:         optional source name for error messages (file, recording).
         """
         check_shape(frame, self.frame_shape, "frame", where)
@@ -171,6 +178,7 @@ class FrontEnd:
             if not np.issubdtype(frame.dtype, np.number):
                 raise DataError(where or "frame", f"`frame` must be complex; got dtype {frame.dtype}")
             frame = frame.astype(np.complex64)
+        ego = float("nan") if ego_speed_m_s is None else float(ego_speed_m_s)
         cfg = self.config
         spec = compute_spectra(frame, self.geometry, cfg.range_bin_lo, cfg.range_bin_hi, cfg.magnitude_floor)
         if not np.isfinite(spec.detection_map).all():
@@ -179,7 +187,7 @@ class FrontEnd:
                             "expected ADC-scale samples")
         det = select_peaks(spec.detection_map, spec.detection_db, cfg.max_peaks, cfg.threshold_db,
                            cfg.noise_percentile, cfg.neighbourhood)
-        tokens = build_tokens(spec, det, ego_speed_m_s, self.profile, self.geometry, self.layout, cfg)
+        tokens = build_tokens(spec, det, ego, self.profile, self.geometry, self.layout, cfg)
         return FrameTokens(tokens=tokens, mask=det.mask, peaks=det.peaks, rd_maps=spec.rd_maps_db,
                            quality_ok=screened_quality_ok(frame, self.geometry, spec.device_mag),
                            fallback_used=det.fallback_used, noise_floor_db=det.noise_floor_db)
