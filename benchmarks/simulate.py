@@ -6,7 +6,7 @@ frame's simulation to one full range+Doppler FFT of the same frame measured in t
 (timings on shared CPUs are noisy; the ratio is the comparable number). Also splits the time
 into scene/effects, the factorised synthesis and noise + quantisation.
 
-    OMP_NUM_THREADS=1 python benchmarks/simulate.py [--frames 18] [--profiles ci,paper]
+    OMP_NUM_THREADS=1 python benchmarks/simulate.py [--frames 18] [--profiles ci,paper] [--with-frontend]
 """
 from __future__ import annotations
 
@@ -50,6 +50,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=18, help="frames to time (spread over the nine recordings)")
     ap.add_argument("--profiles", default="ci,paper")
+    ap.add_argument("--with-frontend", action="store_true", help="also time scorelm.dsp.frontend.FrontEnd.process")
     args = ap.parse_args()
     for name in args.profiles.split(","):
         cfg = CampaignConfig.for_profile(name)
@@ -68,6 +69,16 @@ def main() -> None:
         ref = _fft_reference(frame)
         split = np.mean([_split(c, rec, i) for rec, i in jobs[:6]], axis=0)
         total = len(recs) * cfg.frames_per_recording
+        if args.with_frontend:
+            from scorelm.dsp.frontend import FrontEnd
+            fe = FrontEnd(cfg.profile, cfg.geometry)
+            fe.process(frame)
+            t = time.perf_counter()
+            for rec, i in jobs[:6]:
+                fe.process(c.read(rec, i))
+            both = (time.perf_counter() - t) / 6
+            print(f"[{name}] simulate + front end: {both * 1e3:.0f} ms/frame; whole campaign ~{total * both:.0f} s "
+                  f"on one core, ~{total * both / 2:.0f} s on two")
         print(f"[{name}] frame {cfg.geometry.frame_shape(cfg.profile)}, {n_scat / len(jobs):.0f} scatterers/frame: "
               f"{1 / dt:.1f} frames/s ({dt * 1e3:.0f} ms/frame; scene+effects {split[0] * 1e3:.0f} ms, "
               f"synthesis {split[1] * 1e3:.0f} ms, noise+ADC {split[2] * 1e3:.0f} ms); "

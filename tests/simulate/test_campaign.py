@@ -105,3 +105,15 @@ def test_single_chip_geometry_runs_through_the_same_code():
     for rec in c.recordings():
         f = c.read(rec, 1)
         assert f.shape == (16, 64, 12) and np.isfinite(f).all()
+
+
+def test_recording_summary_is_json_ready_ground_truth():
+    import json
+    c = SimulatedCampaign(_tiny(frames_per_recording=20), seed=0)
+    deg = c.recording_summary("degradation2")
+    assert deg["fault"] == "degradation" and len(deg["foil_rx"]) == 10 and deg["covered_rx"] == deg["foil_rx"]
+    blk = c.recording_summary("blockage2")
+    assert len(blk["zero_frames"]) == 10 and blk["zero_device"] in c.config.geometry.device_names
+    assert c.recording_summary("misalignment2")["fault_yaw_deg"] == pytest.approx(10.0)
+    assert c.recording_summary("vibration1")["vibration_hz"] == 20.0
+    json.dumps([c.recording_summary(r) for r in c.recordings()])

@@ -140,6 +140,27 @@ class SimulatedCampaign:
             self._states[name] = RecordingState(name, seed, track, world, mount, calib, fault)
         return self._states[name]
 
+    def recording_summary(self, recording: str) -> dict:
+        """JSON-ready ground truth of one recording: seed, nuisance and fault parameters (SI units)."""
+        st = self.state(recording)
+        f = st.fault
+        g = self.config.geometry
+        return {
+            "recording": st.name, "seed": st.seed, "fault": f.fault.label, "severity": f.severity,
+            "frames": self.config.frames_per_recording,
+            "mount_yaw_deg": float(np.rad2deg(st.mount.yaw_rad)), "mount_pitch_deg": float(np.rad2deg(st.mount.pitch_rad)),
+            "fault_yaw_deg": float(np.rad2deg(f.yaw_rad)),
+            "vibration_hz": f.vibration_hz, "vibration_amplitude_m": f.vibration_amplitude_m,
+            "covered_tx": [int(t) + 1 for t in np.flatnonzero(f.covered_tx)] if f.fault.label == "blockage" else [],
+            "covered_rx": [int(r) for r in np.flatnonzero(f.covered_rx)],
+            "foil_rx": list(f.foil_rx), "noise_rise_db": f.noise_rise_db,
+            "zero_device": g.device_names[f.zero_device] if f.zero_frames else None,
+            "zero_frames": list(range(f.zero_start, f.zero_start + f.zero_frames)) if f.zero_frames else [],
+            "speed_stream": bool(np.isfinite(st.track.stream_m_s).any()),
+            "ego_speed_max_m_s": float(st.track.speed_m_s.max()), "distance_m": float(st.track.position_m[-1]),
+            "static_scatterers": int(len(st.world.rcs_m2)), "movers": len(st.world.movers),
+        }
+
     def frame_infos(self, recording: str) -> list[FrameInfo]:
         st = self.state(recording)
         spec = recording_spec(st.name)
