@@ -12,7 +12,7 @@ def test_dddg_fits_and_scores_five_finite_columns():
 
 
 def test_dddg_learns_separable_synthetic_problem():
-    mc.check_learns_separable_problem("dddg", epochs=8)
+    mc.check_learns_separable_problem("dddg", epochs=3)
 
 
 def test_dddg_same_seed_gives_same_scores():
