@@ -29,7 +29,7 @@ API summary::
     balanced_order(labels, rng, n=None) -> np.ndarray
     minibatches(order, batch_size, drop_last_single=True) -> iterator of index arrays
     seed_everything(seed) -> torch.Generator
-    train_epochs(model, optimizer, epochs, order_fn, step_fn)
+    train_epochs(model, optimizer, epochs, order_fn, batch_size, step_fn, before_step=None) -> list[float]
     frame_logits(logit_fn, x, batch_size) -> torch.Tensor (F, C)
     window_mean_logits(logit_fn, inputs, windows, batch_size) -> np.ndarray (n_windows, C)
     standardised_rd(frames, scaler) -> positions -> standardised maps (an ``inputs`` for the above)
