@@ -123,7 +123,9 @@ def fit_or_load(backbone: Backbone, windows: Sequence[ScoredWindow], pcfg: Proje
     h = _config_hash(backbone, pcfg, tcfg, windows)
     meta = folder / "interface.json"
     if meta.is_file() and json.loads(meta.read_text()).get("config_hash") == h:
-        return load_interface(folder, backbone, adapter_name=name)
+        iface = load_interface(folder, backbone, adapter_name=name)
+        iface.identity["config_hash"] = h
+        return iface
     pairs = build_training_pairs(windows)
     iface = train_interface(backbone, pairs, pcfg, tcfg, adapter_name=name, progress=progress)
     from scorelm.language.train import save_interface, verify_reload

@@ -78,8 +78,9 @@ class LMTrainConfig:
         if name == "paper":
             return cls()
         if name == "quick":
-            # one epoch (60 updates on 240 pairs) at a higher rate: minutes per fold on a CPU
-            return cls(epochs=1, lr=2e-4)
+            # 30 updates at 3e-4: on SmolLM2 (CPU) this already reproduces the template structure
+            # (answer loss ~4.0 -> ~0.6 per token); a few minutes per fold instead of the paper's 120 updates
+            return cls(epochs=1, lr=3e-4, max_updates=30)
         # ci: a handful of updates on the tiny model, larger rate so the loss visibly moves
         return cls(epochs=1, lr=3e-3, max_updates=4)
 
