@@ -19,6 +19,9 @@ class DataError(ScoreLMError, ValueError):
         self.problem = problem
         super().__init__(f"{self.where}: {problem}")
 
+    def __reduce__(self):  # picklable across process pools
+        return (type(self), (self.where, self.problem))
+
 
 def check_shape(array, expected: tuple[int, ...], name: str, where: str | Path = "") -> None:
     """Raise DataError unless ``array.shape == expected``."""

@@ -83,9 +83,13 @@ def write_campaign(out_dir: str | Path, profile: str, seed: int, store_iq: bool 
     from .simulate.campaign import CampaignConfig, SimulatedCampaign
 
     out_dir = Path(out_dir)
+    from dataclasses import replace
+
     cfg = CampaignConfig.for_profile(profile)
+    if recordings:
+        cfg = replace(cfg, recording_names=tuple(recordings))
     camp = SimulatedCampaign(cfg, seed=seed)
-    names = recordings or camp.recordings()
+    names = camp.recordings()
     write_json(out_dir / CAMPAIGN_MANIFEST, {"profile": profile, "seed": seed, "recordings": list(names),
                                              "frames_per_recording": cfg.frames_per_recording})
     if store_iq:
@@ -109,9 +113,18 @@ def write_campaign(out_dir: str | Path, profile: str, seed: int, store_iq: bool 
 def load_campaign(folder: str | Path):
     from .simulate.campaign import CampaignConfig, SimulatedCampaign
 
-    m = json.loads((Path(folder) / CAMPAIGN_MANIFEST).read_text())
-    cfg = CampaignConfig.for_profile(m["profile"])
-    return SimulatedCampaign(cfg, seed=int(m["seed"]), recordings=m.get("recordings"))
+    from dataclasses import replace
+
+    path = Path(folder) / CAMPAIGN_MANIFEST
+    try:
+        m = json.loads(path.read_text())
+        cfg = CampaignConfig.for_profile(m["profile"])
+        seed = int(m["seed"])
+    except (KeyError, ValueError, json.JSONDecodeError) as exc:
+        raise DataError(path, f"campaign manifest needs 'profile' and 'seed'; could not read it ({exc})") from None
+    if m.get("recordings"):
+        cfg = replace(cfg, recording_names=tuple(m["recordings"]))
+    return SimulatedCampaign(cfg, seed=seed)
 
 
 # --------------------------------------------------------------------------- extraction
