@@ -76,3 +76,29 @@ def test_fast_scan_rejects_mismatched_shapes():
     u, delta, A, B, C, D = [t.detach() for t in make_inputs(2, 6, 3, 4, torch.float32)]
     with pytest.raises(ValueError, match="`B` must have shape"):
         selective_scan(u, delta, A, B[:, :, :3], C, D)
+
+
+def test_fast_causal_conv_silu_matches_torch_twin_with_all_gradients():
+    from scorelm.methods.score.scan import causal_conv_silu, causal_conv_silu_ref
+    for dtype, tol in ((torch.float64, 1e-10), (torch.float32, 1e-5)):
+        g = torch.Generator().manual_seed(4)
+        x = torch.randn(5, 9, 6, generator=g, dtype=dtype, requires_grad=True)
+        w = torch.randn(6, 1, 4, generator=g, dtype=dtype, requires_grad=True)
+        b = torch.randn(6, generator=g, dtype=dtype, requires_grad=True)
+        gy = torch.randn(5, 9, 6, generator=g, dtype=dtype)
+        outs = []
+        for fn in (causal_conv_silu, causal_conv_silu_ref):
+            for t in (x, w, b):
+                t.grad = None
+            y = fn(x, w, b)
+            y.backward(gy)
+            outs.append([y.detach().clone()] + [t.grad.clone() for t in (x, w, b)])
+        for name, a, r in zip(("y", "x", "weight", "bias"), *outs):
+            torch.testing.assert_close(a, r, rtol=tol, atol=tol, msg=f"{name} differs ({dtype})")
+
+
+def test_causal_conv_silu_gradcheck():
+    from scorelm.methods.score.scan import causal_conv_silu
+    g = torch.Generator().manual_seed(5)
+    args = [torch.randn(*s, generator=g, dtype=torch.float64, requires_grad=True) for s in ((2, 5, 3), (3, 1, 4), (3,))]
+    assert torch.autograd.gradcheck(causal_conv_silu, args, eps=1e-6, atol=1e-7)

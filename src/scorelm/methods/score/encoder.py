@@ -44,7 +44,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ...radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE, TokenLayout
-from .scan import selective_scan
+from .scan import causal_conv_silu, selective_scan
 
 VARIANTS: tuple[str, ...] = ("full", "physical_only", "temporal_only", "no_legacy")
 
@@ -156,14 +156,17 @@ class SelectiveSSM(nn.Module):
             self.dt_proj.bias.copy_(dt + torch.log(-torch.expm1(-dt)))   # inverse softplus
 
     def forward(self, h: torch.Tensor) -> torch.Tensor:
-        length = h.shape[1]
-        x, z = self.in_proj(h).chunk(2, dim=-1)                                # (n, L, d_inner) each
-        x = self.conv1d(x.transpose(1, 2))[..., :length].transpose(1, 2)      # causal: keep first L outputs
-        x = F.silu(x)
+        d_in = self.d_inner
+        w_in = self.in_proj.weight
+        # in_proj is applied through the row blocks of its weight, which gives contiguous content
+        # x and gate z directly (same parameters and result as splitting one output)
+        x = causal_conv_silu(F.linear(h, w_in[:d_in]), self.conv1d.weight, self.conv1d.bias)   # (n, L, d_inner)
+        z = F.linear(h, w_in[d_in:])
         dt, B, C = torch.split(self.x_proj(x), [self.dt_rank, self.d_state, self.d_state], dim=-1)
+        B, C = B.contiguous(), C.contiguous()
         delta = F.softplus(self.dt_proj(dt))
         A = -torch.exp(self.A_log)
-        y = selective_scan(x.contiguous(), delta.contiguous(), A, B.contiguous(), C.contiguous(), self.D)
+        y = selective_scan(x, delta, A, B, C, self.D)
         return self.out_proj(y * F.silu(z))
 
 
@@ -236,9 +239,10 @@ def set_mean(e: torch.Tensor, owner: torch.Tensor, n_sets: int) -> torch.Tensor:
 
     The denominator is max(1, count), so an empty set gives the zero vector.
     """
-    out = e.new_zeros(n_sets, e.shape[1]).index_add_(0, owner, e)
     count = torch.bincount(owner, minlength=n_sets).clamp(min=1).to(e.dtype)
-    return out / count[:, None]
+    weights = torch.zeros(n_sets, e.shape[0], dtype=e.dtype, device=e.device)
+    weights[owner, torch.arange(e.shape[0])] = 1.0 / count[owner]
+    return weights @ e                              # a small dense product: fast and deterministic
 
 
 def embed_frames(encoder: ScoreEncoder, tokens: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:

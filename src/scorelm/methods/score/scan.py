@@ -35,6 +35,7 @@ import math
 import numba as nb
 import numpy as np
 import torch
+import torch.nn.functional as F
 from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic, overload
@@ -44,7 +45,7 @@ try:  # optional CUDA kernels (soft import)
 except Exception:  # pragma: no cover - depends on the installation
     _mamba_scan_fn = None
 
-__all__ = ["selective_scan", "selective_scan_ref", "check_scan_shapes", "has_mamba_cuda"]
+__all__ = ["selective_scan", "selective_scan_ref", "causal_conv_silu", "causal_conv_silu_ref", "check_scan_shapes", "has_mamba_cuda"]
 
 
 def has_mamba_cuda() -> bool:
@@ -128,97 +129,124 @@ def _exp_overload(x):
     return lambda x: math.exp(x)
 
 
-@nb.njit(fastmath=True, cache=True)
-def _forward_kernel(u, delta, AT, B, C, D, y):
-    """u, delta, y (b, L, i); AT (n, i); B, C (b, L, n); D (i,)."""
-    bsz, length, d_inner = u.shape
-    d_state = AT.shape[0]
-    s = np.zeros((d_state, d_inner), u.dtype)
-    for b in range(bsz):
-        s[:, :] = 0
-        for t in range(length):
-            ut = u[b, t]
-            dt = delta[b, t]
-            yt = y[b, t]
-            for i in range(d_inner):
-                yt[i] = D[i] * ut[i]
-            for n in range(d_state):
-                bn = B[b, t, n]
-                cn = C[b, t, n]
-                sn = s[n]
-                an = AT[n]
-                for i in range(d_inner):
-                    v = _exp(dt[i] * an[i]) * sn[i] + dt[i] * ut[i] * bn
-                    sn[i] = v
-                    yt[i] += cn * v
+CHUNK = 16   # sequences per parallel work item (fixed, so results never depend on the thread count)
+
 
 @nb.njit(fastmath=True, cache=True)
-def _backward_kernel(u, delta, AT, B, C, D, gy, du, ddelta, dAT, dB, dC, dD):
-    """Reverse-time backward; dAT (n, i) and dD (i,) are float64 accumulators.
+def _forward_seq(u, delta, AT, B, C, D, y, b, s):
+    """Forward of sequence b; s (n, i) is scratch for the state."""
+    length, d_inner = u.shape[1], u.shape[2]
+    d_state = AT.shape[0]
+    s[:, :] = 0
+    for t in range(length):
+        ut = u[b, t]
+        dt = delta[b, t]
+        yt = y[b, t]
+        for i in range(d_inner):
+            yt[i] = D[i] * ut[i]
+        for n in range(d_state):
+            bn = B[b, t, n]
+            cn = C[b, t, n]
+            sn = s[n]
+            an = AT[n]
+            for i in range(d_inner):
+                v = _exp(dt[i] * an[i]) * sn[i] + dt[i] * ut[i] * bn
+                sn[i] = v
+                yt[i] += cn * v
+
+
+@nb.njit(fastmath=True, cache=True, parallel=True)
+def _forward_kernel(u, delta, AT, B, C, D, y):
+    """u, delta, y (b, L, i); AT (n, i); B, C (b, L, n); D (i,)."""
+    bsz = u.shape[0]
+    n_chunks = (bsz + CHUNK - 1) // CHUNK
+    for c in nb.prange(n_chunks):
+        s = np.empty((AT.shape[0], AT.shape[1]), u.dtype)
+        for b in range(c * CHUNK, min(bsz, (c + 1) * CHUNK)):
+            _forward_seq(u, delta, AT, B, C, D, y, b, s)
+
+
+@nb.njit(fastmath=True, cache=True)
+def _backward_seq(u, delta, AT, B, C, D, gy, du, ddelta, dAT_acc, dB, dC, dD_acc, b, S, E, h, dtu, ddt, dut):
+    """Reverse-time backward of sequence b; adds its dA (n, i) and dD (i,) into the accumulators.
 
     With h_t = dL/ds_t = C_t gy_t + exp(Delta_{t+1} A) h_{t+1}:
     dC_t = sum_i gy_t s_t, dB_t = sum_i h_t Delta_t u_t, du_t = D gy_t + sum_n h_t Delta_t B_t,
     dDelta_t = sum_n h_t (s_{t-1} exp(Delta_t A) A + B_t u_t), dA = sum_{b,t} h_t s_{t-1} exp(Delta_t A) Delta_t.
+    S (L + 1, n, i) holds S[t + 1] = s_t (S[0] = 0), E (L, n, i) the decays exp(Delta_t A).
+    """
+    length, d_inner = u.shape[1], u.shape[2]
+    d_state = AT.shape[0]
+    zero = u[0, 0, 0] * 0
+    S[0, :, :] = 0
+    for t in range(length):                      # recompute the forward states
+        for i in range(d_inner):
+            dtu[i] = delta[b, t, i] * u[b, t, i]
+        for n in range(d_state):
+            bn = B[b, t, n]
+            for i in range(d_inner):
+                e = _exp(delta[b, t, i] * AT[n, i])
+                E[t, n, i] = e
+                S[t + 1, n, i] = e * S[t, n, i] + dtu[i] * bn
+    h[:, :] = 0
+    for t in range(length - 1, -1, -1):
+        for i in range(d_inner):
+            dD_acc[i] += gy[b, t, i] * u[b, t, i]
+            dut[i] = gy[b, t, i] * D[i]
+            ddt[i] = 0
+            dtu[i] = delta[b, t, i] * u[b, t, i]
+        for n in range(d_state):
+            bn = B[b, t, n]
+            cn = C[b, t, n]
+            acc_c = zero
+            for i in range(d_inner):
+                acc_c += gy[b, t, i] * S[t + 1, n, i]
+            acc_b = zero
+            for i in range(d_inner):
+                hv = h[n, i] + gy[b, t, i] * cn
+                acc_b += hv * dtu[i]
+                h[n, i] = hv
+            dC[b, t, n] = acc_c
+            dB[b, t, n] = acc_b
+            for i in range(d_inner):
+                hv = h[n, i]
+                da = hv * S[t, n, i] * E[t, n, i]          # dL/d(Delta_t A_i,n)
+                ddt[i] += da * AT[n, i] + hv * bn * u[b, t, i]
+                dAT_acc[n, i] += da * delta[b, t, i]
+                dut[i] += hv * delta[b, t, i] * bn
+                h[n, i] = hv * E[t, n, i]                  # carry to t - 1
+        for i in range(d_inner):
+            du[b, t, i] = dut[i]
+            ddelta[b, t, i] = ddt[i]
+
+
+@nb.njit(fastmath=True, cache=True, parallel=True)
+def _backward_kernel(u, delta, AT, B, C, D, gy, du, ddelta, dAT, dB, dC, dD):
+    """Writes du, ddelta, dB, dC; dAT (n, i) and dD (i,) are float64 outputs.
+
+    Each fixed chunk of CHUNK sequences accumulates its own dA/dD partial sums, which are
+    then added in chunk order, so the result does not depend on the number of threads.
     """
     bsz, length, d_inner = u.shape
     d_state = AT.shape[0]
-    S = np.zeros((length + 1, d_state, d_inner), u.dtype)  # S[t + 1] = s_t, S[0] = s_0 = 0
-    E = np.empty((length, d_state, d_inner), u.dtype)      # decays exp(Delta_t A)
-    h = np.empty((d_state, d_inner), u.dtype)              # dL/ds_t
-    dAT_b = np.empty((d_state, d_inner), u.dtype)
-    dD_b = np.empty(d_inner, u.dtype)
-    dtu = np.empty(d_inner, u.dtype)
-    ddt = np.empty(d_inner, u.dtype)
-    dut = np.empty(d_inner, u.dtype)
-    zero = u[0, 0, 0] * 0
-    for b in range(bsz):
-        # recompute the forward states of sequence b
-        for t in range(length):
-            for i in range(d_inner):
-                dtu[i] = delta[b, t, i] * u[b, t, i]
-            for n in range(d_state):
-                bn = B[b, t, n]
-                for i in range(d_inner):
-                    e = _exp(delta[b, t, i] * AT[n, i])
-                    E[t, n, i] = e
-                    S[t + 1, n, i] = e * S[t, n, i] + dtu[i] * bn
-        h[:, :] = 0
-        dAT_b[:, :] = 0
-        dD_b[:] = 0
-        for t in range(length - 1, -1, -1):
-            for i in range(d_inner):
-                dD_b[i] += gy[b, t, i] * u[b, t, i]
-                dut[i] = gy[b, t, i] * D[i]
-                ddt[i] = 0
-                dtu[i] = delta[b, t, i] * u[b, t, i]
-            for n in range(d_state):
-                bn = B[b, t, n]
-                cn = C[b, t, n]
-                acc_c = zero
-                for i in range(d_inner):
-                    acc_c += gy[b, t, i] * S[t + 1, n, i]
-                acc_b = zero
-                for i in range(d_inner):
-                    hv = h[n, i] + gy[b, t, i] * cn
-                    acc_b += hv * dtu[i]
-                    h[n, i] = hv
-                dC[b, t, n] = acc_c
-                dB[b, t, n] = acc_b
-                for i in range(d_inner):
-                    hv = h[n, i]
-                    da = hv * S[t, n, i] * E[t, n, i]          # dL/d(Delta_t A_i,n)
-                    ddt[i] += da * AT[n, i] + hv * bn * u[b, t, i]
-                    dAT_b[n, i] += da * delta[b, t, i]
-                    dut[i] += hv * delta[b, t, i] * bn
-                    h[n, i] = hv * E[t, n, i]                  # carry to t - 1
-            for i in range(d_inner):
-                du[b, t, i] = dut[i]
-                ddelta[b, t, i] = ddt[i]
+    n_chunks = (bsz + CHUNK - 1) // CHUNK
+    dAT_c = np.zeros((n_chunks, d_state, d_inner), u.dtype)
+    dD_c = np.zeros((n_chunks, d_inner), u.dtype)
+    for c in nb.prange(n_chunks):
+        S = np.empty((length + 1, d_state, d_inner), u.dtype)
+        E = np.empty((length, d_state, d_inner), u.dtype)
+        h = np.empty((d_state, d_inner), u.dtype)
+        dtu = np.empty(d_inner, u.dtype)
+        ddt = np.empty(d_inner, u.dtype)
+        dut = np.empty(d_inner, u.dtype)
+        for b in range(c * CHUNK, min(bsz, (c + 1) * CHUNK)):
+            _backward_seq(u, delta, AT, B, C, D, gy, du, ddelta, dAT_c[c], dB, dC, dD_c[c], b, S, E, h, dtu, ddt, dut)
+    for c in range(n_chunks):
         for n in range(d_state):
             for i in range(d_inner):
-                dAT[n, i] += dAT_b[n, i]
+                dAT[n, i] += dAT_c[c, n, i]
         for i in range(d_inner):
-            dD[i] += dD_b[i]
+            dD[i] += dD_c[c, i]
 
 
 _KERNELS = {np.dtype(np.float32): (_forward_kernel, _backward_kernel),
@@ -229,9 +257,17 @@ def _np(t: torch.Tensor) -> np.ndarray:
     return np.ascontiguousarray(t.detach().cpu().numpy())
 
 
+def _set_threads() -> None:
+    """Kernels use as many threads as torch (so OMP_NUM_THREADS=1 means one thread everywhere)."""
+    n = max(1, min(torch.get_num_threads(), nb.config.NUMBA_NUM_THREADS))
+    if nb.get_num_threads() != n:
+        nb.set_num_threads(n)
+
+
 class _SelectiveScanCPU(torch.autograd.Function):
     @staticmethod
     def forward(ctx, u, delta, A, B, C, D):
+        _set_threads()
         fwd, _ = _KERNELS[np.dtype(torch.empty((), dtype=u.dtype).numpy().dtype)]
         un, dn, ATn, Bn, Cn, Dn = _np(u), _np(delta), _np(A.t()), _np(B), _np(C), _np(D)
         y = np.empty_like(un)
@@ -241,6 +277,7 @@ class _SelectiveScanCPU(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx, gy):
+        _set_threads()
         u, delta, A, B, C, D = ctx.saved_tensors
         _, bwd = _KERNELS[np.dtype(torch.empty((), dtype=u.dtype).numpy().dtype)]
         un, dn, ATn, Bn, Cn, Dn = _np(u), _np(delta), _np(A.t()), _np(B), _np(C), _np(D)
@@ -278,3 +315,110 @@ def selective_scan(u: torch.Tensor, delta: torch.Tensor, A: torch.Tensor, B: tor
     if u.dtype not in (torch.float32, torch.float64):
         return selective_scan_ref(u, delta, A, B, C, D)
     return _SelectiveScanCPU.apply(u, delta, A, B, C, D)
+
+
+# ----------------------------------------------------------------------------------------
+# Causal depthwise convolution + SiLU (the scan's input stage)
+# ----------------------------------------------------------------------------------------
+@nb.njit(inline="always", fastmath=True)
+def _sigmoid(x):
+    return 1 / (1 + _exp(-x))
+
+
+@nb.njit(fastmath=True, cache=True)
+def _conv_pre(x, w, bias, b, t, out):
+    """out (i,) = bias + sum_k w[:, k] x[b, t - (K - 1) + k] (zero before the first loop)."""
+    k_width = w.shape[1]
+    for i in range(x.shape[2]):
+        out[i] = bias[i]
+    for k in range(k_width):
+        src = t - (k_width - 1) + k
+        if src >= 0:
+            for i in range(x.shape[2]):
+                out[i] += w[i, k] * x[b, src, i]
+
+
+@nb.njit(fastmath=True, cache=True, parallel=True)
+def _conv_silu_forward_kernel(x, w, bias, y):
+    """x, y (b, L, i); w (i, K); y = SiLU(causal depthwise conv(x))."""
+    bsz, length, d = x.shape
+    n_chunks = (bsz + CHUNK - 1) // CHUNK
+    for c in nb.prange(n_chunks):
+        pre = np.empty(d, x.dtype)
+        for b in range(c * CHUNK, min(bsz, (c + 1) * CHUNK)):
+            for t in range(length):
+                _conv_pre(x, w, bias, b, t, pre)
+                for i in range(d):
+                    y[b, t, i] = pre[i] * _sigmoid(pre[i])
+
+
+@nb.njit(fastmath=True, cache=True, parallel=True)
+def _conv_silu_backward_kernel(x, w, bias, gy, dx, dw, dbias):
+    """dx (b, L, i); dw (i, K) and dbias (i,) float64 outputs (chunk partials added in order)."""
+    bsz, length, d = x.shape
+    k_width = w.shape[1]
+    n_chunks = (bsz + CHUNK - 1) // CHUNK
+    dw_c = np.zeros((n_chunks, d, k_width), x.dtype)
+    db_c = np.zeros((n_chunks, d), x.dtype)
+    for c in nb.prange(n_chunks):
+        pre = np.empty(d, x.dtype)
+        g = np.empty(d, x.dtype)
+        for b in range(c * CHUNK, min(bsz, (c + 1) * CHUNK)):
+            dx[b, :, :] = 0
+            for t in range(length):
+                _conv_pre(x, w, bias, b, t, pre)
+                for i in range(d):
+                    sg = _sigmoid(pre[i])
+                    g[i] = gy[b, t, i] * sg * (1 + pre[i] * (1 - sg))       # dL/d(pre)
+                    db_c[c, i] += g[i]
+                for k in range(k_width):
+                    src = t - (k_width - 1) + k
+                    if src >= 0:
+                        for i in range(d):
+                            dx[b, src, i] += w[i, k] * g[i]
+                            dw_c[c, i, k] += g[i] * x[b, src, i]
+    for c in range(n_chunks):
+        for i in range(d):
+            dbias[i] += db_c[c, i]
+            for k in range(k_width):
+                dw[i, k] += dw_c[c, i, k]
+
+
+def causal_conv_silu_ref(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+    """SiLU(causal depthwise Conv1d) in plain PyTorch: x (b, L, i), weight (i, 1, K), bias (i,) -> (b, L, i)."""
+    length = x.shape[1]
+    pre = F.conv1d(x.transpose(1, 2), weight, bias, padding=weight.shape[-1] - 1, groups=x.shape[2])
+    return F.silu(pre[..., :length].transpose(1, 2))
+
+
+class _CausalConvSiLUCPU(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, x, weight, bias):
+        _set_threads()
+        xn, wn, bn = _np(x), _np(weight[:, 0, :]), _np(bias)
+        y = np.empty_like(xn)
+        _conv_silu_forward_kernel(xn, wn, bn, y)
+        ctx.save_for_backward(x, weight, bias)
+        return torch.from_numpy(y)
+
+    @staticmethod
+    def backward(ctx, gy):
+        _set_threads()
+        x, weight, bias = ctx.saved_tensors
+        xn, wn, bn = _np(x), _np(weight[:, 0, :]), _np(bias)
+        dx = np.empty_like(xn)
+        dw = np.zeros(wn.shape, np.float64)
+        db = np.zeros(bn.shape, np.float64)
+        _conv_silu_backward_kernel(xn, wn, bn, _np(gy.to(x.dtype)), dx, dw, db)
+        return (torch.from_numpy(dx), torch.from_numpy(dw).to(x.dtype)[:, None, :],
+                torch.from_numpy(db).to(x.dtype))
+
+
+def causal_conv_silu(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+    """Fast SiLU(causal depthwise Conv1d): same contract and result as :func:`causal_conv_silu_ref`."""
+    if x.dim() != 3 or tuple(weight.shape[:2]) != (x.shape[2], 1) or tuple(bias.shape) != (x.shape[2],):
+        raise ValueError(f"causal_conv_silu: need x (b, L, i), weight (i, 1, K), bias (i,); got "
+                         f"{tuple(x.shape)}, {tuple(weight.shape)}, {tuple(bias.shape)}")
+    if x.is_cuda or x.dtype not in (torch.float32, torch.float64) or len({x.dtype, weight.dtype, bias.dtype}) != 1:
+        return causal_conv_silu_ref(x, weight, bias)
+    return _CausalConvSiLUCPU.apply(x, weight, bias)
