@@ -85,7 +85,7 @@ def test_scatterers_are_the_ground_truth_of_the_frame():
 
 def test_profiles_give_real_shapes():
     ci = CampaignConfig.for_profile("ci")
-    assert ci.frames_per_recording == 12
+    assert ci.frames_per_recording == 24
     assert CampaignConfig.for_profile("quick").frames_per_recording == 100
     paper = CampaignConfig.for_profile("paper")
     assert paper.frames_per_recording == 200 and paper.faults.zero_device_frames == 10
@@ -117,3 +117,14 @@ def test_recording_summary_is_json_ready_ground_truth():
     assert c.recording_summary("misalignment2")["fault_yaw_deg"] == pytest.approx(10.0)
     assert c.recording_summary("vibration1")["vibration_hz"] == 20.0
     json.dumps([c.recording_summary(r) for r in c.recordings()])
+
+
+def test_ci_campaign_keeps_a_clean_ten_frame_window_in_every_recording():
+    camp = SimulatedCampaign(CampaignConfig.for_profile("ci"), seed=0)
+    for rec in camp.recordings():
+        ok = [i.quality_ok for i in camp.frame_infos(rec)]
+        best = run = 0
+        for q in ok:
+            run = run + 1 if q else 0
+            best = max(best, run)
+        assert best >= 10, rec

@@ -63,13 +63,15 @@ class CampaignConfig:
 
     @classmethod
     def for_profile(cls, name: str, **overrides) -> "CampaignConfig":
-        """ci: 12 full-size frames per recording (real downstream shapes, seconds per recording);
+        """ci: 24 full-size frames per recording (real downstream shapes, seconds per recording; 24 frames
+        keep at least one clean ten-frame window in every recording, so every ci fold has source
+        windows of every class);
         quick: 100 frames; paper: 200 frames (the cache's 200 per capture), 10-frame quality run."""
         check_profile(name)
         if name == "ci":
             # full-size radar so downstream shapes are real; fewer scatterers; a 3-frame quality run
-            # (10 of 12 frames would leave blockage2 almost empty)
-            base = dict(frames_per_recording=12, max_scatterers=64,
+            # (a 10-frame run would leave blockage2 without a ten-frame window)
+            base = dict(frames_per_recording=24, max_scatterers=64,
                         faults=FaultConfig(zero_device_frames=3))
         elif name == "quick":
             base = dict(frames_per_recording=100)
