@@ -241,7 +241,7 @@ def set_mean(e: torch.Tensor, owner: torch.Tensor, n_sets: int) -> torch.Tensor:
     """
     count = torch.bincount(owner, minlength=n_sets).clamp(min=1).to(e.dtype)
     weights = torch.zeros(n_sets, e.shape[0], dtype=e.dtype, device=e.device)
-    weights[owner, torch.arange(e.shape[0])] = 1.0 / count[owner]
+    weights[owner, torch.arange(e.shape[0], device=e.device)] = 1.0 / count[owner]
     return weights @ e                              # a small dense product: fast and deterministic
 
 

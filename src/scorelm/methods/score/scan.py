@@ -129,7 +129,7 @@ def _exp_overload(x):
     return lambda x: math.exp(x)
 
 
-CHUNK = 16   # sequences per parallel work item (fixed, so results never depend on the thread count)
+CHUNK = 16   # sequences per work item; dA/dD partial sums are kept per chunk and added in chunk order
 
 
 @nb.njit(fastmath=True, cache=True)
@@ -155,12 +155,12 @@ def _forward_seq(u, delta, AT, B, C, D, y, b, s):
                 yt[i] += cn * v
 
 
-@nb.njit(fastmath=True, cache=True, parallel=True)
+@nb.njit(fastmath=True, cache=True)
 def _forward_kernel(u, delta, AT, B, C, D, y):
     """u, delta, y (b, L, i); AT (n, i); B, C (b, L, n); D (i,)."""
     bsz = u.shape[0]
     n_chunks = (bsz + CHUNK - 1) // CHUNK
-    for c in nb.prange(n_chunks):
+    for c in range(n_chunks):
         s = np.empty((AT.shape[0], AT.shape[1]), u.dtype)
         for b in range(c * CHUNK, min(bsz, (c + 1) * CHUNK)):
             _forward_seq(u, delta, AT, B, C, D, y, b, s)
@@ -220,7 +220,7 @@ def _backward_seq(u, delta, AT, B, C, D, gy, du, ddelta, dAT_acc, dB, dC, dD_acc
             ddelta[b, t, i] = ddt[i]
 
 
-@nb.njit(fastmath=True, cache=True, parallel=True)
+@nb.njit(fastmath=True, cache=True)
 def _backward_kernel(u, delta, AT, B, C, D, gy, du, ddelta, dAT, dB, dC, dD):
     """Writes du, ddelta, dB, dC; dAT (n, i) and dD (i,) are float64 outputs.
 
@@ -232,7 +232,7 @@ def _backward_kernel(u, delta, AT, B, C, D, gy, du, ddelta, dAT, dB, dC, dD):
     n_chunks = (bsz + CHUNK - 1) // CHUNK
     dAT_c = np.zeros((n_chunks, d_state, d_inner), u.dtype)
     dD_c = np.zeros((n_chunks, d_inner), u.dtype)
-    for c in nb.prange(n_chunks):
+    for c in range(n_chunks):
         S = np.empty((length + 1, d_state, d_inner), u.dtype)
         E = np.empty((length, d_state, d_inner), u.dtype)
         h = np.empty((d_state, d_inner), u.dtype)
@@ -257,17 +257,9 @@ def _np(t: torch.Tensor) -> np.ndarray:
     return np.ascontiguousarray(t.detach().cpu().numpy())
 
 
-def _set_threads() -> None:
-    """Kernels use as many threads as torch (so OMP_NUM_THREADS=1 means one thread everywhere)."""
-    n = max(1, min(torch.get_num_threads(), nb.config.NUMBA_NUM_THREADS))
-    if nb.get_num_threads() != n:
-        nb.set_num_threads(n)
-
-
 class _SelectiveScanCPU(torch.autograd.Function):
     @staticmethod
     def forward(ctx, u, delta, A, B, C, D):
-        _set_threads()
         fwd, _ = _KERNELS[np.dtype(torch.empty((), dtype=u.dtype).numpy().dtype)]
         un, dn, ATn, Bn, Cn, Dn = _np(u), _np(delta), _np(A.t()), _np(B), _np(C), _np(D)
         y = np.empty_like(un)
@@ -277,7 +269,6 @@ class _SelectiveScanCPU(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx, gy):
-        _set_threads()
         u, delta, A, B, C, D = ctx.saved_tensors
         _, bwd = _KERNELS[np.dtype(torch.empty((), dtype=u.dtype).numpy().dtype)]
         un, dn, ATn, Bn, Cn, Dn = _np(u), _np(delta), _np(A.t()), _np(B), _np(C), _np(D)
@@ -338,12 +329,12 @@ def _conv_pre(x, w, bias, b, t, out):
                 out[i] += w[i, k] * x[b, src, i]
 
 
-@nb.njit(fastmath=True, cache=True, parallel=True)
+@nb.njit(fastmath=True, cache=True)
 def _conv_silu_forward_kernel(x, w, bias, y):
     """x, y (b, L, i); w (i, K); y = SiLU(causal depthwise conv(x))."""
     bsz, length, d = x.shape
     n_chunks = (bsz + CHUNK - 1) // CHUNK
-    for c in nb.prange(n_chunks):
+    for c in range(n_chunks):
         pre = np.empty(d, x.dtype)
         for b in range(c * CHUNK, min(bsz, (c + 1) * CHUNK)):
             for t in range(length):
@@ -352,7 +343,7 @@ def _conv_silu_forward_kernel(x, w, bias, y):
                     y[b, t, i] = pre[i] * _sigmoid(pre[i])
 
 
-@nb.njit(fastmath=True, cache=True, parallel=True)
+@nb.njit(fastmath=True, cache=True)
 def _conv_silu_backward_kernel(x, w, bias, gy, dx, dw, dbias):
     """dx (b, L, i); dw (i, K) and dbias (i,) float64 outputs (chunk partials added in order)."""
     bsz, length, d = x.shape
@@ -360,7 +351,7 @@ def _conv_silu_backward_kernel(x, w, bias, gy, dx, dw, dbias):
     n_chunks = (bsz + CHUNK - 1) // CHUNK
     dw_c = np.zeros((n_chunks, d, k_width), x.dtype)
     db_c = np.zeros((n_chunks, d), x.dtype)
-    for c in nb.prange(n_chunks):
+    for c in range(n_chunks):
         pre = np.empty(d, x.dtype)
         g = np.empty(d, x.dtype)
         for b in range(c * CHUNK, min(bsz, (c + 1) * CHUNK)):
@@ -394,7 +385,6 @@ def causal_conv_silu_ref(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tens
 class _CausalConvSiLUCPU(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x, weight, bias):
-        _set_threads()
         xn, wn, bn = _np(x), _np(weight[:, 0, :]), _np(bias)
         y = np.empty_like(xn)
         _conv_silu_forward_kernel(xn, wn, bn, y)
@@ -403,7 +393,6 @@ class _CausalConvSiLUCPU(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx, gy):
-        _set_threads()
         x, weight, bias = ctx.saved_tensors
         xn, wn, bn = _np(x), _np(weight[:, 0, :]), _np(bias)
         dx = np.empty_like(xn)

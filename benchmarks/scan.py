@@ -1,0 +1,73 @@
+"""Selective-scan throughput: fast kernel vs the plain PyTorch reference twin, same run.
+
+Times forward + backward (all six input gradients) of ``selective_scan`` and
+``selective_scan_ref`` on the paper's shapes (sequences x 64 loops x 64 channels x 16
+states), prints both and their ratio. CPU timings on shared machines are noisy; the
+ratio is the comparable number.
+
+    python benchmarks/scan.py [--batch 1024] [--repeats 3] [--ref-batch 256] [--threads 1]
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import torch
+
+from scorelm.methods.score.scan import selective_scan, selective_scan_ref
+
+
+def make_inputs(batch: int, length: int, d_inner: int, d_state: int, seed: int = 0):
+    g = torch.Generator().manual_seed(seed)
+    u = torch.randn(batch, length, d_inner, generator=g)
+    delta = torch.nn.functional.softplus(torch.randn(batch, length, d_inner, generator=g) - 2.0)
+    A = -torch.arange(1, d_state + 1, dtype=torch.float32).repeat(d_inner, 1)
+    B = torch.randn(batch, length, d_state, generator=g)
+    C = torch.randn(batch, length, d_state, generator=g)
+    D = torch.ones(d_inner)
+    return [t.requires_grad_() for t in (u, delta, A, B, C, D)]
+
+
+def time_fwd_bwd(fn, inputs, repeats: int) -> tuple[float, float]:
+    fwd, bwd = [], []
+    for _ in range(repeats):
+        for t in inputs:
+            t.grad = None
+        t0 = time.perf_counter()
+        y = fn(*inputs)
+        t1 = time.perf_counter()
+        y.backward(torch.ones_like(y))
+        t2 = time.perf_counter()
+        fwd.append(t1 - t0)
+        bwd.append(t2 - t1)
+    return statistics.median(fwd), statistics.median(bwd)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--batch", type=int, default=1024, help="sequences (peaks) for the fast kernel")
+    ap.add_argument("--ref-batch", type=int, default=256, help="sequences for the (slow) reference; scaled linearly")
+    ap.add_argument("--length", type=int, default=64)
+    ap.add_argument("--d-inner", type=int, default=64)
+    ap.add_argument("--d-state", type=int, default=16)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--threads", type=int, default=1)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    shape = (args.length, args.d_inner, args.d_state)
+    time_fwd_bwd(selective_scan, make_inputs(4, *shape), 1)                    # compile / load kernels
+    f_fwd, f_bwd = time_fwd_bwd(selective_scan, make_inputs(args.batch, *shape), args.repeats)
+    r_fwd, r_bwd = time_fwd_bwd(selective_scan_ref, make_inputs(args.ref_batch, *shape), max(1, args.repeats // 2))
+    scale = args.batch / args.ref_batch
+    r_fwd, r_bwd = r_fwd * scale, r_bwd * scale
+    print(f"shapes: {args.batch} sequences x {args.length} loops x {args.d_inner} channels x {args.d_state} states, "
+          f"{args.threads} thread(s)")
+    print(f"fast      fwd {f_fwd * 1e3:9.1f} ms  bwd {f_bwd * 1e3:9.1f} ms  total {(f_fwd + f_bwd) * 1e3:9.1f} ms")
+    print(f"reference fwd {r_fwd * 1e3:9.1f} ms  bwd {r_bwd * 1e3:9.1f} ms  total {(r_fwd + r_bwd) * 1e3:9.1f} ms"
+          f"  (measured at {args.ref_batch} sequences, scaled x{scale:g})")
+    print(f"speed-up fwd+bwd: {(r_fwd + r_bwd) / (f_fwd + f_bwd):.1f}x (target >= 10x)")
+
+
+if __name__ == "__main__":
+    main()
