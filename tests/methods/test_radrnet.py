@@ -55,7 +55,7 @@ def test_radrnet_fits_and_scores_five_finite_columns():
 
 
 def test_radrnet_learns_separable_synthetic_problem():
-    m, fs, data = fit_tiny(epochs=6, frames_per_epoch=64, batch_size=16, lr=3e-3)
+    m, fs, data = fit_tiny(epochs=4, frames_per_epoch=48, batch_size=16, lr=3e-3)
     acc = float(np.mean(m.predict(fs, data.windows) == data.window_labels))
     assert acc >= 0.6, f"window training accuracy {acc:.2f} (chance 0.2)"
 
