@@ -150,11 +150,13 @@ def _print_summary(tokens: Path, figures: Optional[Path]) -> list[dict]:
     rows = recording_summary(frames)
     t = Table(title=f"Recordings in {tokens}")
     cols = [("recording", "recording", "{}"), ("frames", "frames", "{}"), ("valid", "valid_frames", "{}"),
-            ("mean peaks", "mean_peaks", "{:.1f}"), ("noise floor dB", "noise_floor_db", "{:.1f}"),
-            ("peak over floor dB", "peak_level_db", "{:.1f}"), ("Doppler spread bins", "doppler_spread_bins", "{:.2f}"),
-            ("device spread dB", "device_spread_db", "{:.2f}")]
-    for c, _, _ in cols:
-        t.add_column(c, justify="right")
+            ("peaks", "mean_peaks", "{:.1f}"), ("floor dB", "noise_floor_db", "{:.1f}"),
+            ("peak-floor dB", "peak_level_db", "{:.1f}"), ("Dop. spread", "doppler_spread_bins", "{:.2f}"),
+            ("dev. spread dB", "device_spread_db", "{:.2f}")]
+    for i, (c, _, _) in enumerate(cols):
+        t.add_column(c, justify="left" if i == 0 else "right", no_wrap=True)
+    t.caption = ("floor: 5th percentile of the device-mean RD map (dB re 1 ADC count); Dop. spread: power-weighted "
+                 "RMS Doppler offset (bins) around the strongest range bins; dev. spread: max-min per-device median level")
     for r in rows:
         t.add_row(*[f.format(r[k]) for _, k, f in cols])
     console.print(t)
@@ -263,6 +265,184 @@ def report(run: Path = typer.Option(Path("runs/eval"), help="run folder"),
 
     path = write_report(run, out)
     console.print(f"report: [bold]{path}[/bold]")
+
+
+# --------------------------------------------------------------------------- a model to take home
+@app.command()
+def train(recordings: Path = typer.Option(..., "--recordings", help="token-store folder, or any raw input"),
+          out: Path = typer.Option(Path("runs/bundle"), help="bundle folder"),
+          profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | paper"),
+          seed: int = typer.Option(0, help="training seed"),
+          workers: int = typer.Option(0, help="front-end processes when RECORDINGS is raw input")) -> None:
+    """Fit SCORE on every given recording and save encoder, standardiser and centres (safetensors + JSON)."""
+    from .methods.base import FitData
+    from .methods.score.bundle import save_bundle
+    from .methods.score.method import ScoreMethod
+    from .pipeline import open_frames
+    from .protocol.windows import CENTRE_WINDOW, make_windows, window_labels
+
+    check_profile(profile)
+    with _progress() as p:
+        frames = open_frames(recordings, workers=_workers(workers), progress=_RecordingBars(p, "front end"))
+    windows = make_windows(frames, CENTRE_WINDOW)
+    labels = window_labels(frames, windows)
+    m = ScoreMethod(profile=profile)
+    with _progress() as p:
+        task = p.add_task("pretraining", total=m.config.pretrain.epochs)
+        m.progress = lambda epoch, n_epochs, stats: p.update(task, completed=epoch,
+                                                             description=f"pretraining (loss {stats.get('loss', float('nan')):.3f})")
+        m.fit(FitData(frames, windows, labels), seed)
+    save_bundle(m, out)
+    console.print(f"SCORE bundle ({m.n_inference_params():,} inference coefficients, {len(windows)} ten-frame "
+                  f"windows from {len(frames.recordings())} recordings) written to [bold]{out}[/bold]")
+
+
+def _diagnose_rows(bundle: Path, input: Path, window: int, workers: int, recording: Optional[str] = None):
+    import numpy as np
+
+    from .methods.score.bundle import load_bundle
+    from .methods.score.readout import certified_radius, margins
+    from .pipeline import open_frames
+    from .protocol.windows import make_windows
+    from .recordings import FAULT_NAMES
+
+    m = load_bundle(bundle)
+    with _progress() as p:
+        frames = open_frames(input, workers=_workers(workers), progress=_RecordingBars(p, "front end"),
+                             recordings=[recording] if recording else None)
+    rows = []
+    for rec in frames.recordings():
+        sub = frames.subset(frames.of_recording(rec))
+        wins = make_windows(sub, window)
+        if not wins:
+            rows.append({"recording": rec, "error": f"no valid {window}-frame window "
+                                                    f"({int(sub.quality.sum())}/{len(sub)} frames pass the quality check)"})
+            continue
+        s = m.scores(sub, wins)
+        for w, sc, mg, rad in zip(wins, s, margins(s), certified_radius(s)):
+            rows.append({"recording": rec, "first_frame": int(sub.index[w[0]]), "frames": len(w),
+                         "scores": {FAULT_NAMES[c - 1]: float(v) for c, v in zip(m.classes, sc)},
+                         "decision": FAULT_NAMES[int(m.classes[int(np.argmax(sc))]) - 1],
+                         "margin": float(mg), "certified_radius": float(rad)})
+    return rows
+
+
+@app.command()
+def diagnose(input: Path = typer.Argument(..., help="TI capture folder, Rad-R cache, IQ store, campaign or token stores"),
+             bundle: Path = typer.Option(Path("runs/bundle"), help="bundle from `scorelm train`"),
+             window: int = typer.Option(10, help="frames per decision (1, 10, 50, 100)"),
+             recording: Optional[str] = typer.Option(None, help="only this recording"),
+             as_json: bool = typer.Option(False, "--json", help="print JSON instead of a table"),
+             workers: int = typer.Option(0, help="front-end processes")) -> None:
+    """Per-window fault scores, the decision, the top-two margin and the perturbation radius it certifies."""
+    rows = _diagnose_rows(bundle, input, window, workers, recording)
+    if as_json:
+        typer.echo(json.dumps(rows, indent=2))
+        return
+    from .recordings import FAULT_NAMES
+
+    t = Table(title=f"SCORE diagnosis ({window}-frame windows); radius = margin / 2 (Cauchy-Schwarz)")
+    for c in ["recording", "first frame", *FAULT_NAMES, "decision", "margin", "radius"]:
+        t.add_column(c, justify="right")
+    for r in rows:
+        if "error" in r:
+            t.add_row(r["recording"], "-", *["-"] * 4, r["error"], "-", "-")
+            continue
+        t.add_row(r["recording"], str(r["first_frame"]), *[f"{r['scores'][f]:+.3f}" for f in FAULT_NAMES],
+                  r["decision"], f"{r['margin']:.3f}", f"{r['certified_radius']:.3f}")
+    console.print(t)
+    console.print("SCORE has no Healthy output: its decision assumes a fault is present.")
+
+
+# --------------------------------------------------------------------------- language
+@lm_app.command("info")
+def lm_info_cmd(backbone: Optional[str] = typer.Option(None, help="local path or hub id (default: offline SmolLM2)"),
+                projector: str = typer.Option("mlp", help="mlp | linear")) -> None:
+    """Trainable projector and LoRA parameter counts for a backbone."""
+    from .language.backbone import load_backbone
+    from .language.projector import ProjectorConfig, ScoreProjector, parameter_count
+    from .language.train import LMTrainConfig, attach_adapter, release_adapter, trainable_parameters
+
+    bb = load_backbone(backbone)
+    proj = ScoreProjector(ProjectorConfig(bb.d_model, kind=projector))
+    attach_adapter(bb, "info", LMTrainConfig())
+    lora = sum(p.numel() for n, p in bb.peft.named_parameters() if "lora_" in n)
+    release_adapter(bb, "info")
+    t = Table(title=f"Trainable alignment parameters ({bb.spec.key}, d_model {bb.d_model})")
+    t.add_column("module"), t.add_column("parameters", justify="right")
+    t.add_row(f"projector ({projector}, 4 -> 5 x {bb.d_model})", f"{parameter_count(proj):,}")
+    t.add_row("LoRA (rank 8, alpha 32, attention + MLP projections)", f"{lora:,}")
+    t.add_row("total", f"{parameter_count(proj) + lora:,}")
+    console.print(t)
+
+
+@lm_app.command("evaluate")
+def lm_evaluate(run: Path = typer.Option(Path("runs/eval"), help="radar run folder with SCORE primary records"),
+                out: Optional[Path] = typer.Option(None, help="language output folder (default RUN/language)"),
+                backbone: Optional[str] = typer.Option(None, help="local path or hub id (default: offline SmolLM2)"),
+                profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | paper"),
+                seed: int = typer.Option(0, help="SCORE seed whose fold models are frozen"),
+                projector_study: bool = typer.Option(False, help="also run the five-variant projector study")) -> None:
+    """Train each fold's interface and answer the 75 maintenance questions (adapted, LoRA removed,
+    renderer, guarded); optionally the projector study. Resumes from saved fold checkpoints."""
+    from .language.backbone import load_backbone
+    from .language.evaluate import LanguageEvalConfig, run_maintenance_evaluation, run_projector_study
+    from .language.radar_link import fold_windows_from_run
+    from .language.train import LMTrainConfig
+
+    check_profile(profile)
+    out = out or Path(run) / "language"
+    fw = fold_windows_from_run(run, seed)
+    ecfg = LanguageEvalConfig.for_profile(profile)
+    tcfg = LMTrainConfig.for_profile(profile)
+    bb = load_backbone(backbone)
+    say = lambda msg: console.print(msg)
+    summary = run_maintenance_evaluation(bb, fw, out, tcfg, ecfg, progress=say)
+    if projector_study:
+        run_projector_study(bb, fw, out, tcfg, ecfg, progress=say)
+    console.print((Path(out) / "language_tables.md").read_text())
+    for v, s in summary["variants"].items():
+        if v == "guarded":
+            console.print(f"guard fired on {s.get('guard_fired', '?')} answers")
+
+
+@app.command()
+def ask(input: Path = typer.Argument(..., help="recording input (as for diagnose)"),
+        question: str = typer.Argument(..., help="the operator's question (no fault names needed)"),
+        bundle: Path = typer.Option(Path("runs/bundle"), help="SCORE bundle"),
+        interface: Path = typer.Option(..., help="trained language interface folder (from lm evaluate / demo)"),
+        backbone: Optional[str] = typer.Option(None, help="the backbone the interface was trained on"),
+        recording: Optional[str] = typer.Option(None, help="recording to diagnose (default: the first)"),
+        first_frame: Optional[int] = typer.Option(None, help="window's first frame index (default: the first window)"),
+        max_new_tokens: int = typer.Option(384, help="generation cap"),
+        workers: int = typer.Option(0, help="front-end processes")) -> None:
+    """Diagnose one ten-frame window and answer one operator question, guarded."""
+    import numpy as np
+
+    from .language.backbone import load_backbone
+    from .language.generate import generate_answer
+    from .language.guard import guard_answer
+    from .language.prompts import check_prompt_clean
+    from .language.train import load_interface
+    from .recordings import FAULT_NAMES
+
+    check_prompt_clean(question)
+    rows = [r for r in _diagnose_rows(bundle, input, 10, workers, recording) if "error" not in r]
+    if first_frame is not None:
+        rows = [r for r in rows if r["first_frame"] == first_frame]
+    if not rows:
+        raise typer.BadParameter("no valid ten-frame window matches the request")
+    r = rows[0]
+    scores = np.array([r["scores"][f] for f in FAULT_NAMES], np.float32)
+    decision = FAULT_NAMES.index(r["decision"]) + 1
+    iface = load_interface(interface, load_backbone(backbone))
+    ans = generate_answer(iface, scores, question, max_new_tokens)
+    g = guard_answer(ans.text, decision, question)
+    console.print(f"window {r['recording']} from frame {r['first_frame']}: SCORE decision {r['decision']} "
+                  f"(margin {r['margin']:.3f})")
+    console.print(g.text)
+    if g.fired:
+        console.print(f"[yellow](generated answer replaced by the deterministic guidance: {'; '.join(g.reasons)})[/yellow]")
 
 
 # --------------------------------------------------------------------------- demo

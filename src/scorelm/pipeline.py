@@ -231,3 +231,51 @@ def extract_tokens(source: FrameSource, out_dir: str | Path, recordings: list[st
                 if progress:
                     progress(rec, pos + 1, len(infos))
     return paths
+
+
+def frames_from_source(source: FrameSource, recordings: list[str] | None = None, workers: int = 1,
+                       progress: ProgressFn | None = None, fe_config=None):
+    """Run the front end over ``source`` in memory and return a FrameSet (no stores written).
+
+    For diagnosing a capture on the spot; use :func:`extract_tokens` to build reusable stores.
+    """
+    from dataclasses import replace
+
+    from .dsp.frontend import FrontEndConfig
+    from .frameset import FrameSet
+    from .radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE
+
+    profile = getattr(source, "profile", DEFAULT_PROFILE)
+    geometry = getattr(source, "geometry", DEFAULT_GEOMETRY)
+    fe_config = fe_config or FrontEndConfig()
+    parts = []
+    for rec in recordings or source.recordings():
+        infos = source.frame_infos(rec)
+        if not infos:
+            raise DataError(rec, "recording has no frames")
+        outs = [None] * len(infos)
+        for pos, ft in _parallel_map(_extract_chunk, source, rec, len(infos), workers, (profile, geometry, fe_config)):
+            outs[pos] = ft
+            if progress:
+                progress(rec, pos + 1, len(infos))
+        infos = [replace(i, quality_ok=i.quality_ok and o.quality_ok) for i, o in zip(infos, outs)]
+        n = len(infos)
+        parts.append(FrameSet(
+            tokens=np.stack([o.tokens for o in outs]), mask=np.stack([o.mask for o in outs]),
+            peaks=np.stack([o.peaks for o in outs]), rd_maps=np.stack([o.rd_maps for o in outs]),
+            labels=np.array([i.fault for i in infos], np.int64), severity=np.array([i.severity for i in infos], np.int64),
+            recording=np.array([rec] * n, dtype=object), index=np.array([i.index for i in infos], np.int64),
+            time_s=np.array([i.time_s for i in infos]), ego_speed=np.array([i.ego_speed_m_s for i in infos]),
+            quality=np.array([i.quality_ok for i in infos], bool)))
+    return FrameSet.concat(parts)
+
+
+def open_frames(path: str | Path, workers: int = 1, progress: ProgressFn | None = None,
+                recordings: list[str] | None = None):
+    """A FrameSet from a token-store folder, or by running the front end over any raw input."""
+    path = Path(path)
+    if path.is_dir() and any(path.glob("*.tokens.h5")):
+        from .io.stores import load_frameset
+
+        return load_frameset(path, recordings=recordings)
+    return frames_from_source(open_source(path), recordings=recordings, workers=workers, progress=progress)
