@@ -311,68 +311,92 @@ def selective_scan(u: torch.Tensor, delta: torch.Tensor, A: torch.Tensor, B: tor
 # ----------------------------------------------------------------------------------------
 # Causal depthwise convolution + SiLU (the scan's input stage)
 # ----------------------------------------------------------------------------------------
-@nb.njit(inline="always", fastmath=True)
 def _sigmoid(x):
-    return 1 / (1 + _exp(-x))
+    """Logistic function in the argument's own float type (no float64 promotion in float32 kernels)."""
+    return 1.0 / (1.0 + math.exp(-x))
+
+
+@overload(_sigmoid, inline="always")
+def _sigmoid_overload(x):
+    if isinstance(x, types.Float) and x.bitwidth == 32:
+        return lambda x: np.float32(1.0) / (np.float32(1.0) + _exp_f32(-x))
+    return lambda x: 1.0 / (1.0 + math.exp(-x))
 
 
 @nb.njit(fastmath=True, cache=True)
-def _conv_pre(x, w, bias, b, t, out):
-    """out (i,) = bias + sum_k w[:, k] x[b, t - (K - 1) + k] (zero before the first loop)."""
-    k_width = w.shape[1]
-    for i in range(x.shape[2]):
-        out[i] = bias[i]
-    for k in range(k_width):
-        src = t - (k_width - 1) + k
-        if src >= 0:
-            for i in range(x.shape[2]):
-                out[i] += w[i, k] * x[b, src, i]
+def _pad_sequence(x, b, xp):
+    """xp (L + K - 1, i) = sequence b of x with K - 1 leading zero loops (the causal padding)."""
+    pad = xp.shape[0] - x.shape[1]
+    xp[:pad, :] = 0
+    xp[pad:, :] = x[b]
 
 
 @nb.njit(fastmath=True, cache=True)
-def _conv_silu_forward_kernel(x, w, bias, y):
-    """x, y (b, L, i); w (i, K); y = SiLU(causal depthwise conv(x))."""
+def _conv_silu_forward_kernel(x, wT, bias, y):
+    """x, y (b, L, i); wT (K, i); y = SiLU(causal depthwise conv(x))."""
     bsz, length, d = x.shape
-    n_chunks = (bsz + CHUNK - 1) // CHUNK
-    for c in range(n_chunks):
-        pre = np.empty(d, x.dtype)
-        for b in range(c * CHUNK, min(bsz, (c + 1) * CHUNK)):
-            for t in range(length):
-                _conv_pre(x, w, bias, b, t, pre)
-                for i in range(d):
-                    y[b, t, i] = pre[i] * _sigmoid(pre[i])
-
-
-@nb.njit(fastmath=True, cache=True)
-def _conv_silu_backward_kernel(x, w, bias, gy, dx, dw, dbias):
-    """dx (b, L, i); dw (i, K) and dbias (i,) float64 outputs (chunk partials added in order)."""
-    bsz, length, d = x.shape
-    k_width = w.shape[1]
-    n_chunks = (bsz + CHUNK - 1) // CHUNK
-    dw_c = np.zeros((n_chunks, d, k_width), x.dtype)
-    db_c = np.zeros((n_chunks, d), x.dtype)
-    for c in range(n_chunks):
-        pre = np.empty(d, x.dtype)
-        g = np.empty(d, x.dtype)
-        for b in range(c * CHUNK, min(bsz, (c + 1) * CHUNK)):
-            dx[b, :, :] = 0
-            for t in range(length):
-                _conv_pre(x, w, bias, b, t, pre)
-                for i in range(d):
-                    sg = _sigmoid(pre[i])
-                    g[i] = gy[b, t, i] * sg * (1 + pre[i] * (1 - sg))       # dL/d(pre)
-                    db_c[c, i] += g[i]
-                for k in range(k_width):
-                    src = t - (k_width - 1) + k
-                    if src >= 0:
-                        for i in range(d):
-                            dx[b, src, i] += w[i, k] * g[i]
-                            dw_c[c, i, k] += g[i] * x[b, src, i]
-    for c in range(n_chunks):
-        for i in range(d):
-            dbias[i] += db_c[c, i]
+    k_width = wT.shape[0]
+    xp = np.empty((length + k_width - 1, d), x.dtype)
+    for b in range(bsz):
+        _pad_sequence(x, b, xp)
+        for t in range(length):
+            yt = y[b, t]
+            for i in range(d):
+                yt[i] = bias[i]
             for k in range(k_width):
-                dw[i, k] += dw_c[c, i, k]
+                xk = xp[t + k]
+                wk = wT[k]
+                for i in range(d):
+                    yt[i] += wk[i] * xk[i]
+            for i in range(d):
+                yt[i] = yt[i] * _sigmoid(yt[i])
+
+
+@nb.njit(fastmath=True, cache=True)
+def _conv_silu_backward_kernel(x, wT, bias, gy, dx, dwT, dbias):
+    """dx (b, L, i); dwT (K, i) and dbias (i,) float64 outputs (per-chunk partials added in order)."""
+    bsz, length, d = x.shape
+    k_width = wT.shape[0]
+    pad = k_width - 1
+    xp = np.empty((length + pad, d), x.dtype)
+    dxp = np.empty((length + pad, d), x.dtype)
+    pre = np.empty(d, x.dtype)
+    g = np.empty(d, x.dtype)
+    dw_c = np.zeros((k_width, d), x.dtype)
+    db_c = np.zeros(d, x.dtype)
+    one = bias[0] * 0 + 1                                    # 1 in the kernel's float type
+    for b in range(bsz):
+        if b % CHUNK == 0 and b > 0:
+            for k in range(k_width):
+                for i in range(d):
+                    dwT[k, i] += dw_c[k, i]
+                    dw_c[k, i] = 0
+            for i in range(d):
+                dbias[i] += db_c[i]
+                db_c[i] = 0
+        _pad_sequence(x, b, xp)
+        dxp[:, :] = 0
+        for t in range(length):
+            for i in range(d):
+                pre[i] = bias[i]
+            for k in range(k_width):
+                for i in range(d):
+                    pre[i] += wT[k, i] * xp[t + k, i]
+            for i in range(d):
+                sg = _sigmoid(pre[i])
+                gi = gy[b, t, i] * sg * (one + pre[i] * (one - sg))   # dL/d(pre)
+                g[i] = gi
+                db_c[i] += gi
+            for k in range(k_width):
+                for i in range(d):
+                    dxp[t + k, i] += wT[k, i] * g[i]
+                    dw_c[k, i] += g[i] * xp[t + k, i]
+        dx[b] = dxp[pad:]
+    for k in range(k_width):
+        for i in range(d):
+            dwT[k, i] += dw_c[k, i]
+    for i in range(d):
+        dbias[i] += db_c[i]
 
 
 def causal_conv_silu_ref(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
@@ -385,7 +409,7 @@ def causal_conv_silu_ref(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tens
 class _CausalConvSiLUCPU(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x, weight, bias):
-        xn, wn, bn = _np(x), _np(weight[:, 0, :]), _np(bias)
+        xn, wn, bn = _np(x), _np(weight[:, 0, :].t()), _np(bias)
         y = np.empty_like(xn)
         _conv_silu_forward_kernel(xn, wn, bn, y)
         ctx.save_for_backward(x, weight, bias)
@@ -394,12 +418,12 @@ class _CausalConvSiLUCPU(torch.autograd.Function):
     @staticmethod
     def backward(ctx, gy):
         x, weight, bias = ctx.saved_tensors
-        xn, wn, bn = _np(x), _np(weight[:, 0, :]), _np(bias)
+        xn, wn, bn = _np(x), _np(weight[:, 0, :].t()), _np(bias)
         dx = np.empty_like(xn)
         dw = np.zeros(wn.shape, np.float64)
         db = np.zeros(bn.shape, np.float64)
         _conv_silu_backward_kernel(xn, wn, bn, _np(gy.to(x.dtype)), dx, dw, db)
-        return (torch.from_numpy(dx), torch.from_numpy(dw).to(x.dtype)[:, None, :],
+        return (torch.from_numpy(dx), torch.from_numpy(dw.T.copy()).to(x.dtype)[:, None, :],
                 torch.from_numpy(db).to(x.dtype))
 
 
