@@ -163,8 +163,10 @@ class ScoreMethod(Method):
         used = np.unique(np.concatenate([np.asarray(w, np.int64) for w in windows]))
         if used.size and (used[0] < 0 or used[-1] >= len(frames)):
             raise DataError("windows", f"positions must lie in [0, {len(frames)}); got {used[0]}..{used[-1]}")
+        if frames.tokens.shape[2] != self.standardiser.width:
+            raise DataError("frames.tokens", f"token width must be {self.standardiser.width}; got {frames.tokens.shape[2]}")
         z = np.zeros((len(frames), self.encoder.embed_dim), np.float32)
-        z[used] = self.embed(frames.subset(used))
+        z[used] = self._embed_standardised(self.standardiser.transform(frames.tokens[used]), frames.mask[used])
         return self.window_scores(z, windows)
 
     # --- bookkeeping -------------------------------------------------------------------

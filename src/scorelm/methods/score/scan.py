@@ -26,7 +26,19 @@ with ``B_t, C_t`` shared over inner channels. Shapes (all one floating dtype):
   small buffer (L x d_state x d_inner, 256 KiB at paper sizes) instead of storing
   (batch, L, d_inner, d_state) tensors between passes. In float32 the kernels use a
   vectorisable exponential (Cody-Waite reduction + degree-6 polynomial, relative error
-  below 3e-7); float64 uses ``math.exp``.
+  below 3e-7); float64 uses ``math.exp``. The kernels are serial (one thread, no numba
+  threading layer, which would otherwise reset torch's OpenMP thread count) and
+  deterministic: dA and dD are summed per fixed chunk of sequences, then in chunk order.
+
+Measured alternatives at 1,024 x 64 x 64 x 16 (float32, one core): the same fused loop
+with libm ``expf`` was ~3.5x slower in the forward; precomputing exp(Delta A) as a
+vectorised torch tensor costs more than the whole fused forward and needs
+(batch, L, d_inner, d_state) buffers; the fused kernel is >100x faster than the reference
+twin forward + backward (``benchmarks/scan.py``).
+
+``causal_conv_silu`` (with twin ``causal_conv_silu_ref``) is the block's input stage,
+SiLU(causal depthwise Conv1d), as one numba kernel pair; torch's depthwise Conv1d plus SiLU
+on CPU was several times slower than the scan itself in the training step.
 """
 from __future__ import annotations
 
