@@ -17,4 +17,10 @@ Glossary of axes and symbols (code name -> paper):
 
 All radar constants come from :mod:`scorelm.radar`.
 """
+import os as _os
+
+# numba's OpenMP threading layer and torch's OpenMP runtime slow each other's small kernels down by
+# orders of magnitude when both run in one process; numba's own work-queue layer avoids the clash.
+_os.environ.setdefault("NUMBA_THREADING_LAYER", "workqueue")
+
 __version__ = "0.1.0"

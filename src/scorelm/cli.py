@@ -34,9 +34,13 @@ app.add_typer(lm_app, name="lm")
 console = Console()
 
 
-def _progress() -> Progress:
+err_console = Console(stderr=True)
+
+
+def _progress(to_stderr: bool = False) -> Progress:
+    """Progress bars on the console (stderr when stdout carries machine-readable output)."""
     return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                    TimeRemainingColumn(), console=console, transient=False)
+                    TimeRemainingColumn(), console=err_console if to_stderr else console, transient=False)
 
 
 class _RecordingBars:
@@ -80,10 +84,13 @@ def info() -> None:
 def _model_counts() -> list[tuple[str, object]]:
     rows: list[tuple[str, object]] = []
     try:
-        from .methods.score.encoder import build_encoder, count_parameters
+        from .methods.score.encoder import EncoderConfig, ScoreEncoder, count_parameters
+        from .radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE, TokenLayout as _TL
 
+        layout = _TL.for_radar(DEFAULT_PROFILE, DEFAULT_GEOMETRY)
         for variant in ("full", "physical_only", "temporal_only", "no_legacy"):
-            rows.append((f"SCORE encoder ({variant})", count_parameters(build_encoder(variant))))
+            enc = ScoreEncoder(EncoderConfig.from_layout(layout, variant=variant))
+            rows.append((f"SCORE encoder ({variant})", count_parameters(enc)))
         rows.append(("SCORE readout (5 x 128 centre/direction coefficients)", 640))
         rows.append(("SCORE deployed (full encoder + readout)", rows[0][1] + 640))
     except ImportError as exc:
@@ -95,9 +102,10 @@ def _model_counts() -> list[tuple[str, object]]:
             if name == "score":
                 continue
             m = registry.create(name, profile="paper")
-            counter = getattr(m, "paper_param_count", None)
-            if callable(counter):
-                rows.append((name, counter()))
+            try:
+                rows.append((f"{name} (paper input size)", int(m.n_inference_params())))
+            except (NotImplementedError, RuntimeError, AttributeError):
+                continue
     except Exception as exc:  # a competitor failing to build must not hide the rest
         rows.append(("competitors", f"unavailable: {exc}"))
     return rows
@@ -280,12 +288,17 @@ def train(recordings: Path = typer.Option(..., "--recordings", help="token-store
     from .methods.score.method import ScoreMethod
     from .pipeline import open_frames
     from .protocol.windows import CENTRE_WINDOW, make_windows, window_labels
+    from .recordings import FAULT_NAMES
 
     check_profile(profile)
     with _progress() as p:
         frames = open_frames(recordings, workers=_workers(workers), progress=_RecordingBars(p, "front end"))
     windows = make_windows(frames, CENTRE_WINDOW)
     labels = window_labels(frames, windows)
+    missing = [n for c, n in zip(range(1, 5), FAULT_NAMES) if not (labels == c).any()]
+    if missing or not (labels == 0).any():
+        raise typer.BadParameter(f"{recordings}: SCORE's readout needs ten-frame windows of healthy and of all four "
+                                 f"faults; none for {', '.join(missing + ([] if (labels == 0).any() else ['healthy']))}")
     m = ScoreMethod(profile=profile)
     with _progress() as p:
         task = p.add_task("pretraining", total=m.config.pretrain.epochs)
@@ -297,7 +310,8 @@ def train(recordings: Path = typer.Option(..., "--recordings", help="token-store
                   f"windows from {len(frames.recordings())} recordings) written to [bold]{out}[/bold]")
 
 
-def _diagnose_rows(bundle: Path, input: Path, window: int, workers: int, recording: Optional[str] = None):
+def _diagnose_rows(bundle: Path, input: Path, window: int, workers: int, recording: Optional[str] = None,
+                   quiet: bool = False):
     import numpy as np
 
     from .methods.score.bundle import load_bundle
@@ -307,7 +321,7 @@ def _diagnose_rows(bundle: Path, input: Path, window: int, workers: int, recordi
     from .recordings import FAULT_NAMES
 
     m = load_bundle(bundle)
-    with _progress() as p:
+    with _progress(to_stderr=quiet) as p:
         frames = open_frames(input, workers=_workers(workers), progress=_RecordingBars(p, "front end"),
                              recordings=[recording] if recording else None)
     rows = []
@@ -335,7 +349,7 @@ def diagnose(input: Path = typer.Argument(..., help="TI capture folder, Rad-R ca
              as_json: bool = typer.Option(False, "--json", help="print JSON instead of a table"),
              workers: int = typer.Option(0, help="front-end processes")) -> None:
     """Per-window fault scores, the decision, the top-two margin and the perturbation radius it certifies."""
-    rows = _diagnose_rows(bundle, input, window, workers, recording)
+    rows = _diagnose_rows(bundle, input, window, workers, recording, quiet=as_json)
     if as_json:
         typer.echo(json.dumps(rows, indent=2))
         return

@@ -105,6 +105,23 @@ class SimulatedCampaign:
         self.board = draw_board_calibration(self.config.geometry, board_rng)
         self._states: dict[str, RecordingState] = {}
 
+    @property
+    def profile(self) -> ChirpProfile:
+        return self.config.profile
+
+    @property
+    def geometry(self) -> CascadeGeometry:
+        return self.config.geometry
+
+    def identity(self) -> str:
+        """What the frames are: the campaign configuration and seed (recording subsets share frames)."""
+        import hashlib
+        from dataclasses import asdict, replace
+
+        cfg = asdict(replace(self.config, recording_names=RECORDING_NAMES))
+        blob = repr(sorted(cfg.items())) + f"|seed={self.seed}"
+        return "simulated:" + hashlib.sha256(blob.encode()).hexdigest()[:16]
+
     # -- FrameSource --------------------------------------------------------------------------
     def recordings(self) -> list[str]:
         return list(self.config.recording_names)

@@ -1,0 +1,41 @@
+"""The command line on the ci campaign, including a TI raw capture written in the cascade format."""
+import json
+
+import numpy as np
+from typer.testing import CliRunner
+
+from scorelm.cli import app
+from scorelm.io.cascade import write_cascade_capture
+from scorelm.pipeline import load_campaign
+
+runner = CliRunner(mix_stderr=False) if "mix_stderr" in CliRunner.__init__.__code__.co_varnames else CliRunner()
+
+
+def test_info_prints_the_paper_parameter_counts():
+    res = runner.invoke(app, ["info"])
+    assert res.exit_code == 0, res.output
+    assert "38,880" in res.output and "39,520" in res.output and "16,256" in res.output
+
+
+def test_train_then_diagnose_a_ti_capture_as_json(ci_campaign, ci_tokens, tmp_path):
+    bundle = tmp_path / "bundle"
+    res = runner.invoke(app, ["train", "--recordings", str(ci_tokens), "--out", str(bundle), "--profile", "ci"])
+    assert res.exit_code == 0, res.output
+    camp = load_campaign(ci_campaign)
+    cap = tmp_path / "vib2_capture"
+    frames = [camp.read("vibration2", i) for i in range(11)]
+    write_cascade_capture(cap, frames, camp.profile, camp.geometry)
+    res = runner.invoke(app, ["diagnose", str(cap), "--bundle", str(bundle), "--json", "--workers", "1"])
+    assert res.exit_code == 0, res.output
+    rows = json.loads(res.stdout)
+    assert len(rows) == 1 and rows[0]["frames"] == 10          # first frame skipped: 10 frames, one window
+    r = rows[0]
+    assert set(r["scores"]) == {"vibration", "misalignment", "blockage", "degradation"}
+    top = sorted(r["scores"].values())
+    assert np.isclose(r["margin"], top[-1] - top[-2]) and np.isclose(r["certified_radius"], r["margin"] / 2)
+
+
+def test_diagnose_reports_a_missing_bundle_clearly(ci_tokens, tmp_path):
+    res = runner.invoke(app, ["diagnose", str(ci_tokens), "--bundle", str(tmp_path / "nope")])
+    assert res.exit_code != 0
+    assert "bundle" in str(res.exception) or "bundle" in res.output

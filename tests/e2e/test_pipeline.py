@@ -1,0 +1,55 @@
+import numpy as np
+import pytest
+
+from scorelm.errors import DataError
+from scorelm.io.stores import load_frameset, token_store_path
+from scorelm.pipeline import extract_tokens, load_campaign, open_frames, open_source
+from scorelm.recordings import Fault
+
+
+
+def test_extract_writes_one_complete_store_per_recording(ci_tokens, ci_subset):
+    frames = load_frameset(ci_tokens)
+    assert frames.recordings() == ci_subset
+    assert frames.tokens.shape[1:] == (16, 566) and frames.rd_maps.shape[1:] == (4, 64, 120)
+    assert set(np.unique(frames.labels)) == {int(f) for f in Fault}
+    # the simulated all-zero-device run is flagged by the front end's quality check
+    b2 = frames.of_recording("blockage2")
+    assert (~frames.quality[b2]).sum() == 3 and frames.quality[frames.of_recording("healthy")].all()
+
+
+def test_extract_resumes_by_skipping_complete_stores(ci_campaign, ci_tokens):
+    path = token_store_path(ci_tokens, "healthy")
+    before = path.stat().st_mtime_ns
+    calls = []
+    extract_tokens(load_campaign(ci_campaign), ci_tokens, recordings=["healthy"],
+                   progress=lambda rec, done, total: calls.append((done, total)))
+    assert path.stat().st_mtime_ns == before
+    assert calls == [(24, 24)]
+
+
+def test_interrupted_extraction_leaves_no_store(ci_campaign, tmp_path):
+    camp = load_campaign(ci_campaign)
+
+    def stop(rec, done, total):
+        if done == 5:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        extract_tokens(camp, tmp_path, recordings=["vibration1"], progress=stop)
+    assert not any(tmp_path.glob("*.h5"))
+
+
+def test_open_source_names_the_path_it_cannot_read(tmp_path):
+    with pytest.raises(DataError, match="does not exist"):
+        open_source(tmp_path / "missing")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(DataError, match="unrecognised input"):
+        open_source(tmp_path / "empty")
+
+
+def test_in_memory_front_end_matches_the_token_store(ci_campaign, ci_tokens):
+    mem = open_frames(ci_campaign, recordings=["vibration2"])
+    stored = load_frameset(ci_tokens, recordings=["vibration2"])
+    np.testing.assert_allclose(mem.tokens, stored.tokens, rtol=0, atol=0)
+    assert np.array_equal(mem.quality, stored.quality)

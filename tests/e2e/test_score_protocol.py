@@ -1,0 +1,23 @@
+"""SCORE through the real protocol on the ci campaign: determinism and target exclusion."""
+import json
+
+import numpy as np
+
+from scorelm.protocol.sweep import Job, SweepContext, run_job
+
+
+def test_same_seed_gives_the_same_predictions_on_the_ci_profile(ci_tokens, tmp_path):
+    a = run_job(Job("score", "vibration1", 0, "ci"), SweepContext(ci_tokens, tmp_path / "a", horizons=(1, 10)))
+    b = run_job(Job("score", "vibration1", 0, "ci"), SweepContext(ci_tokens, tmp_path / "b", horizons=(1, 10)))
+    assert a["horizons"]["10"]["scores"] == b["horizons"]["10"]["scores"]
+    assert a["horizons"]["1"]["pred"] == b["horizons"]["1"]["pred"]
+    assert a["n_params"] == 39_520
+    assert a["config_hash"] == b["config_hash"]
+
+
+def test_score_fold_never_reads_the_target_and_outputs_no_healthy(ci_tokens, tmp_path):
+    rec = run_job(Job("score", "blockage2", 1, "ci"), SweepContext(ci_tokens, tmp_path, horizons=(10,)))
+    h = rec["horizons"]["10"]
+    assert set(h["recording"]) == {"blockage2"}
+    assert 0 not in h["pred"]
+    assert rec["source_windows"]["recording"] and "blockage2" not in set(rec["source_windows"]["recording"])
