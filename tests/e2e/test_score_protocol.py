@@ -21,3 +21,17 @@ def test_score_fold_never_reads_the_target_and_outputs_no_healthy(ci_tokens, tmp
     assert set(h["recording"]) == {"blockage2"}
     assert 0 not in h["pred"]
     assert rec["source_windows"]["recording"] and "blockage2" not in set(rec["source_windows"]["recording"])
+
+
+def test_report_draws_the_tsne_before_and_after_encoding(ci_tokens, tmp_path):
+    from scorelm.protocol.report import write_report
+
+    rec = run_job(Job("score", "blockage1", 0, "ci", keep_embeddings=True, gaps=True),
+                  SweepContext(ci_tokens, tmp_path, horizons=(1, 10)))
+    e = rec["embeddings"]
+    assert len(e["source"]["before"][0]) == 566 and len(e["source"]["after"][0]) == 128
+    assert len(e["target"]["after"]) == len(e["target_labels"]) > 0
+    assert set(rec["gaps"]) == {"0.00", "0.05", "0.10", "0.25"}
+    md = write_report(tmp_path)
+    assert (md.parent / "tsne.png").exists()
+    assert "selective" in md.read_text().lower()

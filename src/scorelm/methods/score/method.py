@@ -169,6 +169,19 @@ class ScoreMethod(Method):
         z[used] = self._embed_standardised(self.standardiser.transform(frames.tokens[used]), frames.mask[used])
         return self.window_scores(z, windows)
 
+    def window_embeddings(self, frames: FrameSet, windows: list[np.ndarray]) -> dict[str, list]:
+        """Window representations for the t-SNE figure (paper, "Representation visualization").
+
+        before: (n, W) standardised input tokens, masked mean over valid peaks, then over the window's frames;
+        after:  (n, 128) z_w, the mean of the window's frame embeddings z_f.
+        """
+        self._check_fitted()
+        x = self.standardiser.transform(frames.tokens)
+        m = frames.mask.astype(np.float32)[..., None]
+        pooled = (x * m).sum(axis=1) / np.maximum(m.sum(axis=1), 1.0)
+        z = self.embed(frames)
+        return {"before": window_means(pooled, windows).tolist(), "after": window_means(z, windows).tolist()}
+
     # --- bookkeeping -------------------------------------------------------------------
     def n_inference_params(self) -> int:
         """Encoder parameters + readout coefficients (38,880 + 640 = 39,520 for the full model).
