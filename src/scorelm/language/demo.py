@@ -11,6 +11,8 @@ from pathlib import Path
 
 from ..recordings import FAULT_NAMES, FAULT_RECORDINGS
 
+DEMO_UPDATES = 12     # optimizer updates of the demo's single fold (the paper's recipe has 120)
+
 
 def run_language_demo(out: Path, profile: str, seed: int, console, backbone: str | None = None,
                       fold: int = 0) -> dict:
@@ -34,7 +36,9 @@ def run_language_demo(out: Path, profile: str, seed: int, console, backbone: str
 
     ecfg = replace(ecfg, folds=(fold,), n_questions=min(ecfg.n_questions, 3), n_diagnosis=min(ecfg.n_diagnosis, 3))
     prep = prepare(fw, ecfg)
+    # the demo trains briefly (at most DEMO_UPDATES); `scorelm lm evaluate` runs the profile's full recipe
     tcfg = LMTrainConfig.for_profile(profile)
+    tcfg = replace(tcfg, max_updates=min(tcfg.n_updates(len(prep.train_windows[fold]) * 6), DEMO_UPDATES))
     pcfg = ProjectorConfig(bb.d_model)
     with console.status(f"training fold {fold} ({FAULT_RECORDINGS[fold]}-excluded) interface, "
                         f"{tcfg.n_updates(len(prep.train_windows[fold]) * 6)} updates"):

@@ -48,6 +48,7 @@ class CampaignConfig:
     link: LinkBudget = field(default_factory=LinkBudget)
     faults: FaultConfig = field(default_factory=FaultConfig)
     exact_noise: bool = False                # True: Generator.standard_normal noise (reference twin)
+    shared_site: bool = True                 # one lot for all captures (Rad-R is a single-session dataset)
 
     def __post_init__(self) -> None:
         if self.frames_per_recording < 1:
@@ -150,7 +151,8 @@ class SimulatedCampaign:
             # independent streams per component, so adding a draw to one leaves the others unchanged
             sub = lambda tag: np.random.default_rng([seed, tag])  # noqa: E731
             track = draw_ego_track(cfg.scene, cfg.frames_per_recording, cfg.frame_interval_s, sub(1))
-            world = draw_world(cfg.scene, track, sub(2))
+            site = np.random.default_rng([stable_seed("site", self.seed)]) if cfg.shared_site else None
+            world = draw_world(cfg.scene, track, sub(2), site_rng=site)
             micro = draw_mount_offsets(sub(3))
             calib = draw_calibration_drift(self.board, cfg.geometry, sub(4))
             fault = draw_fault_state(spec.fault, spec.severity, name, cfg.geometry, cfg.frames_per_recording,

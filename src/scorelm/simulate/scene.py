@@ -257,47 +257,76 @@ def _car_points(rng, x_centre, side, aisle, cfg) -> tuple[np.ndarray, np.ndarray
     return np.array(pts, float), rcs
 
 
-def draw_world(cfg: SceneConfig, track: EgoTrack, rng: np.random.Generator) -> WorldScene:
-    """A lot aisle from x = -5 m to the end of the ego track + 20 m (track plus the maximum range)."""
-    x0, x1 = -5.0, float(track.position_m[-1]) + 20.0
-    aisle = rng.uniform(*cfg.aisle_half_width_m)
-    occ = rng.uniform(*cfg.occupancy)
+def draw_world(cfg: SceneConfig, track: EgoTrack, rng: np.random.Generator,
+               site_rng: np.random.Generator | None = None) -> WorldScene:
+    """A lot aisle covering the ego track plus the maximum range.
+
+    Without ``site_rng`` every draw comes from ``rng`` (an independent lot per recording). With
+    ``site_rng`` the static layout (aisle width, bay positions, the cars usually parked in each bay,
+    poles, wall, ground clutter) comes from the shared site, and ``rng`` draws only what changes
+    between captures of one session: which bays changed occupancy (``SITE_BAY_CHANGE_PROB``), a few
+    centimetres of parking jitter, where along the aisle the ego vehicle starts, and the movers.
+    Rad-R is a single-session recording in one private lot, so its captures share a site.
+    """
+    shared = site_rng is not None
+    lay = site_rng if shared else rng
+    # the site spans the longest track (200 frames x 0.3 s at <= 1.5 m/s = 90 m) plus the range
+    x0 = -5.0
+    x1 = (x0 + SITE_LENGTH_M) if shared else float(track.position_m[-1]) + 20.0
+    start = rng.uniform(0.0, SITE_LENGTH_M - 25.0 - float(track.position_m[-1])) if shared else 0.0
+    start = max(0.0, start)
+    aisle = lay.uniform(*cfg.aisle_half_width_m)
+    occ = lay.uniform(*cfg.occupancy)
     pts, rcs, kind = [], [], []
     for side in (+1, -1):
-        offset = rng.uniform(0, cfg.parking_slot_m)
+        offset = lay.uniform(0, cfg.parking_slot_m)
         for xc in np.arange(x0 + offset, x1, cfg.parking_slot_m):
-            if rng.random() < occ:
-                p, r = _car_points(rng, xc, side, aisle, cfg)
+            parked = lay.random() < occ
+            car_rng = np.random.default_rng(lay.integers(2 ** 63)) if shared else rng
+            if shared and rng.random() < SITE_BAY_CHANGE_PROB:
+                parked = not parked                            # a car arrived or left between captures
+                car_rng = rng
+            if parked:
+                jitter = rng.normal(0.0, 0.05) if shared else 0.0
+                p, r = _car_points(car_rng, xc + jitter, side, aisle, cfg)
                 pts.append(p), rcs.append(r), kind.append(np.full(len(r), KIND["car"]))
     # poles along the aisle edges
-    x = x0 + rng.uniform(0, cfg.pole_spacing_m[1])
+    x = x0 + lay.uniform(0, cfg.pole_spacing_m[1])
     while x < x1:
-        side = rng.choice([-1, 1])
-        y = side * (aisle + rng.uniform(-0.1, 0.3))
+        side = lay.choice([-1, 1])
+        y = side * (aisle + lay.uniform(-0.1, 0.3))
         pts.append(np.array([[x, y, 0.5], [x, y, 1.0]]))
-        rcs.append(_db(rng, cfg.pole_rcs_dbsm, 2))
+        rcs.append(_db(lay, cfg.pole_rcs_dbsm, 2))
         kind.append(np.full(2, KIND["pole"]))
-        x += rng.uniform(*cfg.pole_spacing_m)
+        x += lay.uniform(*cfg.pole_spacing_m)
     # a wall / fence behind one parking row
-    if rng.random() < cfg.wall_prob:
-        side = rng.choice([-1, 1])
-        y = side * (aisle + cfg.car_length_m + rng.uniform(1.0, 3.0))
-        xs = np.arange(x0, x1, cfg.wall_spacing_m) + rng.uniform(-0.05, 0.05, 1)
+    if lay.random() < cfg.wall_prob:
+        side = lay.choice([-1, 1])
+        y = side * (aisle + cfg.car_length_m + lay.uniform(1.0, 3.0))
+        xs = np.arange(x0, x1, cfg.wall_spacing_m) + lay.uniform(-0.05, 0.05, 1)
         n = xs.size
-        pts.append(np.stack([xs, np.full(n, y) + rng.normal(0, 0.02, n), rng.uniform(0.2, 1.5, n)], axis=1))
-        rcs.append(_db(rng, cfg.wall_rcs_dbsm, n))
+        pts.append(np.stack([xs, np.full(n, y) + lay.normal(0, 0.02, n), lay.uniform(0.2, 1.5, n)], axis=1))
+        rcs.append(_db(lay, cfg.wall_rcs_dbsm, n))
         kind.append(np.full(n, KIND["wall"]))
     # ground clutter over the whole lot width (+-15 m)
     area = (x1 - x0) * 30.0
-    n = rng.poisson(cfg.clutter_density_per_m2 * area)
-    pts.append(np.stack([rng.uniform(x0, x1, n), rng.uniform(-15, 15, n), np.zeros(n)], axis=1))
-    rcs.append(_db(rng, cfg.clutter_rcs_dbsm, n))
+    n = lay.poisson(cfg.clutter_density_per_m2 * area)
+    pts.append(np.stack([lay.uniform(x0, x1, n), lay.uniform(-15, 15, n), np.zeros(n)], axis=1))
+    rcs.append(_db(lay, cfg.clutter_rcs_dbsm, n))
     kind.append(np.full(n, KIND["ground"]))
     points = np.concatenate(pts)
-    world = WorldScene(points, np.concatenate(rcs), rng.uniform(-np.pi, np.pi, len(points)),
-                       np.concatenate(kind).astype(np.int8))
+    points[:, 0] -= start                                      # the ego track starts at x = 0
+    phases = (lay if shared else rng).uniform(-np.pi, np.pi, len(points))
+    world = WorldScene(points, np.concatenate(rcs), phases, np.concatenate(kind).astype(np.int8))
     world.movers = _draw_movers(cfg, aisle, track, rng)
     return world
+
+
+# Shared-site model (one lot, one session): site length along the aisle (m) and the chance that a
+# bay's occupancy differs from the site's usual state in a given capture (cars come and go over a
+# session of about an hour; a quarter of the bays turning over is typical of a private lot).
+SITE_LENGTH_M = 120.0
+SITE_BAY_CHANGE_PROB = 0.25
 
 
 def _draw_movers(cfg, aisle, track: EgoTrack, rng) -> list[Mover]:

@@ -120,9 +120,9 @@ class PretrainConfig:
 
     @classmethod
     def for_profile(cls, name: str, **kw) -> "PretrainConfig":
-        """ci: 2 epochs (seconds); quick: 15 epochs (the demo's minutes); paper: 60 epochs."""
+        """ci: 2 epochs (seconds); quick: 10 epochs (keeps the demo's eight folds within minutes on 2 cores); paper: 60 epochs."""
         check_profile(name)
-        epochs = {"ci": 2, "quick": 15, "paper": 60}[name]
+        epochs = {"ci": 2, "quick": 10, "paper": 60}[name]
         return cls(**{"epochs": epochs, **kw})
 
     def to_dict(self) -> dict:
