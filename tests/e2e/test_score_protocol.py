@@ -35,3 +35,14 @@ def test_report_draws_the_tsne_before_and_after_encoding(ci_tokens, tmp_path):
     md = write_report(tmp_path)
     assert (md.parent / "tsne.png").exists()
     assert "selective" in md.read_text().lower()
+
+
+def test_label_budget_jobs_reuse_the_folds_label_free_pretraining(ci_tokens, tmp_path):
+    ctx = SweepContext(ci_tokens, tmp_path, horizons=(10,))
+    primary = run_job(Job("score", "vibration2", 0, "ci"), ctx)
+    assert len(list((tmp_path / "encoder_cache").glob("*.safetensors"))) == 1
+    again = run_job(Job("score", "vibration2", 0, "ci", budget=None, experiment="labels"), ctx)
+    assert again["horizons"]["10"]["scores"] == primary["horizons"]["10"]["scores"]
+    one = run_job(Job("score", "vibration2", 0, "ci", budget=1, experiment="labels"), ctx)
+    assert one["n_train_windows"] == 5
+    assert len(list((tmp_path / "encoder_cache").glob("*.safetensors"))) == 1

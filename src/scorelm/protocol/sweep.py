@@ -13,6 +13,7 @@ import hashlib
 import json
 import os
 import time
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable
@@ -188,6 +189,27 @@ def run_job(job: Job, ctx: SweepContext, force: bool = False) -> dict:
     built = source_fit_data(frames, fold, job.budget, job.resample, selections)
     ident = data_identity(frames)
     method = registry.create(job.method, profile=job.profile, **dict(job.overrides))
+    with _encoder_cache(Path(ctx.out_dir) / "encoder_cache"):
+        return _run_fitted(job, ctx, path, frames, fold, built, ident, method)
+
+
+@contextmanager
+def _encoder_cache(folder: Path):
+    """Point label-free pretraining caches (SCORE's SCORELM_ENCODER_CACHE) at this run's folder."""
+    key = "SCORELM_ENCODER_CACHE"
+    old = os.environ.get(key)
+    os.environ[key] = str(folder)
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop(key, None)
+        else:
+            os.environ[key] = old
+
+
+def _run_fitted(job: Job, ctx: SweepContext, path: Path, frames: FrameSet, fold: Fold, built, ident: str,
+                method) -> dict:
     record: dict = {"job": job.to_dict(), "key": job.key, "method_label": job.method_label,
                     "data_identity": ident, "classes": list(method.classes)}
     if built is None:

@@ -90,6 +90,67 @@ def _layout_from(frames: FrameSet, override: Any) -> TokenLayout:
     return TokenLayout.for_radar(DEFAULT_PROFILE, DEFAULT_GEOMETRY, max_peaks=frames.tokens.shape[1])
 
 
+# --------------------------------------------------------------------------- pretraining cache
+# Pretraining sees no labels, so every label budget of one (fold, seed) shares the same encoder
+# (paper, "Label-efficiency experiments change only the selected source windows used to fit those
+# centers"). When SCORELM_ENCODER_CACHE names a folder, a fit stores its standardiser and encoder
+# there under a key of (source tokens, seed, configuration) and later fits with the same key reuse
+# them instead of pretraining again.
+ENCODER_CACHE_ENV = "SCORELM_ENCODER_CACHE"
+
+
+def _cache_key(method: "ScoreMethod", frames: FrameSet) -> str:
+    import hashlib
+    import json
+
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(frames.tokens).tobytes())
+    h.update(np.ascontiguousarray(frames.mask).tobytes())
+    h.update(json.dumps({"seed": method.seed, "config": method.config.to_dict()}, sort_keys=True, default=str).encode())
+    return h.hexdigest()[:24]
+
+
+def _cache_load(method: "ScoreMethod", frames: FrameSet, enc_cfg: EncoderConfig) -> Optional[bool]:
+    import os
+    from pathlib import Path
+
+    root = os.environ.get(ENCODER_CACHE_ENV)
+    if not root:
+        return None
+    path = Path(root) / f"{_cache_key(method, frames)}.safetensors"
+    if not path.is_file():
+        return None
+    from safetensors.numpy import load_file
+
+    t = load_file(str(path))
+    enc = ScoreEncoder(enc_cfg)
+    enc.load_state_dict({k[len("encoder."):]: torch.from_numpy(v) for k, v in t.items() if k.startswith("encoder.")})
+    enc.eval()
+    method.encoder = enc
+    method.standardiser = Standardiser(t["standardiser.mean"], t["standardiser.scale"])
+    method.history = []
+    return True
+
+
+def _cache_store(method: "ScoreMethod", frames: FrameSet) -> None:
+    import os
+    from pathlib import Path
+
+    from safetensors.numpy import save_file
+
+    from ...atomic import atomic_path
+
+    root = os.environ.get(ENCODER_CACHE_ENV)
+    if not root:
+        return
+    Path(root).mkdir(parents=True, exist_ok=True)
+    tensors = {f"encoder.{k}": v.detach().cpu().numpy().copy() for k, v in method.encoder.state_dict().items()}
+    tensors["standardiser.mean"] = np.ascontiguousarray(method.standardiser.mean)
+    tensors["standardiser.scale"] = np.ascontiguousarray(method.standardiser.scale)
+    with atomic_path(Path(root) / f"{_cache_key(method, frames)}.safetensors", ".part") as tmp:
+        save_file(tensors, str(tmp))
+
+
 @register("score")
 class ScoreMethod(Method):
     """SCORE: shared peak encoder + source-only SSL + directional readout."""
@@ -119,11 +180,16 @@ class ScoreMethod(Method):
     def fit(self, data: FitData, seed: int) -> "ScoreMethod":
         frames = data.frames
         enc_cfg = self.encoder_config(frames)
-        self.standardiser = Standardiser.fit(frames.tokens, frames.mask, self.config.std_floor)
-        x = self.standardiser.transform(frames.tokens)
-        self.encoder, info = pretrain(x, frames.mask, enc_cfg, self.config.pretrain, seed, self.progress)
-        self.history = info["history"]
         self.seed = int(seed)
+        cached = _cache_load(self, frames, enc_cfg)
+        if cached is None:
+            self.standardiser = Standardiser.fit(frames.tokens, frames.mask, self.config.std_floor)
+            x = self.standardiser.transform(frames.tokens)
+            self.encoder, info = pretrain(x, frames.mask, enc_cfg, self.config.pretrain, seed, self.progress)
+            self.history = info["history"]
+            _cache_store(self, frames)
+        else:
+            x = self.standardiser.transform(frames.tokens)
         z = self._embed_standardised(x, frames.mask)
         self.readout = DirectionalReadout.fit(window_means(z, data.windows), np.asarray(data.window_labels),
                                               classes=self.classes)
