@@ -375,7 +375,7 @@ def lm_info_cmd(backbone: Optional[str] = typer.Option(None, help="local path or
     """Trainable projector and LoRA parameter counts for a backbone."""
     from .language.backbone import load_backbone
     from .language.projector import ProjectorConfig, ScoreProjector, parameter_count
-    from .language.train import LMTrainConfig, attach_adapter, release_adapter, trainable_parameters
+    from .language.train import LMTrainConfig, attach_adapter, release_adapter
 
     bb = load_backbone(backbone)
     proj = ScoreProjector(ProjectorConfig(bb.d_model, kind=projector))

@@ -17,7 +17,7 @@ frame axis F. Shapes for the MMWCAS geometry (derived from ``TokenLayout``):
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from typing import Callable, Optional
 
 import numpy as np

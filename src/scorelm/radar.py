@@ -13,7 +13,7 @@ and, through all TX slots, ``n_tx * rx_per_device`` virtual channels.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np

@@ -32,8 +32,8 @@ Inference: the second network without its perturbation, window-mean logits.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, replace
-from typing import Any, Optional
+from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 import torch
@@ -44,10 +44,10 @@ from ..errors import DataError
 from ..frameset import FrameSet
 from ..profiles import check_profile
 from ..radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE
-from .base import FitData, Method
+from .base import FitData
 from .common import N_CLASSES, RDStandardizer, balanced_order, count_params, seed_everything, window_mean_logits
 from .registry import register
-from .windowed import TrainingWindows, training_windows, window_mean
+from .windowed import RDSequenceMethod, TrainingWindows, training_windows, window_mean
 
 
 # Paper input size: one map per receiving device, all loops, range bins 8..127 of the
@@ -236,30 +236,11 @@ def coral_gram(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
 
 
 # --------------------------------------------------------------------------- method
-def rd_sequences(maps: np.ndarray) -> np.ndarray:
-    """(F, D, L, R) standardised maps -> (F, D, L*R) sequences (row-major over loops, range bins)."""
-    return maps.reshape(maps.shape[0], maps.shape[1], -1)
-
-
 @register("bdc")
-class BDC(Method):
+class BDC(RDSequenceMethod):
     """BDC adapted to four-device RD sequences; native five-class window scores."""
 
-    def __init__(self, profile: str = "quick", **overrides: Any):
-        super().__init__(profile, **overrides)
-        self.config = replace(BDCConfig.for_profile(profile), **overrides)
-        self.nets: Optional[BDCNetworks] = None
-        self.scaler: Optional[RDStandardizer] = None
-        self.history: list[dict] = []
-        self.fit_seconds: float = 0.0
-
-    def config_dict(self) -> dict:
-        return {"name": self.name, "profile": self.profile, **asdict(self.config)}
-
-    def _inputs(self, frames: FrameSet):
-        def get(positions: np.ndarray) -> np.ndarray:
-            return rd_sequences(self.scaler.transform(frames.rd_maps[np.asarray(positions, dtype=np.int64)]))
-        return get
+    config_cls = BDCConfig
 
     def fit(self, data: FitData, seed: int) -> "BDC":
         cfg = self.config

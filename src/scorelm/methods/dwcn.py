@@ -35,8 +35,8 @@ Inference: the main (unperturbed) network, window-mean logits.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, replace
-from typing import Any, Optional
+from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 import pywt
@@ -47,8 +47,9 @@ from torch import nn
 from ..errors import DataError
 from ..frameset import FrameSet
 from ..profiles import check_profile
-from .base import FitData, Method
-from .bdc import PAPER_INPUT, rd_sequences
+from .base import FitData
+from .bdc import PAPER_INPUT
+from .windowed import RDSequenceMethod
 from .common import N_CLASSES, RDStandardizer, balanced_order, count_params, seed_everything, window_mean_logits
 from .registry import register
 from .windowed import training_windows, window_mean
@@ -233,24 +234,10 @@ def inference_params_for(n_channels: int, cfg: Optional[DWCNConfig] = None) -> i
 
 
 @register("dwcn")
-class DWCN(Method):
+class DWCN(RDSequenceMethod):
     """DWCN adapted to four-device RD sequences; native five-class window scores."""
 
-    def __init__(self, profile: str = "quick", **overrides: Any):
-        super().__init__(profile, **overrides)
-        self.config = replace(DWCNConfig.for_profile(profile), **overrides)
-        self.nets: Optional[DWCNNetworks] = None
-        self.scaler: Optional[RDStandardizer] = None
-        self.history: list[dict] = []
-        self.fit_seconds: float = 0.0
-
-    def config_dict(self) -> dict:
-        return {"name": self.name, "profile": self.profile, **asdict(self.config)}
-
-    def _inputs(self, frames: FrameSet):
-        def get(positions: np.ndarray) -> np.ndarray:
-            return rd_sequences(self.scaler.transform(frames.rd_maps[np.asarray(positions, dtype=np.int64)]))
-        return get
+    config_cls = DWCNConfig
 
     def fit(self, data: FitData, seed: int) -> "DWCN":
         cfg = self.config

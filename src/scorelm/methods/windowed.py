@@ -22,8 +22,9 @@ import numpy as np
 import torch
 
 from ..errors import DataError
-from .base import FitData
-from .common import N_CLASSES
+from ..frameset import FrameSet
+from .base import FitData, Method
+from .common import N_CLASSES, RDStandardizer
 
 
 @dataclass(frozen=True)
@@ -108,3 +109,39 @@ def window_mean(values: torch.Tensor, owner: torch.Tensor, n_windows: int) -> to
     if bool((counts == 0).any()):
         raise ValueError("window_mean: a window owns no frame")
     return out / counts.view(-1, *([1] * (values.dim() - 1)))
+
+
+def rd_sequences(maps: np.ndarray) -> np.ndarray:
+    """(F, D, L, R) standardised maps -> (F, D, L*R) sequences (row-major over loops, range bins)."""
+    return maps.reshape(maps.shape[0], maps.shape[1], -1)
+
+
+class RDSequenceMethod(Method):
+    """Shared shell of the methods that read the four standardised RD maps as length-L*R sequences.
+
+    Subclasses set ``config_cls`` (a frozen dataclass with ``for_profile``) and implement fit/scores;
+    ``self.scaler`` is the source-only RD standardiser fitted in ``fit``.
+    """
+
+    config_cls: type = object
+
+    def __init__(self, profile: str = "quick", **overrides):
+        from dataclasses import replace
+
+        super().__init__(profile, **overrides)
+        self.config = replace(self.config_cls.for_profile(profile), **overrides)
+        self.nets = None
+        self.scaler: Optional[RDStandardizer] = None
+        self.history: list[dict] = []
+        self.fit_seconds: float = 0.0
+
+    def config_dict(self) -> dict:
+        from dataclasses import asdict
+
+        return {"name": self.name, "profile": self.profile, **asdict(self.config)}
+
+    def _inputs(self, frames: FrameSet):
+        """positions -> (n, D, L*R) standardised sequences of those frames."""
+        def get(positions: np.ndarray) -> np.ndarray:
+            return rd_sequences(self.scaler.transform(frames.rd_maps[np.asarray(positions, dtype=np.int64)]))
+        return get

@@ -6,7 +6,6 @@ records; nothing is copied from elsewhere.
 from __future__ import annotations
 
 import csv
-import json
 from collections import defaultdict
 from pathlib import Path
 
