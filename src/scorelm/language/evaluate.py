@@ -330,7 +330,7 @@ def _write_tables(out: Path, maintenance: dict | None, projector: dict | None) -
 
 
 # ---------------------------------------------------------------------------------------------
-# A synthetic fold_windows for demos and tests (the lead wires the radar protocol instead)
+# A synthetic fold_windows for demos and tests (language/radar_link.py builds the real one from SCORE records)
 # ---------------------------------------------------------------------------------------------
 def synthetic_fold_windows(seed: int = 0, windows_per_recording: int = 16, frames_per_window: int = 10,
                            teacher_accuracy: float = 0.9) -> FoldWindows:
