@@ -41,11 +41,10 @@ import torch.nn.functional as F
 from torch import nn
 
 from ..errors import DataError
-from ..frameset import FrameSet
 from ..profiles import check_profile
 from ..radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE
 from .base import FitData
-from .common import N_CLASSES, RDStandardizer, balanced_order, count_params, seed_everything, window_mean_logits
+from .common import N_CLASSES, RDStandardizer, balanced_order, count_params, seed_everything
 from .registry import register
 from .windowed import RDSequenceMethod, TrainingWindows, training_windows, window_mean
 
@@ -304,11 +303,8 @@ class BDC(RDSequenceMethod):
         self.fit_seconds = time.perf_counter() - t0
         return self
 
-    def scores(self, frames: FrameSet, windows: list[np.ndarray]) -> np.ndarray:
-        if self.nets is None:
-            raise RuntimeError("BDC.scores called before fit")
-        self.nets.eval()
-        return window_mean_logits(self.nets.logits, self._inputs(frames), windows, self.config.score_batch)
+    def _logit_fn(self):
+        return self.nets.logits
 
     def n_inference_params(self) -> int:
         """Deployed count of the fitted graph; before ``fit``, of the graph at the paper's input size."""

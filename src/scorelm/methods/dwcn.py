@@ -45,12 +45,11 @@ import torch.nn.functional as F
 from torch import nn
 
 from ..errors import DataError
-from ..frameset import FrameSet
 from ..profiles import check_profile
 from .base import FitData
 from .bdc import PAPER_INPUT
 from .windowed import RDSequenceMethod
-from .common import N_CLASSES, RDStandardizer, balanced_order, count_params, seed_everything, window_mean_logits
+from .common import N_CLASSES, RDStandardizer, balanced_order, count_params, seed_everything
 from .registry import register
 from .windowed import training_windows, window_mean
 
@@ -297,11 +296,8 @@ class DWCN(RDSequenceMethod):
         self.fit_seconds = time.perf_counter() - t0
         return self
 
-    def scores(self, frames: FrameSet, windows: list[np.ndarray]) -> np.ndarray:
-        if self.nets is None:
-            raise RuntimeError("DWCN.scores called before fit")
-        self.nets.eval()
-        return window_mean_logits(self.nets.main, self._inputs(frames), windows, self.config.score_batch)
+    def _logit_fn(self):
+        return self.nets.main
 
     def n_inference_params(self) -> int:
         """Main-network count (fitted, or at the paper's four input channels before ``fit``)."""

@@ -140,6 +140,19 @@ class RDSequenceMethod(Method):
 
         return {"name": self.name, "profile": self.profile, **asdict(self.config)}
 
+    def _logit_fn(self):
+        """The deployed network's frame-logit function (inputs (n, D, L*R) -> (n, 5))."""
+        raise NotImplementedError
+
+    def scores(self, frames: FrameSet, windows: list[np.ndarray]) -> np.ndarray:
+        """(n_windows, 5) window-mean logits of the deployed network (perturbation paths unused)."""
+        from .common import window_mean_logits
+
+        if self.nets is None:
+            raise RuntimeError(f"{type(self).__name__}.scores called before fit")
+        self.nets.eval()
+        return window_mean_logits(self._logit_fn(), self._inputs(frames), windows, self.config.score_batch)
+
     def _inputs(self, frames: FrameSet):
         """positions -> (n, D, L*R) standardised sequences of those frames."""
         def get(positions: np.ndarray) -> np.ndarray:
