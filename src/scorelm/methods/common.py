@@ -291,3 +291,16 @@ def count_params(*modules: nn.Module) -> int:
                 seen.add(id(p))
                 n += p.numel()
     return n
+
+
+def standardised_training_frames(data) -> tuple[TrainingExamples, RDStandardizer, "torch.Tensor", "torch.Tensor"]:
+    """Training frames of the labelled windows, with a source-only RD standardiser fitted on them.
+
+    Returns (examples, scaler, x (n, D, L, R) float32 standardised maps, y (n,) int64 labels).
+    """
+    import torch
+
+    ex = training_examples(data)
+    maps = data.frames.rd_maps[ex.positions]
+    scaler = RDStandardizer().fit(maps)
+    return ex, scaler, torch.from_numpy(scaler.transform(maps)), torch.from_numpy(ex.labels)

@@ -56,8 +56,8 @@ from ..frameset import FrameSet
 from ..profiles import check_profile
 from ..radar import CascadeGeometry
 from .base import FitData, Method
-from .common import (N_CLASSES, RDStandardizer, TrainingExamples, count_params, minibatches, seed_everything,
-                     standardised_rd, training_examples, window_mean_logits)
+from .common import (standardised_training_frames, N_CLASSES, RDStandardizer, TrainingExamples, count_params, minibatches, seed_everything,
+                     standardised_rd, window_mean_logits)
 from .rdcnn import ConvBlock
 from .registry import register
 
@@ -279,12 +279,8 @@ class DDDG(Method):
     def fit(self, data: FitData, seed: int) -> "DDDG":
         t0 = time.perf_counter()
         cfg = self.config
-        ex = training_examples(data)
+        ex, self.scaler, x_all, y_all = standardised_training_frames(data)
         self.examples = ex
-        maps = data.frames.rd_maps[ex.positions]
-        self.scaler = RDStandardizer().fit(maps)
-        x_all = torch.from_numpy(self.scaler.transform(maps))
-        y_all = torch.from_numpy(ex.labels)
         seed_everything(seed)
         rng = np.random.default_rng(seed)
         nets = DDDGNetworks(x_all.shape[1], cfg)

@@ -45,8 +45,8 @@ from ..frameset import FrameSet
 from ..profiles import check_profile
 from ..radar import CascadeGeometry
 from .base import FitData, Method
-from .common import (N_CLASSES, RDStandardizer, TrainingExamples, balanced_order, count_params,
-                     seed_everything, standardised_rd, train_epochs, training_examples, window_mean_logits)
+from .common import (standardised_training_frames, N_CLASSES, RDStandardizer, TrainingExamples, balanced_order, count_params,
+                     seed_everything, standardised_rd, train_epochs, window_mean_logits)
 from .registry import register
 
 # Width choices: 16/32/48/48 channels, 2 x 3 pooled cells and a 119-wide embedding
@@ -164,12 +164,8 @@ class RDMapMethod(Method):
     # -- contract -------------------------------------------------------------------------------
     def fit(self, data: FitData, seed: int) -> "RDMapMethod":
         t0 = time.perf_counter()
-        ex = training_examples(data)
+        ex, self.scaler, x_all, y_all = standardised_training_frames(data)
         self.examples = ex
-        maps = data.frames.rd_maps[ex.positions]
-        self.scaler = RDStandardizer().fit(maps)
-        x_all = torch.from_numpy(self.scaler.transform(maps))
-        y_all = torch.from_numpy(ex.labels)
         d_all = torch.from_numpy(ex.domains)
         seed_everything(seed)
         rng = np.random.default_rng(seed)
