@@ -396,7 +396,9 @@ def lm_evaluate(run: Path = typer.Option(Path("runs/eval"), help="radar run fold
                 backbone: Optional[str] = typer.Option(None, help="local path or hub id (default: offline SmolLM2)"),
                 profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | paper"),
                 seed: int = typer.Option(0, help="SCORE seed whose fold models are frozen"),
-                projector_study: bool = typer.Option(False, help="also run the five-variant projector study")) -> None:
+                projector_study: bool = typer.Option(False, help="also run the five-variant projector study"),
+                maintenance: bool = typer.Option(True, help="run the maintenance evaluation (off: only the "
+                                                            "projector study)")) -> None:
     """Train each fold's interface and answer the 75 maintenance questions (adapted, LoRA removed,
     renderer, guarded); optionally the projector study. Resumes from saved fold checkpoints."""
     from .language.backbone import load_backbone
@@ -411,11 +413,13 @@ def lm_evaluate(run: Path = typer.Option(Path("runs/eval"), help="radar run fold
     tcfg = LMTrainConfig.for_profile(profile)
     bb = load_backbone(backbone)
     say = lambda msg: console.print(msg)
-    summary = run_maintenance_evaluation(bb, fw, out, tcfg, ecfg, progress=say)
+    if not (maintenance or projector_study):
+        raise typer.BadParameter("nothing to run: give --maintenance and/or --projector-study")
+    summary = run_maintenance_evaluation(bb, fw, out, tcfg, ecfg, progress=say) if maintenance else None
     if projector_study:
         run_projector_study(bb, fw, out, tcfg, ecfg, progress=say)
     console.print((Path(out) / "language_tables.md").read_text())
-    for v, s in summary["variants"].items():
+    for v, s in (summary["variants"] if summary else {}).items():
         if v == "guarded":
             console.print(f"guard fired on {s.get('guard_fired', '?')} answers")
 

@@ -228,19 +228,28 @@ def run_projector_study(backbone: Backbone, fold_windows: FoldWindows, out_dir: 
                         train_config: LMTrainConfig, eval_config: LanguageEvalConfig,
                         variants: Sequence[tuple[str, str]] = PROJECTOR_VARIANTS,
                         progress: Callable[[str], None] | None = None) -> dict:
-    """Every (transform, kind) variant trained per fold with the same recipe, on the 25 diagnosis questions."""
+    """Every (transform, kind) variant trained per fold with the same recipe, on the 25 diagnosis questions.
+
+    The maintenance interface (raw scores, full MLP) is the same configuration trained on the same
+    windows, so its row reuses the maintenance checkpoints when they exist (``fit_or_load`` checks the
+    configuration hash and retrains on any mismatch).
+    """
     out = Path(out_dir)
     prep = prepare(fold_windows, eval_config)
     canonical = canonical_qids(prep.diagnosis)
     records: list[dict] = []
     rows = []
+    maintenance_cfg = ProjectorConfig(backbone.d_model)
     for transform, kind in variants:
         pcfg = ProjectorConfig(backbone.d_model, kind=kind, transform=transform)
         tag = f"{transform}-{kind}"
         recs = []
         for f in eval_config.folds:
-            iface = fit_or_load(backbone, prep.train_windows[f], pcfg, train_config,
-                                out / "checkpoints" / "projector" / tag / f"fold{f}", f"{tag}-fold{f}",
+            if pcfg == maintenance_cfg:
+                folder, name = out / "checkpoints" / "maintenance" / f"fold{f}", f"fold{f}"
+            else:
+                folder, name = out / "checkpoints" / "projector" / tag / f"fold{f}", f"{tag}-fold{f}"
+            iface = fit_or_load(backbone, prep.train_windows[f], pcfg, train_config, folder, name,
                                 _fold_progress(progress, f"projector {tag} fold {f}"))
             try:
                 qs = [q for q in prep.diagnosis if q.window.fold == f]
