@@ -15,6 +15,10 @@ profile given (``--profile paper`` times the paper's graphs; RadrNet's is the 4.
 since timing does not depend on the values of the weights.
 
     python benchmarks/competitor_timing.py [--profile paper] [--methods all] [--repeats 200] [--warmups 20]
+                                           [--section runs/quick/report/timing.section.md]
+
+With ``--section`` the table is also written as a Markdown section that ``scorelm report``
+includes in report.md.
 """
 from __future__ import annotations
 
@@ -74,6 +78,7 @@ def main() -> None:
     ap.add_argument("--methods", default="all", help="comma-separated registered methods, or 'all'")
     ap.add_argument("--repeats", type=int, default=200)
     ap.add_argument("--warmups", type=int, default=20)
+    ap.add_argument("--section", default=None, help="also write the table as a Markdown section file")
     args = ap.parse_args()
     torch.set_num_threads(1)
     np.seterr(all="ignore")
@@ -97,6 +102,10 @@ def main() -> None:
     dsp = timed(lambda: fe.process(frame, np.nan), args.warmups, args.repeats)
     print(f"{'method':10s} {'params':>10s} {'forward median/p99 ms':>22s} {'composed median/p99 ms':>23s}")
     print(f"{'DSP':10s} {'':>10s} {'':>22s} {np.median(dsp):10.2f} /{np.percentile(dsp, 99):8.2f}  (front end alone)")
+    md = [f"## Timing (batch one, one CPU thread, {args.warmups} warm-ups, {args.repeats} repeats; "
+          f"{args.profile}-profile graphs)\n",
+          "| Graph | Inference coefficients | Forward median / p99 (ms) | DSP median (ms) | DSP + forward median / p99 (ms) |",
+          "|---|---:|---:|---:|---:|"]
     for name in names:
         m = registry.create(name, profile=args.profile)
         cfg = getattr(m, "config", None)
@@ -116,6 +125,19 @@ def main() -> None:
         comp = timed(composed, args.warmups, args.repeats)
         print(f"{name:10s} {m.n_inference_params():10,d} {np.median(fwd):10.2f} /{np.percentile(fwd, 99):8.2f}"
               f"  {np.median(comp):10.2f} /{np.percentile(comp, 99):8.2f}", flush=True)
+        md.append(f"| {name} | {m.n_inference_params():,d} | {np.median(fwd):.2f} / {np.percentile(fwd, 99):.2f} | "
+                  f"{np.median(dsp):.2f} | {np.median(comp):.2f} / {np.percentile(comp, 99):.2f} |")
+    if args.section:
+        from pathlib import Path
+
+        from scorelm.atomic import atomic_path
+
+        md.append("\nOne fixed healthy simulated frame; disk I/O excluded; the DSP column is the project's one "
+                  "front end (RD maps, peaks, tokens), shared by every graph; RadrNet's RD image and "
+                  "capture-invariant encoding are inside its forward. Weights are architecture-equivalent "
+                  "(one epoch on a few ci frames).\n")
+        with atomic_path(Path(args.section), ".md.part") as tmp:
+            tmp.write_text("\n".join(md) + "\n")
 
 
 if __name__ == "__main__":

@@ -179,7 +179,10 @@ def _print_summary(tokens: Path, figures: Optional[Path]) -> list[dict]:
 EXPERIMENTS = ("primary", "labels", "ablations")
 
 
-def _jobs(methods: list[str], experiments: list[str], seeds: list[int], profile: str, targets: list[str]):
+def _jobs(methods: list[str], experiments: list[str], seeds: list[int], profile: str, targets: list[str],
+          budgets: tuple | None = None, resamples: int | None = None):
+    """Jobs of the experiments; ``budgets`` / ``resamples`` restrict the label-budget grid (default: the
+    paper's 1/2/5/10/20/all windows per class, five resamples)."""
     from .protocol.budgets import BUDGETS, N_RESAMPLES
     from .protocol.sweep import Job, primary_jobs
 
@@ -188,8 +191,8 @@ def _jobs(methods: list[str], experiments: list[str], seeds: list[int], profile:
         jobs += primary_jobs(methods, targets, seeds, profile)
     if "labels" in experiments:
         for m in methods:
-            for b in BUDGETS:
-                for r in range(N_RESAMPLES if b is not None else 1):
+            for b in (BUDGETS if budgets is None else budgets):
+                for r in range((N_RESAMPLES if resamples is None else resamples) if b is not None else 1):
                     jobs += [Job(m, t, s, profile, budget=b, resample=r, experiment="labels")
                              for t in targets for s in seeds]
     if "ablations" in experiments and "score" in methods:
@@ -209,7 +212,10 @@ def evaluate(methods: str = typer.Option("score", help="comma-separated register
              executor: str = typer.Option("local", help="local | process | ray"),
              workers: int = typer.Option(1, help="processes for the process/ray executors"),
              address: Optional[str] = typer.Option(None, help="Ray cluster address"),
-             campaign: Optional[Path] = typer.Option(None, help="campaign/IQ input, for methods that read raw IQ")) -> None:
+             campaign: Optional[Path] = typer.Option(None, help="campaign/IQ input, for methods that read raw IQ"),
+             budgets: str = typer.Option("1,2,5,10,20,all", help="label budgets (windows per class) of the labels "
+                                                                  "experiment, 'all' = every window"),
+             resamples: int = typer.Option(5, help="label-budget resamples (of the five stored selections)")) -> None:
     """Run the capture-excluded protocol for the given methods (resumable)."""
     from .methods import registry
     from .protocol.folds import make_folds
@@ -226,7 +232,15 @@ def evaluate(methods: str = typer.Option("score", help="comma-separated register
     ctx = SweepContext(token_dir=tokens, out_dir=out, iq_factory=_IQFactory(campaign) if campaign else None)
     frames = load_frames(ctx)
     targets = [f.target for f in make_folds(frames.recordings())] if folds == "all" else folds.split(",")
-    jobs = _jobs(names, exps, [int(s) for s in seeds.split(",")], profile, targets)
+    from .protocol.budgets import BUDGETS, N_RESAMPLES
+
+    try:
+        grid = tuple(None if b.strip() == "all" else int(b) for b in budgets.split(","))
+    except ValueError:
+        raise typer.BadParameter(f"--budgets must be integers or 'all'; got {budgets!r}")
+    if any(b not in BUDGETS for b in grid) or not 1 <= resamples <= N_RESAMPLES:
+        raise typer.BadParameter(f"--budgets must be among {BUDGETS} and --resamples in 1..{N_RESAMPLES}")
+    jobs = _jobs(names, exps, [int(s) for s in seeds.split(",")], profile, targets, grid, resamples)
     with _progress() as p:
         task = p.add_task(f"{len(jobs)} jobs", total=len(jobs))
         p.update(task, completed=sum(1 for j in jobs if ctx.record_path(j).exists()))

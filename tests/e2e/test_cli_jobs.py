@@ -1,0 +1,27 @@
+"""The evaluate command's job grid: experiments, label budgets and resamples."""
+from scorelm.cli import _jobs
+from scorelm.protocol.budgets import BUDGETS, N_RESAMPLES
+
+TARGETS = ["vibration1", "blockage2"]
+
+
+def test_default_label_grid_is_every_budget_with_five_resamples_and_one_all_window_job():
+    jobs = _jobs(["coral"], ["labels"], [0], "ci", TARGETS)
+    per_target = (len(BUDGETS) - 1) * N_RESAMPLES + 1
+    assert len(jobs) == per_target * len(TARGETS)
+    assert {j.budget for j in jobs} == set(BUDGETS)
+    assert all(j.resample == 0 for j in jobs if j.budget is None)
+
+
+def test_restricted_label_grid_keeps_only_the_given_budgets_and_resamples():
+    jobs = _jobs(["coral", "score"], ["labels"], [0, 1], "ci", TARGETS, budgets=(1, 5), resamples=2)
+    assert {j.budget for j in jobs} == {1, 5}
+    assert {j.resample for j in jobs} == {0, 1}
+    assert len(jobs) == 2 * 2 * 2 * 2 * len(TARGETS)
+
+
+def test_primary_and_ablations_are_unaffected_by_the_label_grid():
+    a = _jobs(["score"], ["primary", "ablations"], [0], "ci", TARGETS)
+    b = _jobs(["score"], ["primary", "ablations"], [0], "ci", TARGETS, budgets=(1,), resamples=1)
+    assert [j.key for j in a] == [j.key for j in b]
+    assert {j.experiment for j in a} == {"primary"} and len(a) == 4 * len(TARGETS)
