@@ -289,6 +289,44 @@ def report(run: Path = typer.Option(Path("runs/eval"), help="run folder"),
     console.print(f"report: [bold]{path}[/bold]")
 
 
+@app.command()
+def sessions(tokens: Path = typer.Option(Path("runs/tokens"), help="main-session token-store folder"),
+             run: Optional[Path] = typer.Option(None, help="evaluation run folder whose encoder_cache holds the "
+                                                           "fold encoders (default: OUT/encoder_cache)"),
+             out: Path = typer.Option(Path("runs/sessions"), help="study folder (session stores, fold records)"),
+             profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | paper (campaign and SCORE)"),
+             seed: int = typer.Option(0, help="SCORE seed"),
+             n_sessions: int = typer.Option(2, "--sessions", help="independent sessions K (campaign seeds 1..K)"),
+             folds: str = typer.Option("all", help="comma-separated target recordings, or 'all'"),
+             quantile: float = typer.Option(0.95, help="gate threshold quantile q (false-alarm budget 1 - q)"),
+             report_dir: Optional[Path] = typer.Option(None, help="also copy sessions.section.md here (e.g. "
+                                                                  "RUN/report) so `scorelm report` includes it"),
+             workers: int = typer.Option(1, help="front-end processes for the session stores")) -> None:
+    """Fault-present gate and SCORE on independent simulated sessions, per fold (resumable)."""
+    from .methods.score.healthy_gate import GateConfig
+    from .protocol.sessions import SessionPaths, SessionsConfig, run_sessions
+    from .protocol.sessions_summary import section_markdown
+
+    check_profile(profile)
+    cfg = SessionsConfig(profile=profile, seed=seed, sessions=n_sessions,
+                         folds=None if folds == "all" else tuple(f.strip() for f in folds.split(",")),
+                         gate=GateConfig(quantile), workers=_workers(workers))
+    paths = SessionPaths(tokens=tokens, out=out, run=run)
+    err_console.print(f"encoder cache: {paths.encoder_cache}")
+    with _progress(to_stderr=True) as p:
+        bars = _RecordingBars(p, "session")
+        summary = run_sessions(cfg, paths, store_progress=bars,
+                               fold_progress=lambda t, what: p.console.print(f"fold {t}-excluded: {what}"))
+    section = section_markdown(summary)
+    if report_dir is not None:
+        from .atomic import atomic_path
+
+        with atomic_path(Path(report_dir) / "sessions.section.md", ".md.part") as tmp:
+            tmp.write_text(section)
+    typer.echo(section)                       # plain Markdown, unwrapped
+    console.print(f"records in [bold]{out / 'folds'}[/bold]; summary [bold]{out / 'sessions.json'}[/bold]")
+
+
 # --------------------------------------------------------------------------- a model to take home
 @app.command()
 def train(recordings: Path = typer.Option(..., "--recordings", help="token-store folder, or any raw input"),

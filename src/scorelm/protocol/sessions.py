@@ -1,0 +1,292 @@
+"""Independent-session evaluation: the fault-present gate and cross-session transfer (beyond the paper).
+
+The paper's data hold one healthy recording, so false alarms on healthy driving cannot be
+estimated from an independent session, and SCORE's decision assumes a fault is present.
+The simulator can record independent sessions: a campaign with another seed has its own
+board calibration, site and scene draws, ego tracks and mounting micro-offsets.
+
+Per fold (leave-one-fault-recording-out, ``folds.py``) and SCORE seed:
+
+1. fit SCORE exactly as the primary protocol does, on the fold's source recordings of the
+   main token store (``sweep.source_fit_data``; the encoder cache of the evaluation run is
+   used, so the fold's pretrained encoder is reused, and whether it was is recorded);
+2. fit the :class:`~scorelm.methods.score.healthy_gate.HealthyGate` on the fold's source
+   ten-frame windows (only source windows);
+3. score ten-frame windows (non-overlapping, inside contiguous valid blocks, quality-masked,
+   ``windows.make_windows``) of the main session's source healthy recording (in-sample, for
+   contrast), the held-out target, and, in each independent session (campaign seeds 1..K),
+   the healthy recording and the fold's target fault recording.
+
+Layout under the output folder (every file atomic; reruns reuse what is complete):
+
+    campaigns/seed<k>/campaign.json        session manifest (frames regenerate from it)
+    campaigns/seed<k>/tokens/*.tokens.h5   session token stores (``pipeline.extract_tokens``)
+    folds/<target>__s<seed>.json           one record per fold, ``"done": true`` when complete
+    sessions.json, sessions.section.md     summary (``sessions_summary.py``)
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterator
+
+import numpy as np
+
+from ..atomic import write_json
+from ..errors import DataError
+from ..frameset import FrameSet
+from ..io.stores import load_frameset
+from ..methods import registry
+from ..methods.score.healthy_gate import GateConfig, HealthyGate
+from ..methods.score.method import ENCODER_CACHE_ENV
+from ..methods.score.readout import window_means
+from ..profiles import check_profile
+from ..recordings import RECORDING_NAMES
+from .folds import Fold, get_fold, make_folds
+from .sweep import data_identity, source_fit_data
+from .windows import CENTRE_WINDOW, make_windows, window_labels
+
+StoreProgress = Callable[[str, int, int], None]   # (session/recording, frames done, frames total)
+FoldProgress = Callable[[str, str], None]         # (target recording, what happened)
+
+
+@dataclass(frozen=True)
+class SessionsConfig:
+    """One independent-session study."""
+
+    profile: str = "quick"                   # campaign size and SCORE settings (ci | quick | paper)
+    seed: int = 0                            # SCORE seed: the primary protocol's first seed
+    sessions: int = 2                        # K independent sessions, campaign seeds 1..K; two give a spread
+                                             # across sessions at the cost of 2 x 9 simulated recordings
+    folds: tuple[str, ...] | None = None     # target recordings; None = all eight folds
+    gate: GateConfig = field(default_factory=GateConfig)
+    window: int = CENTRE_WINDOW              # the readout's own window length (paper: ten-frame centres)
+    workers: int = 1                         # front-end processes for the session stores
+
+    def __post_init__(self) -> None:
+        check_profile(self.profile)
+        if self.sessions < 1:
+            raise ValueError(f"SessionsConfig.sessions must be >= 1; got {self.sessions}")
+        if self.window < 1 or self.workers < 1:
+            raise ValueError("SessionsConfig: window and workers must be >= 1")
+
+    @property
+    def session_seeds(self) -> tuple[int, ...]:
+        """Campaign seeds of the independent sessions (the main campaign is seed 0)."""
+        return tuple(range(1, self.sessions + 1))
+
+    def to_dict(self) -> dict:
+        return {"profile": self.profile, "seed": self.seed, "session_seeds": list(self.session_seeds),
+                "quantile": self.gate.quantile, "window": self.window}
+
+
+@dataclass(frozen=True)
+class SessionPaths:
+    """Where a study reads and writes."""
+
+    tokens: Path                  # main-session token stores (the primary protocol's)
+    out: Path                     # study folder
+    run: Path | None = None       # evaluation run folder whose encoder_cache holds the fold encoders
+
+    @property
+    def encoder_cache(self) -> Path:
+        return Path(self.run if self.run is not None else self.out) / "encoder_cache"
+
+    def campaign_dir(self, campaign_seed: int) -> Path:
+        return Path(self.out) / "campaigns" / f"seed{campaign_seed}"
+
+    def session_tokens(self, campaign_seed: int) -> Path:
+        return self.campaign_dir(campaign_seed) / "tokens"
+
+    def record_path(self, target: str, seed: int) -> Path:
+        return Path(self.out) / "folds" / f"{target}__s{seed}.json"
+
+
+# --------------------------------------------------------------------------- session stores
+def _frontend_of(frames: FrameSet):
+    """The front-end configuration the main token stores were built with (default if not stored)."""
+    from ..dsp.frontend import FrontEndConfig
+
+    fe = frames.meta.get("frontend") if isinstance(frames.meta, dict) else None
+    if isinstance(fe, str):
+        try:
+            fe = json.loads(fe)
+        except json.JSONDecodeError:
+            fe = None
+    if isinstance(fe, dict):
+        return FrontEndConfig(**{k: v for k, v in fe.items() if k in FrontEndConfig.__dataclass_fields__})
+    return FrontEndConfig()
+
+
+def build_session_stores(paths: SessionPaths, config: SessionsConfig, recordings: list[str], main: FrameSet,
+                         progress: StoreProgress | None = None) -> dict[int, Path]:
+    """Simulate and extract ``recordings`` of every independent session once (resumable, atomic).
+
+    The front end is the main stores' own. Raises DataError if a session would reproduce the
+    main session (same front-end hash, i.e. the same campaign seed and configuration).
+    Returns {campaign seed: token folder}.
+    """
+    from ..pipeline import extract_tokens, frontend_hash, load_campaign, write_campaign
+
+    fe = _frontend_of(main)
+    main_hash = str(main.meta.get("config_hash", ""))
+    out = {}
+    for s in config.session_seeds:
+        folder = paths.campaign_dir(s)
+        write_campaign(folder, config.profile, s)          # manifest only; frames regenerate from it
+        source = load_campaign(folder)
+        if frontend_hash(fe, source) == main_hash:
+            raise DataError(paths.tokens, f"independent session seed {s} reproduces the main session's stores "
+                                          f"(config_hash {main_hash}); choose other session seeds")
+        say = (lambda rec, done, total, s=s: progress(f"seed{s}/{rec}", done, total)) if progress else None
+        extract_tokens(source, paths.session_tokens(s), recordings=recordings, workers=config.workers,
+                       progress=say, fe_config=fe)
+        out[s] = paths.session_tokens(s)
+    return out
+
+
+# --------------------------------------------------------------------------- one fold
+@contextmanager
+def encoder_cache(folder: Path) -> Iterator[Path]:
+    """Point SCORE's label-free pretraining cache (SCORELM_ENCODER_CACHE) at ``folder``."""
+    old = os.environ.get(ENCODER_CACHE_ENV)
+    os.environ[ENCODER_CACHE_ENV] = str(folder)
+    try:
+        yield Path(folder)
+    finally:
+        if old is None:
+            os.environ.pop(ENCODER_CACHE_ENV, None)
+        else:
+            os.environ[ENCODER_CACHE_ENV] = old
+
+
+def _entry(method, gate: HealthyGate, frames: FrameSet, session: str, role: str, window: int,
+           windows: list[np.ndarray] | None = None, frame_z: np.ndarray | None = None) -> dict:
+    """Per-window SCORE scores (n, 4), decisions, gate statistics and gate decisions of one recording."""
+    windows = make_windows(frames, window) if windows is None else windows
+    rec = str(frames.recording[windows[0][0]]) if windows else (str(frames.recording[0]) if len(frames) else "")
+    base = {"session": session, "role": role, "recording": rec, "n_windows": len(windows)}
+    if not windows:
+        return {**base, "true": [], "start_index": [], "scores": [], "pred": [], "gate_statistic": [],
+                "gate_fault_present": []}
+    z = method.embed(frames) if frame_z is None else frame_z
+    zw = window_means(z, windows)
+    s = method.readout.scores(zw)
+    if not np.all(np.isfinite(s)):
+        raise FloatingPointError(f"SCORE scores of {session}/{rec} are not finite")
+    t = gate.statistic(zw)
+    return {**base, "true": window_labels(frames, windows).tolist(),
+            "start_index": [int(frames.index[w[0]]) for w in windows],
+            "scores": s.round(7).tolist(), "pred": np.asarray(method.classes)[np.argmax(s, axis=1)].tolist(),
+            "gate_statistic": t.round(7).tolist(), "gate_fault_present": (t > gate.threshold).tolist()}
+
+
+def _config_hash(config: SessionsConfig, target: str, main_ident: str, session_idents: dict, score_cfg: dict) -> str:
+    blob = json.dumps([config.to_dict(), target, main_ident, session_idents, score_cfg], sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def _recording(frames: FrameSet, name: str) -> FrameSet:
+    return frames.subset(frames.of_recording(name))
+
+
+def _recordings(frames: FrameSet, names: list[str]) -> FrameSet:
+    return frames.subset(np.flatnonzero(np.isin(frames.recording, names)))
+
+
+def run_fold(fold: Fold, main: FrameSet, sessions: dict[int, FrameSet], config: SessionsConfig,
+             paths: SessionPaths, force: bool = False) -> tuple[dict, bool]:
+    """Fit SCORE and the gate on ``fold``'s source recordings; score every (session, recording); write the record.
+
+    Returns (record, whether this call computed it); a complete record with the same configuration
+    hash is returned as it is unless ``force``.
+    """
+    path = paths.record_path(fold.target, config.seed)
+    method = registry.create("score", profile=config.profile)
+    main_ident = data_identity(main)
+    # identities of just the recordings this fold scores, so adding folds to a study keeps done records current
+    session_idents = {str(s): {"data_identity": data_identity(_recordings(f, ["healthy", fold.target])),
+                               "config_hash": str(f.meta.get("config_hash", ""))} for s, f in sessions.items()}
+    chash = _config_hash(config, fold.target, main_ident, session_idents, method.config_dict())
+    if not force and _is_current(path, chash):
+        return json.loads(path.read_text()), False
+    try:
+        import torch
+
+        torch.set_num_threads(max(1, int(os.environ.get("SCORELM_THREADS", "1"))))
+    except ImportError:
+        pass
+    data, src_windows, src_labels = source_fit_data(main, fold)
+    cache = paths.encoder_cache
+    before = set(cache.glob("*.safetensors")) if cache.is_dir() else set()
+    t0 = time.perf_counter()
+    with encoder_cache(cache):
+        method.fit(data, config.seed)
+    fit_s = time.perf_counter() - t0
+    after = set(cache.glob("*.safetensors")) if cache.is_dir() else set()
+    # a cache hit loads the encoder (no pretraining history, nothing new stored); a miss pretrains and stores
+    hit = not (after - before) and not method.history
+
+    src_z = method.embed(data.frames)
+    gate = HealthyGate.fit(window_means(src_z, src_windows), src_labels, config.gate)
+    src_healthy = [w for w, y in zip(src_windows, src_labels) if y == 0]
+    entries = [_entry(method, gate, data.frames, "main", "source_healthy", config.window, src_healthy, src_z),
+               _entry(method, gate, _recording(main, fold.target), "main", "target", config.window)]
+    for s, frames in sessions.items():
+        entries.append(_entry(method, gate, _recording(frames, "healthy"), f"seed{s}", "session_healthy",
+                              config.window))
+        entries.append(_entry(method, gate, _recording(frames, fold.target), f"seed{s}", "session_fault",
+                              config.window))
+    record = {"key": f"sessions__score__{fold.target}__s{config.seed}", "target": fold.target,
+              "source": list(fold.source), "config": config.to_dict(), "config_hash": chash,
+              "score_config": method.config_dict(), "classes": list(method.classes),
+              "main_identity": main_ident, "main_config_hash": str(main.meta.get("config_hash", "")),
+              "sessions": session_idents,
+              "encoder_cache": {"folder": str(cache), "hit": bool(hit), "fit_seconds": fit_s},
+              "gate": {**gate.to_dict(), "rank": gate.rank, "n_healthy": gate.n_healthy,
+                       "nominal_false_alarm": gate.nominal_false_alarm},
+              "entries": entries, "done": True}
+    write_json(path, record)
+    return record, True
+
+
+def _is_current(path: Path, chash: str) -> bool:
+    try:
+        r = json.loads(Path(path).read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return False
+    return bool(r.get("done")) and r.get("config_hash") == chash
+
+
+# --------------------------------------------------------------------------- the study
+def study_folds(main: FrameSet, config: SessionsConfig) -> list[Fold]:
+    if config.folds is None:
+        return make_folds(main.recordings())
+    return [get_fold(t, main.recordings()) for t in config.folds]
+
+
+def run_sessions(config: SessionsConfig, paths: SessionPaths, store_progress: StoreProgress | None = None,
+                 fold_progress: FoldProgress | None = None, force: bool = False) -> dict:
+    """Build the session stores, run every fold not yet done, write the summary; returns it."""
+    from .sessions_summary import write_summary
+
+    main = load_frameset(paths.tokens)
+    folds = study_folds(main, config)
+    needed = [r for r in RECORDING_NAMES if r == "healthy" or r in {f.target for f in folds}]
+    stores = build_session_stores(paths, config, needed, main, store_progress)
+    sessions = {s: load_frameset(d, recordings=needed) for s, d in stores.items()}
+    records = []
+    for fold in folds:
+        if fold_progress:
+            fold_progress(fold.target, "fitting")
+        rec, ran = run_fold(fold, main, sessions, config, paths, force=force)
+        records.append(rec)
+        if fold_progress:
+            how = "encoder from cache" if rec["encoder_cache"]["hit"] else "encoder pretrained"
+            fold_progress(fold.target, f"done ({how})" if ran else "already done")
+    return write_summary(paths.out, records)

@@ -1,0 +1,182 @@
+"""Summaries of the independent-session study (``sessions.py``): rates per fold, means, Markdown.
+
+All rates are fractions of ten-frame windows, reported in percent:
+
+    false alarm   gate says "fault present" on a healthy window
+                  (source healthy in-sample; source healthy leave-one-out; independent-session healthy)
+    detection     gate says "fault present" on a fault window (held-out target; session fault recordings)
+    recall        SCORE's decision equals the window's fault (held-out target vs session fault recordings:
+                  does the fold model transfer across sessions?)
+    gated recall  detected by the gate AND classified correctly (what a gated pipeline reports)
+    AUC           threshold-free separation of the gate statistic: probability that a fault window's
+                  statistic exceeds a healthy window's (ties count half); "sessions" pairs the
+                  independent sessions' fault and healthy windows, "in-session" the held-out target
+                  with the source healthy windows (in-sample)
+
+Per fold, session rates pool the windows of all K sessions; ``by_session`` keeps them apart.
+Fold means are unweighted means over folds (capture-mean, as the primary table), NaN-skipping
+where a recording has no valid window.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..atomic import atomic_path, write_json
+from ..recordings import FAULT_NAMES
+
+RATES = ("nominal_false_alarm", "fa_source_in_sample", "fa_source_loo", "fa_sessions", "det_target", "det_sessions",
+         "auc_in_session", "auc_sessions", "recall_target", "recall_sessions", "gated_recall_target",
+         "gated_recall_sessions")
+ROLES = ("source_healthy", "target", "session_healthy", "session_fault")
+
+
+def _rate(values) -> float:
+    v = np.asarray(values, float)
+    return float(100.0 * v.mean()) if v.size else float("nan")
+
+
+def auc(fault_stats, healthy_stats) -> float:
+    """P(fault statistic > healthy statistic) + 0.5 P(tie), in %, over all pairs (Mann-Whitney)."""
+    f, h = np.asarray(fault_stats, float), np.asarray(healthy_stats, float)
+    if not (f.size and h.size):
+        return float("nan")
+    d = f[:, None] - h[None, :]
+    return float(100.0 * ((d > 0).mean() + 0.5 * (d == 0).mean()))
+
+
+def _pool(entries: list[dict], key: str) -> list:
+    return [x for e in entries for x in e[key]]
+
+
+def _correct(entries: list[dict]) -> list[bool]:
+    return [p == t for e in entries for p, t in zip(e["pred"], e["true"])]
+
+
+def _gated_correct(entries: list[dict]) -> list[bool]:
+    return [bool(g and p == t) for e in entries for g, p, t in zip(e["gate_fault_present"], e["pred"], e["true"])]
+
+
+def fold_summary(record: dict) -> dict:
+    """Rates (%) and window counts of one fold record."""
+    by_role: dict[str, list[dict]] = {}
+    for e in record["entries"]:
+        by_role.setdefault(e["role"], []).append(e)
+    src, tgt = by_role.get("source_healthy", []), by_role.get("target", [])
+    sh, sf = by_role.get("session_healthy", []), by_role.get("session_fault", [])
+    gate = record["gate"]
+    loo = np.asarray(gate["loo_statistics"], float)
+    out = {"target": record["target"], "gate_threshold": float(gate["threshold"]), "gate_rank": gate["rank"],
+           "n_source_healthy": len(loo), "nominal_false_alarm": 100.0 * gate["nominal_false_alarm"],
+           "encoder_cache_hit": bool(record["encoder_cache"]["hit"]),
+           "fa_source_in_sample": _rate(_pool(src, "gate_fault_present")),
+           "fa_source_loo": _rate(loo > gate["threshold"]),
+           "fa_sessions": _rate(_pool(sh, "gate_fault_present")),
+           "det_target": _rate(_pool(tgt, "gate_fault_present")),
+           "det_sessions": _rate(_pool(sf, "gate_fault_present")),
+           "recall_target": _rate(_correct(tgt)), "recall_sessions": _rate(_correct(sf)),
+           "gated_recall_target": _rate(_gated_correct(tgt)), "gated_recall_sessions": _rate(_gated_correct(sf)),
+           "auc_in_session": auc(_pool(tgt, "gate_statistic"), _pool(src, "gate_statistic")),
+           "auc_sessions": auc(_pool(sf, "gate_statistic"), _pool(sh, "gate_statistic")),
+           "n_windows": {"source_healthy": sum(e["n_windows"] for e in src), "target": sum(e["n_windows"] for e in tgt),
+                         "session_healthy": sum(e["n_windows"] for e in sh),
+                         "session_fault": sum(e["n_windows"] for e in sf)},
+           "median_statistic": {role: float(np.median(_pool(es, "gate_statistic"))) if _pool(es, "gate_statistic")
+                                else float("nan") for role, es in by_role.items()},
+           "session_healthy_decisions": {n: sum(1 for p in _pool(sh, "pred") if p == c)
+                                         for c, n in zip(record["classes"], FAULT_NAMES)}}
+    out["by_session"] = {}
+    for e in sh + sf:
+        d = out["by_session"].setdefault(e["session"], {})
+        if e["role"] == "session_healthy":
+            d["fa"] = _rate(e["gate_fault_present"])
+        else:
+            d["det"] = _rate(e["gate_fault_present"])
+            d["recall"] = _rate(_correct([e]))
+    for name, d in out["by_session"].items():
+        d["auc"] = auc(_pool([e for e in sf if e["session"] == name], "gate_statistic"),
+                       _pool([e for e in sh if e["session"] == name], "gate_statistic"))
+    return out
+
+
+def _nanmean(values) -> float:
+    v = np.asarray(values, float)
+    return float(np.nanmean(v)) if np.isfinite(v).any() else float("nan")
+
+
+def summarise(records: list[dict]) -> dict:
+    """Per-fold rates, their fold means, and per-session means, from fold records."""
+    folds = [fold_summary(r) for r in records]
+    sessions = sorted({s for f in folds for s in f["by_session"]}, key=lambda s: int(s.removeprefix("seed")))
+    by_session = {s: {k: _nanmean([f["by_session"].get(s, {}).get(k, np.nan) for f in folds])
+                      for k in ("fa", "det", "auc", "recall")} for s in sessions}
+    cfg = records[0]["config"] if records else {}
+    return {"config": cfg, "folds": folds, "mean": {k: _nanmean([f[k] for f in folds]) for k in RATES},
+            "mean_median_statistic": {r: _nanmean([f["median_statistic"].get(r, np.nan) for f in folds])
+                                      for r in ROLES},
+            "by_session": by_session,
+            "encoder_cache_hits": sum(f["encoder_cache_hit"] for f in folds), "n_folds": len(folds)}
+
+
+def _p(v: float) -> str:
+    return "-" if not np.isfinite(v) else f"{v:.1f}"
+
+
+def section_markdown(summary: dict) -> str:
+    """The report section (``*.section.md`` files are appended to ``report.md`` by ``write_report``)."""
+    cfg = summary["config"]
+    seeds = ", ".join(str(s) for s in cfg.get("session_seeds", []))
+    lines = [
+        "### Independent sessions: fault-present gate and cross-session transfer", "",
+        f"SCORE seed {cfg.get('seed')}, profile {cfg.get('profile')}, {cfg.get('window')}-frame windows; fold models "
+        f"fitted on the main session's source recordings ({summary['encoder_cache_hits']}/{summary['n_folds']} "
+        f"fold encoders reused from the run's encoder cache). Independent sessions: campaign seeds {seeds} (own "
+        "board calibration, site and scenes, ego tracks, mounting micro-offsets). Gate: Euclidean distance of "
+        "z_w from the source healthy centre in units of the RMS leave-one-out distance of the source healthy "
+        f"windows; threshold the ceil((n+1)q)-th smallest leave-one-out statistic (q = {cfg.get('quantile')}), "
+        "capped at the largest. FA: false alarms of the gate on healthy windows; Det: gate detections on "
+        "fault windows; nominal FA: the rank bound (n+1-k)/(n+1) for exchangeable healthy windows; AUC: "
+        "P(fault window's statistic > healthy window's); Recall: SCORE decisions equal to the window's fault. "
+        "All in %.", "",
+        "| Fold | src healthy windows | threshold | nominal FA | FA src in-sample | FA sessions | Det target | "
+        "Det sessions | AUC in-session | AUC sessions | Recall target | Recall sessions | Gated recall sessions |",
+        "|" + "---|" * 13]
+    cols = ("nominal_false_alarm", "fa_source_in_sample", "fa_sessions", "det_target", "det_sessions",
+            "auc_in_session", "auc_sessions", "recall_target", "recall_sessions", "gated_recall_sessions")
+    for f in summary["folds"]:
+        lines.append(f"| {f['target']} | {f['n_source_healthy']} | {f['gate_threshold']:.2f} | "
+                     + " | ".join(_p(f[k]) for k in cols) + " |")
+    m = summary["mean"]
+    lines.append("| **mean** | | | " + " | ".join(_p(m[k]) for k in cols) + " |")
+    med = summary["mean_median_statistic"]
+    lines += ["", "Median gate statistic (units of the source healthy spread; fold mean): "
+              + ", ".join(f"{r.replace('_', ' ')} {med[r]:.2f}" for r in ROLES if np.isfinite(med.get(r, np.nan)))
+              + f"; mean threshold {_nanmean([f['gate_threshold'] for f in summary['folds']]):.2f}."]
+    lines += ["", "| Session | FA healthy | Det fault | AUC fault vs healthy (same session) | Recall fault |",
+              "|---|---|---|---|---|"]
+    for s, d in summary["by_session"].items():
+        lines.append(f"| {s} | {_p(d['fa'])} | {_p(d['det'])} | {_p(d['auc'])} | {_p(d['recall'])} |")
+    lines += ["", "Fold means over the folds listed; session columns pool the windows of every session.", ""]
+    return "\n".join(lines)
+
+
+def _finite_or_none(obj):
+    """NaN (a recording without a valid window) as JSON null."""
+    if isinstance(obj, dict):
+        return {k: _finite_or_none(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_finite_or_none(v) for v in obj]
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    return obj
+
+
+def write_summary(out: Path, records: list[dict]) -> dict:
+    """Write ``sessions.json`` and ``sessions.section.md`` under ``out`` (atomically); returns the summary."""
+    summary = summarise(records)
+    out = Path(out)
+    write_json(out / "sessions.json", _finite_or_none(summary))
+    with atomic_path(out / "sessions.section.md", ".md.part") as tmp:
+        tmp.write_text(section_markdown(summary))
+    return summary
