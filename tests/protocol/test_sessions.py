@@ -1,5 +1,4 @@
 """The independent-session study on the ci campaign: records, resumption, exclusion, session identity."""
-import importlib.util
 import json
 from pathlib import Path
 
@@ -13,12 +12,7 @@ from scorelm.protocol import sessions as sessions_mod
 from scorelm.protocol.report import write_report
 from scorelm.protocol.sessions import SessionPaths, SessionsConfig, build_session_stores, run_sessions
 
-# the e2e suite's ci campaign (seed 0) and its token stores, built once per test session
-_spec = importlib.util.spec_from_file_location("e2e_conftest", Path(__file__).parents[1] / "e2e" / "conftest.py")
-_e2e = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(_e2e)
-ci_campaign = _e2e.ci_campaign
-ci_tokens = _e2e.ci_tokens
+# ci_campaign (seed 0) and ci_tokens come from tests/conftest.py, built once per test session
 
 TARGET = "vibration1"          # vibration2 stays source, so every class has source windows in the ci subset
 

@@ -1,4 +1,4 @@
-"""A small simulated campaign run once per test session through the real front end."""
+"""Shared fixtures: a small simulated ci campaign run once per test session through the real front end."""
 from __future__ import annotations
 
 import pytest
