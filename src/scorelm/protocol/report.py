@@ -67,7 +67,57 @@ def primary_rows(records: list[dict], experiment: str = "primary") -> list[dict]
         row["n_params"] = int(n[0]) if n else None
         row["fit_seconds"] = float(np.mean([r.get("fit_seconds", np.nan) for r in recs]))
         rows.append(row)
-    return sorted(rows, key=lambda r: (r["method"] == "score", r["method"]))
+    return sorted(rows, key=lambda r: method_order(r["method"]))
+
+
+# The paper's table order: the eight competitors, then SCORE; variants and extra baselines after.
+PAPER_ORDER = ("rdcnn", "coral", "mixstyle", "darm", "dddg", "bdc", "dwcn", "radrnet", "score")
+
+
+def method_order(label: str) -> tuple:
+    """Sort key of a method label (``name`` or ``name[key=value,...]``) in the paper's row order."""
+    name = label.split("[")[0]
+    rank = PAPER_ORDER.index(name) if name in PAPER_ORDER else len(PAPER_ORDER)
+    return (label != name, rank, label)
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def recipe_deviations(records: list[dict]) -> dict[str, list[str]]:
+    """Per method label run at a non-paper profile: every setting that differs from its paper recipe.
+
+    Recomputed from the registry (``config`` dataclasses of the profile used and of ``paper``), so
+    every reduced profile's deviations are printed next to the numbers it produced.
+    """
+    from dataclasses import asdict, is_dataclass
+
+    from ..methods import registry
+
+    out: dict[str, list[str]] = {}
+    seen = {}
+    for r in records:
+        j = r["job"]
+        if j["profile"] != "paper":
+            seen.setdefault((r["method_label"], j["method"], j["profile"]), tuple(map(tuple, j["overrides"])))
+    for (label, name, profile), overrides in sorted(seen.items(), key=lambda kv: method_order(kv[0][0])):
+        try:
+            cfg = {p: registry.create(name, profile=p, **dict(overrides)).config for p in (profile, "paper")}
+        except (KeyError, TypeError, ValueError):
+            continue
+        if not all(is_dataclass(c) for c in cfg.values()):
+            continue
+        a, b = _flat(asdict(cfg[profile])), _flat(asdict(cfg["paper"]))
+        diffs = [f"{k}: {a[k]!r} (paper {b.get(k)!r})" for k in sorted(a) if a[k] != b.get(k)]
+        out[f"{label} ({profile})"] = diffs
+    return out
 
 
 def label_rows(records: list[dict]) -> list[dict]:
@@ -182,7 +232,8 @@ def write_report(run_dir: Path, out: Path | None = None, extra_sections: list[st
         horizons = sorted({k.split("_")[1] for r in prim for k in r if k.startswith("recall_")}, key=int)
         header = ["Method", "profile", "seeds"] + [f"{h}-frame recall" for h in horizons] + \
                  ["10-frame BA", "10-frame F1", "params"]
-        rows = [[r["method"], r["profile"], r["seeds"]] + [r.get(f"recall_{h}", (np.nan, np.nan)) for h in horizons]
+        header.insert(3, "folds")
+        rows = [[r["method"], r["profile"], r["seeds"], r["folds"]] + [r.get(f"recall_{h}", (np.nan, np.nan)) for h in horizons]
                 + [r.get("ba_10", (np.nan, np.nan)), r.get("f1_10", (np.nan, np.nan)), r["n_params"]] for r in prim]
         sections.append(_write_table(out, "primary", header, rows,
                                      "Primary: capture-mean recall (%) and pooled 10-frame BA / macro-F1, mean (population SD)"))
@@ -195,6 +246,11 @@ def write_report(run_dir: Path, out: Path | None = None, extra_sections: list[st
                                      "Pooled 10-frame per-class recall (%) and mean fit time"))
         _confusion_figure(prim, out / "confusion.png")
         _size_figure(prim, out / "size_vs_accuracy.png")
+        devs = recipe_deviations(records)
+        if devs:
+            sections.append("### Recipe deviations of the profiles used, against each method's paper recipe\n")
+            sections += [f"- **{k}**: " + ("; ".join(v) if v else "none") for k, v in devs.items()]
+            sections.append("")
     lab = label_rows(records)
     if lab:
         sections.append(_write_table(out, "labels", ["Method", "windows/class", "10-frame recall", "resamples", "folds",
