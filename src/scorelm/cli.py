@@ -6,6 +6,7 @@
     scorelm summary --tokens runs/tokens [--figures DIR]
     scorelm evaluate --methods score --tokens runs/tokens --out runs/eval --profile quick --seeds 0
     scorelm report --run runs/eval
+    scorelm sessions --tokens runs/tokens --run runs/eval --out runs/sessions
     scorelm train --recordings runs/tokens --out bundle
     scorelm diagnose --bundle bundle INPUT [--json]
     scorelm lm info | lm evaluate ...
