@@ -22,30 +22,13 @@ includes in report.md.
 """
 from __future__ import annotations
 
-import os
-
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-os.environ.setdefault("MKL_NUM_THREADS", "1")
+from latency import timed  # noqa: E402  (first: pins the libraries to one thread)
 
 import argparse
-import time
 from dataclasses import fields
 
 import numpy as np
 import torch
-
-
-def timed(fn, warmups: int, repeats: int) -> np.ndarray:
-    """Milliseconds of ``repeats`` calls after ``warmups`` untimed calls."""
-    for _ in range(warmups):
-        fn()
-    out = np.empty(repeats)
-    for i in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        out[i] = time.perf_counter() - t0
-    return out * 1e3
 
 
 def one_frame_set(ft, frame: np.ndarray):
