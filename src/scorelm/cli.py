@@ -119,14 +119,28 @@ def simulate(profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick 
              out: Path = typer.Option(Path("runs/campaign"), help="output folder"),
              store_iq: bool = typer.Option(False, help="also store every IQ frame (HDF5); otherwise frames are "
                                                        "regenerated deterministically on demand"),
-             workers: int = typer.Option(0, help="processes (0 = all cores)")) -> None:
+             workers: int = typer.Option(0, help="processes (0 = all cores)"),
+             set_: list[str] = typer.Option([], "--set", help="physics override KEY=VALUE on the campaign "
+                                                              "configuration, repeatable, e.g. scene.stop_prob=1.0 "
+                                                              "(sensitivity studies; recorded in the manifest)")) -> None:
     """Simulate the nine-recording Rad-R-like campaign."""
     from .pipeline import write_campaign
+    from .simulate.campaign import CampaignConfig, apply_overrides
 
     check_profile(profile)
+    overrides = {}
+    for item in set_:
+        key, eq, value = item.partition("=")
+        if not eq or not key:
+            raise typer.BadParameter(f"--set takes KEY=VALUE; got {item!r}")
+        overrides[key.strip()] = value.strip()
+    try:
+        apply_overrides(CampaignConfig.for_profile(profile), overrides)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc))
     with _progress() as p:
         write_campaign(out, profile, seed, store_iq=store_iq, workers=_workers(workers),
-                       progress=_RecordingBars(p, "simulate"))
+                       progress=_RecordingBars(p, "simulate"), overrides=overrides)
     console.print(f"campaign written to [bold]{out}[/bold]")
 
 

@@ -75,23 +75,27 @@ def source_identity(source: FrameSource) -> str:
 
 # --------------------------------------------------------------------------- simulation
 def write_campaign(out_dir: str | Path, profile: str, seed: int, store_iq: bool = False, workers: int = 1,
-                   progress: ProgressFn | None = None, recordings: list[str] | None = None) -> Path:
+                   progress: ProgressFn | None = None, recordings: list[str] | None = None,
+                   overrides: dict[str, object] | None = None) -> Path:
     """Write a campaign manifest (and optionally its IQ stores) to ``out_dir``.
 
-    The manifest alone is enough to regenerate every frame deterministically.
+    The manifest alone is enough to regenerate every frame deterministically. ``overrides`` are
+    dotted-path physics settings (``simulate.campaign.apply_overrides``), recorded in the manifest.
     """
-    from .simulate.campaign import CampaignConfig, SimulatedCampaign
+    from .simulate.campaign import CampaignConfig, SimulatedCampaign, apply_overrides
 
     out_dir = Path(out_dir)
     from dataclasses import replace
 
-    cfg = CampaignConfig.for_profile(profile)
+    cfg = apply_overrides(CampaignConfig.for_profile(profile), dict(overrides or {}))
     if recordings:
         cfg = replace(cfg, recording_names=tuple(recordings))
     camp = SimulatedCampaign(cfg, seed=seed)
     names = camp.recordings()
     write_json(out_dir / CAMPAIGN_MANIFEST, {"profile": profile, "seed": seed, "recordings": list(names),
-                                             "frames_per_recording": cfg.frames_per_recording})
+                                             "frames_per_recording": cfg.frames_per_recording,
+                                             "overrides": {k: v for k, v in (overrides or {}).items()},
+                                             "identity": camp.identity()})
     if store_iq:
         from .io.stores import IQStoreWriter, iq_store_path, is_complete
 
@@ -111,17 +115,18 @@ def write_campaign(out_dir: str | Path, profile: str, seed: int, store_iq: bool 
 
 
 def load_campaign(folder: str | Path):
-    from .simulate.campaign import CampaignConfig, SimulatedCampaign
+    from .simulate.campaign import CampaignConfig, SimulatedCampaign, apply_overrides
 
     from dataclasses import replace
 
     path = Path(folder) / CAMPAIGN_MANIFEST
     try:
         m = json.loads(path.read_text())
-        cfg = CampaignConfig.for_profile(m["profile"])
+        cfg = apply_overrides(CampaignConfig.for_profile(m["profile"]), dict(m.get("overrides") or {}))
         seed = int(m["seed"])
-    except (KeyError, ValueError, json.JSONDecodeError) as exc:
-        raise DataError(path, f"campaign manifest needs 'profile' and 'seed'; could not read it ({exc})") from None
+    except (KeyError, ValueError, TypeError, json.JSONDecodeError) as exc:
+        raise DataError(path, f"campaign manifest needs 'profile', 'seed' and valid 'overrides'; "
+                              f"could not read it ({exc})") from None
     if m.get("recordings"):
         cfg = replace(cfg, recording_names=tuple(m["recordings"]))
     return SimulatedCampaign(cfg, seed=seed)

@@ -65,7 +65,8 @@ class SceneConfig:
             raise ValueError(f"SceneConfig.ego_speed_m_s upper bound must stay below 1.5 m/s (unambiguous +-1.8); "
                              f"got {self.ego_speed_m_s}")
         if not 0 <= self.stop_prob <= 1 or not 0 <= self.speed_stream_prob <= 1:
-            raise ValueError("SceneConfig: probabilities must lie in [0, 1]")
+            raise ValueError(f"SceneConfig: probabilities must lie in [0, 1]; got stop_prob={self.stop_prob}, "
+                             f"speed_stream_prob={self.speed_stream_prob}")
         if self.clutter_density_per_m2 < 0:
             raise ValueError("SceneConfig.clutter_density_per_m2 must be >= 0")
 
