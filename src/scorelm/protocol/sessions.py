@@ -223,14 +223,11 @@ def run_fold(fold: Fold, main: FrameSet, sessions: dict[int, FrameSet], config: 
         pass
     data, src_windows, src_labels = source_fit_data(main, fold)
     cache = paths.encoder_cache
-    before = set(cache.glob("*.safetensors")) if cache.is_dir() else set()
     t0 = time.perf_counter()
     with encoder_cache(cache):
         method.fit(data, config.seed)
     fit_s = time.perf_counter() - t0
-    after = set(cache.glob("*.safetensors")) if cache.is_dir() else set()
-    # a cache hit loads the encoder (no pretraining history, nothing new stored); a miss pretrains and stores
-    hit = not (after - before) and not method.history
+    hit = method.encoder_from_cache
 
     src_z = method.embed(data.frames)
     gate = HealthyGate.fit(window_means(src_z, src_windows), src_labels, config.gate)

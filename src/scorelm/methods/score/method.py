@@ -167,6 +167,7 @@ class ScoreMethod(Method):
         self.history: list[dict] = []
         self.seed: Optional[int] = None
         self.progress: Optional[ProgressFn] = None
+        self.encoder_from_cache = False   # True when the last fit loaded its pretrained encoder from the cache
 
     # --- fitting -----------------------------------------------------------------------
     def encoder_config(self, frames: FrameSet) -> EncoderConfig:
@@ -182,6 +183,7 @@ class ScoreMethod(Method):
         enc_cfg = self.encoder_config(frames)
         self.seed = int(seed)
         cached = _cache_load(self, frames, enc_cfg)
+        self.encoder_from_cache = cached is not None
         if cached is None:
             self.standardiser = Standardiser.fit(frames.tokens, frames.mask, self.config.std_floor)
             x = self.standardiser.transform(frames.tokens)
