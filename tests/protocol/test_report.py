@@ -27,3 +27,26 @@ def test_paper_profile_runs_have_no_deviation_entry_and_nested_configs_are_flatt
 def test_the_reduced_radrnet_profile_prints_its_architecture_deviations():
     devs = recipe_deviations([_record("radrnet", "radrnet", "quick")])["radrnet (quick)"]
     assert any(d.startswith("d_model:") for d in devs) and any(d.startswith("epochs:") for d in devs)
+
+
+def _h(true, pred, rec):
+    return {"10": {"true": true, "pred": pred, "recording": [rec] * len(true)}}
+
+
+def test_the_label_curve_takes_its_all_window_endpoint_from_primary_records_when_the_sweep_had_none():
+    from scorelm.protocol.report import label_rows
+
+    def rec(exp, budget, target, pred):
+        return {"method_label": "coral", "job": {"experiment": exp, "budget": budget, "resample": 0, "seed": 0,
+                                                 "target": target, "method": "coral", "profile": "quick",
+                                                 "overrides": []},
+                "horizons": _h([1, 1], pred, target)}
+
+    records = [rec("labels", 1, "vibration1", [1, 2]), rec("primary", None, "vibration1", [1, 1])]
+    rows = {r["budget"]: r for r in label_rows(records)}
+    assert set(rows) == {"1", "all (primary)"}
+    assert rows["1"]["recall_10"][0] == 50.0 and rows["all (primary)"]["recall_10"][0] == 100.0
+    # a sweep that has its own all-window jobs keeps them and ignores primary
+    own = records + [rec("labels", None, "vibration1", [2, 2])]
+    rows = {r["budget"]: r for r in label_rows(own)}
+    assert set(rows) == {"1", "all"} and rows["all"]["recall_10"][0] == 0.0

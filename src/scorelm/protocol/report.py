@@ -128,6 +128,14 @@ def label_rows(records: list[dict]) -> list[dict]:
             continue
         b = "all" if r["job"]["budget"] is None else str(r["job"]["budget"])
         groups[(r["method_label"], b)][int(r["job"]["resample"])].append(r)
+    # the all-window endpoint is the primary protocol itself (same windows, same fit); methods whose
+    # label sweep ran without it take it from their primary records
+    labelled = {m for m, _ in groups}
+    for r in records:
+        j = r["job"]
+        if (j["experiment"] == "primary" and j["budget"] is None and r["method_label"] in labelled
+                and (r["method_label"], "all") not in groups):
+            groups[(r["method_label"], "all (primary)")][0].append(r)
     rows = []
     for (label, b), by_res in groups.items():
         means, folds, skipped = [], set(), set()
@@ -141,8 +149,8 @@ def label_rows(records: list[dict]) -> list[dict]:
         m, sd = summarise(means)
         rows.append({"method": label, "budget": b, "recall_10": (m, sd), "resamples": len(means),
                      "folds": len(folds), "skipped_folds": sorted(skipped)})
-    order = {"1": 0, "2": 1, "5": 2, "10": 3, "20": 4, "all": 5}
-    return sorted(rows, key=lambda r: (r["method"], order.get(r["budget"], 9)))
+    order = {"1": 0, "2": 1, "5": 2, "10": 3, "20": 4, "all": 5, "all (primary)": 5}
+    return sorted(rows, key=lambda r: (method_order(r["method"]), order.get(r["budget"], 9)))
 
 
 def selective_rows(records: list[dict], coverage: float = 0.90) -> list[dict]:
@@ -347,8 +355,8 @@ def _label_figure(rows: list[dict], path: Path) -> None:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(5, 3.6))
     order = ["1", "2", "5", "10", "20", "all"]
-    for method in sorted({r["method"] for r in rows}):
-        rs = {r["budget"]: r for r in rows if r["method"] == method}
+    for method in sorted({r["method"] for r in rows}, key=method_order):
+        rs = {("all" if r["budget"] == "all (primary)" else r["budget"]): r for r in rows if r["method"] == method}
         xs = [i for i, b in enumerate(order) if b in rs]
         ax.errorbar(xs, [rs[order[i]]["recall_10"][0] for i in xs], yerr=[rs[order[i]]["recall_10"][1] for i in xs],
                     marker="o", capsize=3, label=method)
