@@ -81,7 +81,9 @@ def main() -> None:
     fs0 = one_frame_set(ft0, frame)
     window = [np.array([0])]
 
-    names = registry.available() if args.methods == "all" else args.methods.split(",")
+    from scorelm.protocol.report import method_order
+
+    names = sorted(registry.available(), key=method_order) if args.methods == "all" else args.methods.split(",")
     dsp = timed(lambda: fe.process(frame, np.nan), args.warmups, args.repeats)
     print(f"{'method':10s} {'params':>10s} {'forward median/p99 ms':>22s} {'composed median/p99 ms':>23s}")
     print(f"{'DSP':10s} {'':>10s} {'':>22s} {np.median(dsp):10.2f} /{np.percentile(dsp, 99):8.2f}  (front end alone)")
