@@ -50,3 +50,14 @@ def test_the_label_curve_takes_its_all_window_endpoint_from_primary_records_when
     own = records + [rec("labels", None, "vibration1", [2, 2])]
     rows = {r["budget"]: r for r in label_rows(own)}
     assert set(rows) == {"1", "all"} and rows["all"]["recall_10"][0] == 0.0
+
+
+def test_the_report_appends_the_language_tables_of_the_run(tmp_path):
+    from scorelm.protocol.report import write_report
+
+    (tmp_path / "run" / "language").mkdir(parents=True)
+    (tmp_path / "run" / "jobs").mkdir()
+    (tmp_path / "run" / "language" / "language_tables.md").write_text(
+        "# Language results\n\n## Projector study\n\n| Score transform |\n|---|\n| raw |\n")
+    text = write_report(tmp_path / "run").read_text()
+    assert "## Language results" in text and "### Projector study" in text and "| raw |" in text

@@ -285,6 +285,10 @@ def write_report(run_dir: Path, out: Path | None = None, extra_sections: list[st
         sections.append(f"t-SNE figure: `tsne.png` (fold {emb[0]['job']['target']}-excluded, seed {emb[0]['job']['seed']}).\n")
     for s in extra_sections or []:
         sections.append(s)
+    lang = run_dir / "language" / "language_tables.md"
+    if lang.is_file():                                     # written by `scorelm lm evaluate --run RUN`
+        body = lang.read_text().replace("# Language results", "", 1).replace("\n## ", "\n### ")
+        sections.append(f"## Language results (`{lang}`)\n{body}")
     for extra in sorted(out.glob("*.section.md")):
         sections.append(extra.read_text())
     out.mkdir(parents=True, exist_ok=True)
