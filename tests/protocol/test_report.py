@@ -61,3 +61,7 @@ def test_the_report_appends_the_language_tables_of_the_run(tmp_path):
         "# Language results\n\n## Projector study\n\n| Score transform |\n|---|\n| raw |\n")
     text = write_report(tmp_path / "run").read_text()
     assert "## Language results" in text and "### Projector study" in text and "| raw |" in text
+
+
+def test_methods_without_a_config_dataclass_or_unknown_to_the_registry_are_skipped():
+    assert recipe_deviations([_record("centroid", "centroid", "quick"), _record("nope", "nope", "quick")]) == {}

@@ -109,9 +109,10 @@ def recipe_deviations(records: list[dict]) -> dict[str, list[str]]:
             seen.setdefault((r["method_label"], j["method"], j["profile"]), tuple(map(tuple, j["overrides"])))
     for (label, name, profile), overrides in sorted(seen.items(), key=lambda kv: method_order(kv[0][0])):
         try:
-            cfg = {p: registry.create(name, profile=p, **dict(overrides)).config for p in (profile, "paper")}
+            cfg = {p: getattr(registry.create(name, profile=p, **dict(overrides)), "config", None)
+                   for p in (profile, "paper")}
         except (KeyError, TypeError, ValueError):
-            continue
+            continue                          # a method the registry no longer knows, or bad overrides
         if not all(is_dataclass(c) for c in cfg.values()):
             continue
         a, b = _flat(asdict(cfg[profile])), _flat(asdict(cfg["paper"]))
