@@ -559,7 +559,7 @@ def demo(profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | pa
         return
     evaluate(methods="score", tokens=out / "tokens", out=out / "eval", profile=profile, seeds=str(seed),
              experiments="primary", folds="all", executor="process" if _workers(workers) > 1 else "local",
-             workers=_workers(workers), address=None, campaign=None)
+             workers=_workers(workers), address=None, campaign=None, budgets="1,2,5,10,20,all", resamples=5)
     report(run=out / "eval", out=out / "report")
     if language:
         _demo_language(out, profile, seed)

@@ -39,3 +39,12 @@ def test_diagnose_reports_a_missing_bundle_clearly(ci_tokens, tmp_path):
     res = runner.invoke(app, ["diagnose", str(ci_tokens), "--bundle", str(tmp_path / "nope")])
     assert res.exit_code != 0
     assert "bundle" in str(res.exception) or "bundle" in res.output
+
+
+def test_demo_runs_simulate_to_report_on_the_ci_profile(tmp_path):
+    res = runner.invoke(app, ["demo", "--profile", "ci", "--out", str(tmp_path / "demo"), "--workers", "2",
+                              "--no-language"])
+    assert res.exit_code == 0, res.output + repr(res.exception)
+    report = (tmp_path / "demo" / "report" / "report.md").read_text()
+    assert "| score | ci | 1 | 8 |" in report
+    assert len(list((tmp_path / "demo" / "eval" / "jobs").glob("primary__score__*.json"))) == 8
