@@ -56,8 +56,8 @@ from ..frameset import FrameSet
 from ..profiles import check_profile
 from ..radar import CascadeGeometry
 from .base import FitData, Method
-from .common import (standardised_training_frames, N_CLASSES, RDStandardizer, TrainingExamples, count_params, minibatches, seed_everything,
-                     standardised_rd, window_mean_logits)
+from .common import (N_CLASSES, RDStandardizer, TrainingExamples, count_params, minibatches, seed_everything,
+                     standardised_rd, standardised_training_frames, window_mean_logits)
 from .rdcnn import ConvBlock
 from .registry import register
 

@@ -45,8 +45,8 @@ from ..frameset import FrameSet
 from ..profiles import check_profile
 from ..radar import CascadeGeometry
 from .base import FitData, Method
-from .common import (standardised_training_frames, N_CLASSES, RDStandardizer, TrainingExamples, balanced_order, count_params,
-                     seed_everything, standardised_rd, train_epochs, window_mean_logits)
+from .common import (N_CLASSES, RDStandardizer, TrainingExamples, balanced_order, count_params, seed_everything,
+                     standardised_rd, standardised_training_frames, train_epochs, window_mean_logits)
 from .registry import register
 
 # Width choices: 16/32/48/48 channels, 2 x 3 pooled cells and a 119-wide embedding

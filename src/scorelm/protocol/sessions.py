@@ -28,12 +28,10 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import time
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Callable
 
 import numpy as np
 
@@ -43,12 +41,11 @@ from ..frameset import FrameSet
 from ..io.stores import load_frameset
 from ..methods import registry
 from ..methods.score.healthy_gate import GateConfig, HealthyGate
-from ..methods.score.method import ENCODER_CACHE_ENV
 from ..methods.score.readout import window_means
 from ..profiles import check_profile
 from ..recordings import RECORDING_NAMES
 from .folds import Fold, get_fold, make_folds
-from .sweep import data_identity, source_fit_data
+from .sweep import data_identity, encoder_cache, set_job_threads, source_fit_data
 from .windows import CENTRE_WINDOW, make_windows, window_labels
 
 StoreProgress = Callable[[str, int, int], None]   # (session/recording, frames done, frames total)
@@ -151,20 +148,6 @@ def build_session_stores(paths: SessionPaths, config: SessionsConfig, recordings
 
 
 # --------------------------------------------------------------------------- one fold
-@contextmanager
-def encoder_cache(folder: Path) -> Iterator[Path]:
-    """Point SCORE's label-free pretraining cache (SCORELM_ENCODER_CACHE) at ``folder``."""
-    old = os.environ.get(ENCODER_CACHE_ENV)
-    os.environ[ENCODER_CACHE_ENV] = str(folder)
-    try:
-        yield Path(folder)
-    finally:
-        if old is None:
-            os.environ.pop(ENCODER_CACHE_ENV, None)
-        else:
-            os.environ[ENCODER_CACHE_ENV] = old
-
-
 def _entry(method, gate: HealthyGate, frames: FrameSet, session: str, role: str, window: int,
            windows: list[np.ndarray] | None = None, frame_z: np.ndarray | None = None) -> dict:
     """Per-window SCORE scores (n, 4), decisions, gate statistics and gate decisions of one recording."""
@@ -215,12 +198,7 @@ def run_fold(fold: Fold, main: FrameSet, sessions: dict[int, FrameSet], config: 
     chash = _config_hash(config, fold.target, main_ident, session_idents, method.config_dict())
     if not force and _is_current(path, chash):
         return json.loads(path.read_text()), False
-    try:
-        import torch
-
-        torch.set_num_threads(max(1, int(os.environ.get("SCORELM_THREADS", "1"))))
-    except ImportError:
-        pass
+    set_job_threads()
     data, src_windows, src_labels = source_fit_data(main, fold)
     cache = paths.encoder_cache
     t0 = time.perf_counter()

@@ -177,24 +177,29 @@ def run_job(job: Job, ctx: SweepContext, force: bool = False) -> dict:
     path = ctx.record_path(job)
     if not force and is_done(path):
         return json.loads(path.read_text())
-    try:
-        import torch
-
-        torch.set_num_threads(max(1, int(os.environ.get("SCORELM_THREADS", "1"))))
-    except ImportError:
-        pass
+    set_job_threads()
     frames = load_frames(ctx)
     fold = get_fold(job.target, frames.recordings())
     selections = selections_for(ctx, frames) if job.budget is not None else None
     built = source_fit_data(frames, fold, job.budget, job.resample, selections)
     ident = data_identity(frames)
     method = registry.create(job.method, profile=job.profile, **dict(job.overrides))
-    with _encoder_cache(Path(ctx.out_dir) / "encoder_cache"):
+    with encoder_cache(Path(ctx.out_dir) / "encoder_cache"):
         return _run_fitted(job, ctx, path, frames, fold, built, ident, method)
 
 
+def set_job_threads() -> None:
+    """Torch threads of one job: SCORELM_THREADS (default 1, so parallel jobs do not oversubscribe)."""
+    try:
+        import torch
+
+        torch.set_num_threads(max(1, int(os.environ.get("SCORELM_THREADS", "1"))))
+    except ImportError:
+        pass
+
+
 @contextmanager
-def _encoder_cache(folder: Path):
+def encoder_cache(folder: Path):
     """Point label-free pretraining caches (SCORE's SCORELM_ENCODER_CACHE) at this run's folder."""
     key = "SCORELM_ENCODER_CACHE"
     old = os.environ.get(key)
