@@ -10,6 +10,9 @@
    is timed over a few batches in the same run and its ratio printed.
 
     python benchmarks/score_inference.py [--frames 1600] [--threads 1] [--skip-fit]
+
+``--threads`` sets the fit's threads (torch intra-op and the chunked scan kernels);
+inference is always timed on one thread.
 """
 from __future__ import annotations
 
@@ -24,7 +27,7 @@ from scorelm.methods.score.encoder import EncoderConfig, ScoreEncoder, count_par
 from scorelm.methods.score.pretrain import (PretrainConfig, ReconstructionHead, Standardiser, batch_loss,
                                             make_optimizer, pretrain)
 from scorelm.methods.score.readout import DirectionalReadout
-from scorelm.methods.score.scan import selective_scan_ref
+from scorelm.methods.score.gated_scan import gated_selective_scan_ref
 from scorelm.radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE, TokenLayout
 
 
@@ -70,7 +73,7 @@ def fit_epoch(layout: TokenLayout, n_frames: int, ref_batches: int) -> None:
     pretrain(tokens, mask, cfg, pcfg, seed=0)
     epoch_s = time.perf_counter() - t0
     steps = -(-n_frames // pcfg.batch_frames)
-    print(f"fit: one pretraining epoch over {n_frames} frames x {layout.max_peaks} peaks ({steps} steps of "
+    print(f"fit ({torch.get_num_threads()} thread(s)): one pretraining epoch over {n_frames} frames x {layout.max_peaks} peaks ({steps} steps of "
           f"{pcfg.batch_frames} frames): {epoch_s:.1f} s = {epoch_s / steps * 1e3:.0f} ms/step")
     for name in ("quick", "paper"):
         e = PretrainConfig.for_profile(name).epochs
@@ -86,10 +89,10 @@ def fit_epoch(layout: TokenLayout, n_frames: int, ref_batches: int) -> None:
     gen = torch.Generator().manual_seed(0)
     x_all = torch.from_numpy(tokens[:pcfg.batch_frames].reshape(-1, cfg.token_width))
     owner = torch.arange(pcfg.batch_frames).repeat_interleave(layout.max_peaks)
-    fast_scan = enc_mod.selective_scan
+    fast_scan = enc_mod.gated_selective_scan
     out = {}
-    for label, scan in (("fast", fast_scan), ("reference", selective_scan_ref)):
-        enc_mod.selective_scan = scan
+    for label, scan in (("fast", fast_scan), ("reference", gated_selective_scan_ref)):
+        enc_mod.gated_selective_scan = scan
         try:
             t0 = time.perf_counter()
             for _ in range(ref_batches):
@@ -99,7 +102,7 @@ def fit_epoch(layout: TokenLayout, n_frames: int, ref_batches: int) -> None:
                 opt.step()
             out[label] = (time.perf_counter() - t0) / ref_batches
         finally:
-            enc_mod.selective_scan = fast_scan
+            enc_mod.gated_selective_scan = fast_scan
     print(f"     training step: fast {out['fast'] * 1e3:.0f} ms, with the reference scan "
           f"{out['reference'] * 1e3:.0f} ms ({out['reference'] / out['fast']:.1f}x)")
 
@@ -113,9 +116,10 @@ def main() -> None:
     ap.add_argument("--ref-batches", type=int, default=1, help="training steps timed with the reference scan")
     ap.add_argument("--skip-fit", action="store_true")
     args = ap.parse_args()
-    torch.set_num_threads(args.threads)
     layout = TokenLayout.for_radar(DEFAULT_PROFILE, DEFAULT_GEOMETRY)
+    torch.set_num_threads(1)                       # the timing protocol: batch one, one thread
     inference(layout, args.warmups, args.repeats)
+    torch.set_num_threads(args.threads)
     if not args.skip_fit:
         fit_epoch(layout, args.frames, args.ref_batches)
 

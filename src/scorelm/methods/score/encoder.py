@@ -44,7 +44,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from ...radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE, TokenLayout
-from .scan import causal_conv_silu, selective_scan
+from .gated_scan import gated_selective_scan
+from .scan import causal_conv_silu
 
 VARIANTS: tuple[str, ...] = ("full", "physical_only", "temporal_only", "no_legacy")
 
@@ -163,11 +164,11 @@ class SelectiveSSM(nn.Module):
         x = causal_conv_silu(F.linear(h, w_in[:d_in]), self.conv1d.weight, self.conv1d.bias)   # (n, L, d_inner)
         z = F.linear(h, w_in[d_in:])
         dt, B, C = torch.split(self.x_proj(x), [self.dt_rank, self.d_state, self.d_state], dim=-1)
-        B, C = B.contiguous(), C.contiguous()
-        delta = F.softplus(self.dt_proj(dt))
         A = -torch.exp(self.A_log)
-        y = selective_scan(x, delta, A, B, C, self.D)
-        return self.out_proj(y * F.silu(z))
+        # Delta = softplus(dt_proj(dt)), the scan and the y * SiLU(z) gate in one fused operation
+        y = gated_selective_scan(x, dt.contiguous(), self.dt_proj.weight, self.dt_proj.bias, A,
+                                 B.contiguous(), C.contiguous(), self.D, z)
+        return self.out_proj(y)
 
 
 class TemporalBranch(nn.Module):

@@ -26,15 +26,24 @@ with ``B_t, C_t`` shared over inner channels. Shapes (all one floating dtype):
   small buffer (L x d_state x d_inner, 256 KiB at paper sizes) instead of storing
   (batch, L, d_inner, d_state) tensors between passes. In float32 the kernels use a
   vectorisable exponential (Cody-Waite reduction + degree-6 polynomial, relative error
-  below 3e-7); float64 uses ``math.exp``. The kernels are serial (one thread, no numba
-  threading layer, which would otherwise reset torch's OpenMP thread count) and
-  deterministic: dA and dD are summed per fixed chunk of sequences, then in chunk order.
+  below 3e-7); float64 uses ``math.exp``. The kernels are compiled with numba's ``numpy``
+  error model: its default ``python`` model checks every float division for zero, which
+  keeps loops with a sigmoid from vectorising (about 10x slower), and the exponential
+  takes its floor by integer truncation rather than a libm call for the same reason.
+* Work is split into fixed chunks of ``CHUNK`` sequences; ``run_chunked`` spreads
+  contiguous runs of chunks over up to ``torch.get_num_threads()`` Python threads (the
+  kernels release the GIL; numba's own threading layer would reset torch's OpenMP thread
+  count). dA and dD are summed per chunk, then in chunk order, so results are identical
+  for every thread count.
 
 Measured alternatives at 1,024 x 64 x 64 x 16 (float32, one core): the same fused loop
 with libm ``expf`` was ~3.5x slower in the forward; precomputing exp(Delta A) as a
 vectorised torch tensor costs more than the whole fused forward and needs
 (batch, L, d_inner, d_state) buffers; the fused kernel is >100x faster than the reference
 twin forward + backward (``benchmarks/scan.py``).
+
+The SCORE mixer calls ``gated_scan.gated_selective_scan``, which fuses the Delta projection
+and the output gate into these kernels; ``selective_scan`` serves RadrNet-DS-CI's blocks.
 
 ``causal_conv_silu`` (with twin ``causal_conv_silu_ref``) is the block's input stage,
 SiLU(causal depthwise Conv1d), as one numba kernel pair; torch's depthwise Conv1d plus SiLU
@@ -43,6 +52,7 @@ on CPU was several times slower than the scan itself in the training step.
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 
 import numba as nb
 import numpy as np
@@ -57,7 +67,8 @@ try:  # optional CUDA kernels (soft import)
 except Exception:  # pragma: no cover - depends on the installation
     _mamba_scan_fn = None
 
-__all__ = ["selective_scan", "selective_scan_ref", "causal_conv_silu", "causal_conv_silu_ref", "check_scan_shapes", "has_mamba_cuda"]
+__all__ = ["selective_scan", "selective_scan_ref", "causal_conv_silu", "causal_conv_silu_ref", "check_scan_shapes", "has_mamba_cuda",
+           "run_chunked"]
 
 
 def has_mamba_cuda() -> bool:
@@ -113,11 +124,14 @@ def _i32_as_f32(typingctx, x):
     return sig, codegen
 
 
-@nb.njit(inline="always", fastmath=True)
+@nb.njit(inline="always", fastmath=True, error_model="numpy")
 def _exp_f32(x):
     """exp(x) in float32: x = k ln2 + r, |r| <= ln2/2, exp(r) by a degree-6 polynomial."""
     x = min(max(x, np.float32(-87.0)), np.float32(88.0))
-    k = math.floor(x * np.float32(1.4426950408889634) + np.float32(0.5))
+    v = x * np.float32(1.4426950408889634) + np.float32(0.5)
+    ki = np.int32(v)                                   # truncation; floor(v) = ki - (ki > v) (no libm call)
+    ki -= np.int32(np.float32(ki) > v)
+    k = np.float32(ki)
     r = x - k * np.float32(0.693145751953125) - k * np.float32(1.428606765330187e-06)
     p = np.float32(1.0 / 720.0)
     p = p * r + np.float32(1.0 / 120.0)
@@ -126,7 +140,7 @@ def _exp_f32(x):
     p = p * r + np.float32(0.5)
     p = p * r + np.float32(1.0)
     p = p * r + np.float32(1.0)
-    return p * _i32_as_f32((np.int32(k) + np.int32(127)) << np.int32(23))
+    return p * _i32_as_f32((ki + np.int32(127)) << np.int32(23))
 
 
 def _exp(x):
@@ -144,7 +158,7 @@ def _exp_overload(x):
 CHUNK = 16   # sequences per work item; dA/dD partial sums are kept per chunk and added in chunk order
 
 
-@nb.njit(fastmath=True, cache=True)
+@nb.njit(fastmath=True, error_model="numpy", cache=True)
 def _forward_seq(u, delta, AT, B, C, D, y, b, s):
     """Forward of sequence b; s (n, i) is scratch for the state."""
     length, d_inner = u.shape[1], u.shape[2]
@@ -167,18 +181,15 @@ def _forward_seq(u, delta, AT, B, C, D, y, b, s):
                 yt[i] += cn * v
 
 
-@nb.njit(fastmath=True, cache=True)
-def _forward_kernel(u, delta, AT, B, C, D, y):
-    """u, delta, y (b, L, i); AT (n, i); B, C (b, L, n); D (i,)."""
-    bsz = u.shape[0]
-    n_chunks = (bsz + CHUNK - 1) // CHUNK
-    for c in range(n_chunks):
-        s = np.empty((AT.shape[0], AT.shape[1]), u.dtype)
-        for b in range(c * CHUNK, min(bsz, (c + 1) * CHUNK)):
-            _forward_seq(u, delta, AT, B, C, D, y, b, s)
+@nb.njit(fastmath=True, error_model="numpy", cache=True, nogil=True)
+def _forward_range(u, delta, AT, B, C, D, y, b0, b1):
+    """Sequences [b0, b1): u, delta, y (b, L, i); AT (n, i); B, C (b, L, n); D (i,)."""
+    s = np.empty((AT.shape[0], AT.shape[1]), u.dtype)
+    for b in range(b0, b1):
+        _forward_seq(u, delta, AT, B, C, D, y, b, s)
 
 
-@nb.njit(fastmath=True, cache=True)
+@nb.njit(fastmath=True, error_model="numpy", cache=True)
 def _backward_seq(u, delta, AT, B, C, D, gy, du, ddelta, dAT_acc, dB, dC, dD_acc, b, S, E, h, dtu, ddt, dut):
     """Reverse-time backward of sequence b; adds its dA (n, i) and dD (i,) into the accumulators.
 
@@ -232,37 +243,49 @@ def _backward_seq(u, delta, AT, B, C, D, gy, du, ddelta, dAT_acc, dB, dC, dD_acc
             ddelta[b, t, i] = ddt[i]
 
 
-@nb.njit(fastmath=True, cache=True)
-def _backward_kernel(u, delta, AT, B, C, D, gy, du, ddelta, dAT, dB, dC, dD):
-    """Writes du, ddelta, dB, dC; dAT (n, i) and dD (i,) are float64 outputs.
-
-    Each fixed chunk of CHUNK sequences accumulates its own dA/dD partial sums, which are
-    then added in chunk order, so the result does not depend on the number of threads.
-    """
-    bsz, length, d_inner = u.shape
+@nb.njit(fastmath=True, error_model="numpy", cache=True, nogil=True)
+def _backward_range(u, delta, AT, B, C, D, gy, du, ddelta, dB, dC, dAT_c, dD_c, b0, b1):
+    """Sequences [b0, b1): writes du, ddelta, dB, dC; dA and dD partial sums go to chunk b // CHUNK."""
+    length, d_inner = u.shape[1], u.shape[2]
     d_state = AT.shape[0]
-    n_chunks = (bsz + CHUNK - 1) // CHUNK
-    dAT_c = np.zeros((n_chunks, d_state, d_inner), u.dtype)
-    dD_c = np.zeros((n_chunks, d_inner), u.dtype)
-    for c in range(n_chunks):
-        S = np.empty((length + 1, d_state, d_inner), u.dtype)
-        E = np.empty((length, d_state, d_inner), u.dtype)
-        h = np.empty((d_state, d_inner), u.dtype)
-        dtu = np.empty(d_inner, u.dtype)
-        ddt = np.empty(d_inner, u.dtype)
-        dut = np.empty(d_inner, u.dtype)
-        for b in range(c * CHUNK, min(bsz, (c + 1) * CHUNK)):
-            _backward_seq(u, delta, AT, B, C, D, gy, du, ddelta, dAT_c[c], dB, dC, dD_c[c], b, S, E, h, dtu, ddt, dut)
-    for c in range(n_chunks):
-        for n in range(d_state):
-            for i in range(d_inner):
-                dAT[n, i] += dAT_c[c, n, i]
-        for i in range(d_inner):
-            dD[i] += dD_c[c, i]
+    S = np.empty((length + 1, d_state, d_inner), u.dtype)
+    E = np.empty((length, d_state, d_inner), u.dtype)
+    h = np.empty((d_state, d_inner), u.dtype)
+    dtu = np.empty(d_inner, u.dtype)
+    ddt = np.empty(d_inner, u.dtype)
+    dut = np.empty(d_inner, u.dtype)
+    for b in range(b0, b1):
+        c = b // CHUNK
+        _backward_seq(u, delta, AT, B, C, D, gy, du, ddelta, dAT_c[c], dB, dC, dD_c[c], b, S, E, h, dtu, ddt, dut)
 
 
-_KERNELS = {np.dtype(np.float32): (_forward_kernel, _backward_kernel),
-            np.dtype(np.float64): (_forward_kernel, _backward_kernel)}
+def run_chunked(kernel, bsz: int, args: tuple) -> None:
+    """Call ``kernel(*args, b0, b1)`` over contiguous runs of whole CHUNKs of the bsz sequences.
+
+    Runs are spread over up to ``torch.get_num_threads()`` threads (the kernels release the
+    GIL). Kernels keep parameter-gradient partial sums per chunk, so the result is the same
+    for every thread count.
+    """
+    n_chunks = -(-bsz // CHUNK)
+    threads = max(1, min(torch.get_num_threads(), n_chunks))
+    if threads == 1:
+        kernel(*args, 0, bsz)
+        return
+    edges = [round(k * n_chunks / threads) * CHUNK for k in range(threads + 1)]
+    with ThreadPoolExecutor(threads) as pool:
+        futures = [pool.submit(kernel, *args, lo, min(hi, bsz)) for lo, hi in zip(edges[:-1], edges[1:])]
+        for f in futures:
+            f.result()
+
+
+def chunk_partials(bsz: int, shape: tuple, dtype) -> np.ndarray:
+    """Zeroed per-chunk partial-sum buffer (n_chunks, *shape)."""
+    return np.zeros((-(-bsz // CHUNK),) + tuple(shape), dtype)
+
+
+def sum_partials(partials: np.ndarray, dtype: torch.dtype) -> torch.Tensor:
+    """Add per-chunk partials in chunk order (float64 accumulation) -> tensor of ``dtype``."""
+    return torch.from_numpy(partials.sum(axis=0, dtype=np.float64)).to(dtype)
 
 
 def _np(t: torch.Tensor) -> np.ndarray:
@@ -272,28 +295,22 @@ def _np(t: torch.Tensor) -> np.ndarray:
 class _SelectiveScanCPU(torch.autograd.Function):
     @staticmethod
     def forward(ctx, u, delta, A, B, C, D):
-        fwd, _ = _KERNELS[np.dtype(torch.empty((), dtype=u.dtype).numpy().dtype)]
-        un, dn, ATn, Bn, Cn, Dn = _np(u), _np(delta), _np(A.t()), _np(B), _np(C), _np(D)
-        y = np.empty_like(un)
-        fwd(un, dn, ATn, Bn, Cn, Dn, y)
+        arrays = [_np(t) for t in (u, delta, A.t(), B, C, D)]
+        y = np.empty_like(arrays[0])
+        run_chunked(_forward_range, u.shape[0], (*arrays, y))
         ctx.save_for_backward(u, delta, A, B, C, D)
         return torch.from_numpy(y).to(u.device)
 
     @staticmethod
     def backward(ctx, gy):
         u, delta, A, B, C, D = ctx.saved_tensors
-        _, bwd = _KERNELS[np.dtype(torch.empty((), dtype=u.dtype).numpy().dtype)]
-        un, dn, ATn, Bn, Cn, Dn = _np(u), _np(delta), _np(A.t()), _np(B), _np(C), _np(D)
-        gyn = _np(gy.to(u.dtype))
-        du, ddelta = np.empty_like(un), np.empty_like(dn)
-        dB, dC = np.empty_like(Bn), np.empty_like(Cn)
-        dAT = np.zeros(ATn.shape, np.float64)
-        dD = np.zeros(Dn.shape, np.float64)
-        bwd(un, dn, ATn, Bn, Cn, Dn, gyn, du, ddelta, dAT, dB, dC, dD)
-        dev, dt = u.device, u.dtype
-        return (torch.from_numpy(du).to(dev), torch.from_numpy(ddelta).to(dev),
-                torch.from_numpy(dAT.T.copy()).to(dev, dt), torch.from_numpy(dB).to(dev),
-                torch.from_numpy(dC).to(dev), torch.from_numpy(dD).to(dev, dt))
+        arrays = [_np(t) for t in (u, delta, A.t(), B, C, D)]
+        un, dn, ATn, Bn, Cn, Dn = arrays
+        grads = (np.empty_like(un), np.empty_like(dn), np.empty_like(Bn), np.empty_like(Cn))
+        dAT_c, dD_c = chunk_partials(len(un), ATn.shape, un.dtype), chunk_partials(len(un), Dn.shape, un.dtype)
+        run_chunked(_backward_range, len(un), (*arrays, _np(gy.to(u.dtype)), *grads, dAT_c, dD_c))
+        du, ddelta, dB, dC = (torch.from_numpy(g) for g in grads)
+        return (du, ddelta, sum_partials(dAT_c, u.dtype).t().contiguous(), dB, dC, sum_partials(dD_c, u.dtype))
 
 
 def _mamba_cuda(u, delta, A, B, C, D):
@@ -335,7 +352,7 @@ def _sigmoid_overload(x):
     return lambda x: 1.0 / (1.0 + math.exp(-x))
 
 
-@nb.njit(fastmath=True, cache=True)
+@nb.njit(fastmath=True, error_model="numpy", cache=True)
 def _pad_sequence(x, b, xp):
     """xp (L + K - 1, i) = sequence b of x with K - 1 leading zero loops (the causal padding)."""
     pad = xp.shape[0] - x.shape[1]
@@ -343,13 +360,13 @@ def _pad_sequence(x, b, xp):
     xp[pad:, :] = x[b]
 
 
-@nb.njit(fastmath=True, cache=True)
-def _conv_silu_forward_kernel(x, wT, bias, y):
-    """x, y (b, L, i); wT (K, i); y = SiLU(causal depthwise conv(x))."""
-    bsz, length, d = x.shape
+@nb.njit(fastmath=True, error_model="numpy", cache=True, nogil=True)
+def _conv_silu_forward_range(x, wT, bias, y, b0, b1):
+    """Sequences [b0, b1): x, y (b, L, i); wT (K, i); y = SiLU(causal depthwise conv(x))."""
+    length, d = x.shape[1], x.shape[2]
     k_width = wT.shape[0]
     xp = np.empty((length + k_width - 1, d), x.dtype)
-    for b in range(bsz):
+    for b in range(b0, b1):
         _pad_sequence(x, b, xp)
         for t in range(length):
             yt = y[b, t]
@@ -364,28 +381,19 @@ def _conv_silu_forward_kernel(x, wT, bias, y):
                 yt[i] = yt[i] * _sigmoid(yt[i])
 
 
-@nb.njit(fastmath=True, cache=True)
-def _conv_silu_backward_kernel(x, wT, bias, gy, dx, dwT, dbias):
-    """dx (b, L, i); dwT (K, i) and dbias (i,) float64 outputs (per-chunk partials added in order)."""
-    bsz, length, d = x.shape
+@nb.njit(fastmath=True, error_model="numpy", cache=True, nogil=True)
+def _conv_silu_backward_range(x, wT, bias, gy, dx, dw_c, db_c, b0, b1):
+    """Sequences [b0, b1): writes dx (b, L, i); dwT (K, i) and dbias (i,) partials go to chunk b // CHUNK."""
+    length, d = x.shape[1], x.shape[2]
     k_width = wT.shape[0]
     pad = k_width - 1
     xp = np.empty((length + pad, d), x.dtype)
     dxp = np.empty((length + pad, d), x.dtype)
     pre = np.empty(d, x.dtype)
     g = np.empty(d, x.dtype)
-    dw_c = np.zeros((k_width, d), x.dtype)
-    db_c = np.zeros(d, x.dtype)
     one = bias[0] * 0 + 1                                    # 1 in the kernel's float type
-    for b in range(bsz):
-        if b % CHUNK == 0 and b > 0:
-            for k in range(k_width):
-                for i in range(d):
-                    dwT[k, i] += dw_c[k, i]
-                    dw_c[k, i] = 0
-            for i in range(d):
-                dbias[i] += db_c[i]
-                db_c[i] = 0
+    for b in range(b0, b1):
+        dw, db = dw_c[b // CHUNK], db_c[b // CHUNK]
         _pad_sequence(x, b, xp)
         dxp[:, :] = 0
         for t in range(length):
@@ -398,17 +406,12 @@ def _conv_silu_backward_kernel(x, wT, bias, gy, dx, dwT, dbias):
                 sg = _sigmoid(pre[i])
                 gi = gy[b, t, i] * sg * (one + pre[i] * (one - sg))   # dL/d(pre)
                 g[i] = gi
-                db_c[i] += gi
+                db[i] += gi
             for k in range(k_width):
                 for i in range(d):
                     dxp[t + k, i] += wT[k, i] * g[i]
-                    dw_c[k, i] += g[i] * xp[t + k, i]
+                    dw[k, i] += g[i] * xp[t + k, i]
         dx[b] = dxp[pad:]
-    for k in range(k_width):
-        for i in range(d):
-            dwT[k, i] += dw_c[k, i]
-    for i in range(d):
-        dbias[i] += db_c[i]
 
 
 def causal_conv_silu_ref(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
@@ -423,7 +426,7 @@ class _CausalConvSiLUCPU(torch.autograd.Function):
     def forward(ctx, x, weight, bias):
         xn, wn, bn = _np(x), _np(weight[:, 0, :].t()), _np(bias)
         y = np.empty_like(xn)
-        _conv_silu_forward_kernel(xn, wn, bn, y)
+        run_chunked(_conv_silu_forward_range, len(xn), (xn, wn, bn, y))
         ctx.save_for_backward(x, weight, bias)
         return torch.from_numpy(y)
 
@@ -432,11 +435,9 @@ class _CausalConvSiLUCPU(torch.autograd.Function):
         x, weight, bias = ctx.saved_tensors
         xn, wn, bn = _np(x), _np(weight[:, 0, :].t()), _np(bias)
         dx = np.empty_like(xn)
-        dw = np.zeros(wn.shape, np.float64)
-        db = np.zeros(bn.shape, np.float64)
-        _conv_silu_backward_kernel(xn, wn, bn, _np(gy.to(x.dtype)), dx, dw, db)
-        return (torch.from_numpy(dx), torch.from_numpy(dw.T.copy()).to(x.dtype)[:, None, :],
-                torch.from_numpy(db).to(x.dtype))
+        dw_c, db_c = chunk_partials(len(xn), wn.shape, xn.dtype), chunk_partials(len(xn), bn.shape, xn.dtype)
+        run_chunked(_conv_silu_backward_range, len(xn), (xn, wn, bn, _np(gy.to(x.dtype)), dx, dw_c, db_c))
+        return torch.from_numpy(dx), sum_partials(dw_c, x.dtype).t()[:, None, :].contiguous(), sum_partials(db_c, x.dtype)
 
 
 def causal_conv_silu(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
