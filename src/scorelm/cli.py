@@ -233,8 +233,6 @@ def evaluate(methods: str = typer.Option("score", help="comma-separated register
              resamples: int = typer.Option(5, help="label-budget resamples (of the five stored selections)")) -> None:
     """Run the capture-excluded protocol for the given methods (resumable)."""
     from .methods import registry
-    from .protocol.folds import make_folds
-    from .protocol.sweep import SweepContext, load_frames, run_sweep
 
     check_profile(profile)
     names = registry.available() if methods == "all" else [m.strip() for m in methods.split(",")]
@@ -244,18 +242,32 @@ def evaluate(methods: str = typer.Option("score", help="comma-separated register
     bad = [e for e in exps if e not in EXPERIMENTS]
     if bad:
         raise typer.BadParameter(f"unknown experiments {bad}; choose from {EXPERIMENTS}")
-    ctx = SweepContext(token_dir=tokens, out_dir=out, iq_factory=_IQFactory(campaign) if campaign else None)
-    frames = load_frames(ctx)
-    targets = [f.target for f in make_folds(frames.recordings())] if folds == "all" else folds.split(",")
-    from .protocol.budgets import BUDGETS, N_RESAMPLES
-
     try:
         grid = tuple(None if b.strip() == "all" else int(b) for b in budgets.split(","))
     except ValueError:
         raise typer.BadParameter(f"--budgets must be integers or 'all'; got {budgets!r}")
+    from .protocol.budgets import BUDGETS, N_RESAMPLES
+
     if any(b not in BUDGETS for b in grid) or not 1 <= resamples <= N_RESAMPLES:
         raise typer.BadParameter(f"--budgets must be among {BUDGETS} and --resamples in 1..{N_RESAMPLES}")
-    jobs = _jobs(names, exps, [int(s) for s in seeds.split(",")], profile, targets, grid, resamples)
+    run_evaluation(names, tokens, out, profile, [int(s) for s in seeds.split(",")], exps,
+                   None if folds == "all" else folds.split(","), executor=executor, workers=workers,
+                   address=address, campaign=campaign, budgets=grid, resamples=resamples)
+
+
+def run_evaluation(methods: list[str], tokens: Path, out: Path, profile: str, seeds: list[int], experiments: list[str],
+                   targets: Optional[list[str]] = None, executor: str = "local", workers: int = 1,
+                   address: Optional[str] = None, campaign: Optional[Path] = None, budgets: tuple | None = None,
+                   resamples: int | None = None) -> None:
+    """The sweep behind ``scorelm evaluate`` (validated arguments); ``targets=None`` runs every fold."""
+    from .protocol.folds import make_folds
+    from .protocol.sweep import SweepContext, load_frames, run_sweep
+
+    ctx = SweepContext(token_dir=tokens, out_dir=out, iq_factory=_IQFactory(campaign) if campaign else None)
+    frames = load_frames(ctx)
+    if targets is None:
+        targets = [f.target for f in make_folds(frames.recordings())]
+    jobs = _jobs(methods, experiments, seeds, profile, targets, budgets, resamples)
     with _progress() as p:
         task = p.add_task(f"{len(jobs)} jobs", total=len(jobs))
         p.update(task, completed=sum(1 for j in jobs if ctx.record_path(j).exists()))
@@ -557,10 +569,11 @@ def demo(profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | pa
     except (KeyError, ImportError):
         console.print("[yellow]SCORE is not available in this build; stopping after the front end[/yellow]")
         return
-    evaluate(methods="score", tokens=out / "tokens", out=out / "eval", profile=profile, seeds=str(seed),
-             experiments="primary", folds="all", executor="process" if _workers(workers) > 1 else "local",
-             workers=_workers(workers), address=None, campaign=None, budgets="1,2,5,10,20,all", resamples=5)
-    report(run=out / "eval", out=out / "report")
+    run_evaluation(["score"], out / "tokens", out / "eval", profile, [seed], ["primary"],
+                   executor="process" if _workers(workers) > 1 else "local", workers=_workers(workers))
+    from .protocol.report import write_report
+
+    console.print(f"report: [bold]{write_report(out / 'eval', out / 'report')}[/bold]")
     if language:
         _demo_language(out, profile, seed)
     console.print(f"demo finished in {time.perf_counter() - t0:.0f} s; results in [bold]{out}[/bold]")

@@ -65,3 +65,19 @@ def test_the_report_appends_the_language_tables_of_the_run(tmp_path):
 
 def test_methods_without_a_config_dataclass_or_unknown_to_the_registry_are_skipped():
     assert recipe_deviations([_record("centroid", "centroid", "quick"), _record("nope", "nope", "quick")]) == {}
+
+
+def test_primary_means_use_only_seeds_that_cover_every_fold():
+    from scorelm.protocol.report import primary_rows
+
+    def rec(seed, target, pred):
+        return {"method_label": "coral", "job": {"experiment": "primary", "budget": None, "resample": 0, "seed": seed,
+                                                 "target": target, "method": "coral", "profile": "quick",
+                                                 "overrides": []},
+                "horizons": _h([1, 1], pred, target)}
+
+    records = [rec(0, "vibration1", [1, 1]), rec(0, "yaw1", [2, 2]),     # seed 0: both folds, recall 50 %
+               rec(1, "vibration1", [2, 2])]                             # seed 1: one fold only (0 % there)
+    (row,) = primary_rows(records)
+    assert row["seeds"] == 1 and row["folds"] == 2 and row["incomplete_seeds"] == [1]
+    assert row["recall_10"] == (50.0, 0.0)

@@ -49,8 +49,14 @@ def primary_rows(records: list[dict], experiment: str = "primary") -> list[dict]
             groups[r["method_label"]].append(r)
     rows = []
     for label, recs in groups.items():
-        seeds = by_seed(recs)
-        row: dict = {"method": label, "seeds": len(seeds), "folds": len({r["job"]["target"] for r in recs}),
+        # a seed enters the mean only when it covers every fold the method was run on: a
+        # capture-mean over a subset of folds is a different quantity
+        all_seeds = by_seed(recs)
+        targets = {r["job"]["target"] for r in recs}
+        seeds = {s: rs for s, rs in all_seeds.items() if {r["job"]["target"] for r in rs} == targets}
+        recs = [r for rs in seeds.values() for r in rs]
+        row: dict = {"method": label, "seeds": len(seeds), "folds": len(targets),
+                     "incomplete_seeds": sorted(set(all_seeds) - set(seeds)),
                      "profile": ",".join(sorted({r["job"]["profile"] for r in recs}))}
         horizons = sorted({h for r in recs for h in r["horizons"]}, key=int)
         for h in horizons:
@@ -246,6 +252,9 @@ def write_report(run_dir: Path, out: Path | None = None, extra_sections: list[st
                 + [r.get("ba_10", (np.nan, np.nan)), r.get("f1_10", (np.nan, np.nan)), r["n_params"]] for r in prim]
         sections.append(_write_table(out, "primary", header, rows,
                                      "Primary: capture-mean recall (%) and pooled 10-frame BA / macro-F1, mean (population SD)"))
+        partial = [f"{r['method']} (seeds {', '.join(map(str, r['incomplete_seeds']))})" for r in prim if r["incomplete_seeds"]]
+        if partial:
+            sections.append("Seeds that do not cover every fold are left out of the means: " + "; ".join(partial) + ".\n")
         dec = [[r["method"]] + [r.get(f"decisions_{h}") for h in horizons] for r in prim]
         sections.append(_write_table(out, "decisions", ["Method"] + [f"{h}-frame" for h in horizons], dec,
                                      "Decisions per seed"))

@@ -2,6 +2,7 @@ import numba as nb
 import numpy as np
 import pytest
 import torch
+from twin_checks import outputs_and_grads
 from scorelm.methods.score.gated_scan import _softplus, gated_selective_scan, gated_selective_scan_ref
 from scorelm.methods.score.scan import CHUNK, causal_conv_silu, selective_scan
 
@@ -18,14 +19,6 @@ def make_inputs(batch, length, d_inner, d_state, rank, dtype, seed=0):
     A = -torch.exp(r(d_inner, d_state))
     B, C, D, z = r(batch, length, d_state), r(batch, length, d_state), r(d_inner), r(batch, length, d_inner)
     return [t.requires_grad_() for t in (u, dt_low, w, bias, A, B, C, D, z)]
-
-
-def outputs_and_grads(fn, inputs, gy):
-    for t in inputs:
-        t.grad = None
-    y = fn(*inputs)
-    y.backward(gy)
-    return y.detach().clone(), [t.grad.clone() for t in inputs]
 
 
 def test_gated_scan_float64_outputs_and_all_nine_gradients_match_twin():

@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 import torch
+from twin_checks import outputs_and_grads
 from scorelm.methods.score.scan import selective_scan, selective_scan_ref
 
 
@@ -13,14 +14,6 @@ def make_inputs(batch, length, d_inner, d_state, dtype, seed=0):
     C = torch.randn(batch, length, d_state, generator=g, dtype=dtype)
     D = torch.randn(d_inner, generator=g, dtype=dtype)
     return [t.requires_grad_() for t in (u, delta, A, B, C, D)]
-
-
-def outputs_and_grads(fn, inputs, gy):
-    for t in inputs:
-        t.grad = None
-    y = fn(*inputs)
-    y.backward(gy)
-    return y.detach().clone(), [t.grad.clone() for t in inputs]
 
 
 def test_reference_matches_explicit_recurrence():

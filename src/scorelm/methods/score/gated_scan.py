@@ -37,7 +37,7 @@ from numba import types
 from numba.extending import overload
 
 from .scan import (CHUNK, _exp, _exp_f32, _mamba_scan_fn, _np, _sigmoid, check_scan_shapes, chunk_partials, run_chunked,
-                   selective_scan_ref, sum_partials)
+                   selective_scan_ref, state_step, sum_partials)
 
 __all__ = ["gated_selective_scan", "gated_selective_scan_ref"]
 
@@ -114,8 +114,7 @@ def _delta_row(dt_low, WT, bias, b, t, dt):
 def _forward_range(u, dt_low, WT, bias, AT, B, C, D, z, out, b0, b1):
     """out[b0:b1] (b, L, i) = scan(u, softplus(W dt_low + b)) * SiLU(z)."""
     length, d_inner = u.shape[1], u.shape[2]
-    d_state = AT.shape[0]
-    s = np.empty((d_state, d_inner), u.dtype)
+    s = np.empty((AT.shape[0], d_inner), u.dtype)
     dt = np.empty(d_inner, u.dtype)
     dtu = np.empty(d_inner, u.dtype)
     yt = np.empty(d_inner, u.dtype)
@@ -127,15 +126,7 @@ def _forward_range(u, dt_low, WT, bias, AT, B, C, D, z, out, b0, b1):
                 dt[i] = _softplus(dt[i])
                 dtu[i] = dt[i] * u[b, t, i]
                 yt[i] = D[i] * u[b, t, i]
-            for n in range(d_state):
-                bn = B[b, t, n]
-                cn = C[b, t, n]
-                sn = s[n]
-                an = AT[n]
-                for i in range(d_inner):
-                    v = _exp(dt[i] * an[i]) * sn[i] + dtu[i] * bn
-                    sn[i] = v
-                    yt[i] += cn * v
+            state_step(s, AT, B, C, b, t, dt, dtu, yt)
             for i in range(d_inner):
                 zi = z[b, t, i]
                 out[b, t, i] = yt[i] * zi * _sigmoid(zi)

@@ -158,11 +158,27 @@ def _exp_overload(x):
 CHUNK = 16   # sequences per work item; dA/dD partial sums are kept per chunk and added in chunk order
 
 
+@nb.njit(inline="always", fastmath=True, error_model="numpy")
+def state_step(s, AT, B, C, b, t, dt, dtu, yt):
+    """One loop of eqs. (2)-(3) for sequence b: s (n, i) <- exp(dt A) s + dtu B_t, then yt (i,) += C_t . s.
+
+    dt (i,) is Delta_t and dtu (i,) Delta_t u_t; yt arrives holding D u_t.
+    """
+    for n in range(AT.shape[0]):
+        bn = B[b, t, n]
+        cn = C[b, t, n]
+        sn = s[n]
+        an = AT[n]
+        for i in range(AT.shape[1]):
+            v = _exp(dt[i] * an[i]) * sn[i] + dtu[i] * bn
+            sn[i] = v
+            yt[i] += cn * v
+
+
 @nb.njit(fastmath=True, error_model="numpy", cache=True)
-def _forward_seq(u, delta, AT, B, C, D, y, b, s):
-    """Forward of sequence b; s (n, i) is scratch for the state."""
+def _forward_seq(u, delta, AT, B, C, D, y, b, s, dtu):
+    """Forward of sequence b; s (n, i) and dtu (i,) are scratch."""
     length, d_inner = u.shape[1], u.shape[2]
-    d_state = AT.shape[0]
     s[:, :] = 0
     for t in range(length):
         ut = u[b, t]
@@ -170,23 +186,17 @@ def _forward_seq(u, delta, AT, B, C, D, y, b, s):
         yt = y[b, t]
         for i in range(d_inner):
             yt[i] = D[i] * ut[i]
-        for n in range(d_state):
-            bn = B[b, t, n]
-            cn = C[b, t, n]
-            sn = s[n]
-            an = AT[n]
-            for i in range(d_inner):
-                v = _exp(dt[i] * an[i]) * sn[i] + dt[i] * ut[i] * bn
-                sn[i] = v
-                yt[i] += cn * v
+            dtu[i] = dt[i] * ut[i]
+        state_step(s, AT, B, C, b, t, dt, dtu, yt)
 
 
 @nb.njit(fastmath=True, error_model="numpy", cache=True, nogil=True)
 def _forward_range(u, delta, AT, B, C, D, y, b0, b1):
     """Sequences [b0, b1): u, delta, y (b, L, i); AT (n, i); B, C (b, L, n); D (i,)."""
     s = np.empty((AT.shape[0], AT.shape[1]), u.dtype)
+    dtu = np.empty(AT.shape[1], u.dtype)
     for b in range(b0, b1):
-        _forward_seq(u, delta, AT, B, C, D, y, b, s)
+        _forward_seq(u, delta, AT, B, C, D, y, b, s, dtu)
 
 
 @nb.njit(fastmath=True, error_model="numpy", cache=True)
