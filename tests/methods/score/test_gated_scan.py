@@ -99,3 +99,35 @@ def test_gated_scan_rejects_mismatched_shapes_by_name(index, bad, message):
     inputs[index] = bad
     with pytest.raises(ValueError, match=message):
         gated_selective_scan(*inputs)
+
+
+def _mamba_contract(u, delta, A, B, C, D=None, z=None, delta_bias=None, delta_softplus=False):
+    """mamba_ssm's documented ``selective_scan_fn`` on CPU: channels-first u, delta, z (b, d, L), B, C (b, n, L);
+    delta + delta_bias, optional softplus, y + D u, optional * SiLU(z)."""
+    from scorelm.methods.score.scan import selective_scan_ref
+
+    assert u.dim() == 3 and B.shape[1] == A.shape[1] and B.shape[2] == u.shape[2], "channels-first layout expected"
+    delta = delta + (delta_bias[None, :, None] if delta_bias is not None else 0)
+    delta = torch.nn.functional.softplus(delta) if delta_softplus else delta
+    cl = lambda t: t.transpose(1, 2)                       # noqa: E731  back to (b, L, .)
+    y = selective_scan_ref(cl(u), cl(delta), A, cl(B), cl(C), D if D is not None else torch.zeros_like(A[:, 0]))
+    y = cl(y)
+    return y * torch.nn.functional.silu(z) if z is not None else y
+
+
+def test_cuda_glue_hands_mamba_the_channels_first_layout_with_its_fused_gate_and_softplus(monkeypatch):
+    import scorelm.methods.score.gated_scan as gs
+
+    monkeypatch.setattr(gs, "_mamba_scan_fn", _mamba_contract)
+    inputs = [t.detach() for t in make_inputs(3, 6, 5, 4, 2, torch.float64, seed=4)]
+    torch.testing.assert_close(gs._mamba_cuda(*inputs), gated_selective_scan_ref(*inputs), rtol=1e-12, atol=1e-12)
+
+
+def test_plain_scan_cuda_glue_matches_the_twin(monkeypatch):
+    import scorelm.methods.score.scan as sc
+
+    monkeypatch.setattr(sc, "_mamba_scan_fn", _mamba_contract)
+    u, dt_low, w, bias, A, B, C, D, _ = [t.detach() for t in make_inputs(3, 6, 5, 4, 2, torch.float64, seed=5)]
+    delta = torch.nn.functional.softplus(torch.nn.functional.linear(dt_low, w, bias))
+    torch.testing.assert_close(sc._mamba_cuda(u, delta, A, B, C, D), sc.selective_scan_ref(u, delta, A, B, C, D),
+                               rtol=1e-12, atol=1e-12)
