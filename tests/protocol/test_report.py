@@ -46,6 +46,11 @@ def test_the_label_curve_takes_its_all_window_endpoint_from_primary_records_when
     rows = {r["budget"]: r for r in label_rows(records)}
     assert set(rows) == {"1", "all (primary)"}
     assert rows["1"]["recall_10"][0] == 50.0 and rows["all (primary)"]["recall_10"][0] == 100.0
+    # primary seeds that the label sweep did not run stay out of the endpoint
+    other_seed = rec("primary", None, "vibration1", [2, 2])
+    other_seed["job"]["seed"] = 1
+    rows = {r["budget"]: r for r in label_rows(records + [other_seed])}
+    assert rows["all (primary)"]["recall_10"][0] == 100.0
     # a sweep that has its own all-window jobs keeps them and ignores primary
     own = records + [rec("labels", None, "vibration1", [2, 2])]
     rows = {r["budget"]: r for r in label_rows(own)}

@@ -136,11 +136,14 @@ def label_rows(records: list[dict]) -> list[dict]:
         b = "all" if r["job"]["budget"] is None else str(r["job"]["budget"])
         groups[(r["method_label"], b)][int(r["job"]["resample"])].append(r)
     # the all-window endpoint is the primary protocol itself (same windows, same fit); methods whose
-    # label sweep ran without it take it from their primary records
-    labelled = {m for m, _ in groups}
+    # label sweep ran without it take it from their primary records, of the seeds the label sweep used
+    label_seeds: dict[str, set] = defaultdict(set)
+    for r in records:
+        if r["job"]["experiment"] == "labels":
+            label_seeds[r["method_label"]].add(int(r["job"]["seed"]))
     for r in records:
         j = r["job"]
-        if (j["experiment"] == "primary" and j["budget"] is None and r["method_label"] in labelled
+        if (j["experiment"] == "primary" and j["budget"] is None and int(j["seed"]) in label_seeds[r["method_label"]]
                 and (r["method_label"], "all") not in groups):
             groups[(r["method_label"], "all (primary)")][0].append(r)
     rows = []
