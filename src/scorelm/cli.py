@@ -328,7 +328,9 @@ def sessions(tokens: Path = typer.Option(Path("runs/tokens"), help="main-session
              quantile: float = typer.Option(0.95, help="gate threshold quantile q (false-alarm budget 1 - q)"),
              report_dir: Optional[Path] = typer.Option(None, help="also copy sessions.section.md here (e.g. "
                                                                   "RUN/report) so `scorelm report` includes it"),
-             workers: int = typer.Option(1, help="front-end processes for the session stores")) -> None:
+             workers: int = typer.Option(1, help="front-end processes for the session stores"),
+             commission: int = typer.Option(3, help="first K healthy windows of each session that re-centre the "
+                                                    "gate and the readout (0 = none)")) -> None:
     """Fault-present gate and SCORE on independent simulated sessions, per fold (resumable)."""
     from .methods.score.healthy_gate import GateConfig
     from .protocol.sessions import SessionPaths, SessionsConfig, run_sessions
@@ -337,7 +339,7 @@ def sessions(tokens: Path = typer.Option(Path("runs/tokens"), help="main-session
     check_profile(profile)
     cfg = SessionsConfig(profile=profile, seed=seed, sessions=n_sessions,
                          folds=None if folds == "all" else tuple(f.strip() for f in folds.split(",")),
-                         gate=GateConfig(quantile), workers=_workers(workers))
+                         gate=GateConfig(quantile), workers=_workers(workers), commission_windows=commission)
     paths = SessionPaths(tokens=tokens, out=out, run=run)
     err_console.print(f"encoder cache: {paths.encoder_cache}")
     with _progress(to_stderr=True) as p:

@@ -54,7 +54,7 @@ class Spy:
 def study(ci_tokens, tmp_path_factory):
     root = tmp_path_factory.mktemp("sessions")
     paths = SessionPaths(tokens=ci_tokens, out=root / "study", run=root / "run")
-    cfg = SessionsConfig(profile="ci", seed=0, sessions=1, folds=(TARGET,))
+    cfg = SessionsConfig(profile="ci", seed=0, sessions=1, folds=(TARGET,), commission_windows=1)
     spy = Spy()
     with pytest.MonkeyPatch.context() as mp:
         spy.install(mp)
@@ -77,14 +77,17 @@ def test_fold_record_holds_scores_and_gate_decisions_for_every_session_recording
     assert rec["done"] and rec["target"] == TARGET and rec["classes"] == [1, 2, 3, 4]
     roles = {(e["session"], e["role"], e["recording"]) for e in rec["entries"]}
     assert roles == {("main", "source_healthy", "healthy"), ("main", "target", TARGET),
-                     ("seed1", "session_healthy", "healthy"), ("seed1", "session_fault", TARGET)}
+                     ("seed1", "session_healthy", "healthy"), ("seed1", "session_fault", TARGET),
+                     ("seed1", "session_healthy_commissioned", "healthy"),
+                     ("seed1", "session_fault_commissioned", TARGET)}
     for e in rec["entries"]:
         assert e["n_windows"] > 0
         assert np.asarray(e["scores"]).shape == (e["n_windows"], 4)
         assert len(e["gate_statistic"]) == len(e["gate_fault_present"]) == len(e["pred"]) == e["n_windows"]
         assert 0 not in e["pred"]                                     # SCORE has no Healthy output
-        thr = rec["gate"]["threshold"]
-        assert e["gate_fault_present"] == [t > thr for t in e["gate_statistic"]]
+        if "commissioned" not in e["role"]:
+            thr = rec["gate"]["threshold"]
+            assert e["gate_fault_present"] == [t > thr for t in e["gate_statistic"]]
     assert len(rec["gate"]["mu"]) == 128 and rec["gate"]["n_healthy"] >= 2
     src = next(e for e in rec["entries"] if e["role"] == "source_healthy")
     assert src["n_windows"] == rec["gate"]["n_healthy"]
@@ -165,7 +168,7 @@ def test_cli_sessions_resumes_the_study_and_prints_its_section(study, ci_tokens)
 
     p = study["paths"]
     res = CliRunner().invoke(app, ["sessions", "--tokens", str(ci_tokens), "--run", str(p.run), "--out", str(p.out),
-                                   "--profile", "ci", "--sessions", "1", "--folds", TARGET,
+                                   "--profile", "ci", "--sessions", "1", "--folds", TARGET, "--commission", "1",
                                    "--report-dir", str(p.out / "cli_report")])
     assert res.exit_code == 0, res.output
     assert "already done" in res.output and "Independent sessions" in res.output
@@ -194,3 +197,14 @@ def test_summary_rates_follow_the_window_decisions():
                                                                       "auc": 68.75}
     assert f["session_healthy_decisions"] == {"vibration": 0, "misalignment": 4, "blockage": 0, "degradation": 0}
     assert auc([1.0], [1.0]) == 50.0 and np.isnan(auc([], [1.0]))
+
+
+def test_commissioning_leaves_out_the_reference_windows_and_rescores_the_rest_from_the_session_centre(study):
+    entries = {(e["role"]): e for e in study["first_record"]["entries"] if e["session"] == "seed1"}
+    plain, comm = entries["session_healthy"], entries["session_healthy_commissioned"]
+    assert comm["start_index"] == plain["start_index"][1:]            # K = 1 reference window left out
+    assert entries["session_fault_commissioned"]["start_index"] == entries["session_fault"]["start_index"]
+    # re-centred on the session's own healthy window: its healthy windows sit closer to the gate centre
+    assert np.median(comm["gate_statistic"]) < np.median(plain["gate_statistic"][1:])
+    f = study["first"]["folds"][0]
+    assert np.isfinite(f["fa_commissioned"]) and np.isfinite(f["recall_commissioned"])

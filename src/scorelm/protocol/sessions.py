@@ -15,7 +15,9 @@ Per fold (leave-one-fault-recording-out, ``folds.py``) and SCORE seed:
 3. score ten-frame windows (non-overlapping, inside contiguous valid blocks, quality-masked,
    ``windows.make_windows``) of the main session's source healthy recording (in-sample, for
    contrast), the held-out target, and, in each independent session (campaign seeds 1..K),
-   the healthy recording and the fold's target fault recording.
+   the healthy recording and the fold's target fault recording;
+4. commissioning (beyond the paper's limitation): re-centre the gate and the readout on the first
+   K healthy windows of each independent session and score the rest of that session again.
 
 Layout under the output folder (every file atomic; reruns reuse what is complete):
 
@@ -41,7 +43,7 @@ from ..frameset import FrameSet
 from ..io.stores import load_frameset
 from ..methods import registry
 from ..methods.score.healthy_gate import GateConfig, HealthyGate
-from ..methods.score.readout import window_means
+from ..methods.score.readout import DirectionalReadout, window_means
 from ..profiles import check_profile
 from ..recordings import RECORDING_NAMES
 from .folds import Fold, get_fold, make_folds
@@ -64,6 +66,9 @@ class SessionsConfig:
     gate: GateConfig = field(default_factory=GateConfig)
     window: int = CENTRE_WINDOW              # the readout's own window length (paper: ten-frame centres)
     workers: int = 1                         # front-end processes for the session stores
+    commission_windows: int = 3              # K: the first K healthy windows of a session (30 frames at the
+                                             # ten-frame window, a few seconds of driving after installation)
+                                             # re-centre the gate and the readout; 0 = no commissioning
 
     def __post_init__(self) -> None:
         check_profile(self.profile)
@@ -71,6 +76,8 @@ class SessionsConfig:
             raise ValueError(f"SessionsConfig.sessions must be >= 1; got {self.sessions}")
         if self.window < 1 or self.workers < 1:
             raise ValueError("SessionsConfig: window and workers must be >= 1")
+        if self.commission_windows < 0:
+            raise ValueError(f"SessionsConfig.commission_windows must be >= 0; got {self.commission_windows}")
 
     @property
     def session_seeds(self) -> tuple[int, ...]:
@@ -79,7 +86,7 @@ class SessionsConfig:
 
     def to_dict(self) -> dict:
         return {"profile": self.profile, "seed": self.seed, "session_seeds": list(self.session_seeds),
-                "quantile": self.gate.quantile, "window": self.window}
+                "quantile": self.gate.quantile, "window": self.window, "commission_windows": self.commission_windows}
 
 
 @dataclass(frozen=True)
@@ -149,8 +156,13 @@ def build_session_stores(paths: SessionPaths, config: SessionsConfig, recordings
 
 # --------------------------------------------------------------------------- one fold
 def _entry(method, gate: HealthyGate, frames: FrameSet, session: str, role: str, window: int,
-           windows: list[np.ndarray] | None = None, frame_z: np.ndarray | None = None) -> dict:
-    """Per-window SCORE scores (n, 4), decisions, gate statistics and gate decisions of one recording."""
+           windows: list[np.ndarray] | None = None, frame_z: np.ndarray | None = None,
+           readout: DirectionalReadout | None = None) -> dict:
+    """Per-window SCORE scores (n, 4), decisions, gate statistics and gate decisions of one recording.
+
+    ``readout`` defaults to the fold model's own (source-centred) readout.
+    """
+    readout = method.readout if readout is None else readout
     windows = make_windows(frames, window) if windows is None else windows
     rec = str(frames.recording[windows[0][0]]) if windows else (str(frames.recording[0]) if len(frames) else "")
     base = {"session": session, "role": role, "recording": rec, "n_windows": len(windows)}
@@ -159,13 +171,13 @@ def _entry(method, gate: HealthyGate, frames: FrameSet, session: str, role: str,
                 "gate_fault_present": []}
     z = method.embed(frames) if frame_z is None else frame_z
     zw = window_means(z, windows)
-    s = method.readout.scores(zw)
+    s = readout.scores(zw)
     if not np.all(np.isfinite(s)):
         raise FloatingPointError(f"SCORE scores of {session}/{rec} are not finite")
     t = gate.statistic(zw)
     return {**base, "true": window_labels(frames, windows).tolist(),
             "start_index": [int(frames.index[w[0]]) for w in windows],
-            "scores": s.round(7).tolist(), "pred": np.asarray(method.classes)[np.argmax(s, axis=1)].tolist(),
+            "scores": s.round(7).tolist(), "pred": np.asarray(readout.classes)[np.argmax(s, axis=1)].tolist(),
             "gate_statistic": t.round(7).tolist(), "gate_fault_present": (t > gate.threshold).tolist()}
 
 
@@ -213,10 +225,7 @@ def run_fold(fold: Fold, main: FrameSet, sessions: dict[int, FrameSet], config: 
     entries = [_entry(method, gate, data.frames, "main", "source_healthy", config.window, src_healthy, src_z),
                _entry(method, gate, _recording(main, fold.target), "main", "target", config.window)]
     for s, frames in sessions.items():
-        entries.append(_entry(method, gate, _recording(frames, "healthy"), f"seed{s}", "session_healthy",
-                              config.window))
-        entries.append(_entry(method, gate, _recording(frames, fold.target), f"seed{s}", "session_fault",
-                              config.window))
+        entries += _session_entries(method, gate, frames, fold.target, f"seed{s}", config)
     record = {"key": f"sessions__score__{fold.target}__s{config.seed}", "target": fold.target,
               "source": list(fold.source), "config": config.to_dict(), "config_hash": chash,
               "score_config": method.config_dict(), "classes": list(method.classes),
@@ -228,6 +237,32 @@ def run_fold(fold: Fold, main: FrameSet, sessions: dict[int, FrameSet], config: 
               "entries": entries, "done": True}
     write_json(path, record)
     return record, True
+
+
+def _session_entries(method, gate: HealthyGate, frames: FrameSet, target: str, session: str,
+                     config: SessionsConfig) -> list[dict]:
+    """Entries of one independent session: its healthy and fault recordings as the source model sees them,
+    and, with a commissioning reference, as the re-centred gate and readout see the windows after it.
+
+    Commissioning: the first K = ``config.commission_windows`` healthy windows (in time order) give the
+    session's healthy centre; the gate and the readout are re-centred on it (``HealthyGate.recentred``,
+    ``DirectionalReadout.recentred``: source directions, source spread); those K windows are left out of
+    the commissioned healthy rates.
+    """
+    healthy, fault = _recording(frames, "healthy"), _recording(frames, target)
+    wh, wf = make_windows(healthy, config.window), make_windows(fault, config.window)
+    zh, zf = method.embed(healthy), method.embed(fault)
+    out = [_entry(method, gate, healthy, session, "session_healthy", config.window, wh, zh),
+           _entry(method, gate, fault, session, "session_fault", config.window, wf, zf)]
+    k = config.commission_windows
+    if k and len(wh) > k:
+        ref = window_means(zh, wh[:k])
+        gate_s, readout_s = gate.recentred(ref), method.readout.recentred(ref.mean(axis=0))
+        out += [_entry(method, gate_s, healthy, session, "session_healthy_commissioned", config.window, wh[k:], zh,
+                       readout_s),
+                _entry(method, gate_s, fault, session, "session_fault_commissioned", config.window, wf, zf,
+                       readout_s)]
+    return out
 
 
 def _is_current(path: Path, chash: str) -> bool:

@@ -8,6 +8,7 @@ All rates are fractions of ten-frame windows, reported in percent:
     recall        SCORE's decision equals the window's fault (held-out target vs session fault recordings:
                   does the fold model transfer across sessions?)
     gated recall  detected by the gate AND classified correctly (what a gated pipeline reports)
+    commissioned  the same session rates after re-centring on the session's first K healthy windows
     AUC           threshold-free separation of the gate statistic: probability that a fault window's
                   statistic exceeds a healthy window's (ties count half); "sessions" pairs the
                   independent sessions' fault and healthy windows, "in-session" the held-out target
@@ -28,7 +29,8 @@ from ..recordings import FAULT_NAMES
 
 RATES = ("nominal_false_alarm", "fa_source_in_sample", "fa_source_loo", "fa_sessions", "det_target", "det_sessions",
          "auc_in_session", "auc_sessions", "recall_target", "recall_sessions", "gated_recall_target",
-         "gated_recall_sessions")
+         "gated_recall_sessions", "fa_commissioned", "det_commissioned", "auc_commissioned", "recall_commissioned",
+         "gated_recall_commissioned")
 ROLES = ("source_healthy", "target", "session_healthy", "session_fault")
 
 
@@ -86,6 +88,11 @@ def fold_summary(record: dict) -> dict:
                                 else float("nan") for role, es in by_role.items()},
            "session_healthy_decisions": {n: sum(1 for p in _pool(sh, "pred") if p == c)
                                          for c, n in zip(record["classes"], FAULT_NAMES)}}
+    ch, cf = by_role.get("session_healthy_commissioned", []), by_role.get("session_fault_commissioned", [])
+    out.update({"fa_commissioned": _rate(_pool(ch, "gate_fault_present")),
+                "det_commissioned": _rate(_pool(cf, "gate_fault_present")),
+                "auc_commissioned": auc(_pool(cf, "gate_statistic"), _pool(ch, "gate_statistic")),
+                "recall_commissioned": _rate(_correct(cf)), "gated_recall_commissioned": _rate(_gated_correct(cf))})
     out["by_session"] = {}
     for e in sh + sf:
         d = out["by_session"].setdefault(e["session"], {})
@@ -158,6 +165,20 @@ def section_markdown(summary: dict) -> str:
     for s, d in summary["by_session"].items():
         lines.append(f"| {s} | {_p(d['fa'])} | {_p(d['det'])} | {_p(d['auc'])} | {_p(d['recall'])} |")
     lines += ["", "Fold means over the folds listed; session columns pool the windows of every session.", ""]
+    k = cfg.get("commission_windows", 0)
+    if k and any(np.isfinite(f["fa_commissioned"]) for f in summary["folds"]):
+        lines += [f"#### With a commissioning reference: the first {k} healthy windows of each session", "",
+                  f"The gate and the readout are re-centred on the mean of the session's first {k} healthy windows "
+                  "(source fault directions and source healthy spread kept; the threshold scaled by "
+                  f"sqrt((1 + 1/{k}) / (1 + 1/(n - 1))) for the noisier centre); those windows are left out of "
+                  "the false-alarm rate. All in %.", "",
+                  "| Fold | FA sessions | Det sessions | AUC sessions | Recall sessions | Gated recall sessions |",
+                  "|" + "---|" * 6]
+        ccols = ("fa_commissioned", "det_commissioned", "auc_commissioned", "recall_commissioned",
+                 "gated_recall_commissioned")
+        for f in summary["folds"]:
+            lines.append(f"| {f['target']} | " + " | ".join(_p(f[c]) for c in ccols) + " |")
+        lines += ["| **mean** | " + " | ".join(_p(m[c]) for c in ccols) + " |", ""]
     return "\n".join(lines)
 
 

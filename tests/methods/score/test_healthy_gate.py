@@ -112,3 +112,17 @@ def test_bad_input_raises_naming_the_argument():
         GateConfig(1.0)
     with pytest.raises(DataError, match="missing"):
         HealthyGate.from_dict({"mu": [0.0]})
+
+
+def test_recentred_gate_moves_its_centre_and_widens_the_threshold_for_a_k_window_reference():
+    rng = np.random.default_rng(5)
+    z = rng.standard_normal((10, 6))
+    gate = HealthyGate.fit(z, np.zeros(10, int))
+    ref = rng.standard_normal((3, 6)) + 4.0
+    moved = gate.recentred(ref)
+    np.testing.assert_allclose(moved.mu, ref.mean(axis=0))
+    assert moved.scale == gate.scale
+    assert moved.threshold == pytest.approx(gate.threshold * np.sqrt((1 + 1 / 3) / (1 + 1 / 9)))
+    assert not moved.fault_present(ref.mean(axis=0)[None])[0] and gate.fault_present(ref.mean(axis=0)[None])[0]
+    with pytest.raises(DataError, match="reference_z"):
+        gate.recentred(np.zeros((2, 5)))

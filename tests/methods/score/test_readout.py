@@ -64,3 +64,16 @@ def test_window_means_average_frame_embeddings():
 def test_fit_names_missing_classes():
     with pytest.raises(DataError, match="classes \\[3\\]"):
         DirectionalReadout.fit(np.random.default_rng(0).standard_normal((4, 3)), np.array([0, 1, 2, 4]))
+
+
+def test_recentred_readout_keeps_the_source_directions_and_measures_from_the_new_centre():
+    rng = np.random.default_rng(3)
+    mu0, dirs = rng.standard_normal(8), rng.standard_normal((4, 8))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    ro = DirectionalReadout(mu0, dirs)
+    shift = rng.standard_normal(8) * 5
+    moved = ro.recentred(mu0 + shift)
+    np.testing.assert_array_equal(moved.directions, ro.directions)
+    z = rng.standard_normal((5, 8))
+    np.testing.assert_allclose(moved.scores(z + shift), ro.scores(z))     # a shared session offset cancels
+    assert ro.mu0 is not moved.mu0 and np.array_equal(ro.mu0, mu0)

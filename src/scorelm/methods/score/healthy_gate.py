@@ -145,6 +145,21 @@ class HealthyGate:
         """(n,) bool: True where the window lies beyond the healthy threshold."""
         return self.statistic(window_z) > self.threshold
 
+    def recentred(self, reference_z: np.ndarray) -> "HealthyGate":
+        """The gate moved to a new session's healthy centre: the mean of K commissioning windows (K, d).
+
+        The spread sigma_H and the source calibration are kept (the session is assumed to move the
+        healthy centre, not its spread). The centre is now a K-window mean, not the (n-1)-window
+        leave-one-out mean the threshold was calibrated with; for windows with covariance S a fresh
+        window's expected squared distance to an m-window mean is tr(S) (1 + 1/m), so the threshold
+        is scaled by sqrt((1 + 1/K) / (1 + 1/(n - 1))).
+        """
+        ref = _check_z(reference_z, "reference_z", self.mu.shape[0])
+        k, n = ref.shape[0], self.n_healthy
+        factor = math.sqrt((1.0 + 1.0 / k) / (1.0 + 1.0 / (n - 1)))
+        return HealthyGate(ref.mean(axis=0), self.scale, self.threshold * factor, self.quantile,
+                           self.loo_statistics * factor)
+
     # --- persistence -------------------------------------------------------------------
     def to_dict(self) -> dict:
         return {"mu": self.mu.tolist(), "scale": float(self.scale), "threshold": float(self.threshold),

@@ -70,6 +70,10 @@ class DirectionalReadout:
         dirs /= np.linalg.norm(dirs, axis=1, keepdims=True) + EPS
         return cls(mu0, dirs, tuple(classes))
 
+    def recentred(self, mu0: np.ndarray) -> "DirectionalReadout":
+        """The same fault directions measured from another healthy centre mu0 (d,), e.g. a new session's."""
+        return DirectionalReadout(np.asarray(mu0, np.float64).copy(), self.directions.copy(), self.classes)
+
     @property
     def n_coefficients(self) -> int:
         """mu0 plus the four directions: 5 x 128 = 640 at the paper's width."""
