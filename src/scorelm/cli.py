@@ -233,6 +233,7 @@ def evaluate(methods: str = typer.Option("score", help="comma-separated register
              resamples: int = typer.Option(5, help="label-budget resamples (of the five stored selections)")) -> None:
     """Run the capture-excluded protocol for the given methods (resumable)."""
     from .methods import registry
+    from .protocol.budgets import BUDGETS, N_RESAMPLES
 
     check_profile(profile)
     names = registry.available() if methods == "all" else [m.strip() for m in methods.split(",")]
@@ -246,8 +247,6 @@ def evaluate(methods: str = typer.Option("score", help="comma-separated register
         grid = tuple(None if b.strip() == "all" else int(b) for b in budgets.split(","))
     except ValueError:
         raise typer.BadParameter(f"--budgets must be integers or 'all'; got {budgets!r}")
-    from .protocol.budgets import BUDGETS, N_RESAMPLES
-
     if any(b not in BUDGETS for b in grid) or not 1 <= resamples <= N_RESAMPLES:
         raise typer.BadParameter(f"--budgets must be among {BUDGETS} and --resamples in 1..{N_RESAMPLES}")
     run_evaluation(names, tokens, out, profile, [int(s) for s in seeds.split(",")], exps,

@@ -256,8 +256,8 @@ def _session_entries(method, gate: HealthyGate, frames: FrameSet, target: str, s
            _entry(method, gate, fault, session, "session_fault", config.window, wf, zf)]
     k = config.commission_windows
     if k and len(wh) > k:
-        ref = window_means(zh, wh[:k])
-        gate_s, readout_s = gate.recentred(ref), method.readout.recentred(ref.mean(axis=0))
+        gate_s = gate.recentred(window_means(zh, wh[:k]))
+        readout_s = method.readout.recentred(gate_s.mu)        # the same session centre
         out += [_entry(method, gate_s, healthy, session, "session_healthy_commissioned", config.window, wh[k:], zh,
                        readout_s),
                 _entry(method, gate_s, fault, session, "session_fault_commissioned", config.window, wf, zf,

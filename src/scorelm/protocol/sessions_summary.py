@@ -60,6 +60,14 @@ def _gated_correct(entries: list[dict]) -> list[bool]:
     return [bool(g and p == t) for e in entries for g, p, t in zip(e["gate_fault_present"], e["pred"], e["true"])]
 
 
+def _session_rates(healthy: list[dict], fault: list[dict], suffix: str) -> dict:
+    """fa/det/auc/recall/gated_recall_<suffix> of independent-session healthy and fault entries."""
+    return {f"fa_{suffix}": _rate(_pool(healthy, "gate_fault_present")),
+            f"det_{suffix}": _rate(_pool(fault, "gate_fault_present")),
+            f"auc_{suffix}": auc(_pool(fault, "gate_statistic"), _pool(healthy, "gate_statistic")),
+            f"recall_{suffix}": _rate(_correct(fault)), f"gated_recall_{suffix}": _rate(_gated_correct(fault))}
+
+
 def fold_summary(record: dict) -> dict:
     """Rates (%) and window counts of one fold record."""
     by_role: dict[str, list[dict]] = {}
@@ -74,13 +82,12 @@ def fold_summary(record: dict) -> dict:
            "encoder_cache_hit": bool(record["encoder_cache"]["hit"]),
            "fa_source_in_sample": _rate(_pool(src, "gate_fault_present")),
            "fa_source_loo": _rate(loo > gate["threshold"]),
-           "fa_sessions": _rate(_pool(sh, "gate_fault_present")),
            "det_target": _rate(_pool(tgt, "gate_fault_present")),
-           "det_sessions": _rate(_pool(sf, "gate_fault_present")),
-           "recall_target": _rate(_correct(tgt)), "recall_sessions": _rate(_correct(sf)),
-           "gated_recall_target": _rate(_gated_correct(tgt)), "gated_recall_sessions": _rate(_gated_correct(sf)),
+           "recall_target": _rate(_correct(tgt)), "gated_recall_target": _rate(_gated_correct(tgt)),
            "auc_in_session": auc(_pool(tgt, "gate_statistic"), _pool(src, "gate_statistic")),
-           "auc_sessions": auc(_pool(sf, "gate_statistic"), _pool(sh, "gate_statistic")),
+           **_session_rates(sh, sf, "sessions"),
+           **_session_rates(by_role.get("session_healthy_commissioned", []),
+                            by_role.get("session_fault_commissioned", []), "commissioned"),
            "n_windows": {"source_healthy": sum(e["n_windows"] for e in src), "target": sum(e["n_windows"] for e in tgt),
                          "session_healthy": sum(e["n_windows"] for e in sh),
                          "session_fault": sum(e["n_windows"] for e in sf)},
@@ -88,11 +95,6 @@ def fold_summary(record: dict) -> dict:
                                 else float("nan") for role, es in by_role.items()},
            "session_healthy_decisions": {n: sum(1 for p in _pool(sh, "pred") if p == c)
                                          for c, n in zip(record["classes"], FAULT_NAMES)}}
-    ch, cf = by_role.get("session_healthy_commissioned", []), by_role.get("session_fault_commissioned", [])
-    out.update({"fa_commissioned": _rate(_pool(ch, "gate_fault_present")),
-                "det_commissioned": _rate(_pool(cf, "gate_fault_present")),
-                "auc_commissioned": auc(_pool(cf, "gate_statistic"), _pool(ch, "gate_statistic")),
-                "recall_commissioned": _rate(_correct(cf)), "gated_recall_commissioned": _rate(_gated_correct(cf))})
     out["by_session"] = {}
     for e in sh + sf:
         d = out["by_session"].setdefault(e["session"], {})

@@ -36,8 +36,8 @@ import torch.nn.functional as F
 from numba import types
 from numba.extending import overload
 
-from .scan import (CHUNK, _exp, _exp_f32, _mamba_scan_fn, _np, _sigmoid, check_scan_shapes, chunk_partials, run_chunked,
-                   selective_scan_ref, state_step, sum_partials)
+from .scan import (CHUNK, _exp, _exp_f32, _mamba_scan_fn, _np, _sigmoid, channels_first, check_scan_shapes, chunk_partials,
+                   dispatch, run_chunked, selective_scan_ref, state_step, sum_partials)
 
 __all__ = ["gated_selective_scan", "gated_selective_scan_ref"]
 
@@ -54,7 +54,7 @@ def _check_gate_shapes(u, dt_low, dt_weight, dt_bias, A, B, C, D, z) -> None:
     for name, (t, shape) in expected.items():
         if tuple(t.shape) != shape:
             raise ValueError(f"gated_selective_scan: `{name}` must have shape {shape}; got {tuple(t.shape)}")
-    check_scan_shapes(u, u, A, B, C, D)
+    check_scan_shapes(u, u, A, B, C, D)          # A, B, C, D against u (Delta is derived here, not passed)
 
 
 def gated_selective_scan_ref(u, dt_low, dt_weight, dt_bias, A, B, C, D, z) -> torch.Tensor:
@@ -248,10 +248,15 @@ def _backward_range(u, dt_low, WT, bias, AT, B, C, D, z, gy, du, ddt_low, dB, dC
 # ----------------------------------------------------------------------------------------
 # autograd Function
 # ----------------------------------------------------------------------------------------
+def _gate_arrays(u, dt_low, dt_weight, dt_bias, A, B, C, D, z) -> list[np.ndarray]:
+    """The kernels' inputs: contiguous arrays, W transposed to (R, i) and A to (n, i)."""
+    return [_np(t) for t in (u, dt_low, dt_weight.t(), dt_bias, A.t(), B, C, D, z)]
+
+
 class _GatedScanCPU(torch.autograd.Function):
     @staticmethod
     def forward(ctx, u, dt_low, dt_weight, dt_bias, A, B, C, D, z):
-        arrays = [_np(t) for t in (u, dt_low, dt_weight.t(), dt_bias, A.t(), B, C, D, z)]
+        arrays = _gate_arrays(u, dt_low, dt_weight, dt_bias, A, B, C, D, z)
         out = np.empty_like(arrays[0])
         run_chunked(_forward_range, u.shape[0], (*arrays, out))
         ctx.save_for_backward(u, dt_low, dt_weight, dt_bias, A, B, C, D, z)
@@ -259,9 +264,8 @@ class _GatedScanCPU(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx, gout):
-        saved = ctx.saved_tensors
-        u, dt_low, dt_weight, dt_bias, A, B, C, D, z = saved
-        arrays = [_np(t) for t in (u, dt_low, dt_weight.t(), dt_bias, A.t(), B, C, D, z)]
+        u = ctx.saved_tensors[0]
+        arrays = _gate_arrays(*ctx.saved_tensors)
         un, dtl, WT, _, AT, Bn, Cn, Dn, _ = arrays
         bsz = len(un)
         grads = (np.empty_like(un), np.empty_like(dtl), np.empty_like(Bn), np.empty_like(Cn), np.empty_like(un))
@@ -275,24 +279,14 @@ class _GatedScanCPU(torch.autograd.Function):
 
 def _mamba_cuda(u, dt_low, dt_weight, dt_bias, A, B, C, D, z):
     """mamba_ssm's kernel (channels-first layout) with its fused z gate, delta bias and softplus."""
-    def cf(t):
-        return t.transpose(1, 2).contiguous()
-    y = _mamba_scan_fn(cf(u), cf(F.linear(dt_low, dt_weight)), A.contiguous(), cf(B), cf(C), D.contiguous(),
-                       z=cf(z), delta_bias=dt_bias.contiguous(), delta_softplus=True)
+    y = _mamba_scan_fn(channels_first(u), channels_first(F.linear(dt_low, dt_weight)), A.contiguous(),
+                       channels_first(B), channels_first(C), D.contiguous(), z=channels_first(z),
+                       delta_bias=dt_bias.contiguous(), delta_softplus=True)
     return y.transpose(1, 2)
 
 
 def gated_selective_scan(u, dt_low, dt_weight, dt_bias, A, B, C, D, z) -> torch.Tensor:
     """Fused Delta projection + selective scan + SiLU gate; same contract as :func:`gated_selective_scan_ref`."""
     _check_gate_shapes(u, dt_low, dt_weight, dt_bias, A, B, C, D, z)
-    tensors = (u, dt_low, dt_weight, dt_bias, A, B, C, D, z)
-    dtypes = {t.dtype for t in tensors}
-    if len(dtypes) != 1:
-        raise ValueError(f"gated_selective_scan: all inputs must share one dtype; got {sorted(map(str, dtypes))}")
-    if u.is_cuda:
-        if _mamba_scan_fn is not None:
-            return _mamba_cuda(*tensors)
-        return gated_selective_scan_ref(*tensors)
-    if u.dtype not in (torch.float32, torch.float64):
-        return gated_selective_scan_ref(*tensors)
-    return _GatedScanCPU.apply(*tensors)
+    return dispatch("gated_selective_scan", (u, dt_low, dt_weight, dt_bias, A, B, C, D, z), _GatedScanCPU.apply,
+                    _mamba_cuda if _mamba_scan_fn is not None else None, gated_selective_scan_ref)

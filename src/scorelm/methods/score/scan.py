@@ -302,10 +302,15 @@ def _np(t: torch.Tensor) -> np.ndarray:
     return np.ascontiguousarray(t.detach().cpu().numpy())
 
 
+def _scan_arrays(u, delta, A, B, C, D) -> list[np.ndarray]:
+    """The kernels' inputs: contiguous arrays, A transposed to (n, i)."""
+    return [_np(t) for t in (u, delta, A.t(), B, C, D)]
+
+
 class _SelectiveScanCPU(torch.autograd.Function):
     @staticmethod
     def forward(ctx, u, delta, A, B, C, D):
-        arrays = [_np(t) for t in (u, delta, A.t(), B, C, D)]
+        arrays = _scan_arrays(u, delta, A, B, C, D)
         y = np.empty_like(arrays[0])
         run_chunked(_forward_range, u.shape[0], (*arrays, y))
         ctx.save_for_backward(u, delta, A, B, C, D)
@@ -313,8 +318,8 @@ class _SelectiveScanCPU(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx, gy):
-        u, delta, A, B, C, D = ctx.saved_tensors
-        arrays = [_np(t) for t in (u, delta, A.t(), B, C, D)]
+        u = ctx.saved_tensors[0]
+        arrays = _scan_arrays(*ctx.saved_tensors)
         un, dn, ATn, Bn, Cn, Dn = arrays
         grads = (np.empty_like(un), np.empty_like(dn), np.empty_like(Bn), np.empty_like(Cn))
         dAT_c, dD_c = chunk_partials(len(un), ATn.shape, un.dtype), chunk_partials(len(un), Dn.shape, un.dtype)
@@ -323,28 +328,41 @@ class _SelectiveScanCPU(torch.autograd.Function):
         return (du, ddelta, sum_partials(dAT_c, u.dtype).t().contiguous(), dB, dC, sum_partials(dD_c, u.dtype))
 
 
+def channels_first(t: torch.Tensor) -> torch.Tensor:
+    """(batch, L, dim) -> contiguous (batch, dim, L), mamba_ssm's layout."""
+    return t.transpose(1, 2).contiguous()
+
+
 def _mamba_cuda(u, delta, A, B, C, D):
     """Call mamba_ssm's CUDA kernel; its layout is channels-first (batch, dim, L)."""
-    y = _mamba_scan_fn(u.transpose(1, 2).contiguous(), delta.transpose(1, 2).contiguous(), A.contiguous(),
-                       B.transpose(1, 2).contiguous(), C.transpose(1, 2).contiguous(), D.contiguous(),
-                       z=None, delta_bias=None, delta_softplus=False)
+    y = _mamba_scan_fn(channels_first(u), channels_first(delta), A.contiguous(), channels_first(B),
+                       channels_first(C), D.contiguous(), z=None, delta_bias=None, delta_softplus=False)
     return y.transpose(1, 2)
+
+
+def dispatch(name: str, tensors: tuple, cpu, cuda, ref) -> torch.Tensor:
+    """Route one scan call over ``tensors`` (u first), which must share one dtype.
+
+    CUDA: ``cuda`` (mamba_ssm's kernel; None where it does not import) or else ``ref``;
+    CPU float32/float64: ``cpu`` (the numba kernels); any other dtype: ``ref``.
+    """
+    dtypes = {t.dtype for t in tensors}
+    if len(dtypes) != 1:
+        raise ValueError(f"{name}: all inputs must share one dtype; got {sorted(map(str, dtypes))}")
+    u = tensors[0]
+    if u.is_cuda:
+        return (cuda or ref)(*tensors)
+    if u.dtype not in (torch.float32, torch.float64):
+        return ref(*tensors)
+    return cpu(*tensors)
 
 
 def selective_scan(u: torch.Tensor, delta: torch.Tensor, A: torch.Tensor, B: torch.Tensor,
                    C: torch.Tensor, D: torch.Tensor) -> torch.Tensor:
     """Fast selective scan; same contract and result as :func:`selective_scan_ref`."""
     check_scan_shapes(u, delta, A, B, C, D)
-    dtypes = {t.dtype for t in (u, delta, A, B, C, D)}
-    if len(dtypes) != 1:
-        raise ValueError(f"selective_scan: all inputs must share one dtype; got {sorted(map(str, dtypes))}")
-    if u.is_cuda:
-        if _mamba_scan_fn is not None:
-            return _mamba_cuda(u, delta, A, B, C, D)
-        return selective_scan_ref(u, delta, A, B, C, D)
-    if u.dtype not in (torch.float32, torch.float64):
-        return selective_scan_ref(u, delta, A, B, C, D)
-    return _SelectiveScanCPU.apply(u, delta, A, B, C, D)
+    return dispatch("selective_scan", (u, delta, A, B, C, D), _SelectiveScanCPU.apply,
+                    _mamba_cuda if _mamba_scan_fn is not None else None, selective_scan_ref)
 
 
 # ----------------------------------------------------------------------------------------
