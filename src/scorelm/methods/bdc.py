@@ -44,9 +44,9 @@ from ..errors import DataError
 from ..profiles import check_profile
 from ..radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE
 from .base import FitData
-from .common import N_CLASSES, RDStandardizer, balanced_order, count_params, seed_everything
+from .common import N_CLASSES, RDStandardizer, count_params, seed_everything
 from .registry import register
-from .windowed import RDSequenceMethod, TrainingWindows, training_windows, window_mean
+from .windowed import AdversarialWindowTraining, RDSequenceMethod, TrainingWindows, training_windows, window_mean
 
 
 # Paper input size: one map per receiving device, all loops, range bins 8..127 of the
@@ -251,53 +251,32 @@ class BDC(RDSequenceMethod):
         get = self._inputs(data.frames)
         _, d, l, r = data.frames.rd_maps.shape
         nets = build_networks(d, l * r, cfg)
-        pert_params = list(nets.perturbation.parameters())
-        pert_ids = {id(p) for p in pert_params}
-        main_params = [p for p in nets.parameters() if id(p) not in pert_ids]
-        opt_main = torch.optim.Adam(main_params, lr=cfg.lr, weight_decay=cfg.weight_decay)
-        opt_pert = torch.optim.Adam(pert_params, lr=cfg.lr, weight_decay=cfg.weight_decay)
-        n = len(tw)
-        self.history = []
-        for epoch in range(cfg.epochs):
-            nets.train()
-            order = balanced_order(tw.labels, rng) if cfg.balanced else rng.permutation(n)
-            sums = np.zeros(3)
-            steps = 0
-            for s in range(0, len(order), cfg.batch_windows):
-                ids = order[s:s + cfg.batch_windows]
-                if len(ids) < 2:
-                    continue
-                wb = tw.batch(ids, rng, cfg.max_frames_per_window)
-                x = torch.from_numpy(get(wb.positions))
-                y = torch.from_numpy(wb.labels)
-                owner = torch.from_numpy(wb.owner)
-                # main step: classification on window-mean logits, per-frame covariance terms
-                f1, _, m1 = nets.first(x)
-                f2, _, m2 = nets.second(x, nets.perturbation)
-                lg1 = window_mean(nets.head_first(f1), owner, len(ids))
-                lg2 = window_mean(nets.head_second(f2), owner, len(ids))
-                ce = F.cross_entropy(lg1, y) + F.cross_entropy(lg2, y)
-                cov = F.l1_loss(feature_covariance(m1), feature_covariance(m2))
-                white = cross_whitening_loss(m1, m2)
-                con = supcon_loss(torch.stack([F.normalize(lg1, dim=1), F.normalize(lg2, dim=1)], 1), y,
-                                  cfg.supcon_temperature)
-                loss = ce + cfg.cov_weight * cov + cfg.whiten_weight * white + cfg.supcon_weight * con
-                if not torch.isfinite(loss):
-                    raise FloatingPointError(f"BDC: non-finite main loss at epoch {epoch}")
-                opt_main.zero_grad(set_to_none=True)
-                loss.backward()
-                opt_main.step()
-                # perturbation step: enlarge the stage-1 CORAL discrepancy (only the perturbation moves)
-                with torch.no_grad():
-                    h1 = nets.first.stages[0](x)
-                    h2 = nets.second.stages[0](x)
-                coral = coral_gram(h1.flatten(1), nets.perturbation(h2).flatten(1))
-                opt_pert.zero_grad(set_to_none=True)
-                (-cfg.coral_weight * coral).backward()
-                opt_pert.step()
-                sums += [float(loss.detach()), float(ce.detach()), float(coral.detach())]
-                steps += 1
-            self.history.append(dict(zip(("loss", "ce", "coral"), (sums / max(steps, 1)).tolist())))
+
+        def main_loss(x, y, owner, n_windows):
+            # classification on window-mean logits, per-frame covariance and whitening terms
+            f1, _, m1 = nets.first(x)
+            f2, _, m2 = nets.second(x, nets.perturbation)
+            lg1 = window_mean(nets.head_first(f1), owner, n_windows)
+            lg2 = window_mean(nets.head_second(f2), owner, n_windows)
+            ce = F.cross_entropy(lg1, y) + F.cross_entropy(lg2, y)
+            cov = F.l1_loss(feature_covariance(m1), feature_covariance(m2))
+            white = cross_whitening_loss(m1, m2)
+            con = supcon_loss(torch.stack([F.normalize(lg1, dim=1), F.normalize(lg2, dim=1)], 1), y,
+                              cfg.supcon_temperature)
+            return ce + cfg.cov_weight * cov + cfg.whiten_weight * white + cfg.supcon_weight * con, ce
+
+        def stage1_coral(x):
+            # the perturbation enlarges the stage-1 CORAL discrepancy (only the perturbation moves)
+            with torch.no_grad():
+                h1 = nets.first.stages[0](x)
+                h2 = nets.second.stages[0](x)
+            return coral_gram(h1.flatten(1), nets.perturbation(h2).flatten(1))
+
+        training = AdversarialWindowTraining(nets, nets.perturbation, cfg.lr, cfg.weight_decay, "BDC")
+        self.history = training.run(tw, get, rng, epochs=cfg.epochs, batch_windows=cfg.batch_windows,
+                                    balanced=cfg.balanced, max_frames_per_window=cfg.max_frames_per_window,
+                                    main_loss=main_loss, perturbation_gap=stage1_coral,
+                                    gap_weight=cfg.coral_weight, gap_name="coral")
         nets.eval()
         self.nets = nets
         self.fit_seconds = time.perf_counter() - t0

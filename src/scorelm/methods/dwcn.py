@@ -48,10 +48,9 @@ from ..errors import DataError
 from ..profiles import check_profile
 from .base import FitData
 from .bdc import PAPER_INPUT
-from .windowed import RDSequenceMethod
-from .common import N_CLASSES, RDStandardizer, balanced_order, count_params, seed_everything
+from .common import N_CLASSES, RDStandardizer, count_params, seed_everything
 from .registry import register
-from .windowed import training_windows, window_mean
+from .windowed import AdversarialWindowTraining, RDSequenceMethod, training_windows, window_mean
 
 
 # --------------------------------------------------------------------------- configuration
@@ -249,48 +248,29 @@ class DWCN(RDSequenceMethod):
         _, d, l, r = data.frames.rd_maps.shape
         nets = DWCNNetworks(d, cfg)
         nets.main.check_length(l * r)
-        pert_ids = {id(p) for p in nets.perturbation.parameters()}
-        opt_main = torch.optim.Adam([p for p in nets.parameters() if id(p) not in pert_ids],
-                                    lr=cfg.lr, weight_decay=cfg.weight_decay)
-        opt_pert = torch.optim.Adam(nets.perturbation.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-        self.history = []
-        for epoch in range(cfg.epochs):
-            nets.train()
-            order = balanced_order(tw.labels, rng) if cfg.balanced else rng.permutation(len(tw))
-            sums, steps = np.zeros(3), 0
-            for s in range(0, len(order), cfg.batch_windows):
-                ids = order[s:s + cfg.batch_windows]
-                if len(ids) < 2:
-                    continue
-                wb = tw.batch(ids, rng, cfg.max_frames_per_window)
-                x = torch.from_numpy(get(wb.positions))
-                y = torch.from_numpy(wb.labels)
-                owner = torch.from_numpy(wb.owner)
-                fa, _ = nets.aux.features(x, nets.perturbation, gen)
-                fm, _ = nets.main.features(x)
-                la = window_mean(nets.aux.head(fa), owner, len(ids))
-                lm = window_mean(nets.main.head(fm), owner, len(ids))
-                ce = 0.5 * (F.cross_entropy(la, y) + F.cross_entropy(lm, y))
-                kl = symmetric_kl(lm, la, cfg.kl_temperature)
-                isl = instance_similarity_loss(fm, fa, cfg.sim_temperature)
-                loss = ce + cfg.kl_weight * kl + cfg.isl_weight * isl
-                if not torch.isfinite(loss):
-                    raise FloatingPointError(f"DWCN: non-finite loss at epoch {epoch}")
-                opt_main.zero_grad(set_to_none=True)
-                loss.backward()
-                opt_main.step()
-                # cross-contrast step: the perturbation enlarges the per-frame stage-1 Gram difference
-                with torch.no_grad():
-                    h_main = nets.main.stage1(x)
-                    h_aux = nets.aux.stage1(x)
-                h_pert = nets.perturbation(h_aux, gen)
-                gram_gap = torch.norm(gram(h_main) - gram(h_pert))
-                opt_pert.zero_grad(set_to_none=True)
-                (-cfg.gram_weight * gram_gap).backward()
-                opt_pert.step()
-                sums += [float(loss.detach()), float(ce.detach()), float(gram_gap.detach())]
-                steps += 1
-            self.history.append(dict(zip(("loss", "ce", "gram_gap"), (sums / max(steps, 1)).tolist())))
+
+        def main_loss(x, y, owner, n_windows):
+            fa, _ = nets.aux.features(x, nets.perturbation, gen)
+            fm, _ = nets.main.features(x)
+            la = window_mean(nets.aux.head(fa), owner, n_windows)
+            lm = window_mean(nets.main.head(fm), owner, n_windows)
+            ce = 0.5 * (F.cross_entropy(la, y) + F.cross_entropy(lm, y))
+            kl = symmetric_kl(lm, la, cfg.kl_temperature)
+            isl = instance_similarity_loss(fm, fa, cfg.sim_temperature)
+            return ce + cfg.kl_weight * kl + cfg.isl_weight * isl, ce
+
+        def stage1_gram_gap(x):
+            # cross-contrast: the perturbation enlarges the per-frame stage-1 Gram difference
+            with torch.no_grad():
+                h_main = nets.main.stage1(x)
+                h_aux = nets.aux.stage1(x)
+            return torch.norm(gram(h_main) - gram(nets.perturbation(h_aux, gen)))
+
+        training = AdversarialWindowTraining(nets, nets.perturbation, cfg.lr, cfg.weight_decay, "DWCN")
+        self.history = training.run(tw, get, rng, epochs=cfg.epochs, batch_windows=cfg.batch_windows,
+                                    balanced=cfg.balanced, max_frames_per_window=cfg.max_frames_per_window,
+                                    main_loss=main_loss, perturbation_gap=stage1_gram_gap,
+                                    gap_weight=cfg.gram_weight, gap_name="gram_gap")
         nets.eval()
         self.nets = nets
         self.fit_seconds = time.perf_counter() - t0

@@ -9,6 +9,8 @@ whitening, DWCN's perturbation loss) stay per frame. This module turns
     training_windows(data) -> TrainingWindows(frames, labels)
     TrainingWindows.batch(window_ids, rng, max_frames) -> WindowBatch(positions, owner, labels)
     window_mean(frame_values, owner, n_windows) -> (n_windows, ...) means
+    AdversarialWindowTraining(...).run(...) -> per-epoch loss history (the alternating
+        main / perturbation updates both methods share)
 
 Frames whose ``quality`` is False are skipped (a window left with no frame is
 dropped); the domain bookkeeping of ``common.training_examples`` is not needed here.
@@ -16,7 +18,7 @@ dropped); the domain bookkeeping of ``common.training_examples`` is not needed h
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional
+from typing import Callable, Optional
 
 import numpy as np
 import torch
@@ -24,7 +26,7 @@ import torch
 from ..errors import DataError
 from ..frameset import FrameSet
 from .base import FitData, Method
-from .common import N_CLASSES, RDStandardizer
+from .common import N_CLASSES, RDStandardizer, balanced_order
 
 
 @dataclass(frozen=True)
@@ -109,6 +111,72 @@ def window_mean(values: torch.Tensor, owner: torch.Tensor, n_windows: int) -> to
     if bool((counts == 0).any()):
         raise ValueError("window_mean: a window owns no frame")
     return out / counts.view(-1, *([1] * (values.dim() - 1)))
+
+
+MainLoss = Callable[[torch.Tensor, torch.Tensor, torch.Tensor, int], tuple[torch.Tensor, torch.Tensor]]
+PerturbationGap = Callable[[torch.Tensor], torch.Tensor]
+
+
+@dataclass
+class AdversarialWindowTraining:
+    """The alternating two-optimiser loop of BDC and DWCN over batches of labelled windows.
+
+    Per epoch the windows are ordered (class-balanced, or a permutation) and cut into batches of
+    ``batch_windows`` (a final batch of one window is skipped: the contrastive terms need pairs).
+    Per batch:
+
+    1. main step: ``main_loss(x, y, owner, n_windows) -> (loss, ce)`` on the frames of the batch
+       (x (M, D, N) float32 sequences, y (B,) labels, owner (M,) window index of each frame),
+       minimised by ``opt_main`` over every parameter outside ``perturbation``;
+    2. perturbation step: ``perturbation_gap(x)`` (a scalar discrepancy the perturbation should
+       enlarge) times ``gap_weight`` is maximised by ``opt_pert`` over the perturbation only.
+
+    Both optimisers are Adam(lr, weight_decay). ``run`` returns one dict per epoch with the
+    mean loss, ce and gap (under ``gap_name``).
+    """
+
+    nets: torch.nn.Module
+    perturbation: torch.nn.Module
+    lr: float
+    weight_decay: float
+    method: str
+
+    def __post_init__(self) -> None:
+        pert_params = list(self.perturbation.parameters())
+        pert_ids = {id(p) for p in pert_params}
+        main_params = [p for p in self.nets.parameters() if id(p) not in pert_ids]
+        self.opt_main = torch.optim.Adam(main_params, lr=self.lr, weight_decay=self.weight_decay)
+        self.opt_pert = torch.optim.Adam(pert_params, lr=self.lr, weight_decay=self.weight_decay)
+
+    def run(self, tw: TrainingWindows, get: Callable[[np.ndarray], np.ndarray], rng: np.random.Generator, *,
+            epochs: int, batch_windows: int, balanced: bool, max_frames_per_window: Optional[int],
+            main_loss: MainLoss, perturbation_gap: PerturbationGap, gap_weight: float,
+            gap_name: str) -> list[dict]:
+        history = []
+        for epoch in range(epochs):
+            self.nets.train()
+            order = balanced_order(tw.labels, rng) if balanced else rng.permutation(len(tw))
+            sums, steps = np.zeros(3), 0
+            for s in range(0, len(order), batch_windows):
+                ids = order[s:s + batch_windows]
+                if len(ids) < 2:
+                    continue
+                wb = tw.batch(ids, rng, max_frames_per_window)
+                x = torch.from_numpy(get(wb.positions))
+                loss, ce = main_loss(x, torch.from_numpy(wb.labels), torch.from_numpy(wb.owner), len(ids))
+                if not torch.isfinite(loss):
+                    raise FloatingPointError(f"{self.method}: non-finite main loss at epoch {epoch}")
+                self.opt_main.zero_grad(set_to_none=True)
+                loss.backward()
+                self.opt_main.step()
+                gap = perturbation_gap(x)
+                self.opt_pert.zero_grad(set_to_none=True)
+                (-gap_weight * gap).backward()
+                self.opt_pert.step()
+                sums += [float(loss.detach()), float(ce.detach()), float(gap.detach())]
+                steps += 1
+            history.append(dict(zip(("loss", "ce", gap_name), (sums / max(steps, 1)).tolist())))
+        return history
 
 
 def rd_sequences(maps: np.ndarray) -> np.ndarray:
