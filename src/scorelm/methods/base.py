@@ -15,6 +15,10 @@ import numpy as np
 from ..frameset import FrameSet
 from ..recordings import Fault
 
+# Environment variable naming a folder where methods may keep label-free fits (SCORE's pretrained
+# encoder) keyed by source data, seed and configuration; the sweep points it at each run's folder.
+ENCODER_CACHE_ENV = "SCORELM_ENCODER_CACHE"
+
 
 @dataclass
 class FitData:

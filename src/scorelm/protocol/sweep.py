@@ -201,7 +201,7 @@ def set_job_threads() -> None:
 @contextmanager
 def encoder_cache(folder: Path):
     """Point label-free pretraining caches (SCORE's SCORELM_ENCODER_CACHE) at this run's folder."""
-    from ..methods.score.method import ENCODER_CACHE_ENV as key
+    from ..methods.base import ENCODER_CACHE_ENV as key
     old = os.environ.get(key)
     os.environ[key] = str(folder)
     try:

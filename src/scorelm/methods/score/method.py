@@ -29,7 +29,7 @@ from ...errors import DataError
 from ...frameset import FrameSet
 from ...profiles import check_profile
 from ...radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE, TokenLayout
-from ..base import FitData, Method
+from ..base import ENCODER_CACHE_ENV, FitData, Method
 from ..registry import register
 from .encoder import VARIANTS, EncoderConfig, ScoreEncoder, count_parameters, embed_frames
 from .pretrain import PretrainConfig, ProgressFn, Standardiser, pretrain
@@ -95,8 +95,7 @@ def _layout_from(frames: FrameSet, override: Any) -> TokenLayout:
 # (paper, "Label-efficiency experiments change only the selected source windows used to fit those
 # centers"). When SCORELM_ENCODER_CACHE names a folder, a fit stores its standardiser and encoder
 # there under a key of (source tokens, seed, configuration) and later fits with the same key reuse
-# them instead of pretraining again.
-ENCODER_CACHE_ENV = "SCORELM_ENCODER_CACHE"
+# them instead of pretraining again (the variable's name: ``ENCODER_CACHE_ENV`` of methods/base.py).
 
 
 def _cache_key(method: "ScoreMethod", frames: FrameSet) -> str:
