@@ -1,7 +1,4 @@
 """SCORE through the real protocol on the ci campaign: determinism and target exclusion."""
-import json
-
-import numpy as np
 
 from scorelm.protocol.sweep import Job, SweepContext, run_job
 

@@ -39,7 +39,6 @@ def check_same_seed_same_scores(name: str) -> None:
 
 def check_scaler_uses_fit_frames_only(name: str) -> None:
     frames = make_frameset()
-    data = make_fitdata(frames)
     # target frames: a different recording, appended to the FrameSet but in no training window
     target = make_frameset(recordings=(("target", 2, 1),), seed=9)
     target.rd_maps += 30.0

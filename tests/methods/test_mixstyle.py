@@ -2,7 +2,6 @@ import numpy as np
 import torch
 
 import methods_checks as mc
-from scorelm.methods import registry
 from scorelm.methods.mixstyle import MixStyle
 
 

@@ -1,5 +1,4 @@
 """The process-pool and Ray executors give the same records as the local one."""
-import json
 
 import numpy as np
 import pytest

@@ -1,6 +1,5 @@
 """The independent-session study on the ci campaign: records, resumption, exclusion, session identity."""
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest

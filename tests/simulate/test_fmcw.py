@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from scorelm.radar import SPEED_OF_LIGHT_M_S, CascadeGeometry, ChirpProfile
+from scorelm.radar import CascadeGeometry, ChirpProfile
 from scorelm.simulate import (FMCWSynthesizer, LinkBudget, NearFieldReturn, Scatterers, add_noise_and_quantize,
                               gaussian_noise_fast, synthesize_reference)
 
@@ -122,7 +122,6 @@ def test_fast_noise_agrees_with_exact_gaussian_twin():
     for q in (0.05, 0.25, 0.5, 0.75, 0.95):
         assert np.quantile(fast, q) == pytest.approx(np.quantile(exact, q), abs=0.03)
     # after a range-Doppler FFT both give the same Rayleigh noise floor
-    p = TINY_PROFILE
     shape = (16, 64, 8)
     z = np.zeros(shape, np.complex64)
     a = np.abs(rd_map(add_noise_and_quantize(z.copy(), 8.0, np.random.default_rng(3))))

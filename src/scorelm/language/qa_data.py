@@ -23,7 +23,7 @@ procedure; repeat a controlled measurement). They are short and assert no observ
 from __future__ import annotations
 
 from collections import defaultdict
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Iterable, Sequence
 
 import numpy as np

@@ -42,7 +42,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import asdict, dataclass, fields, replace
-from typing import Any, Callable, Optional
+from typing import Any, Optional
 
 import numpy as np
 import torch
