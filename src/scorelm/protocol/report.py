@@ -15,6 +15,7 @@ from ..atomic import atomic_path
 from ..recordings import FAULT_NAMES, CLASS_NAMES
 from .metrics import (balanced_accuracy_4, capture_mean_recall, fault_confusion, macro_f1_4,
                       per_class_recall, summarise)
+from .paper_reference import comparison_markdown
 from .sweep import collect
 
 PCT = 100.0
@@ -265,6 +266,7 @@ def write_report(run_dir: Path, out: Path | None = None, extra_sections: list[st
                + [f"{r['fit_seconds']:.1f}"] for r in prim]
         sections.append(_write_table(out, "class_recall", ["Method", *FAULT_NAMES, "fit s/fold"], cls,
                                      "Pooled 10-frame per-class recall (%) and mean fit time"))
+        sections.append(comparison_markdown(prim))
         _confusion_figure(prim, out / "confusion.png")
         _size_figure(prim, out / "size_vs_accuracy.png")
         devs = recipe_deviations(records)
