@@ -23,9 +23,10 @@ from typing import Optional
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.progress import Progress
 from rich.table import Table
 
+from .console_progress import LineProgress, make_progress
 from .profiles import DEFAULT_PROFILE_NAME, check_profile
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="Radar hardware-fault diagnosis (SCORE) "
@@ -38,16 +39,16 @@ console = Console()
 err_console = Console(stderr=True)
 
 
-def _progress(to_stderr: bool = False) -> Progress:
-    """Progress bars on the console (stderr when stdout carries machine-readable output)."""
-    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                    TimeRemainingColumn(), console=err_console if to_stderr else console, transient=False)
+def _progress(to_stderr: bool = False):
+    """Progress on the console (stderr when stdout carries machine-readable output): bars on a
+    terminal, timestamped lines in a log (``console_progress.make_progress``)."""
+    return make_progress(err_console if to_stderr else console)
 
 
 class _RecordingBars:
     """A rich progress bar per recording for ``(recording, done, total)`` callbacks."""
 
-    def __init__(self, progress: Progress, verb: str):
+    def __init__(self, progress: "Progress | LineProgress", verb: str):
         self.p, self.verb, self.tasks = progress, verb, {}
 
     def __call__(self, rec: str, done: int, total: int) -> None:
@@ -268,8 +269,8 @@ def run_evaluation(methods: list[str], tokens: Path, out: Path, profile: str, se
         targets = [f.target for f in make_folds(frames.recordings())]
     jobs = _jobs(methods, experiments, seeds, profile, targets, budgets, resamples)
     with _progress() as p:
-        task = p.add_task(f"{len(jobs)} jobs", total=len(jobs))
-        p.update(task, completed=sum(1 for j in jobs if ctx.record_path(j).exists()))
+        task = p.add_task(f"{len(jobs)} jobs", total=len(jobs),
+                          completed=sum(1 for j in jobs if ctx.record_path(j).exists()))
         run_sweep(jobs, ctx, executor=executor, workers=workers, address=address,
                   progress=lambda j, r: p.update(task, advance=1, description=f"{j.method_label} {j.target} s{j.seed}"))
     _print_primary(out)
