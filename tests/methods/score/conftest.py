@@ -12,6 +12,8 @@ from scorelm.frameset import FrameSet
 from scorelm.methods.base import FitData
 from scorelm.radar import TokenLayout
 
+from methods_synth import windows_of
+
 # single-chip-sized layout: 8 loops x (2 x 1 device) + 30 descriptors = 46 coordinates, 4 peaks
 TINY_LAYOUT = TokenLayout(n_loops=8, n_devices=1, rx_per_device=4, max_peaks=4)
 RECORDINGS = (("healthy", 0, 0), ("vibration1", 1, 1), ("vibration2", 1, 2), ("yaw1", 2, 1), ("yaw2", 2, 2),
@@ -48,13 +50,8 @@ def make_token_frames(layout: TokenLayout = TINY_LAYOUT, n_frames: int = 20, shi
 
 
 def token_windows(frames: FrameSet, length: int = 5):
-    wins, labs = [], []
-    for name in frames.recordings():
-        pos = frames.of_recording(name)
-        for s in range(0, len(pos) - length + 1, length):
-            wins.append(pos[s:s + length])
-            labs.append(int(frames.labels[pos[s]]))
-    return wins, np.asarray(labs, np.int64)
+    """Non-overlapping ``length``-frame windows per recording, with labels (``methods_synth.windows_of``)."""
+    return windows_of(frames, length)
 
 
 @pytest.fixture
