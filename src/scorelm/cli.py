@@ -46,7 +46,7 @@ def _progress(to_stderr: bool = False):
 
 
 class _RecordingBars:
-    """A rich progress bar per recording for ``(recording, done, total)`` callbacks."""
+    """A progress task (bar or log lines) per recording for ``(recording, done, total)`` callbacks."""
 
     def __init__(self, progress: "Progress | LineProgress", verb: str):
         self.p, self.verb, self.tasks = progress, verb, {}

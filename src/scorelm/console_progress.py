@@ -15,10 +15,18 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 
 def _hms(seconds: float) -> str:
+    """Seconds as ``1h02m03s`` / ``2m03s``."""
     s = int(round(max(0.0, seconds)))
     h, rem = divmod(s, 3600)
     m, s = divmod(rem, 60)
     return f"{h}h{m:02d}m{s:02d}s" if h else f"{m}m{s:02d}s"
+
+
+def eta_seconds(elapsed_s: float, steps_made: float, steps_left: float) -> float | None:
+    """Remaining time at the rate of the steps made so far; None before any step was made."""
+    if steps_made <= 0:
+        return None
+    return elapsed_s / steps_made * steps_left
 
 
 class LineProgress:
@@ -73,9 +81,10 @@ class LineProgress:
         elapsed = now - t["start"]
         parts = [time.strftime("%H:%M:%S"), f"{done:g}/{total:g}" if total is not None else f"{done:g}",
                  t["description"], f"elapsed {_hms(elapsed)}"]
-        made = done - t["start_completed"]
-        if total is not None and done < total and made > 0:
-            parts.append(f"eta {_hms(elapsed / made * (total - done))}")
+        if total is not None and done < total:
+            eta = eta_seconds(elapsed, done - t["start_completed"], total - done)
+            if eta is not None:
+                parts.append(f"eta {_hms(eta)}")
         return "  ".join(parts)
 
 

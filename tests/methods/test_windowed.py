@@ -1,4 +1,6 @@
 """The window-level training pieces shared by BDC and DWCN (``methods/windowed.py``)."""
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 import torch
@@ -37,8 +39,8 @@ def _run(nets, tw, get, epochs=3, **kw):
     def gap(x):
         return (nets.perturbation(x) - x).pow(2).mean()
 
-    hist = training.run(tw, get, np.random.default_rng(0), epochs=epochs, batch_windows=4, balanced=True,
-                        max_frames_per_window=None, main_loss=main_loss, perturbation_gap=gap,
+    cfg = SimpleNamespace(epochs=epochs, batch_windows=4, balanced=True, max_frames_per_window=None)
+    hist = training.run(tw, get, np.random.default_rng(0), cfg, main_loss=main_loss, perturbation_gap=gap,
                         gap_weight=1.0, gap_name="gap", **kw)
     return training, hist
 
@@ -72,6 +74,6 @@ def test_non_finite_main_loss_names_the_method():
     tw, nets, get = _setup()
     training = AdversarialWindowTraining(nets, nets.perturbation, 1e-3, 0.0, "Tiny")
     with pytest.raises(FloatingPointError, match="Tiny: non-finite main loss at epoch 0"):
-        training.run(tw, get, np.random.default_rng(0), epochs=1, batch_windows=4, balanced=False,
-                     max_frames_per_window=None, main_loss=lambda *a: (torch.tensor(float("nan")),) * 2,
+        cfg = SimpleNamespace(epochs=1, batch_windows=4, balanced=False, max_frames_per_window=None)
+        training.run(tw, get, np.random.default_rng(0), cfg, main_loss=lambda *a: (torch.tensor(float("nan")),) * 2,
                      perturbation_gap=lambda x: x.sum(), gap_weight=1.0, gap_name="gap")

@@ -273,9 +273,7 @@ class BDC(RDSequenceMethod):
             return coral_gram(h1.flatten(1), nets.perturbation(h2).flatten(1))
 
         training = AdversarialWindowTraining(nets, nets.perturbation, cfg.lr, cfg.weight_decay, "BDC")
-        self.history = training.run(tw, get, rng, epochs=cfg.epochs, batch_windows=cfg.batch_windows,
-                                    balanced=cfg.balanced, max_frames_per_window=cfg.max_frames_per_window,
-                                    main_loss=main_loss, perturbation_gap=stage1_coral,
+        self.history = training.run(tw, get, rng, cfg, main_loss=main_loss, perturbation_gap=stage1_coral,
                                     gap_weight=cfg.coral_weight, gap_name="coral")
         nets.eval()
         self.nets = nets

@@ -267,9 +267,7 @@ class DWCN(RDSequenceMethod):
             return torch.norm(gram(h_main) - gram(nets.perturbation(h_aux, gen)))
 
         training = AdversarialWindowTraining(nets, nets.perturbation, cfg.lr, cfg.weight_decay, "DWCN")
-        self.history = training.run(tw, get, rng, epochs=cfg.epochs, batch_windows=cfg.batch_windows,
-                                    balanced=cfg.balanced, max_frames_per_window=cfg.max_frames_per_window,
-                                    main_loss=main_loss, perturbation_gap=stage1_gram_gap,
+        self.history = training.run(tw, get, rng, cfg, main_loss=main_loss, perturbation_gap=stage1_gram_gap,
                                     gap_weight=cfg.gram_weight, gap_name="gram_gap")
         nets.eval()
         self.nets = nets

@@ -131,8 +131,9 @@ class AdversarialWindowTraining:
     2. perturbation step: ``perturbation_gap(x)`` (a scalar discrepancy the perturbation should
        enlarge) times ``gap_weight`` is maximised by ``opt_pert`` over the perturbation only.
 
-    Both optimisers are Adam(lr, weight_decay). ``run`` returns one dict per epoch with the
-    mean loss, ce and gap (under ``gap_name``).
+    Both optimisers are Adam(lr, weight_decay). ``run`` reads the schedule from ``cfg`` (the
+    method's config: ``epochs``, ``batch_windows``, ``balanced``, ``max_frames_per_window``) and
+    returns one dict per epoch with the mean loss, ce and gap (under ``gap_name``).
     """
 
     nets: torch.nn.Module
@@ -148,20 +149,19 @@ class AdversarialWindowTraining:
         self.opt_main = torch.optim.Adam(main_params, lr=self.lr, weight_decay=self.weight_decay)
         self.opt_pert = torch.optim.Adam(pert_params, lr=self.lr, weight_decay=self.weight_decay)
 
-    def run(self, tw: TrainingWindows, get: Callable[[np.ndarray], np.ndarray], rng: np.random.Generator, *,
-            epochs: int, batch_windows: int, balanced: bool, max_frames_per_window: Optional[int],
-            main_loss: MainLoss, perturbation_gap: PerturbationGap, gap_weight: float,
+    def run(self, tw: TrainingWindows, get: Callable[[np.ndarray], np.ndarray], rng: np.random.Generator,
+            cfg, *, main_loss: MainLoss, perturbation_gap: PerturbationGap, gap_weight: float,
             gap_name: str) -> list[dict]:
         history = []
-        for epoch in range(epochs):
+        for epoch in range(cfg.epochs):
             self.nets.train()
-            order = balanced_order(tw.labels, rng) if balanced else rng.permutation(len(tw))
+            order = balanced_order(tw.labels, rng) if cfg.balanced else rng.permutation(len(tw))
             sums, steps = np.zeros(3), 0
-            for s in range(0, len(order), batch_windows):
-                ids = order[s:s + batch_windows]
+            for s in range(0, len(order), cfg.batch_windows):
+                ids = order[s:s + cfg.batch_windows]
                 if len(ids) < 2:
                     continue
-                wb = tw.batch(ids, rng, max_frames_per_window)
+                wb = tw.batch(ids, rng, cfg.max_frames_per_window)
                 x = torch.from_numpy(get(wb.positions))
                 loss, ce = main_loss(x, torch.from_numpy(wb.labels), torch.from_numpy(wb.owner), len(ids))
                 if not torch.isfinite(loss):

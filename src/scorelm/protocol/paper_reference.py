@@ -1,6 +1,6 @@
 """The paper's published primary numbers, and how a run's ranking compares with them.
 
-``PAPER_PRIMARY`` holds Table "primary" of the SCORE-LM paper (Rad-R, eight capture-excluded
+``PAPER_PRIMARY`` holds Table "primary" of the SCORE-LM paper, rows in the paper's order (Rad-R, eight capture-excluded
 folds, five seeds): capture-mean recall (%) at 1/10/50/100 frames and pooled ten-frame balanced
 accuracy and macro-F1 (%). It is the one place these values live; the report prints them
 beside the recomputed ones and never feeds them into any computation of a result.

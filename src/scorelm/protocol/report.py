@@ -15,7 +15,7 @@ from ..atomic import atomic_path
 from ..recordings import FAULT_NAMES, CLASS_NAMES
 from .metrics import (balanced_accuracy_4, capture_mean_recall, fault_confusion, macro_f1_4,
                       per_class_recall, summarise)
-from .paper_reference import comparison_markdown
+from .paper_reference import PAPER_PRIMARY, comparison_markdown
 from .sweep import collect
 
 PCT = 100.0
@@ -77,8 +77,9 @@ def primary_rows(records: list[dict], experiment: str = "primary") -> list[dict]
     return sorted(rows, key=lambda r: method_order(r["method"]))
 
 
-# The paper's table order: the eight competitors, then SCORE; variants and extra baselines after.
-PAPER_ORDER = ("rdcnn", "coral", "mixstyle", "darm", "dddg", "bdc", "dwcn", "radrnet", "score")
+# The paper's table order (the rows of its primary table: the eight competitors, then SCORE);
+# variants and extra baselines after.
+PAPER_ORDER = tuple(PAPER_PRIMARY)
 
 
 def method_order(label: str) -> tuple:

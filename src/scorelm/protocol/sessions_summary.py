@@ -60,12 +60,14 @@ def _gated_correct(entries: list[dict]) -> list[bool]:
     return [bool(g and p == t) for e in entries for g, p, t in zip(e["gate_fault_present"], e["pred"], e["true"])]
 
 
-def _session_rates(healthy: list[dict], fault: list[dict], suffix: str) -> dict:
-    """fa/det/auc/recall/gated_recall_<suffix> of independent-session healthy and fault entries."""
-    return {f"fa_{suffix}": _rate(_pool(healthy, "gate_fault_present")),
-            f"det_{suffix}": _rate(_pool(fault, "gate_fault_present")),
-            f"auc_{suffix}": auc(_pool(fault, "gate_statistic"), _pool(healthy, "gate_statistic")),
-            f"recall_{suffix}": _rate(_correct(fault)), f"gated_recall_{suffix}": _rate(_gated_correct(fault))}
+def _session_rates(healthy: list[dict], fault: list[dict], suffix: str = "") -> dict:
+    """fa/det/auc/recall/gated_recall (``_<suffix>`` appended if given) of independent-session
+    healthy and fault entries."""
+    tail = f"_{suffix}" if suffix else ""
+    return {f"fa{tail}": _rate(_pool(healthy, "gate_fault_present")),
+            f"det{tail}": _rate(_pool(fault, "gate_fault_present")),
+            f"auc{tail}": auc(_pool(fault, "gate_statistic"), _pool(healthy, "gate_statistic")),
+            f"recall{tail}": _rate(_correct(fault)), f"gated_recall{tail}": _rate(_gated_correct(fault))}
 
 
 def fold_summary(record: dict) -> dict:
@@ -96,16 +98,9 @@ def fold_summary(record: dict) -> dict:
            "session_healthy_decisions": {n: sum(1 for p in _pool(sh, "pred") if p == c)
                                          for c, n in zip(record["classes"], FAULT_NAMES)}}
     out["by_session"] = {}
-    for e in sh + sf:
-        d = out["by_session"].setdefault(e["session"], {})
-        if e["role"] == "session_healthy":
-            d["fa"] = _rate(e["gate_fault_present"])
-        else:
-            d["det"] = _rate(e["gate_fault_present"])
-            d["recall"] = _rate(_correct([e]))
-    for name, d in out["by_session"].items():
-        d["auc"] = auc(_pool([e for e in sf if e["session"] == name], "gate_statistic"),
-                       _pool([e for e in sh if e["session"] == name], "gate_statistic"))
+    for name in dict.fromkeys(e["session"] for e in sh + sf):
+        rates = _session_rates([e for e in sh if e["session"] == name], [e for e in sf if e["session"] == name])
+        out["by_session"][name] = {k: rates[k] for k in ("fa", "det", "recall", "auc")}
     return out
 
 
