@@ -195,10 +195,13 @@ def _print_summary(tokens: Path, figures: Optional[Path]) -> list[dict]:
 EXPERIMENTS = ("primary", "labels", "ablations")
 
 
+ABLATIONS = ("physical_only", "temporal_only", "no_legacy")    # the paper's component ablations of SCORE
+
+
 def _jobs(methods: list[str], experiments: list[str], seeds: list[int], profile: str, targets: list[str],
-          budgets: tuple | None = None, resamples: int | None = None):
+          budgets: tuple | None = None, resamples: int | None = None, variants: tuple = ABLATIONS):
     """Jobs of the experiments; ``budgets`` / ``resamples`` restrict the label-budget grid (default: the
-    paper's 1/2/5/10/20/all windows per class, five resamples)."""
+    paper's 1/2/5/10/20/all windows per class, five resamples), ``variants`` the ablations (default: all three)."""
     from .protocol.budgets import BUDGETS, N_RESAMPLES
     from .protocol.sweep import Job, primary_jobs
 
@@ -212,7 +215,7 @@ def _jobs(methods: list[str], experiments: list[str], seeds: list[int], profile:
                     jobs += [Job(m, t, s, profile, budget=b, resample=r, experiment="labels")
                              for t in targets for s in seeds]
     if "ablations" in experiments and "score" in methods:
-        for variant in ("physical_only", "temporal_only", "no_legacy"):
+        for variant in variants:
             jobs += [Job("score", t, s, profile, overrides=(("variant", variant),)) for t in targets for s in seeds]
     return jobs
 
@@ -231,7 +234,8 @@ def evaluate(methods: str = typer.Option("score", help="comma-separated register
              campaign: Optional[Path] = typer.Option(None, help="campaign/IQ input, for methods that read raw IQ"),
              budgets: str = typer.Option("1,2,5,10,20,all", help="label budgets (windows per class) of the labels "
                                                                   "experiment, 'all' = every window"),
-             resamples: int = typer.Option(5, help="label-budget resamples (of the five stored selections)")) -> None:
+             resamples: int = typer.Option(5, help="label-budget resamples (of the five stored selections)"),
+             variants: str = typer.Option(",".join(ABLATIONS), help="SCORE variants of the ablations experiment")) -> None:
     """Run the capture-excluded protocol for the given methods (resumable)."""
     from .methods import registry
     from .protocol.budgets import BUDGETS, N_RESAMPLES
@@ -250,15 +254,19 @@ def evaluate(methods: str = typer.Option("score", help="comma-separated register
         raise typer.BadParameter(f"--budgets must be integers or 'all'; got {budgets!r}")
     if any(b not in BUDGETS for b in grid) or not 1 <= resamples <= N_RESAMPLES:
         raise typer.BadParameter(f"--budgets must be among {BUDGETS} and --resamples in 1..{N_RESAMPLES}")
+    ablations = tuple(v.strip() for v in variants.split(","))
+    if not ablations or any(v not in ABLATIONS for v in ablations):
+        raise typer.BadParameter(f"--variants must be among {ABLATIONS}; got {variants!r}")
     run_evaluation(names, tokens, out, profile, [int(s) for s in seeds.split(",")], exps,
                    None if folds == "all" else folds.split(","), executor=executor, workers=workers,
-                   address=address, campaign=campaign, budgets=grid, resamples=resamples)
+                   address=address, campaign=campaign, budgets=grid, resamples=resamples,
+                   variants=ablations)
 
 
 def run_evaluation(methods: list[str], tokens: Path, out: Path, profile: str, seeds: list[int], experiments: list[str],
                    targets: Optional[list[str]] = None, executor: str = "local", workers: int = 1,
                    address: Optional[str] = None, campaign: Optional[Path] = None, budgets: tuple | None = None,
-                   resamples: int | None = None) -> None:
+                   resamples: int | None = None, variants: tuple = ABLATIONS) -> None:
     """The sweep behind ``scorelm evaluate`` (validated arguments); ``targets=None`` runs every fold."""
     from .protocol.folds import make_folds
     from .protocol.sweep import SweepContext, load_frames, run_sweep
@@ -267,7 +275,7 @@ def run_evaluation(methods: list[str], tokens: Path, out: Path, profile: str, se
     frames = load_frames(ctx)
     if targets is None:
         targets = [f.target for f in make_folds(frames.recordings())]
-    jobs = _jobs(methods, experiments, seeds, profile, targets, budgets, resamples)
+    jobs = _jobs(methods, experiments, seeds, profile, targets, budgets, resamples, variants)
     with _progress() as p:
         task = p.add_task(f"{len(jobs)} jobs", total=len(jobs),
                           completed=sum(1 for j in jobs if ctx.record_path(j).exists()))

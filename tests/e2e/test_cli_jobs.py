@@ -25,3 +25,20 @@ def test_primary_and_ablations_are_unaffected_by_the_label_grid():
     b = _jobs(["score"], ["primary", "ablations"], [0], "ci", TARGETS, budgets=(1,), resamples=1)
     assert [j.key for j in a] == [j.key for j in b]
     assert {j.experiment for j in a} == {"primary"} and len(a) == 4 * len(TARGETS)
+
+
+def test_ablations_can_be_restricted_to_named_variants_in_the_given_order():
+    jobs = _jobs(["score"], ["ablations"], [0], "ci", TARGETS, variants=("no_legacy", "physical_only"))
+    assert [dict(j.overrides)["variant"] for j in jobs] == ["no_legacy"] * 2 + ["physical_only"] * 2
+    assert _jobs(["coral"], ["ablations"], [0], "ci", TARGETS, variants=("no_legacy",)) == []
+
+
+def test_evaluate_rejects_an_unknown_ablation_variant(tmp_path):
+    from typer.testing import CliRunner
+
+    from scorelm.cli import app
+
+    res = CliRunner().invoke(app, ["evaluate", "--experiments", "ablations", "--variants", "full",
+                                   "--tokens", str(tmp_path), "--out", str(tmp_path / "run")])
+    assert res.exit_code != 0 and "--variants" in res.output
+    assert not (tmp_path / "run").exists()
