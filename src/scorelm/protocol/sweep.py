@@ -23,7 +23,7 @@ import numpy as np
 from ..atomic import write_json
 from ..frameset import FrameSet
 from ..methods import registry
-from ..methods.base import FitData
+from ..methods.base import ENCODER_CACHE_ENV, FitData
 from .budgets import load_or_draw, select
 from .folds import Fold, get_fold, make_folds
 from .windows import CENTRE_WINDOW, HORIZONS, make_windows, remove_central_gap, window_labels
@@ -201,7 +201,7 @@ def set_job_threads() -> None:
 @contextmanager
 def encoder_cache(folder: Path):
     """Point label-free pretraining caches (SCORE's SCORELM_ENCODER_CACHE) at this run's folder."""
-    from ..methods.base import ENCODER_CACHE_ENV as key
+    key = ENCODER_CACHE_ENV
     old = os.environ.get(key)
     os.environ[key] = str(folder)
     try:
