@@ -24,6 +24,13 @@ D (d_inner,).
   ``torch.get_num_threads()`` threads (the kernels release the GIL), every chunk keeps its
   own partial sums of the parameter gradients, and the partials are added in chunk order,
   so results do not depend on the thread count.
+
+Measured alternatives for the backward (1,024 x 64 x 64 x 16, float32, one core): at these
+sizes the recompute costs ~26 ms and the reverse-time loop ~60 ms. Splitting that loop into two
+or three passes with fewer arrays each (fewer runtime alias checks) changed nothing beyond noise;
+recomputing exp(Delta A) instead of storing it was ~25 % slower; a state layout (d_inner, d_state)
+with d_state a compile-time constant (one vector per channel, horizontal sums over states) was
+~3x slower.
 """
 from __future__ import annotations
 
