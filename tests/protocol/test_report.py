@@ -86,3 +86,22 @@ def test_primary_means_use_only_seeds_that_cover_every_fold():
     (row,) = primary_rows(records)
     assert row["seeds"] == 1 and row["folds"] == 2 and row["incomplete_seeds"] == [1]
     assert row["recall_10"] == (50.0, 0.0)
+
+
+def _score_rec(seed, target, pred):
+    h = {"true": [1, 1], "pred": pred, "recording": [target] * 2, "scores": [[0.9, 0.1, 0.0, 0.0]] * 2}
+    return {"method_label": "score", "job": {"experiment": "primary", "budget": None, "resample": 0, "seed": seed,
+                                             "target": target, "method": "score", "profile": "quick", "overrides": []},
+            "horizons": {"10": h}, "gaps": {"0.0": h, "0.25": h},
+            "source_windows": {"scores": [[0.9, 0.1, 0.0, 0.0]] * 4}}
+
+
+def test_selective_and_gap_tables_leave_out_a_seed_that_misses_folds_like_the_primary_table():
+    from scorelm.protocol.report import gap_rows, selective_rows
+
+    records = [_score_rec(0, "vibration1", [1, 1]), _score_rec(0, "yaw1", [2, 2]),   # seed 0 complete: recall 50 %
+               _score_rec(1, "vibration1", [1, 1])]                                 # seed 1 has one fold only
+    assert [r["seed"] for r in selective_rows(records)] == [0]
+    rows = gap_rows(records)
+    assert [(r["gap"], r["recall_10"], r["decisions_per_seed"]) for r in rows] == [(0.0, (50.0, 0.0), 4.0),
+                                                                                  (25.0, (50.0, 0.0), 4.0)]

@@ -42,6 +42,18 @@ def by_seed(records: list[dict]) -> dict[int, list[dict]]:
     return dict(sorted(out.items()))
 
 
+def complete_seeds(records: list[dict]) -> tuple[dict[int, list[dict]], list[int]]:
+    """Split one method's records by seed into the seeds that cover every fold any seed covers and the rest.
+
+    A capture-mean over a subset of folds is a different quantity, so only complete seeds enter
+    means (an interrupted or still-running seed is reported as incomplete instead).
+    """
+    all_seeds = by_seed(records)
+    targets = {r["job"]["target"] for r in records}
+    done = {s: rs for s, rs in all_seeds.items() if {r["job"]["target"] for r in rs} == targets}
+    return done, sorted(set(all_seeds) - set(done))
+
+
 def primary_rows(records: list[dict], experiment: str = "primary") -> list[dict]:
     """One row per method label: recall at each horizon, 10-frame BA/F1, mean and population SD over seeds."""
     groups: dict[str, list[dict]] = defaultdict(list)
@@ -50,15 +62,11 @@ def primary_rows(records: list[dict], experiment: str = "primary") -> list[dict]
             groups[r["method_label"]].append(r)
     rows = []
     for label, recs in groups.items():
-        # a seed enters the mean only when it covers every fold the method was run on: a
-        # capture-mean over a subset of folds is a different quantity
-        all_seeds = by_seed(recs)
-        targets = {r["job"]["target"] for r in recs}
-        seeds = {s: rs for s, rs in all_seeds.items() if {r["job"]["target"] for r in rs} == targets}
-        recs = [r for rs in seeds.values() for r in rs]
-        row: dict = {"method": label, "seeds": len(seeds), "folds": len(targets),
-                     "incomplete_seeds": sorted(set(all_seeds) - set(seeds)),
+        seeds, incomplete = complete_seeds(recs)
+        row: dict = {"method": label, "seeds": len(seeds), "folds": len({r["job"]["target"] for r in recs}),
+                     "incomplete_seeds": incomplete,
                      "profile": ",".join(sorted({r["job"]["profile"] for r in recs}))}
+        recs = [r for rs in seeds.values() for r in rs]
         horizons = sorted({h for r in recs for h in r["horizons"]}, key=int)
         for h in horizons:
             vals = [capture_mean_recall(*_pooled(rs, h)) for rs in seeds.values()]
@@ -171,12 +179,13 @@ def selective_rows(records: list[dict], coverage: float = 0.90) -> list[dict]:
     The threshold is the (1 - coverage) quantile of the source fault windows' maximum
     softmax, so that 90% of source fault windows are accepted; target coverage is the
     mean per-recording accepted fraction; selective recall averages only recordings
-    with accepted windows.
+    with accepted windows. Seeds that do not cover every fold are left out (``complete_seeds``).
     """
     rows = []
-    for seed, recs in by_seed([r for r in records if r["job"]["experiment"] == "primary"
+    seeds, _ = complete_seeds([r for r in records if r["job"]["experiment"] == "primary"
                                and r["job"]["method"] == "score" and not r["job"]["overrides"]
-                               and r["job"]["budget"] is None and "horizons" in r]).items():
+                               and r["job"]["budget"] is None and "horizons" in r])
+    for seed, recs in seeds.items():
         covs, recalls = [], []
         for r in recs:
             src = np.asarray(r["source_windows"]["scores"])
@@ -201,11 +210,17 @@ def _maxsoft(s: np.ndarray) -> np.ndarray:
 
 
 def gap_rows(records: list[dict]) -> list[dict]:
-    per: dict[str, dict[int, list]] = defaultdict(lambda: defaultdict(list))
+    """Frame-gap removal: 10-frame recall per central gap, over the seeds that cover every fold."""
+    groups: dict[str, list[dict]] = defaultdict(list)
     for r in records:
         if r["job"]["experiment"] == "primary" and "gaps" in r and r["job"]["budget"] is None:
-            for g, h in r["gaps"].items():
-                per[(r["method_label"], g)][int(r["job"]["seed"])].append(h)
+            groups[r["method_label"]].append(r)
+    per: dict[str, dict[int, list]] = defaultdict(lambda: defaultdict(list))
+    for label, recs in groups.items():
+        for seed, rs in complete_seeds(recs)[0].items():
+            for r in rs:
+                for g, h in r["gaps"].items():
+                    per[(label, g)][seed].append(h)
     rows = []
     for (label, g), seeds in sorted(per.items()):
         vals, dec = [], []
