@@ -1,28 +1,34 @@
-"""Progress lines for logs: one per step, throttled, finished tasks always reported, ETA arithmetic.
+"""Progress lines for logs: which steps print, what a line holds, and the ETA arithmetic.
 
-Nothing here measures time: the ETA is checked as arithmetic on given numbers, and the line
-printer runs on a ``StepClock`` whose value the test sets by hand.
+No test here measures or asserts on time: line contents are checked through the pure
+formatter ``progress_line``, the ETA as arithmetic of ``eta_seconds``, and the printer's
+behaviour (which updates print, with which counts) on a step counter standing in for its clock.
 """
 import io
 
 from rich.console import Console
 
-from scorelm.console_progress import LineProgress, _hms, eta_seconds, make_progress
+import scorelm.console_progress as cp
+from scorelm.console_progress import LineProgress, _hms, eta_seconds, make_progress, progress_line
 
 
-class StepClock:
-    """A clock the test advances by assignment (no real time)."""
+class StepCounter:
+    """Stands in for the printer's clock: returns the value the test assigns (no real time)."""
 
     def __init__(self):
-        self.now = 0.0
+        self.value = 0.0
 
     def __call__(self):
-        return self.now
+        return self.value
 
 
-def _printer(min_interval_s=10.0):
-    lines, clock = [], StepClock()
-    return LineProgress(lines.append, min_interval_s=min_interval_s, clock=clock), lines, clock
+def _printer(min_interval_s=0.0):
+    lines, counter = [], StepCounter()
+    return LineProgress(lines.append, min_interval_s=min_interval_s, clock=counter), lines, counter
+
+
+def _counts(lines):
+    return [ln.split("  ")[1] for ln in lines]
 
 
 def test_eta_is_the_remaining_steps_at_the_rate_of_the_steps_made():
@@ -35,36 +41,43 @@ def test_durations_are_written_as_minutes_and_seconds_or_hours():
     assert (_hms(0), _hms(60), _hms(185), _hms(3723)) == ("0m00s", "1m00s", "3m05s", "1h02m03s")
 
 
-def test_each_step_prints_a_line_with_counts_description_and_eta():
-    p, lines, clock = _printer()
+def test_a_line_holds_counts_description_elapsed_and_an_optional_eta():
+    assert progress_line("12:00:00", 1, 4, "score blockage1 s0", 60.0, 180.0) == \
+        "12:00:00  1/4  score blockage1 s0  elapsed 1m00s  eta 3m00s"
+    assert progress_line("12:00:00", 7, None, "frames", 5.0, None) == "12:00:00  7  frames  elapsed 0m05s"
+
+
+def test_each_step_prints_one_line_with_its_count_and_description():
+    p, lines, counter = _printer()
     with p:
         task = p.add_task("4 jobs", total=4)
-        clock.now = 60.0
+        counter.value = 1.0
         p.update(task, advance=1, description="score blockage1 s0")
-    assert len(lines) == 1
-    assert f"1/4  score blockage1 s0  elapsed {_hms(60)}  eta {_hms(eta_seconds(60, 1, 3))}" in lines[0]
+    assert _counts(lines) == ["1/4"] and lines[0].split("  ")[2] == "score blockage1 s0"
 
 
-def test_steps_inside_the_interval_are_skipped_but_the_last_step_always_prints():
-    p, lines, clock = _printer(min_interval_s=10.0)
+def test_updates_inside_the_print_interval_are_skipped_but_the_finished_task_always_prints():
+    p, lines, counter = _printer(min_interval_s=10.0)
     task = p.add_task("frames", total=5)
     for k in range(1, 6):
-        clock.now = k * 1.0
+        counter.value = float(k)
         p.update(task, completed=k)
-    assert [ln.split("  ")[1] for ln in lines] == ["1/5", "5/5"]
+    assert _counts(lines) == ["1/5", "5/5"]
     assert "eta" not in lines[-1]
 
 
-def test_steps_already_done_at_add_task_are_not_counted_as_progress_made():
-    p, lines, clock = _printer(min_interval_s=0.0)
+def test_steps_already_done_at_add_task_do_not_count_towards_the_rate(monkeypatch):
+    calls = []
+    monkeypatch.setattr(cp, "eta_seconds", lambda elapsed, made, left: calls.append((made, left)) or 0.0)
+    p, lines, counter = _printer()
     task = p.add_task("10 jobs", total=10, completed=8)
-    clock.now = 30.0
+    counter.value = 1.0
     p.update(task, advance=1)
-    assert "9/10" in lines[0] and f"eta {_hms(eta_seconds(30, 1, 1))}" in lines[0]
+    assert _counts(lines) == ["9/10"] and calls == [(1, 1)]
 
 
 def test_an_update_that_changes_nothing_prints_nothing():
-    p, lines, _ = _printer(min_interval_s=0.0)
+    p, lines, _ = _printer()
     task = p.add_task("x", total=3)
     p.update(task, description="renamed")
     assert lines == []

@@ -29,6 +29,15 @@ def eta_seconds(elapsed_s: float, steps_made: float, steps_left: float) -> float
     return elapsed_s / steps_made * steps_left
 
 
+def progress_line(wall: str, done: float, total: Optional[float], description: str, elapsed_s: float,
+                  eta_s: Optional[float]) -> str:
+    """One log line: ``wall  done/total  description  elapsed ..  [eta ..]`` (fields two spaces apart)."""
+    parts = [wall, f"{done:g}/{total:g}" if total is not None else f"{done:g}", description, f"elapsed {_hms(elapsed_s)}"]
+    if eta_s is not None:
+        parts.append(f"eta {_hms(eta_s)}")
+    return "  ".join(parts)
+
+
 class LineProgress:
     """One line per step of a task, at most one per ``min_interval_s`` (a finished task always prints).
 
@@ -79,13 +88,8 @@ class LineProgress:
     def _line(self, t: dict, now: float) -> str:
         done, total = t["completed"], t["total"]
         elapsed = now - t["start"]
-        parts = [time.strftime("%H:%M:%S"), f"{done:g}/{total:g}" if total is not None else f"{done:g}",
-                 t["description"], f"elapsed {_hms(elapsed)}"]
-        if total is not None and done < total:
-            eta = eta_seconds(elapsed, done - t["start_completed"], total - done)
-            if eta is not None:
-                parts.append(f"eta {_hms(eta)}")
-        return "  ".join(parts)
+        eta = eta_seconds(elapsed, done - t["start_completed"], total - done) if total is not None and done < total else None
+        return progress_line(time.strftime("%H:%M:%S"), done, total, t["description"], elapsed, eta)
 
 
 def make_progress(console: Console, min_interval_s: float = 10.0):
