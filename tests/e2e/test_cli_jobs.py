@@ -42,3 +42,10 @@ def test_evaluate_rejects_an_unknown_ablation_variant(tmp_path):
                                    "--tokens", str(tmp_path), "--out", str(tmp_path / "run")])
     assert res.exit_code != 0 and "--variants" in res.output
     assert not (tmp_path / "run").exists()
+
+
+def test_the_ablation_list_is_the_encoders_variants_other_than_full():
+    from scorelm.cli import ABLATIONS
+    from scorelm.methods.score.encoder import VARIANTS
+
+    assert ABLATIONS == tuple(v for v in VARIANTS if v != "full")

@@ -25,10 +25,11 @@ def _arrays(h: dict):
     return np.asarray(h["true"]), np.asarray(h["pred"]), np.asarray(h["recording"], dtype=object)
 
 
-def _pooled(records: list[dict], horizon: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _pooled(records: list[dict], horizon: str, key: str = "horizons") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(true, pred, recording) of every record's ``record[key][horizon]`` decisions, concatenated."""
     ts, ps, rs = [], [], []
     for r in records:
-        t, p, g = _arrays(r["horizons"][horizon])
+        t, p, g = _arrays(r[key][horizon])
         ts.append(t), ps.append(p), rs.append(g)
     if not ts:
         return np.array([]), np.array([]), np.array([])
@@ -54,14 +55,19 @@ def complete_seeds(records: list[dict]) -> tuple[dict[int, list[dict]], list[int
     return done, sorted(set(all_seeds) - set(done))
 
 
-def primary_rows(records: list[dict], experiment: str = "primary") -> list[dict]:
-    """One row per method label: recall at each horizon, 10-frame BA/F1, mean and population SD over seeds."""
+def primary_groups(records: list[dict], experiment: str = "primary", field: str = "horizons") -> dict[str, list[dict]]:
+    """All-window records of ``experiment`` that hold ``field``, grouped by method label."""
     groups: dict[str, list[dict]] = defaultdict(list)
     for r in records:
-        if r["job"]["experiment"] == experiment and r["job"]["budget"] is None and "horizons" in r:
+        if r["job"]["experiment"] == experiment and r["job"]["budget"] is None and field in r:
             groups[r["method_label"]].append(r)
+    return groups
+
+
+def primary_rows(records: list[dict], experiment: str = "primary") -> list[dict]:
+    """One row per method label: recall at each horizon, 10-frame BA/F1, mean and population SD over seeds."""
     rows = []
-    for label, recs in groups.items():
+    for label, recs in primary_groups(records, experiment).items():
         seeds, incomplete = complete_seeds(recs)
         row: dict = {"method": label, "seeds": len(seeds), "folds": len({r["job"]["target"] for r in recs}),
                      "incomplete_seeds": incomplete,
@@ -182,9 +188,7 @@ def selective_rows(records: list[dict], coverage: float = 0.90) -> list[dict]:
     with accepted windows. Seeds that do not cover every fold are left out (``complete_seeds``).
     """
     rows = []
-    seeds, _ = complete_seeds([r for r in records if r["job"]["experiment"] == "primary"
-                               and r["job"]["method"] == "score" and not r["job"]["overrides"]
-                               and r["job"]["budget"] is None and "horizons" in r])
+    seeds, _ = complete_seeds(primary_groups(records).get("score", []))
     for seed, recs in seeds.items():
         covs, recalls = [], []
         for r in recs:
@@ -211,27 +215,16 @@ def _maxsoft(s: np.ndarray) -> np.ndarray:
 
 def gap_rows(records: list[dict]) -> list[dict]:
     """Frame-gap removal: 10-frame recall per central gap, over the seeds that cover every fold."""
-    groups: dict[str, list[dict]] = defaultdict(list)
-    for r in records:
-        if r["job"]["experiment"] == "primary" and "gaps" in r and r["job"]["budget"] is None:
-            groups[r["method_label"]].append(r)
-    per: dict[str, dict[int, list]] = defaultdict(lambda: defaultdict(list))
-    for label, recs in groups.items():
-        for seed, rs in complete_seeds(recs)[0].items():
-            for r in rs:
-                for g, h in r["gaps"].items():
-                    per[(label, g)][seed].append(h)
     rows = []
-    for (label, g), seeds in sorted(per.items()):
-        vals, dec = [], []
-        for hs in seeds.values():
-            t = np.concatenate([h["true"] for h in hs]) if hs else np.array([])
-            p = np.concatenate([h["pred"] for h in hs]) if hs else np.array([])
-            rec = np.concatenate([np.asarray(h["recording"], dtype=object) for h in hs]) if hs else np.array([])
-            vals.append(capture_mean_recall(t, p, rec) * PCT)
-            dec.append(len(t))
-        rows.append({"method": label, "gap": float(g) * PCT, "recall_10": summarise(vals),
-                     "decisions_per_seed": float(np.mean(dec))})
+    for label, recs in sorted(primary_groups(records, field="gaps").items()):
+        seeds = complete_seeds(recs)[0]
+        if not seeds:
+            continue
+        for g in sorted({g for r in recs for g in r["gaps"]}, key=float):
+            pooled = [_pooled(rs, g, key="gaps") for rs in seeds.values()]
+            rows.append({"method": label, "gap": float(g) * PCT,
+                         "recall_10": summarise([capture_mean_recall(*p) * PCT for p in pooled]),
+                         "decisions_per_seed": float(np.mean([len(p[0]) for p in pooled]))})
     return rows
 
 
