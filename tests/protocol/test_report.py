@@ -105,3 +105,18 @@ def test_selective_and_gap_tables_leave_out_a_seed_that_misses_folds_like_the_pr
     rows = gap_rows(records)
     assert [(r["gap"], r["recall_10"], r["decisions_per_seed"]) for r in rows] == [(0.0, (50.0, 0.0), 4.0),
                                                                                   (25.0, (50.0, 0.0), 4.0)]
+
+
+def test_label_curve_means_leave_out_a_seed_that_misses_folds():
+    from scorelm.protocol.report import label_rows
+
+    def rec(seed, target, pred):
+        return {"method_label": "coral", "job": {"experiment": "labels", "budget": 1, "resample": 0, "seed": seed,
+                                                 "target": target, "method": "coral", "profile": "quick",
+                                                 "overrides": []},
+                "horizons": _h([1, 1], pred, target)}
+
+    records = [rec(0, "vibration1", [1, 1]), rec(0, "yaw1", [2, 2]),     # seed 0: both folds, recall 50 %
+               rec(1, "vibration1", [2, 2])]                             # seed 1: one fold only
+    (row,) = label_rows(records)
+    assert row["recall_10"] == (50.0, 0.0) and row["folds"] == 2

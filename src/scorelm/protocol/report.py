@@ -169,7 +169,7 @@ def label_rows(records: list[dict]) -> list[dict]:
             done = [r for r in recs if "horizons" in r]
             skipped |= {r["job"]["target"] for r in recs if "skipped" in r}
             folds |= {r["job"]["target"] for r in done}
-            per_seed = [capture_mean_recall(*_pooled(rs, "10")) * PCT for rs in by_seed(done).values()]
+            per_seed = [capture_mean_recall(*_pooled(rs, "10")) * PCT for rs in complete_seeds(done)[0].values()]
             if per_seed:
                 means.append(float(np.mean(per_seed)))
         m, sd = summarise(means)
