@@ -86,11 +86,11 @@ def info() -> None:
 def _model_counts() -> list[tuple[str, object]]:
     rows: list[tuple[str, object]] = []
     try:
-        from .methods.score.encoder import EncoderConfig, ScoreEncoder, count_parameters
+        from .methods.score.encoder import VARIANTS, EncoderConfig, ScoreEncoder, count_parameters
         from .radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE, TokenLayout as _TL
 
         layout = _TL.for_radar(DEFAULT_PROFILE, DEFAULT_GEOMETRY)
-        for variant in ("full", "physical_only", "temporal_only", "no_legacy"):
+        for variant in VARIANTS:
             enc = ScoreEncoder(EncoderConfig.from_layout(layout, variant=variant))
             rows.append((f"SCORE encoder ({variant})", count_parameters(enc)))
         rows.append(("SCORE readout (5 x 128 centre/direction coefficients)", 640))
@@ -196,6 +196,7 @@ EXPERIMENTS = ("primary", "labels", "ablations")
 
 
 ABLATIONS = ("physical_only", "temporal_only", "no_legacy")    # the paper's component ablations of SCORE
+MIXER_ABLATIONS = ("non_selective", "gru")     # beyond the paper: the temporal mixer swapped (see encoder.py)
 
 
 def _jobs(methods: list[str], experiments: list[str], seeds: list[int], profile: str, targets: list[str],
@@ -235,7 +236,9 @@ def evaluate(methods: str = typer.Option("score", help="comma-separated register
              budgets: str = typer.Option("1,2,5,10,20,all", help="label budgets (windows per class) of the labels "
                                                                   "experiment, 'all' = every window"),
              resamples: int = typer.Option(5, help="label-budget resamples (of the five stored selections)"),
-             variants: str = typer.Option(",".join(ABLATIONS), help="SCORE variants of the ablations experiment")) -> None:
+             variants: str = typer.Option(",".join(ABLATIONS), help="SCORE variants of the ablations experiment: the paper's "
+                                          f"{', '.join(ABLATIONS)} (default), and the alternative temporal mixers "
+                                          f"{', '.join(MIXER_ABLATIONS)}")) -> None:
     """Run the capture-excluded protocol for the given methods (resumable)."""
     from .methods import registry
     from .protocol.budgets import BUDGETS, N_RESAMPLES
@@ -255,8 +258,8 @@ def evaluate(methods: str = typer.Option("score", help="comma-separated register
     if any(b not in BUDGETS for b in grid) or not 1 <= resamples <= N_RESAMPLES:
         raise typer.BadParameter(f"--budgets must be among {BUDGETS} and --resamples in 1..{N_RESAMPLES}")
     ablations = tuple(v.strip() for v in variants.split(","))
-    if not ablations or any(v not in ABLATIONS for v in ablations):
-        raise typer.BadParameter(f"--variants must be among {ABLATIONS}; got {variants!r}")
+    if not ablations or any(v not in ABLATIONS + MIXER_ABLATIONS for v in ablations):
+        raise typer.BadParameter(f"--variants must be among {ABLATIONS + MIXER_ABLATIONS}; got {variants!r}")
     run_evaluation(names, tokens, out, profile, [int(s) for s in seeds.split(",")], exps,
                    None if folds == "all" else folds.split(","), executor=executor, workers=workers,
                    address=address, campaign=campaign, budgets=grid, resamples=resamples,

@@ -44,8 +44,17 @@ def test_evaluate_rejects_an_unknown_ablation_variant(tmp_path):
     assert not (tmp_path / "run").exists()
 
 
-def test_the_ablation_list_is_the_encoders_variants_other_than_full():
-    from scorelm.cli import ABLATIONS
-    from scorelm.methods.score.encoder import VARIANTS
+def test_the_ablation_lists_are_the_encoders_variants_other_than_full():
+    from scorelm.cli import ABLATIONS, MIXER_ABLATIONS
+    from scorelm.methods.score.encoder import MIXER_VARIANTS, PAPER_VARIANTS, VARIANTS
 
-    assert ABLATIONS == tuple(v for v in VARIANTS if v != "full")
+    assert ABLATIONS == tuple(v for v in PAPER_VARIANTS if v != "full")
+    assert MIXER_ABLATIONS == MIXER_VARIANTS
+    assert ABLATIONS + MIXER_ABLATIONS == tuple(v for v in VARIANTS if v != "full")
+
+
+def test_the_default_ablations_are_the_papers_and_mixer_swaps_are_opt_in():
+    default = {dict(j.overrides)["variant"] for j in _jobs(["score"], ["ablations"], [0], "ci", TARGETS)}
+    assert default == {"physical_only", "temporal_only", "no_legacy"}
+    jobs = _jobs(["score"], ["ablations"], [0], "ci", TARGETS, variants=("gru", "non_selective"))
+    assert [dict(j.overrides)["variant"] for j in jobs] == ["gru"] * 2 + ["non_selective"] * 2

@@ -1,6 +1,9 @@
+import pytest
 import torch
-from scorelm.methods.score.encoder import (EncoderConfig, ScoreEncoder, SelectiveSSM, count_parameters,
-                                           embed_frames)
+import torch.nn.functional as F
+from scorelm.methods.score.encoder import (MIXERS, EncoderConfig, GRUMixer, ScoreEncoder, SelectiveSSM, TimeInvariantSSM,
+                                           count_parameters, embed_frames)
+from scorelm.methods.score.scan import causal_conv_silu
 from scorelm.radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE, CascadeGeometry, TokenLayout
 
 
@@ -55,6 +58,77 @@ def test_selective_ssm_block_is_causal_over_loops():
     y, y2 = block(h), block(h2)
     torch.testing.assert_close(y[:, :9], y2[:, :9])
     assert (y[:, 9:] - y2[:, 9:]).abs().max() > 1e-4
+
+
+def test_alternative_mixers_have_the_documented_parameter_counts():
+    assert count_parameters(ScoreEncoder(EncoderConfig(variant="non_selective"))) == 36_608
+    assert count_parameters(ScoreEncoder(EncoderConfig(variant="gru"))) == 38_749
+
+
+def test_gru_mixer_is_matched_to_the_selective_mixer_within_two_percent():
+    cfg = EncoderConfig()
+    selective = count_parameters(SelectiveSSM(cfg))
+    gru = count_parameters(GRUMixer(cfg))
+    assert selective == 9_920
+    assert abs(gru - selective) / selective < 0.02
+    wider = count_parameters(GRUMixer(EncoderConfig(gru_hidden=cfg.gru_hidden + 1)))
+    assert abs(wider - selective) > abs(gru - selective)          # 39 is the closest width
+
+
+def test_alternative_variants_swap_only_the_mixer():
+    full = ScoreEncoder(EncoderConfig())
+    for variant, cls in (("non_selective", TimeInvariantSSM), ("gru", GRUMixer)):
+        enc = ScoreEncoder(EncoderConfig(variant=variant))
+        assert isinstance(enc.temporal.mixer, cls)
+        assert enc.cfg.input_index().tolist() == full.cfg.input_index().tolist()
+        rest = {k: v.shape for k, v in enc.state_dict().items() if ".mixer." not in k}
+        assert rest == {k: v.shape for k, v in full.state_dict().items() if ".mixer." not in k}
+        assert {id(p) for p in enc.ssm_parameters()} == {id(p) for p in enc.temporal.mixer.parameters()}
+
+
+@pytest.mark.parametrize("mixer", sorted(MIXERS))
+def test_every_mixer_is_causal_over_loops(mixer):
+    torch.manual_seed(0)
+    block = MIXERS[mixer](EncoderConfig())
+    h = torch.randn(2, 16, 32)
+    h2 = h.clone()
+    h2[:, 9] += 1.0
+    y, y2 = block(h), block(h2)
+    torch.testing.assert_close(y[:, :9], y2[:, :9])
+    assert (y[:, 9:] - y2[:, 9:]).abs().max() > 1e-4
+
+
+def test_non_selective_mixer_is_a_time_invariant_state_space_filter():
+    """y_t = SiLU(z_t) * (D x_t + sum_{k<=t} K_{t-k} x_k), K_j[i] = Delta_i sum_n C_n B_n exp(j Delta_i A_in)."""
+    torch.manual_seed(0)
+    block = TimeInvariantSSM(EncoderConfig()).double()
+    with torch.no_grad():
+        block.B.uniform_(0.5, 1.5)
+        block.A_log.add_(0.3 * torch.randn_like(block.A_log))
+    h = torch.randn(3, 12, 32, dtype=torch.float64)
+    d_in = block.d_inner
+    w = block.in_proj.weight
+    x = causal_conv_silu(F.linear(h, w[:d_in]), block.conv1d.weight, block.conv1d.bias)
+    z = F.linear(h, w[d_in:])
+    delta = F.softplus(block.dt_bias)                                   # (i,)
+    A = -torch.exp(block.A_log)                                         # (i, n)
+    lags = torch.arange(12, dtype=torch.float64)
+    K = delta[:, None] * torch.einsum("n,jin->ij", block.C * block.B,
+                                      torch.exp(lags[:, None, None] * delta[:, None] * A[None]))   # (i, lag)
+    y = torch.zeros_like(x)
+    for t in range(12):
+        for k in range(t + 1):
+            y[:, t] += K[:, t - k] * x[:, k]
+    expected = block.out_proj((y + block.D * x) * F.silu(z))
+    torch.testing.assert_close(block(h), expected)
+
+
+def test_non_selective_mixer_trains_its_constant_delta_b_and_c():
+    torch.manual_seed(0)
+    block = TimeInvariantSSM(EncoderConfig())
+    block(torch.randn(4, 16, 32)).square().mean().backward()
+    for name in ("dt_bias", "B", "C", "A_log", "D"):
+        assert getattr(block, name).grad.abs().max() > 0, name
 
 
 def test_s4d_real_initialisation_of_state_rates():

@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 from scorelm.methods import registry
+from scorelm.methods.score.encoder import VARIANTS
 from scorelm.methods.score.method import ScoreMethod
 
 
@@ -33,7 +34,7 @@ def test_same_seed_gives_identical_scores(fit_split):
     assert np.array_equal(a.scores(tgt, tw), b.scores(tgt, tw))
 
 
-@pytest.mark.parametrize("variant", ["physical_only", "temporal_only", "no_legacy"])
+@pytest.mark.parametrize("variant", [v for v in VARIANTS if v != "full"])
 def test_variants_fit_and_score(fit_split, variant):
     m, tgt, tw, tl = fit_tiny(fit_split, variant=variant, epochs=1)
     assert m.scores(tgt, tw).shape == (len(tw), 4)

@@ -33,6 +33,20 @@ LayerNorms affine):
 which is the paper's 38,880 exactly; the physical-only variant (descriptor branch +
 Linear 64->128 + LayerNorm) has 7,680 + 8,320 + 256 = 16,256, also as reported.
 The training-only reconstruction head is not part of the encoder.
+
+Beyond the paper (its Discussion: "a matched alternative temporal encoder would be needed to
+isolate the selective-SSM architecture itself"), two variants swap only the Mixer and keep
+every other layer, the losses and the optimiser groups (the swapped mixer takes the SSM
+group's learning rate and zero weight decay):
+
+* ``non_selective``: the same block with selectivity removed. Delta, B and C are learned
+  constants (Delta = softplus(b) per inner channel; B, C (d_state,) shared over channels as
+  in the selective block) instead of projections of the input, so x_proj and dt_proj go:
+  mixer 9,920 -> 9,920 - 2,176 - 192 + 64 + 32 = 7,648; encoder 36,608. The scan is then a
+  linear time-invariant (S4D-real) filter per channel, followed by the same SiLU(z) gate.
+* ``gru``: a gated recurrent mixer of matched size, GRU(32 -> h) + Linear(h -> 32, no bias),
+  h = 39: 3 (39*32 + 39*39 + 2*39) + 39*32 = 8,541 + 1,248 = 9,789 (the selective mixer has
+  9,920; h = 40 would give 10,160); encoder 38,749.
 """
 from __future__ import annotations
 
@@ -47,7 +61,9 @@ from ...radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE, TokenLayout
 from .gated_scan import gated_selective_scan
 from .scan import causal_conv_silu
 
-VARIANTS: tuple[str, ...] = ("full", "physical_only", "temporal_only", "no_legacy")
+PAPER_VARIANTS: tuple[str, ...] = ("full", "physical_only", "temporal_only", "no_legacy")   # Table "ablation"
+MIXER_VARIANTS: tuple[str, ...] = ("non_selective", "gru")     # beyond the paper: alternative temporal mixers
+VARIANTS: tuple[str, ...] = PAPER_VARIANTS + MIXER_VARIANTS
 
 _DEFAULT_LAYOUT = TokenLayout.for_radar(DEFAULT_PROFILE, DEFAULT_GEOMETRY)
 
@@ -56,7 +72,7 @@ _DEFAULT_LAYOUT = TokenLayout.for_radar(DEFAULT_PROFILE, DEFAULT_GEOMETRY)
 class EncoderConfig:
     """Widths of the shared encoder; defaults follow the paper's "Shared encoder" paragraph."""
 
-    variant: str = "full"        # "full" | "physical_only" | "temporal_only" | "no_legacy" (Table "ablation")
+    variant: str = "full"        # one of VARIANTS: the paper's ablations, then the alternative mixers
     n_loops: int = _DEFAULT_LAYOUT.n_loops              # Q rows: 64 radar loops
     seq_width: int = _DEFAULT_LAYOUT.seq_width          # Q columns: re/im of 4 devices = 8
     descriptor_width: int = _DEFAULT_LAYOUT.descriptor_width   # p: 54 coordinates
@@ -72,12 +88,13 @@ class EncoderConfig:
     embed_dim: int = 128         # "128 -> 128 projection", z_f in R^128
     dt_min: float = 1e-3         # Mamba's Delta initialisation range
     dt_max: float = 1e-1
+    gru_hidden: int = 39         # the ``gru`` mixer's width, matched to the selective mixer's 9,920 parameters
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
             raise ValueError(f"EncoderConfig.variant must be one of {VARIANTS}; got {self.variant!r}")
         for name in ("n_loops", "seq_width", "descriptor_width", "d_model", "expand", "d_state", "d_conv",
-                     "dt_rank", "temporal_dim", "descriptor_hidden", "descriptor_dim", "embed_dim"):
+                     "dt_rank", "temporal_dim", "descriptor_hidden", "descriptor_dim", "embed_dim", "gru_hidden"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"EncoderConfig.{name} must be >= 1; got {getattr(self, name)!r}")
         if not 0 <= self.n_legacy < self.descriptor_width:
@@ -102,6 +119,11 @@ class EncoderConfig:
     @property
     def token_width(self) -> int:
         return self.temporal_width + self.descriptor_width
+
+    @property
+    def mixer(self) -> str:
+        """The temporal block's mixer: "selective" (the paper's), "non_selective" or "gru"."""
+        return self.variant if self.variant in MIXER_VARIANTS else "selective"
 
     @property
     def uses_temporal(self) -> bool:
@@ -152,9 +174,7 @@ class SelectiveSSM(nn.Module):
         with torch.no_grad():
             std = cfg.dt_rank ** -0.5
             self.dt_proj.weight.uniform_(-std, std)
-            dt = torch.exp(torch.rand(d_in) * (math.log(cfg.dt_max) - math.log(cfg.dt_min)) + math.log(cfg.dt_min))
-            dt = dt.clamp(min=1e-4)
-            self.dt_proj.bias.copy_(dt + torch.log(-torch.expm1(-dt)))   # inverse softplus
+        _init_dt_bias(self.dt_proj.bias, cfg)
 
     def forward(self, h: torch.Tensor) -> torch.Tensor:
         d_in = self.d_inner
@@ -171,6 +191,71 @@ class SelectiveSSM(nn.Module):
         return self.out_proj(y)
 
 
+def _init_dt_bias(bias: torch.Tensor, cfg: EncoderConfig) -> None:
+    """Mamba's Delta initialisation: softplus(bias) log-uniform in [dt_min, dt_max] (in place)."""
+    with torch.no_grad():
+        dt = torch.exp(torch.rand(bias.shape[0]) * (math.log(cfg.dt_max) - math.log(cfg.dt_min)) + math.log(cfg.dt_min))
+        dt = dt.clamp(min=1e-4)
+        bias.copy_(dt + torch.log(-torch.expm1(-dt)))   # inverse softplus
+
+
+class TimeInvariantSSM(nn.Module):
+    """The selective block without selectivity: (n, L, d_model) -> (n, L, d_model).
+
+    Identical to :class:`SelectiveSSM` except that Delta = softplus(dt_bias) (d_inner,), B and
+    C (d_state,) are learned constants rather than projections of the content stream, so each
+    inner channel is a linear time-invariant diagonal state-space filter (S4D-real rates).
+    The scan runs through the same fused kernel (a zero-rank Delta projection).
+    """
+
+    def __init__(self, cfg: EncoderConfig):
+        super().__init__()
+        d_in, n = cfg.d_inner, cfg.d_state
+        self.d_inner, self.d_state = d_in, n
+        self.in_proj = nn.Linear(cfg.d_model, 2 * d_in, bias=False)
+        self.conv1d = nn.Conv1d(d_in, d_in, kernel_size=cfg.d_conv, groups=d_in, padding=cfg.d_conv - 1, bias=True)
+        self.dt_bias = nn.Parameter(torch.empty(d_in))
+        self.B = nn.Parameter(torch.ones(n))
+        self.C = nn.Parameter(torch.randn(n) * n ** -0.5)
+        self.A_log = nn.Parameter(torch.log(torch.arange(1, n + 1, dtype=torch.float32)).repeat(d_in, 1))
+        self.D = nn.Parameter(torch.ones(d_in))
+        self.out_proj = nn.Linear(d_in, cfg.d_model, bias=False)
+        self.register_buffer("_no_dt_weight", torch.zeros(d_in, 1), persistent=False)
+        _init_dt_bias(self.dt_bias, cfg)
+
+    def forward(self, h: torch.Tensor) -> torch.Tensor:
+        d_in = self.d_inner
+        w_in = self.in_proj.weight
+        x = causal_conv_silu(F.linear(h, w_in[:d_in]), self.conv1d.weight, self.conv1d.bias)   # (n, L, d_inner)
+        z = F.linear(h, w_in[d_in:])
+        n, length = x.shape[:2]
+        B = self.B.expand(n, length, self.d_state).contiguous()
+        C = self.C.expand(n, length, self.d_state).contiguous()
+        no_dt = x.new_zeros(n, length, 1)
+        y = gated_selective_scan(x, no_dt, self._no_dt_weight.to(x.dtype), self.dt_bias, -torch.exp(self.A_log),
+                                 B, C, self.D, z)
+        return self.out_proj(y)
+
+
+class GRUMixer(nn.Module):
+    """A gated recurrent mixer of matched size: GRU(d_model -> gru_hidden) then Linear(gru_hidden -> d_model).
+
+    (n, L, d_model) -> (n, L, d_model); causal over loops (a forward-only recurrence).
+    """
+
+    def __init__(self, cfg: EncoderConfig):
+        super().__init__()
+        self.gru = nn.GRU(cfg.d_model, cfg.gru_hidden, batch_first=True)
+        self.out_proj = nn.Linear(cfg.gru_hidden, cfg.d_model, bias=False)
+
+    def forward(self, h: torch.Tensor) -> torch.Tensor:
+        y, _ = self.gru(h)
+        return self.out_proj(y)
+
+
+MIXERS = {"selective": SelectiveSSM, "non_selective": TimeInvariantSSM, "gru": GRUMixer}
+
+
 class TemporalBranch(nn.Module):
     """T_eta: Q (n, n_loops, seq_width) -> (n, temporal_dim)."""
 
@@ -178,7 +263,7 @@ class TemporalBranch(nn.Module):
         super().__init__()
         self.inp = nn.Linear(cfg.seq_width, cfg.d_model)
         self.norm = nn.LayerNorm(cfg.d_model)
-        self.mixer = SelectiveSSM(cfg)
+        self.mixer = MIXERS[cfg.mixer](cfg)
         self.pool = nn.Linear(2 * cfg.d_model, cfg.temporal_dim)
 
     def forward(self, q: torch.Tensor) -> torch.Tensor:
@@ -231,7 +316,8 @@ class ScoreEncoder(nn.Module):
         return self.fuse_norm(F.gelu(self.fuse(h)))
 
     def ssm_parameters(self) -> list[nn.Parameter]:
-        """Parameters of the selective-SSM block's mixer (in_proj, conv1d, x_proj, dt_proj, A_log, D, out_proj)."""
+        """Parameters of the temporal block's mixer (selective: in_proj, conv1d, x_proj, dt_proj, A_log, D, out_proj;
+        the alternative mixers' parameters take the same optimiser group)."""
         return [] if self.temporal is None else list(self.temporal.mixer.parameters())
 
 

@@ -42,7 +42,7 @@ _PRETRAIN_FIELDS = set(PretrainConfig.__dataclass_fields__)
 class ScoreConfig:
     """Everything that defines one SCORE fit."""
 
-    variant: str = "full"                 # Table "ablation": full | physical_only | temporal_only | no_legacy
+    variant: str = "full"                 # encoder.VARIANTS: Table "ablation" (full, physical_only, temporal_only, no_legacy), then the mixer swaps
     pretrain: PretrainConfig = field(default_factory=PretrainConfig)
     std_floor: float = 1e-6               # standardiser: coordinates with smaller std are only centred
     embed_batch_frames: int = 256         # frames per no-grad embedding batch (memory only; no effect on results)
