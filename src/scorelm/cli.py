@@ -272,7 +272,7 @@ def run_evaluation(methods: list[str], tokens: Path, out: Path, profile: str, se
                    resamples: int | None = None, variants: tuple = ABLATIONS) -> None:
     """The sweep behind ``scorelm evaluate`` (validated arguments); ``targets=None`` runs every fold."""
     from .protocol.folds import make_folds
-    from .protocol.sweep import SweepContext, load_frames, run_sweep
+    from .protocol.sweep import SweepContext, is_done, load_frames, run_sweep
 
     ctx = SweepContext(token_dir=tokens, out_dir=out, iq_factory=_IQFactory(campaign) if campaign else None)
     frames = load_frames(ctx)
@@ -281,7 +281,7 @@ def run_evaluation(methods: list[str], tokens: Path, out: Path, profile: str, se
     jobs = _jobs(methods, experiments, seeds, profile, targets, budgets, resamples, variants)
     with _progress() as p:
         task = p.add_task(f"{len(jobs)} jobs", total=len(jobs),
-                          completed=sum(1 for j in jobs if ctx.record_path(j).exists()))
+                          completed=sum(1 for j in jobs if is_done(ctx.record_path(j))))
         run_sweep(jobs, ctx, executor=executor, workers=workers, address=address,
                   progress=lambda j, r: p.update(task, advance=1, description=f"{j.method_label} {j.target} s{j.seed}"))
     _print_primary(out)
@@ -325,6 +325,20 @@ def report(run: Path = typer.Option(Path("runs/eval"), help="run folder"),
 
     path = write_report(run, out)
     console.print(f"report: [bold]{path}[/bold]")
+
+
+@app.command()
+def archive(run: Path = typer.Option(Path("runs/eval"), help="run folder written by `scorelm evaluate`"),
+            out: Path = typer.Option(Path("results/eval"), help="archive folder (records as jobs/<key>.json.gz)"),
+            replace: bool = typer.Option(False, help="overwrite archived records that differ from the run's")) -> None:
+    """Copy a run's done records into a compressed archive that `report` and `evaluate --out` read."""
+    from .protocol.archive import archive_run
+
+    try:
+        s = archive_run(run, out, replace=replace)
+    except (FileNotFoundError, ValueError) as exc:
+        raise typer.BadParameter(str(exc))
+    console.print(f"{out}: {len(s.added)} records added, {len(s.unchanged)} unchanged, {len(s.replaced)} replaced")
 
 
 @app.command()

@@ -4,7 +4,9 @@ Each job fits on source recordings only and writes one JSON record with its raw
 per-window scores and predictions at every horizon, the config hash and the data
 identity. Records are written atomically under ``<out>/jobs/``; a record's
 existence with ``"done": true`` is its done marker, so an interrupted sweep resumes
-where it stopped (DomainBed style). Executors: ``local`` (sequential),
+where it stopped (DomainBed style). A record may also be stored gzip-compressed
+(``<key>.json.gz``, see ``archive.py``): it counts as done and is read the same way, so a
+sweep pointed at an archive only runs the jobs the archive lacks. Executors: ``local`` (sequential),
 ``process`` (a process pool) and ``ray`` (``ray.init(address=...)``).
 """
 from __future__ import annotations
@@ -176,7 +178,7 @@ def run_job(job: Job, ctx: SweepContext, force: bool = False) -> dict:
     """Fit one method on one fold's source data and score its target windows; write the record."""
     path = ctx.record_path(job)
     if not force and is_done(path):
-        return json.loads(path.read_text())
+        return read_record(record_file(path))
     set_job_threads()
     frames = load_frames(ctx)
     fold = get_fold(job.target, frames.recordings())
@@ -257,10 +259,42 @@ def _run_fitted(job: Job, ctx: SweepContext, path: Path, frames: FrameSet, fold:
     return record
 
 
-def is_done(path: Path) -> bool:
+ARCHIVED_SUFFIX = ".gz"      # <key>.json.gz: the same record, gzip-compressed (archive.py)
+
+
+def record_file(path: Path) -> Path | None:
+    """The file holding the record at ``path`` (``<key>.json``, else ``<key>.json.gz``), or None."""
+    path = Path(path)
+    for p in (path, path.with_name(path.name + ARCHIVED_SUFFIX)):
+        if p.is_file():
+            return p
+    return None
+
+
+def read_record(path: Path) -> dict:
+    """A job record from ``<key>.json`` or ``<key>.json.gz``; ValueError naming the file if it is not one."""
+    import gzip
+    import zlib
+
+    path = Path(path)
     try:
-        return bool(json.loads(Path(path).read_text()).get("done"))
-    except (FileNotFoundError, json.JSONDecodeError):
+        raw = gzip.decompress(path.read_bytes()) if path.name.endswith(ARCHIVED_SUFFIX) else path.read_bytes()
+        rec = json.loads(raw)
+    except (OSError, EOFError, zlib.error, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: not a readable job record ({type(exc).__name__}: {exc})") from exc
+    if not isinstance(rec, dict) or "job" not in rec:
+        raise ValueError(f"{path}: not a job record (expected a JSON object with a 'job' key)")
+    return rec
+
+
+def is_done(path: Path) -> bool:
+    """True when a done record exists at ``path`` (plain or archived); an unreadable one is not done."""
+    p = record_file(path)
+    if p is None:
+        return False
+    try:
+        return bool(read_record(p).get("done"))
+    except ValueError:
         return False
 
 
@@ -311,7 +345,7 @@ def run_sweep(jobs: list[Job], ctx: SweepContext, executor: str = "local", worke
                     progress(refs[r], rec)
     else:
         raise ValueError(f"unknown executor {executor!r}; choose local, process or ray")
-    records = [json.loads(ctx.record_path(j).read_text()) for j in jobs]
+    records = [read_record(record_file(ctx.record_path(j))) for j in jobs]
     write_results_jsonl(ctx, records)
     return records
 
@@ -329,13 +363,14 @@ def write_results_jsonl(ctx: SweepContext, records: list[dict]) -> Path:
 
 
 def collect(out_dir: Path) -> list[dict]:
-    """Every done record under ``<out_dir>/jobs``."""
+    """Every done record under ``<out_dir>/jobs``, plain or archived (a plain ``<key>.json`` wins over
+    ``<key>.json.gz``). Records are written atomically, so an unreadable file is damage: ValueError naming it."""
+    jobs = Path(out_dir) / "jobs"
+    files = {p.name: p for p in jobs.glob("*.json" + ARCHIVED_SUFFIX)}
+    files.update({p.name + ARCHIVED_SUFFIX: p for p in jobs.glob("*.json")})
     recs = []
-    for p in sorted((Path(out_dir) / "jobs").glob("*.json")):
-        try:
-            r = json.loads(p.read_text())
-        except json.JSONDecodeError:
-            continue
+    for name in sorted(files):
+        r = read_record(files[name])
         if r.get("done"):
             recs.append(r)
     return recs

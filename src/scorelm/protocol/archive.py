@@ -1,0 +1,93 @@
+"""Compressed archives of sweep records, small enough to keep under version control.
+
+The paper's reproducibility archive keeps "split indices, source-window selections,
+normalization identities, code versions, raw predictions"; a sweep record holds all of that
+for one job (its raw per-window scores and predictions, the config hash, the data identity).
+An archive is a folder laid out like a run, ``<archive>/jobs/<key>.json.gz``: the same JSON,
+gzip-compressed with a zero timestamp, so archiving the same record twice gives the same
+bytes. Everything that reads a run reads an archive (``sweep.collect``, ``scorelm report
+--run ARCHIVE``), and a sweep pointed at an archive (``scorelm evaluate --out ARCHIVE``) runs
+only the jobs it lacks, so results computed on different days accumulate in one place.
+
+The label-budget selections (``label_selections.json``) are archived too, so a later label job
+reuses exactly the stored resamples.
+"""
+from __future__ import annotations
+
+import gzip
+import json
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..atomic import atomic_path
+from .sweep import ARCHIVED_SUFFIX, collect, read_record
+
+GZIP_LEVEL = 9
+SIDE_FILES = ("label_selections.json",)     # run-level files a later sweep must reuse (budgets.load_or_draw)
+
+
+@dataclass
+class ArchiveSummary:
+    """What ``archive_run`` did: record keys added, already present with identical content, replaced."""
+
+    added: list[str] = field(default_factory=list)
+    unchanged: list[str] = field(default_factory=list)
+    replaced: list[str] = field(default_factory=list)
+
+
+def record_bytes(record: dict) -> bytes:
+    """Deterministic gzip bytes of one record (sorted keys, compact separators, mtime 0)."""
+    text = json.dumps(record, sort_keys=True, separators=(",", ":"))
+    return gzip.compress(text.encode(), compresslevel=GZIP_LEVEL, mtime=0)
+
+
+def _key(record: dict) -> str:
+    from .sweep import Job, _safe
+
+    j = dict(record["job"])
+    j["overrides"] = tuple(tuple(kv) for kv in j.get("overrides", ()))
+    return _safe(Job(**j).key)
+
+
+def archive_run(run_dir: Path, archive_dir: Path, replace: bool = False) -> ArchiveSummary:
+    """Copy every done record of ``run_dir`` into ``archive_dir/jobs`` as ``<key>.json.gz``.
+
+    A record whose key the archive already holds with different content is a conflict (a rerun
+    under changed code or data): without ``replace`` nothing at all is written and ValueError
+    lists the conflicting keys. Each file is written atomically.
+    """
+    run_dir, archive_dir = Path(run_dir), Path(archive_dir)
+    if run_dir.resolve() == archive_dir.resolve():
+        raise ValueError(f"archive folder {archive_dir} is the run folder itself")
+    if not (run_dir / "jobs").is_dir():
+        raise FileNotFoundError(f"{run_dir}: no jobs/ folder; expected a run written by `scorelm evaluate`")
+    jobs = archive_dir / "jobs"
+    plan: list[tuple[str, bytes, str]] = []
+    summary = ArchiveSummary()
+    for rec in collect(run_dir):
+        key = _key(rec)
+        data = record_bytes(rec)
+        target = jobs / f"{key}.json{ARCHIVED_SUFFIX}"
+        if not target.is_file():
+            plan.append((key, data, "added"))
+        elif read_record(target) == json.loads(json.dumps(rec)):
+            summary.unchanged.append(key)
+        else:
+            plan.append((key, data, "replaced"))
+    conflicts = [k for k, _, how in plan if how == "replaced"]
+    if conflicts and not replace:
+        raise ValueError(f"{archive_dir}: {len(conflicts)} archived records differ from the run's "
+                         f"(first: {conflicts[0]}); pass replace=True (--replace) to overwrite them")
+    sides = [(run_dir / n, archive_dir / n) for n in SIDE_FILES if (run_dir / n).is_file()]
+    for src, dst in sides:                     # checked before anything is written
+        if dst.is_file() and json.loads(dst.read_text()) != json.loads(src.read_text()):
+            raise ValueError(f"{dst} differs from {src}: the run drew other label selections than the archive")
+    for key, data, how in plan:
+        with atomic_path(jobs / f"{key}.json{ARCHIVED_SUFFIX}", ".gz.part") as tmp:
+            tmp.write_bytes(data)
+        getattr(summary, how).append(key)
+    for src, dst in sides:
+        with atomic_path(dst, ".part") as tmp:
+            shutil.copyfile(src, tmp)
+    return summary

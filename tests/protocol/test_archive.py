@@ -1,0 +1,108 @@
+import gzip
+import json
+
+import pytest
+
+from scorelm.protocol import sweep
+from scorelm.protocol.archive import archive_run, record_bytes
+from scorelm.protocol.report import primary_rows
+from scorelm.protocol.sweep import Job, SweepContext, collect, is_done, read_record, run_sweep
+
+from .test_sweep import FITS   # noqa: F401  (registers the toy_centroid method)
+
+TARGETS = ("vibration1", "blockage2")
+
+
+@pytest.fixture
+def run(tmp_path, make_frameset):
+    ctx = SweepContext(token_dir=tmp_path / "tokens", out_dir=tmp_path / "run", horizons=(1, 10))
+    sweep._FRAMES_CACHE[str(ctx.token_dir.resolve())] = make_frameset()
+    run_sweep([Job("toy_centroid", t, 0, "ci") for t in TARGETS], ctx)
+    return ctx
+
+
+def test_an_archive_holds_the_same_records_and_tables_as_the_run(run, tmp_path):
+    s = archive_run(run.out_dir, tmp_path / "archive")
+    assert len(s.added) == 2 and not s.unchanged and not s.replaced
+    assert sorted(p.name for p in (tmp_path / "archive" / "jobs").iterdir()) == \
+        sorted(p.name + ".gz" for p in run.jobs_dir.glob("*.json"))
+    assert collect(tmp_path / "archive") == collect(run.out_dir)
+    assert primary_rows(collect(tmp_path / "archive")) == primary_rows(collect(run.out_dir))
+
+
+def test_archiving_twice_gives_identical_bytes_and_changes_nothing(run, tmp_path):
+    archive_run(run.out_dir, tmp_path / "archive")
+    files = {p.name: p.read_bytes() for p in (tmp_path / "archive" / "jobs").iterdir()}
+    s = archive_run(run.out_dir, tmp_path / "archive")
+    assert len(s.unchanged) == 2 and not s.added
+    assert {p.name: p.read_bytes() for p in (tmp_path / "archive" / "jobs").iterdir()} == files
+    rec = collect(run.out_dir)[0]
+    assert record_bytes(rec) == record_bytes(json.loads(json.dumps(rec)))
+
+
+def test_a_sweep_pointed_at_an_archive_runs_only_the_missing_jobs(run, tmp_path, make_frameset):
+    archive_run(run.out_dir, tmp_path / "archive")
+    ctx = SweepContext(token_dir=run.token_dir, out_dir=tmp_path / "archive", horizons=(1, 10))
+    jobs = [Job("toy_centroid", t, s, "ci") for t in TARGETS for s in (0, 1)]
+    assert [is_done(ctx.record_path(j)) for j in jobs] == [True, False, True, False]
+    FITS.clear()
+    records = run_sweep(jobs, ctx)
+    assert [seed for _, seed in FITS] == [1, 1]                       # seed 0 came from the archive
+    assert [r["job"]["seed"] for r in records] == [0, 1, 0, 1]
+    assert len(collect(tmp_path / "archive")) == 4
+
+
+def test_a_differing_archived_record_is_refused_without_replace_and_nothing_is_written(run, tmp_path):
+    archive = tmp_path / "archive"
+    archive_run(run.out_dir, archive)
+    target = sorted((archive / "jobs").iterdir())[0]
+    rec = read_record(target)
+    rec["fit_seconds"] = -1.0
+    target.write_bytes(record_bytes(rec))
+    before = {p.name: p.read_bytes() for p in (archive / "jobs").iterdir()}
+    with pytest.raises(ValueError, match="differ"):
+        archive_run(run.out_dir, archive)
+    assert {p.name: p.read_bytes() for p in (archive / "jobs").iterdir()} == before
+    s = archive_run(run.out_dir, archive, replace=True)
+    assert s.replaced == [target.name[:-len(".json.gz")]]
+    assert read_record(target)["fit_seconds"] != -1.0
+
+
+def test_label_selections_travel_with_the_archive_and_a_different_draw_is_refused(run, tmp_path):
+    (run.out_dir / "label_selections.json").write_text(json.dumps({"vibration1": {"1": [[0]]}}))
+    archive_run(run.out_dir, tmp_path / "archive")
+    assert json.loads((tmp_path / "archive" / "label_selections.json").read_text()) == {"vibration1": {"1": [[0]]}}
+    (run.out_dir / "label_selections.json").write_text(json.dumps({"vibration1": {"1": [[1]]}}))
+    with pytest.raises(ValueError, match="label selections"):
+        archive_run(run.out_dir, tmp_path / "archive")
+
+
+def test_a_damaged_archived_record_is_named_and_not_counted_done(run, tmp_path):
+    archive_run(run.out_dir, tmp_path / "archive")
+    target = sorted((tmp_path / "archive" / "jobs").iterdir())[0]
+    target.write_bytes(target.read_bytes()[:20])                        # truncated gzip
+    with pytest.raises(ValueError, match=target.name):
+        collect(tmp_path / "archive")
+    assert not is_done(target.with_name(target.name[:-3]))
+    target.write_bytes(gzip.compress(b"[1, 2]"))
+    with pytest.raises(ValueError, match="'job' key"):
+        read_record(target)
+
+
+def test_archiving_refuses_a_folder_without_records_and_the_run_itself(run, tmp_path):
+    with pytest.raises(FileNotFoundError, match="jobs/"):
+        archive_run(tmp_path / "nothing", tmp_path / "archive")
+    with pytest.raises(ValueError, match="run folder itself"):
+        archive_run(run.out_dir, run.out_dir)
+    assert not (tmp_path / "archive").exists()
+
+
+def test_the_archive_command_reports_what_it_did_and_names_a_missing_run(run, tmp_path):
+    from typer.testing import CliRunner
+
+    from scorelm.cli import app
+
+    res = CliRunner().invoke(app, ["archive", "--run", str(run.out_dir), "--out", str(tmp_path / "archive")])
+    assert res.exit_code == 0 and "2 records added, 0 unchanged, 0 replaced" in " ".join(res.output.split())
+    res = CliRunner().invoke(app, ["archive", "--run", str(tmp_path / "nothing"), "--out", str(tmp_path / "a2")])
+    assert res.exit_code != 0 and "nojobs/folder" in "".join(ch for ch in res.output if ch not in "│ \n")
