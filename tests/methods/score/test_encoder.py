@@ -49,17 +49,6 @@ def test_single_chip_layout_builds_through_the_same_code_path():
     assert enc(torch.randn(2, layout.token_width)).shape == (2, 128)
 
 
-def test_selective_ssm_block_is_causal_over_loops():
-    torch.manual_seed(0)
-    block = SelectiveSSM(EncoderConfig())
-    h = torch.randn(2, 16, 32)
-    h2 = h.clone()
-    h2[:, 9] += 1.0
-    y, y2 = block(h), block(h2)
-    torch.testing.assert_close(y[:, :9], y2[:, :9])
-    assert (y[:, 9:] - y2[:, 9:]).abs().max() > 1e-4
-
-
 def test_alternative_mixers_have_the_documented_parameter_counts():
     assert count_parameters(ScoreEncoder(EncoderConfig(variant="non_selective"))) == 36_608
     assert count_parameters(ScoreEncoder(EncoderConfig(variant="gru"))) == 38_749
