@@ -68,6 +68,16 @@ def test_a_differing_archived_record_is_refused_without_replace_and_nothing_is_w
     assert read_record(target)["fit_seconds"] != -1.0
 
 
+def test_records_of_another_campaign_are_refused(run, tmp_path, make_frameset):
+    archive_run(run.out_dir, tmp_path / "archive")
+    other = SweepContext(token_dir=tmp_path / "tokens2", out_dir=tmp_path / "run2", horizons=(1, 10))
+    sweep._FRAMES_CACHE[str(other.token_dir.resolve())] = make_frameset(seed=1)
+    run_sweep([Job("toy_centroid", "vibration1", 5, "ci")], other)
+    with pytest.raises(ValueError, match="one campaign"):
+        archive_run(other.out_dir, tmp_path / "archive")
+    assert len(list((tmp_path / "archive" / "jobs").iterdir())) == 2
+
+
 def test_label_selections_travel_with_the_archive_and_a_different_draw_is_refused(run, tmp_path):
     (run.out_dir / "label_selections.json").write_text(json.dumps({"vibration1": {"1": [[0]]}}))
     archive_run(run.out_dir, tmp_path / "archive")

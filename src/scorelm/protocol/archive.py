@@ -55,7 +55,8 @@ def archive_run(run_dir: Path, archive_dir: Path, replace: bool = False) -> Arch
 
     A record whose key the archive already holds with different content is a conflict (a rerun
     under changed code or data): without ``replace`` nothing at all is written and ValueError
-    lists the conflicting keys. Each file is written atomically.
+    lists the conflicting keys. Records of other token stores than the archive's (another
+    ``data_identity``) are refused the same way. Each file is written atomically.
     """
     run_dir, archive_dir = Path(run_dir), Path(archive_dir)
     if run_dir.resolve() == archive_dir.resolve():
@@ -65,7 +66,13 @@ def archive_run(run_dir: Path, archive_dir: Path, replace: bool = False) -> Arch
     jobs = archive_dir / "jobs"
     plan: list[tuple[str, bytes, str]] = []
     summary = ArchiveSummary()
-    for rec in collect(run_dir):
+    records = collect(run_dir)
+    held = collect(archive_dir) if jobs.is_dir() else []
+    identities = {r.get("data_identity") for r in records + held}
+    if len(identities) > 1:
+        raise ValueError(f"{archive_dir}: records from {len(identities)} different token stores (data identities "
+                         f"{sorted(map(str, identities))}); an archive holds one campaign")
+    for rec in records:
         key = _key(rec)
         data = record_bytes(rec)
         target = jobs / f"{key}.json{ARCHIVED_SUFFIX}"
