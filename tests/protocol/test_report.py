@@ -12,6 +12,17 @@ def test_rows_follow_the_papers_order_with_variants_and_extra_baselines_last():
                                                 "score[variant=no_legacy]"]
 
 
+def test_each_score_variant_row_says_what_it_is_and_other_rows_get_no_note():
+    from scorelm.methods.score.encoder import VARIANTS
+    from scorelm.protocol.report import variant_notes
+
+    labels = ["score", "coral"] + [f"score[variant={v}]" for v in VARIANTS if v != "full"]
+    notes = variant_notes(labels)
+    assert len(notes) == len(VARIANTS) - 1
+    assert notes[-2].startswith("- `score[variant=non_selective]`: beyond the paper")
+    assert notes[-1].startswith("- `score[variant=gru]`: beyond the paper")
+
+
 def test_a_reduced_profile_lists_each_setting_that_differs_from_the_paper_recipe():
     devs = recipe_deviations([_record("rdcnn", "rdcnn", "quick"), _record("rdcnn", "rdcnn", "quick")])
     assert list(devs) == ["rdcnn (quick)"]

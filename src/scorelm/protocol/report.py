@@ -103,6 +103,27 @@ def method_order(label: str) -> tuple:
     return (label != name, rank, label)
 
 
+VARIANT_NOTES = {
+    "physical_only": "the paper's ablation: descriptor branch only, no IQ/SSM path",
+    "temporal_only": "the paper's ablation: IQ/SSM branch only, no descriptor MLP",
+    "no_legacy": "the paper's ablation: the three legacy-geometry descriptor coordinates removed",
+    "non_selective": "beyond the paper: the selective scan with Delta, B and C as learned constants (a "
+                     "time-invariant SSM), every other layer unchanged",
+    "gru": "beyond the paper: the selective-SSM mixer replaced by a GRU of matched size, every other layer unchanged",
+}
+
+
+def variant_notes(labels: list[str]) -> list[str]:
+    """One Markdown line per SCORE variant among ``labels`` (``score[variant=...]``), saying what it is."""
+    out = []
+    for label in labels:
+        if label.startswith("score[") and "variant=" in label:
+            v = label.split("variant=")[1].split(",")[0].rstrip("]")
+            if v in VARIANT_NOTES:
+                out.append(f"- `{label}`: {VARIANT_NOTES[v]}.")
+    return out
+
+
 def _flat(d: dict, prefix: str = "") -> dict:
     out = {}
     for k, v in d.items():
@@ -265,6 +286,9 @@ def write_report(run_dir: Path, out: Path | None = None, extra_sections: list[st
                 + [r.get("ba_10", (np.nan, np.nan)), r.get("f1_10", (np.nan, np.nan)), r["n_params"]] for r in prim]
         sections.append(_write_table(out, "primary", header, rows,
                                      "Primary: capture-mean recall (%) and pooled 10-frame BA / macro-F1, mean (population SD)"))
+        notes = variant_notes([r["method"] for r in prim])
+        if notes:
+            sections += ["SCORE variants:", *notes, ""]
         partial = [f"{r['method']} (seeds {', '.join(map(str, r['incomplete_seeds']))})" for r in prim if r["incomplete_seeds"]]
         if partial:
             sections.append("Seeds that do not cover every fold are left out of the means: " + "; ".join(partial) + ".\n")
