@@ -23,6 +23,7 @@ from typing import Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import Progress
 from rich.table import Table
 
@@ -312,7 +313,7 @@ def _print_primary(run: Path) -> None:
         t.add_column(c, justify="right")
     f = lambda v: f"{v[0]:.2f} ({v[1]:.2f})"
     for r in rows:
-        t.add_row(r["method"], *[f(r[f"recall_{h}"]) for h in hs], f(r["ba_10"]), f(r["f1_10"]),
+        t.add_row(escape(r["method"]), *[f(r[f"recall_{h}"]) for h in hs], f(r["ba_10"]), f(r["f1_10"]),
                   f"{r['n_params']:,}" if r["n_params"] else "-")
     console.print(t)
 

@@ -58,3 +58,18 @@ def test_the_default_ablations_are_the_papers_and_mixer_swaps_are_opt_in():
     assert default == {"physical_only", "temporal_only", "no_legacy"}
     jobs = _jobs(["score"], ["ablations"], [0], "ci", TARGETS, variants=("gru", "non_selective"))
     assert [dict(j.overrides)["variant"] for j in jobs] == ["gru"] * 2 + ["non_selective"] * 2
+
+
+def test_the_printed_primary_table_keeps_a_variant_label_whole(tmp_path, monkeypatch):
+    """Method labels like score[variant=gru] hold brackets, which the console must not take for markup."""
+    from rich.console import Console
+
+    from scorelm import cli
+    from scorelm.protocol import report
+
+    row = {"method": "score[variant=gru]", "recall_10": (50.0, 1.0), "ba_10": (50.0, 1.0), "f1_10": (40.0, 1.0),
+           "n_params": 38_749}
+    monkeypatch.setattr(report, "primary_rows", lambda records: [row])
+    monkeypatch.setattr(cli, "console", Console(record=True, width=200))
+    cli._print_primary(tmp_path)
+    assert "score[variant=gru]" in cli.console.export_text()
