@@ -99,3 +99,14 @@ def test_the_line_progress_exposes_its_console_for_other_messages_like_rich():
     p = make_progress(con)
     p.console.print("fold blockage1-excluded: done")
     assert p.console is con and "fold blockage1-excluded: done" in buf.getvalue()
+
+
+def test_terminal_bars_show_a_bracketed_method_label_whole():
+    buf = io.StringIO()
+    con = Console(file=buf, force_terminal=True, width=160)
+    p = make_progress(con)
+    with p:
+        t = p.add_task("score[variant=gru] vibration1 s0", total=2)
+        p.update(t, advance=1)
+        p.refresh()
+    assert "score[variant=gru] vibration1 s0" in buf.getvalue()

@@ -95,7 +95,8 @@ class LineProgress:
 def make_progress(console: Console, min_interval_s: float = 10.0):
     """rich bars when ``console`` is a terminal, else :class:`LineProgress` printing through it."""
     if console.is_terminal:
-        return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+        # descriptions are plain text (method labels such as score[variant=gru] hold brackets)
+        return Progress(TextColumn("{task.description}", markup=False), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                         TimeRemainingColumn(), console=console, transient=False)
     return LineProgress(lambda line: console.print(line, highlight=False, markup=False, soft_wrap=True),
                         min_interval_s=min_interval_s, console=console)
