@@ -57,7 +57,7 @@ def test_a_differing_archived_record_is_refused_without_replace_and_nothing_is_w
     archive_run(run.out_dir, archive)
     target = sorted((archive / "jobs").iterdir())[0]
     rec = read_record(target)
-    rec["fit_seconds"] = -1.0
+    rec["n_train_windows"] = -1
     target.write_bytes(record_bytes(rec))
     before = {p.name: p.read_bytes() for p in (archive / "jobs").iterdir()}
     with pytest.raises(ValueError, match="differ"):
@@ -65,7 +65,7 @@ def test_a_differing_archived_record_is_refused_without_replace_and_nothing_is_w
     assert {p.name: p.read_bytes() for p in (archive / "jobs").iterdir()} == before
     s = archive_run(run.out_dir, archive, replace=True)
     assert s.replaced == [target.name[:-len(".json.gz")]]
-    assert read_record(target)["fit_seconds"] != -1.0
+    assert read_record(target)["n_train_windows"] != -1
 
 
 def test_records_of_another_campaign_are_refused(run, tmp_path, make_frameset):

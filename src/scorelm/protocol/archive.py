@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..atomic import atomic_path
-from .sweep import ARCHIVED_SUFFIX, collect, read_record
+from .sweep import ARCHIVED_SUFFIX, _safe, collect
 
 GZIP_LEVEL = 9
 SIDE_FILES = ("label_selections.json",)     # run-level files a later sweep must reuse (budgets.load_or_draw)
@@ -42,14 +42,6 @@ def record_bytes(record: dict) -> bytes:
     return gzip.compress(text.encode(), compresslevel=GZIP_LEVEL, mtime=0)
 
 
-def _key(record: dict) -> str:
-    from .sweep import Job, _safe
-
-    j = dict(record["job"])
-    j["overrides"] = tuple(tuple(kv) for kv in j.get("overrides", ()))
-    return _safe(Job(**j).key)
-
-
 def archive_run(run_dir: Path, archive_dir: Path, replace: bool = False) -> ArchiveSummary:
     """Copy every done record of ``run_dir`` into ``archive_dir/jobs`` as ``<key>.json.gz``.
 
@@ -67,21 +59,19 @@ def archive_run(run_dir: Path, archive_dir: Path, replace: bool = False) -> Arch
     plan: list[tuple[str, bytes, str]] = []
     summary = ArchiveSummary()
     records = collect(run_dir)
-    held = collect(archive_dir) if jobs.is_dir() else []
-    identities = {r.get("data_identity") for r in records + held}
+    held = {r["key"]: r for r in collect(archive_dir)} if jobs.is_dir() else {}
+    identities = {r.get("data_identity") for r in records + list(held.values())}
     if len(identities) > 1:
         raise ValueError(f"{archive_dir}: records from {len(identities)} different token stores (data identities "
                          f"{sorted(map(str, identities))}); an archive holds one campaign")
     for rec in records:
-        key = _key(rec)
-        data = record_bytes(rec)
-        target = jobs / f"{key}.json{ARCHIVED_SUFFIX}"
-        if not target.is_file():
-            plan.append((key, data, "added"))
-        elif read_record(target) == json.loads(json.dumps(rec)):
+        key = _safe(rec["key"])
+        if rec["key"] not in held:
+            plan.append((key, record_bytes(rec), "added"))
+        elif held[rec["key"]] == rec:
             summary.unchanged.append(key)
         else:
-            plan.append((key, data, "replaced"))
+            plan.append((key, record_bytes(rec), "replaced"))
     conflicts = [k for k, _, how in plan if how == "replaced"]
     if conflicts and not replace:
         raise ValueError(f"{archive_dir}: {len(conflicts)} archived records differ from the run's "
