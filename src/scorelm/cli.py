@@ -332,7 +332,10 @@ def report(run: Path = typer.Option(Path("runs/eval"), help="run folder"),
 def archive(run: Path = typer.Option(Path("runs/eval"), help="run folder written by `scorelm evaluate`"),
             out: Path = typer.Option(Path("results/eval"), help="archive folder (records as jobs/<key>.json.gz)"),
             replace: bool = typer.Option(False, help="overwrite archived records that differ from the run's")) -> None:
-    """Copy a run's done records into a compressed archive that `report` and `evaluate --out` read."""
+    """Copy a run's done records into a compressed archive that `report` and `evaluate --out` read.
+
+    With --out equal to --run, compress the plain records that `evaluate --out ARCHIVE` left there, in place.
+    """
     from .protocol.archive import archive_run
 
     try:

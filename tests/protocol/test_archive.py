@@ -99,12 +99,42 @@ def test_a_damaged_archived_record_is_named_and_not_counted_done(run, tmp_path):
         read_record(target)
 
 
-def test_archiving_refuses_a_folder_without_records_and_the_run_itself(run, tmp_path):
+def test_archiving_refuses_a_folder_without_records(run, tmp_path):
     with pytest.raises(FileNotFoundError, match="jobs/"):
         archive_run(tmp_path / "nothing", tmp_path / "archive")
-    with pytest.raises(ValueError, match="run folder itself"):
-        archive_run(run.out_dir, run.out_dir)
+    with pytest.raises(FileNotFoundError, match="jobs/"):
+        archive_run(tmp_path / "nothing", tmp_path / "nothing")
     assert not (tmp_path / "archive").exists()
+
+
+def test_archiving_a_folder_onto_itself_compresses_its_plain_records_in_place(run, tmp_path):
+    before = collect(run.out_dir)
+    partial = run.jobs_dir / "unfinished.json"
+    partial.write_text(json.dumps({"job": {}, "key": "unfinished", "done": False}))
+    s = archive_run(run.out_dir, run.out_dir)
+    assert len(s.added) == 2 and not s.unchanged and not s.replaced
+    assert sorted(p.name for p in run.jobs_dir.iterdir()) == sorted(
+        [k + ".json.gz" for k in s.added] + ["unfinished.json"])            # records not done stay as they are
+    assert collect(run.out_dir) == before
+    archive_run(run.out_dir, tmp_path / "copy")                        # the same bytes as archiving elsewhere
+    assert all((run.jobs_dir / f"{k}.json.gz").read_bytes() == (tmp_path / "copy" / "jobs" / f"{k}.json.gz").read_bytes()
+               for k in s.added)
+    s = archive_run(run.out_dir, run.out_dir)
+    assert not (s.added or s.unchanged or s.replaced)                  # nothing plain left to compress
+
+
+def test_in_place_compression_keeps_a_conflicting_pair_untouched_unless_replace(run):
+    plain = sorted(run.jobs_dir.glob("*.json"))[0]
+    rec = read_record(plain)
+    packed = plain.with_name(plain.name + ".gz")
+    packed.write_bytes(record_bytes({**rec, "n_train_windows": -1}))
+    others = sorted(run.jobs_dir.iterdir())
+    with pytest.raises(ValueError, match="differ from their compressed copies"):
+        archive_run(run.out_dir, run.out_dir)
+    assert sorted(run.jobs_dir.iterdir()) == others and read_record(packed)["n_train_windows"] == -1
+    s = archive_run(run.out_dir, run.out_dir, replace=True)
+    assert s.replaced == [plain.name[:-len(".json")]] and not plain.exists()
+    assert read_record(packed) == rec                                   # the plain record, which readers preferred, won
 
 
 def test_the_archive_command_reports_what_it_did_and_names_a_missing_run(run, tmp_path):

@@ -79,6 +79,25 @@ def test_interrupted_sweep_resumes_without_refitting_done_jobs(ctx):
     assert len(FITS) == 4 and FITS[-1][1] == 1
 
 
+def test_a_done_record_of_another_profile_is_refused_not_reused(ctx):
+    FITS.clear()
+    run_sweep([Job("toy_centroid", "vibration1", 0, "ci")], ctx)
+    with pytest.raises(ValueError, match="profile 'ci'.*asks for 'quick'"):
+        run_sweep([Job("toy_centroid", "vibration1", 0, "quick")], ctx)
+    assert len(FITS) == 1
+
+
+def test_report_refuses_a_row_that_mixes_profiles(ctx):
+    from scorelm.protocol.report import primary_rows
+
+    recs = run_sweep([Job("toy_centroid", t, 0, "ci") for t in ("vibration1", "blockage1")], ctx)
+    recs[1]["job"]["profile"] = "paper"
+    with pytest.raises(ValueError, match="toy_centroid mix profiles ci, paper"):
+        primary_rows(recs)
+    recs[1]["job"]["profile"] = "ci"
+    assert primary_rows(recs)[0]["profile"] == "ci"
+
+
 def test_label_budget_trains_on_that_many_windows_per_class_and_skips_short_folds(ctx):
     r = run_sweep([Job("toy_centroid", "vibration1", 0, "ci", budget=2, experiment="labels")], ctx)[0]
     assert r["n_train_windows"] == 2 * 5

@@ -48,11 +48,13 @@ def archive_run(run_dir: Path, archive_dir: Path, replace: bool = False) -> Arch
     A record whose key the archive already holds with different content is a conflict (a rerun
     under changed code or data): without ``replace`` nothing at all is written and ValueError
     lists the conflicting keys. Records of other token stores than the archive's (another
-    ``data_identity``) are refused the same way. Each file is written atomically.
+    ``data_identity``) are refused the same way. Each file is written atomically. When
+    ``run_dir`` is the archive itself, its plain records are compressed in place
+    (:func:`compact_archive`).
     """
     run_dir, archive_dir = Path(run_dir), Path(archive_dir)
     if run_dir.resolve() == archive_dir.resolve():
-        raise ValueError(f"archive folder {archive_dir} is the run folder itself")
+        return compact_archive(archive_dir, replace=replace)
     if not (run_dir / "jobs").is_dir():
         raise FileNotFoundError(f"{run_dir}: no jobs/ folder; expected a run written by `scorelm evaluate`")
     jobs = archive_dir / "jobs"
@@ -87,4 +89,50 @@ def archive_run(run_dir: Path, archive_dir: Path, replace: bool = False) -> Arch
     for src, dst in sides:
         with atomic_path(dst, ".part") as tmp:
             shutil.copyfile(src, tmp)
+    return summary
+
+
+def compact_archive(archive_dir: Path, replace: bool = False) -> ArchiveSummary:
+    """Compress the plain done records (``<key>.json``) that ``evaluate --out ARCHIVE`` left in an archive.
+
+    Each becomes ``<key>.json.gz`` (written atomically, read back and compared) and only then is
+    the plain file removed, so an interruption leaves every record readable. A key held in both
+    forms with different content is a conflict: nothing is written unless ``replace``, in which
+    case the plain record (the one readers already prefer) wins. Records that are not done stay
+    as they are; the one-campaign rule of :func:`archive_run` holds here too.
+    """
+    from .sweep import read_record
+
+    archive_dir = Path(archive_dir)
+    jobs = archive_dir / "jobs"
+    if not jobs.is_dir():
+        raise FileNotFoundError(f"{archive_dir}: no jobs/ folder; expected an archive or a run")
+    summary = ArchiveSummary()
+    records = collect(archive_dir)              # reads both forms; raises on a damaged file
+    identities = {r.get("data_identity") for r in records}
+    if len(identities) > 1:
+        raise ValueError(f"{archive_dir}: records from {len(identities)} different token stores (data identities "
+                         f"{sorted(map(str, identities))}); an archive holds one campaign")
+    plan: list[tuple[Path, Path, bytes, str]] = []
+    for plain in sorted(jobs.glob("*.json")):
+        rec = read_record(plain)
+        if not rec.get("done"):
+            continue
+        packed = plain.with_name(plain.name + ARCHIVED_SUFFIX)
+        how = "added"
+        if packed.is_file():
+            how = "unchanged" if read_record(packed) == rec else "replaced"
+        plan.append((plain, packed, record_bytes(rec), how))
+    conflicts = [p.name for p, _, _, how in plan if how == "replaced"]
+    if conflicts and not replace:
+        raise ValueError(f"{archive_dir}: {len(conflicts)} plain records differ from their compressed copies "
+                         f"(first: {conflicts[0]}); pass replace=True (--replace) to keep the plain ones")
+    for plain, packed, data, how in plan:
+        if how != "unchanged":
+            with atomic_path(packed, ".gz.part") as tmp:
+                tmp.write_bytes(data)
+            if read_record(packed) != read_record(plain):
+                raise ValueError(f"{packed}: compressed copy does not read back as {plain}")
+        plain.unlink()
+        getattr(summary, how).append(plain.name[: -len(".json")])
     return summary

@@ -68,10 +68,14 @@ def primary_rows(records: list[dict], experiment: str = "primary") -> list[dict]
     """One row per method label: recall at each horizon, 10-frame BA/F1, mean and population SD over seeds."""
     rows = []
     for label, recs in primary_groups(records, experiment).items():
+        profiles = sorted({r["job"]["profile"] for r in recs})
+        if len(profiles) > 1:
+            raise ValueError(f"the {experiment} records of {label} mix profiles {', '.join(profiles)}; "
+                             "a row averages one recipe, so report each profile from its own run folder")
         seeds, incomplete = complete_seeds(recs)
         row: dict = {"method": label, "seeds": len(seeds), "folds": len({r["job"]["target"] for r in recs}),
                      "incomplete_seeds": incomplete,
-                     "profile": ",".join(sorted({r["job"]["profile"] for r in recs}))}
+                     "profile": profiles[0]}
         recs = [r for rs in seeds.values() for r in rs]
         horizons = sorted({h for r in recs for h in r["horizons"]}, key=int)
         for h in horizons:

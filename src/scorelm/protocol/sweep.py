@@ -177,8 +177,10 @@ def _score_windows(method, frames: FrameSet, windows: list[np.ndarray]) -> dict:
 def run_job(job: Job, ctx: SweepContext, force: bool = False) -> dict:
     """Fit one method on one fold's source data and score its target windows; write the record."""
     path = ctx.record_path(job)
-    if not force and is_done(path):
-        return read_record(record_file(path))
+    if not force:
+        done = done_record(job, ctx)
+        if done is not None:
+            return done
     set_job_threads()
     frames = load_frames(ctx)
     fold = get_fold(job.target, frames.recordings())
@@ -188,6 +190,25 @@ def run_job(job: Job, ctx: SweepContext, force: bool = False) -> dict:
     method = registry.create(job.method, profile=job.profile, **dict(job.overrides))
     with encoder_cache(Path(ctx.out_dir) / "encoder_cache"):
         return _run_fitted(job, ctx, path, frames, fold, built, ident, method)
+
+
+def done_record(job: Job, ctx: SweepContext) -> dict | None:
+    """The done record of ``job`` in the run folder, or None when it still has to run.
+
+    Job keys leave the profile out (the archived paper-profile keys stay as they are), so a run
+    folder that holds a method's ``quick`` record would otherwise answer a ``paper`` request with
+    it: a done record of another profile raises ValueError naming its file.
+    """
+    path = ctx.record_path(job)
+    if not is_done(path):
+        return None
+    found = record_file(path)
+    record = read_record(found)
+    had = record.get("job", {}).get("profile")
+    if had != job.profile:
+        raise ValueError(f"{found}: this done record of {job.key} ran at profile {had!r}, but the sweep asks for "
+                         f"{job.profile!r}; use another run folder (--out), or delete the record to rerun it")
+    return record
 
 
 def set_job_threads() -> None:
@@ -308,7 +329,7 @@ def run_sweep(jobs: list[Job], ctx: SweepContext, executor: str = "local", worke
               address: str | None = None, progress: Callable[[Job, dict], None] | None = None) -> list[dict]:
     """Run every job not yet done; returns all records (old and new), in job order."""
     Path(ctx.jobs_dir).mkdir(parents=True, exist_ok=True)
-    todo = [j for j in jobs if not is_done(ctx.record_path(j))]
+    todo = [j for j in jobs if done_record(j, ctx) is None]      # raises on a record of another profile
     if executor == "local" or (executor == "process" and workers <= 1):
         for j in todo:
             rec = run_job(j, ctx)
