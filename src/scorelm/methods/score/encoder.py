@@ -155,6 +155,17 @@ def count_parameters(model: nn.Module) -> int:
     return int(sum(p.numel() for p in model.parameters() if p.requires_grad))
 
 
+def content_and_gate(h: torch.Tensor, in_proj: nn.Linear, conv1d: nn.Conv1d, d_inner: int):
+    """The SSM blocks' input stage: h (n, L, d_model) -> content x = SiLU(causal conv(W_x h)), gate z = W_z h.
+
+    Both (n, L, d_inner). in_proj is applied through the row blocks of its weight, which gives
+    contiguous x and z directly (same parameters and result as splitting one output).
+    """
+    w_in = in_proj.weight
+    x = causal_conv_silu(F.linear(h, w_in[:d_inner]), conv1d.weight, conv1d.bias)
+    return x, F.linear(h, w_in[d_inner:])
+
+
 class SelectiveSSM(nn.Module):
     """Mamba-style mixer over one sequence of loops: (n, L, d_model) -> (n, L, d_model)."""
 
@@ -177,12 +188,7 @@ class SelectiveSSM(nn.Module):
         _init_dt_bias(self.dt_proj.bias, cfg)
 
     def forward(self, h: torch.Tensor) -> torch.Tensor:
-        d_in = self.d_inner
-        w_in = self.in_proj.weight
-        # in_proj is applied through the row blocks of its weight, which gives contiguous content
-        # x and gate z directly (same parameters and result as splitting one output)
-        x = causal_conv_silu(F.linear(h, w_in[:d_in]), self.conv1d.weight, self.conv1d.bias)   # (n, L, d_inner)
-        z = F.linear(h, w_in[d_in:])
+        x, z = content_and_gate(h, self.in_proj, self.conv1d, self.d_inner)
         dt, B, C = torch.split(self.x_proj(x), [self.dt_rank, self.d_state, self.d_state], dim=-1)
         A = -torch.exp(self.A_log)
         # Delta = softplus(dt_proj(dt)), the scan and the y * SiLU(z) gate in one fused operation
@@ -224,10 +230,7 @@ class TimeInvariantSSM(nn.Module):
         _init_dt_bias(self.dt_bias, cfg)
 
     def forward(self, h: torch.Tensor) -> torch.Tensor:
-        d_in = self.d_inner
-        w_in = self.in_proj.weight
-        x = causal_conv_silu(F.linear(h, w_in[:d_in]), self.conv1d.weight, self.conv1d.bias)   # (n, L, d_inner)
-        z = F.linear(h, w_in[d_in:])
+        x, z = content_and_gate(h, self.in_proj, self.conv1d, self.d_inner)
         n, length = x.shape[:2]
         B = self.B.expand(n, length, self.d_state).contiguous()
         C = self.C.expand(n, length, self.d_state).contiguous()
