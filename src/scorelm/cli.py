@@ -301,20 +301,19 @@ class _IQFactory:
 
 
 def _print_primary(run: Path) -> None:
-    from .protocol.report import primary_rows
+    from .protocol.report import format_cell, primary_rows, primary_table
     from .protocol.sweep import collect
 
     rows = primary_rows(collect(run))
     if not rows:
         return
+    _, header, cells = primary_table(rows)
     t = Table(title="Capture-mean recall (%), mean (population SD) over seeds")
-    hs = sorted({k.split("_")[1] for r in rows for k in r if k.startswith("recall_")}, key=int)
-    for c in ["method", *[f"{h} fr" for h in hs], "BA 10", "F1 10", "params"]:
-        t.add_column(c, justify="right")
-    f = lambda v: f"{v[0]:.2f} ({v[1]:.2f})"
-    for r in rows:
-        t.add_row(escape(r["method"]), *[f(r[f"recall_{h}"]) for h in hs], f(r["ba_10"]), f(r["f1_10"]),
-                  f"{r['n_params']:,}" if r["n_params"] else "-")
+    for c in header:
+        t.add_column(c.replace("-frame recall", " fr").replace("10-frame ", "").replace("Method", "method"),
+                     justify="right")
+    for r in cells:
+        t.add_row(*[escape(format_cell(x)) for x in r])
     console.print(t)
 
 

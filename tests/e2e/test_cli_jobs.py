@@ -67,9 +67,13 @@ def test_the_printed_primary_table_keeps_a_variant_label_whole(tmp_path, monkeyp
     from scorelm import cli
     from scorelm.protocol import report
 
-    row = {"method": "score[variant=gru]", "recall_10": (50.0, 1.0), "ba_10": (50.0, 1.0), "f1_10": (40.0, 1.0),
-           "n_params": 38_749}
+    row = {"method": "score[variant=gru]", "profile": "quick", "seeds": 2, "folds": 8, "recall_10": (50.0, 1.0),
+           "ba_10": (50.0, 1.0), "f1_10": (40.0, 1.0), "n_params": 38_749}
     monkeypatch.setattr(report, "primary_rows", lambda records: [row])
     monkeypatch.setattr(cli, "console", Console(record=True, width=200))
     cli._print_primary(tmp_path)
-    assert "score[variant=gru]" in cli.console.export_text()
+    text = cli.console.export_text()
+    assert "score[variant=gru]" in text
+    # the same cells as the report's primary table, profile included
+    assert all(report.format_cell(c) in text for c in report.primary_table([row])[2][0])
+    assert "quick" in text and "50.00 (1.00)" in text and "38749" in text

@@ -254,11 +254,29 @@ def gap_rows(records: list[dict]) -> list[dict]:
 
 
 # --------------------------------------------------------------------------- writing
-def _fmt(ms) -> str:
+def format_cell(ms) -> str:
+    """One table cell as text: (mean, SD) as "m.mm (s.ss)", NaN means as n/a, None as -, the rest with str()."""
+    if ms is None:
+        return "-"
     if isinstance(ms, tuple):
         m, sd = ms
         return "n/a" if m != m else f"{m:.2f} ({sd:.2f})"
     return str(ms)
+
+
+def primary_table(prim: list[dict]) -> tuple[list[str], list[str], list[list]]:
+    """The primary table of ``primary_rows``: (horizons, header, rows of raw cells).
+
+    Cells are strings, ints, None or (mean, SD) tuples; the Markdown/CSV writer and the CLI's
+    terminal table both format these rows, so the two always show the same columns.
+    """
+    horizons = sorted({k.split("_")[1] for r in prim for k in r if k.startswith("recall_")}, key=int)
+    header = ["Method", "profile", "seeds", "folds"] + [f"{h}-frame recall" for h in horizons] + \
+             ["10-frame BA", "10-frame F1", "params"]
+    missing = (np.nan, np.nan)
+    rows = [[r["method"], r["profile"], r["seeds"], r["folds"]] + [r.get(f"recall_{h}", missing) for h in horizons]
+            + [r.get("ba_10", missing), r.get("f1_10", missing), r["n_params"]] for r in prim]
+    return horizons, header, rows
 
 
 def _write_table(out: Path, name: str, header: list[str], rows: list[list], title: str) -> str:
@@ -270,7 +288,7 @@ def _write_table(out: Path, name: str, header: list[str], rows: list[list], titl
             for r in rows:
                 w.writerow([x if not isinstance(x, tuple) else f"{x[0]:.4f}±{x[1]:.4f}" for x in r])
     md = [f"### {title}", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    md += ["| " + " | ".join(_fmt(x) for x in r) + " |" for r in rows]
+    md += ["| " + " | ".join(format_cell(x) for x in r) + " |" for r in rows]
     return "\n".join(md) + "\n"
 
 
@@ -282,12 +300,7 @@ def write_report(run_dir: Path, out: Path | None = None, extra_sections: list[st
     sections = ["# Results", "", f"{len(records)} job records from `{run_dir}`.", ""]
     prim = primary_rows(records)
     if prim:
-        horizons = sorted({k.split("_")[1] for r in prim for k in r if k.startswith("recall_")}, key=int)
-        header = ["Method", "profile", "seeds"] + [f"{h}-frame recall" for h in horizons] + \
-                 ["10-frame BA", "10-frame F1", "params"]
-        header.insert(3, "folds")
-        rows = [[r["method"], r["profile"], r["seeds"], r["folds"]] + [r.get(f"recall_{h}", (np.nan, np.nan)) for h in horizons]
-                + [r.get("ba_10", (np.nan, np.nan)), r.get("f1_10", (np.nan, np.nan)), r["n_params"]] for r in prim]
+        horizons, header, rows = primary_table(prim)
         sections.append(_write_table(out, "primary", header, rows,
                                      "Primary: capture-mean recall (%) and pooled 10-frame BA / macro-F1, mean (population SD)"))
         notes = variant_notes([r["method"] for r in prim])
