@@ -384,6 +384,42 @@ def sessions(tokens: Path = typer.Option(Path("runs/tokens"), help="main-session
     console.print(f"records in [bold]{out / 'folds'}[/bold]; summary [bold]{out / 'sessions.json'}[/bold]")
 
 
+@app.command()
+def severity(tokens: Path = typer.Option(Path("runs/tokens"), help="token-store folder of the evaluation campaign"),
+             run: Path = typer.Option(Path("runs/eval"), help="evaluation run folder whose encoder_cache holds the "
+                                                            "fold encoders (a fold without one is pretrained)"),
+             out: Path = typer.Option(Path("runs/severity"), help="study folder (fold records, summary)"),
+             profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | paper (SCORE's recipe)"),
+             seeds: str = typer.Option("0", help="comma-separated SCORE seeds"),
+             variants: str = typer.Option("full", help="comma-separated: full, or SCORE variants such as physical_only"),
+             folds: str = typer.Option("all", help="comma-separated held-out fault recordings, or 'all'"),
+             report_dir: Optional[Path] = typer.Option(None, help="also copy severity.section.md here (e.g. "
+                                                                  "RUN/report) so `scorelm report` includes it")) -> None:
+    """Severity ordering beyond the paper: is each held-out capture more or less severe than its source twin?"""
+    from .atomic import atomic_path
+    from .io.stores import load_frameset
+    from .protocol.severity import SeverityConfig, run_severity, section_markdown
+
+    check_profile(profile)
+    try:
+        configs = [SeverityConfig(profile=profile, variant=None if v.strip() == "full" else v.strip())
+                   for v in variants.split(",")]
+        frames = load_frameset(tokens)
+        summary = run_severity(frames, configs, [int(x) for x in seeds.split(",")], out, Path(run) / "encoder_cache",
+                               None if folds == "all" else [f.strip() for f in folds.split(",")],
+                               progress=lambda label, t, seed, new: err_console.print(
+                                   f"{label} seed {seed} {t}-excluded: {'computed' if new else 'reused'}",
+                                   markup=False))
+    except (KeyError, ValueError) as exc:
+        raise typer.BadParameter(str(exc))
+    section = section_markdown(summary)
+    if report_dir is not None:
+        with atomic_path(Path(report_dir) / "severity.section.md", ".md.part") as tmp:
+            tmp.write_text(section)
+    typer.echo(section)
+    console.print(f"records in [bold]{out / 'folds'}[/bold]; summary [bold]{out / 'severity.json'}[/bold]")
+
+
 # --------------------------------------------------------------------------- a model to take home
 @app.command()
 def train(recordings: Path = typer.Option(..., "--recordings", help="token-store folder, or any raw input"),

@@ -1,0 +1,235 @@
+"""Severity ordering under the capture-excluded protocol (beyond the paper).
+
+The paper names severity estimation as future work, and its protocol couples recording and
+severity: when a fault's capture at one severity is held out, the same fault's capture at the
+other severity stays in the source. So the one question about severity that the protocol can
+ask without labels from the target is ordinal: *is the held-out capture more or less severe
+than the source capture of the same fault?*
+
+SCORE's readout already measures displacement from the healthy centre. For a window mean z_w
+(128,), the source healthy centre mu_0 and the unit direction d_c of fault c (both fitted on
+source windows only, ``readout.DirectionalReadout``):
+
+    a_w = (z_w - mu_0) . d_c          projection on the fault's direction (embedding units)
+    n_w = ||z_w - mu_0||              distance from healthy, direction-free
+
+The source reference is the mean of the same quantity over the source windows of fault c (all
+from the other-severity capture). A target window reads "more severe than the source capture"
+when its value exceeds that reference; the truth is whether the target's severity index (1 or
+2, ``recordings.RecordingSpec``) exceeds the source capture's. Nothing here is fitted on, or
+normalised by, the target: the rule has no free parameter.
+
+The projection uses the held-out capture's true fault (severity is judged given the diagnosis),
+so these numbers are conditional on a correct fault decision; the record also keeps each
+window's predicted fault so the two can be read together.
+
+Severity indices are the dataset's acquisition settings, not magnitudes on one scale: for
+blockage (30 / 60 %), degradation (6 / 16 against 10 / 16 RX covered) and misalignment (5 / 10
+deg yaw) index 2 is the larger physical fault; for vibration (20 / 40 Hz) it is a higher
+frequency, not a larger amplitude, so an ordering there is not implied by the physics.
+
+Layout under the output folder (atomic files; reruns reuse records whose hash matches):
+
+    folds/<target>__<method label>__s<seed>.json     one record per (fold, variant, seed)
+    severity.json, severity.section.md               summary
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..atomic import atomic_path, write_json
+from ..frameset import FrameSet
+from ..methods import registry
+from ..methods.score.readout import DirectionalReadout, window_means
+from ..profiles import check_profile
+from ..recordings import FAULT_NAMES, FAULT_RECORDINGS, Fault, other_severity, recording_spec
+from .folds import get_fold
+from .sweep import _safe, data_identity, encoder_cache, set_job_threads, source_fit_data
+from .windows import CENTRE_WINDOW, make_windows
+
+MEASURES = ("projection", "distance")
+
+
+@dataclass(frozen=True)
+class SeverityConfig:
+    """One severity-ordering study: SCORE (or a variant) at ``profile``, one seed per record."""
+
+    profile: str = "paper"
+    variant: str | None = None          # None: the full encoder; else a ScoreConfig variant
+    window: int = CENTRE_WINDOW
+
+    def __post_init__(self) -> None:
+        check_profile(self.profile)
+        if self.window < 1:
+            raise ValueError(f"SeverityConfig.window must be >= 1; got {self.window}")
+
+    @property
+    def overrides(self) -> dict:
+        return {} if self.variant is None else {"variant": self.variant}
+
+    @property
+    def method_label(self) -> str:
+        return "score" if self.variant is None else f"score[variant={self.variant}]"
+
+
+def severity_measures(readout: DirectionalReadout, window_z: np.ndarray, fault: int) -> dict[str, np.ndarray]:
+    """a_w and n_w of window means (n, d) for ``fault`` (a Fault id in ``readout.classes``): each (n,)."""
+    v = np.atleast_2d(np.asarray(window_z, np.float64)) - readout.mu0
+    d = readout.directions[list(readout.classes).index(int(fault))]
+    return {"projection": v @ d, "distance": np.linalg.norm(v, axis=1)}
+
+
+def order_windows(target: dict[str, np.ndarray], source: dict[str, np.ndarray], target_more_severe: bool) -> dict:
+    """Per measure: the source reference (mean), target values, per-window calls and their accuracy.
+
+    target/source: measure -> (n,) values of the held-out capture's and the source capture's
+    windows of the same fault. A window is called "more severe" when its value exceeds the
+    source mean; ``target_more_severe`` is the truth.
+    """
+    out = {}
+    for m in MEASURES:
+        ref = float(np.mean(source[m]))
+        vals = np.asarray(target[m], np.float64)
+        calls = vals > ref
+        out[m] = {"source_mean": ref, "source_sd": float(np.std(source[m])),
+                  "target_median": float(np.median(vals)) if vals.size else float("nan"),
+                  "ratio": float(np.median(vals) / ref) if vals.size and ref != 0 else float("nan"),
+                  "more_severe": calls.tolist(),
+                  "window_accuracy": float(np.mean(calls == target_more_severe)) if vals.size else float("nan"),
+                  "capture_call": bool(np.median(vals) > ref) if vals.size else None}
+    return out
+
+
+def _fold_hash(config: SeverityConfig, target: str, seed: int, ident: str, method_cfg: dict) -> str:
+    blob = json.dumps([asdict(config), target, seed, ident, method_cfg], sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def run_fold(frames: FrameSet, target: str, seed: int, config: SeverityConfig, out: Path, cache: Path,
+             force: bool = False) -> tuple[dict, bool]:
+    """Fit SCORE on ``target``'s fold (source only; the cache's encoder when present) and order the held-out capture.
+
+    Returns (record, whether this call computed it).
+    """
+    spec = recording_spec(target)
+    if spec.fault == Fault.HEALTHY:
+        raise ValueError("severity ordering needs a fault recording as the held-out target; got healthy")
+    fold = get_fold(spec.name, frames.recordings())
+    method = registry.create("score", profile=config.profile, **config.overrides)
+    ident = data_identity(frames)
+    chash = _fold_hash(config, spec.name, seed, ident, method.config_dict())
+    path = Path(out) / "folds" / f"{_safe(f'{spec.name}__{config.method_label}__s{seed}')}.json"
+    if not force and path.is_file():
+        old = json.loads(path.read_text())
+        if old.get("done") and old.get("config_hash") == chash:
+            return old, False
+    set_job_threads()
+    data, src_windows, src_labels = source_fit_data(frames, fold)
+    with encoder_cache(Path(cache)):
+        method.fit(data, seed)
+    fault = int(spec.fault)
+    src_z = method.embed(data.frames)
+    src_fault = [w for w, y in zip(src_windows, src_labels) if int(y) == fault]
+    tgt = frames.subset(frames.of_recording(spec.name))
+    tgt_windows = make_windows(tgt, config.window)
+    tgt_means = window_means(method.embed(tgt), tgt_windows)
+    source_name = other_severity(spec.name)
+    truth = spec.severity > recording_spec(source_name).severity
+    record = {"key": path.stem, "target": spec.name, "source_capture": source_name, "fault": FAULT_NAMES[fault - 1],
+              "target_severity": spec.severity, "source_severity": recording_spec(source_name).severity,
+              "target_more_severe": bool(truth), "seed": int(seed), "method_label": config.method_label,
+              "config": asdict(config), "config_hash": chash, "data_identity": ident,
+              "encoder_from_cache": bool(method.encoder_from_cache),
+              "n_source_windows": len(src_fault), "n_target_windows": len(tgt_windows),
+              "predicted": np.asarray(method.classes)[np.argmax(method.readout.scores(tgt_means), axis=1)].tolist()
+              if len(tgt_windows) else [],
+              "measures": order_windows(severity_measures(method.readout, tgt_means, fault),
+                                        severity_measures(method.readout, window_means(src_z, src_fault), fault),
+                                        truth),
+              "done": True}
+    write_json(path, record)
+    return record, True
+
+
+def summarise(records: list[dict]) -> dict:
+    """Per method label and measure: capture-mean window accuracy, capture calls right, per fault, over seeds.
+
+    A (fold, seed) record is one capture; ``capture_mean`` averages the per-capture window accuracies
+    (every capture counts once, as the paper's capture-mean recall does).
+    """
+    out: dict = {}
+    for label in sorted({r["method_label"] for r in records}):
+        recs = [r for r in records if r["method_label"] == label]
+        entry = {"seeds": sorted({r["seed"] for r in recs}), "captures": len(recs), "measures": {}}
+        for m in MEASURES:
+            acc = [r["measures"][m]["window_accuracy"] for r in recs if r["n_target_windows"]]
+            calls = [r["measures"][m]["capture_call"] == r["target_more_severe"] for r in recs if r["n_target_windows"]]
+            per_fault = {}
+            for f in FAULT_NAMES:
+                fr = [r for r in recs if r["fault"] == f and r["n_target_windows"]]
+                if fr:
+                    per_fault[f] = {"window_accuracy": float(np.mean([r["measures"][m]["window_accuracy"] for r in fr])),
+                                    "capture_calls_right": int(sum(r["measures"][m]["capture_call"] == r["target_more_severe"]
+                                                                   for r in fr)),
+                                    "captures": len(fr),
+                                    "median_ratio": float(np.median([r["measures"][m]["ratio"] for r in fr]))}
+            entry["measures"][m] = {"capture_mean": float(np.mean(acc)) if acc else float("nan"),
+                                    "capture_calls_right": int(sum(calls)), "captures": len(calls),
+                                    "per_fault": per_fault}
+        out[label] = entry
+    return out
+
+
+def section_markdown(summary: dict) -> str:
+    """The report section: per method, measure and fault, window accuracy (%) and capture calls right."""
+    lines = ["### Severity ordering of the held-out capture (beyond the paper)", "",
+             "Is the held-out capture more or less severe than the source capture of the same fault? A window "
+             "is called more severe when its healthy-relative projection on the fault's source direction "
+             "(or its distance from the healthy centre) exceeds the source capture's mean. Chance is 50 %; "
+             "the projection uses the true fault. Vibration's severities are 20 and 40 Hz, so no ordering "
+             "follows from the physics there.", ""]
+    header = ["Method", "measure", "seeds", *FAULT_NAMES, "capture-mean window acc.", "capture calls right"]
+    lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for label, e in summary.items():
+        for m in MEASURES:
+            s = e["measures"][m]
+            cells = []
+            for f in FAULT_NAMES:
+                pf = s["per_fault"].get(f)
+                cells.append("-" if pf is None else f"{100 * pf['window_accuracy']:.1f} "
+                                                    f"({pf['capture_calls_right']}/{pf['captures']}; x{pf['median_ratio']:.2f})")
+            lines.append("| " + " | ".join([label, m, ",".join(map(str, e["seeds"])), *cells,
+                                            f"{100 * s['capture_mean']:.1f}",
+                                            f"{s['capture_calls_right']}/{s['captures']}"]) + " |")
+    lines += ["", "Per fault: window accuracy % (capture calls right / captures; median target / source ratio).", ""]
+    return "\n".join(lines)
+
+
+def run_severity(frames: FrameSet, configs: list[SeverityConfig], seeds: list[int], out: Path, cache: Path,
+                 targets: list[str] | None = None,
+                 progress: Callable[[str, str, int, bool], None] | None = None) -> dict:
+    """Every (config, seed, target) record, then one summary (severity.json, severity.section.md) under ``out``.
+
+    ``progress(method label, target, seed, computed)`` after each record.
+    """
+    targets = list(FAULT_RECORDINGS) if targets is None else [recording_spec(t).name for t in targets]
+    records = []
+    for config in configs:
+        for seed in seeds:
+            for t in targets:
+                rec, computed = run_fold(frames, t, seed, config, out, cache)
+                records.append(rec)
+                if progress:
+                    progress(config.method_label, t, seed, computed)
+    summary = summarise(records)
+    write_json(Path(out) / "severity.json", {"configs": [asdict(c) for c in configs], "seeds": list(seeds),
+                                             "targets": targets, "summary": summary})
+    with atomic_path(Path(out) / "severity.section.md", ".md.part") as tmp:
+        tmp.write_text(section_markdown(summary))
+    return summary
