@@ -207,7 +207,10 @@ def section_markdown(summary: dict) -> str:
             lines.append("| " + " | ".join([label, m, ",".join(map(str, e["seeds"])), *cells,
                                             f"{100 * s['capture_mean']:.1f}",
                                             f"{s['capture_calls_right']}/{s['captures']}"]) + " |")
-    lines += ["", "Per fault: window accuracy % (capture calls right / captures; median target / source ratio).", ""]
+    lines += ["", "Per fault: window accuracy % (capture calls right / captures; median target / source ratio). "
+              "The source reference is in-sample for the encoder and, for the projection, defines the direction "
+              "itself, so a ratio below 1 at both severities of a fault means the measure tracks how familiar a "
+              "capture is, not how severe.", ""]
     return "\n".join(lines)
 
 
