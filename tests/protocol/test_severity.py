@@ -87,7 +87,7 @@ def test_the_severity_command_writes_records_summary_and_a_report_section(ci_tok
     assert res.exit_code == 0, res.output
     assert "Severity ordering" in res.output and "| score | projection | 0 |" in res.output
     summary = json.loads((tmp_path / "sev" / "severity.json").read_text())
-    assert summary["targets"] == ["vibration1"] and summary["summary"]["score"]["captures"] == 1
+    assert summary["records"] == ["vibration1__score__s0"] and summary["summary"]["score"]["captures"] == 1
     assert (tmp_path / "report" / "severity.section.md").read_text().startswith("### Severity ordering")
     res = CliRunner().invoke(app, ["severity", "--tokens", str(ci_tokens), "--out", str(tmp_path / "sev"),
                                    "--profile", "ci", "--folds", "nothing1"])
@@ -101,3 +101,16 @@ def test_run_severity_summarises_every_variant_it_ran(ci_tokens, tmp_path):
     s = run_severity(load_frameset(ci_tokens), configs, [0], tmp_path / "sev", tmp_path / "cache", ["blockage2"])
     assert sorted(s) == ["score", "score[variant=physical_only]"]
     assert len(list((tmp_path / "sev" / "folds").glob("*.json"))) == 2
+
+
+def test_the_summary_covers_every_record_the_study_folder_holds_and_refuses_other_campaigns(ci_tokens, tmp_path):
+    from scorelm.io.stores import load_frameset
+
+    frames = load_frameset(ci_tokens)
+    run_severity(frames, [SeverityConfig("ci")], [0], tmp_path / "sev", tmp_path / "cache", ["vibration1"])
+    s = run_severity(frames, [SeverityConfig("ci")], [1], tmp_path / "sev", tmp_path / "cache", ["vibration1"])
+    assert s["score"]["seeds"] == [0, 1] and s["score"]["captures"] == 2
+    path = next((tmp_path / "sev" / "folds").glob("*s0.json"))
+    path.write_text(json.dumps({**json.loads(path.read_text()), "data_identity": "elsewhere"}))
+    with pytest.raises(ValueError, match="other token stores"):
+        run_severity(frames, [SeverityConfig("ci")], [1], tmp_path / "sev", tmp_path / "cache", ["vibration1"])

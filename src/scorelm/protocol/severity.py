@@ -214,25 +214,45 @@ def section_markdown(summary: dict) -> str:
     return "\n".join(lines)
 
 
+def study_records(out: Path, identity: str) -> list[dict]:
+    """Every done fold record of the study folder ``out`` that ran on the token stores ``identity``.
+
+    A study folder accumulates like a run folder: later calls with other seeds or variants add
+    records, and the summary covers them all. A record of other token stores is an error.
+    """
+    records = []
+    for path in sorted((Path(out) / "folds").glob("*.json")):
+        try:
+            rec = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ValueError(f"{path}: not a readable severity record ({exc})") from exc
+        if not rec.get("done"):
+            continue
+        if rec.get("data_identity") != identity:
+            raise ValueError(f"{path}: ran on other token stores (data identity {rec.get('data_identity')}, "
+                             f"expected {identity}); use another --out")
+        records.append(rec)
+    return records
+
+
 def run_severity(frames: FrameSet, configs: list[SeverityConfig], seeds: list[int], out: Path, cache: Path,
                  targets: list[str] | None = None,
                  progress: Callable[[str, str, int, bool], None] | None = None) -> dict:
-    """Every (config, seed, target) record, then one summary (severity.json, severity.section.md) under ``out``.
-
-    ``progress(method label, target, seed, computed)`` after each record.
+    """Every (config, seed, target) record, then one summary (severity.json, severity.section.md) under ``out``
+    over all the folder's records (:func:`study_records`). ``progress(method label, target, seed, computed)``
+    after each record.
     """
     targets = list(FAULT_RECORDINGS) if targets is None else [recording_spec(t).name for t in targets]
-    records = []
     for config in configs:
         for seed in seeds:
             for t in targets:
-                rec, computed = run_fold(frames, t, seed, config, out, cache)
-                records.append(rec)
+                _, computed = run_fold(frames, t, seed, config, out, cache)
                 if progress:
                     progress(config.method_label, t, seed, computed)
+    records = study_records(out, data_identity(frames))
     summary = summarise(records)
-    write_json(Path(out) / "severity.json", {"configs": [asdict(c) for c in configs], "seeds": list(seeds),
-                                             "targets": targets, "summary": summary})
+    write_json(Path(out) / "severity.json", {"data_identity": data_identity(frames),
+                                             "records": sorted(r["key"] for r in records), "summary": summary})
     with atomic_path(Path(out) / "severity.section.md", ".md.part") as tmp:
         tmp.write_text(section_markdown(summary))
     return summary
