@@ -330,7 +330,9 @@ def report(run: Path = typer.Option(Path("runs/eval"), help="run folder"),
 @app.command()
 def archive(run: Path = typer.Option(Path("runs/eval"), help="run folder written by `scorelm evaluate`"),
             out: Path = typer.Option(Path("results/eval"), help="archive folder (records as jobs/<key>.json.gz)"),
-            replace: bool = typer.Option(False, help="overwrite archived records that differ from the run's")) -> None:
+            replace: bool = typer.Option(False, help="overwrite archived records that differ from the run's"),
+            encoders: bool = typer.Option(False, help="also copy the run's pretrained fold encoders "
+                                                      "(encoder_cache/*.safetensors)")) -> None:
     """Copy a run's done records into a compressed archive that `report` and `evaluate --out` read.
 
     With --out equal to --run, compress the plain records that `evaluate --out ARCHIVE` left there, in place.
@@ -338,10 +340,14 @@ def archive(run: Path = typer.Option(Path("runs/eval"), help="run folder written
     from .protocol.archive import archive_run
 
     try:
-        s = archive_run(run, out, replace=replace)
+        s = archive_run(run, out, replace=replace, encoders=encoders)
     except (FileNotFoundError, ValueError) as exc:
         raise typer.BadParameter(str(exc))
     console.print(f"{out}: {len(s.added)} records added, {len(s.unchanged)} unchanged, {len(s.replaced)} replaced")
+    if encoders:
+        e = s.encoders
+        console.print(f"{out / 'encoder_cache'}: {len(e['added'])} encoders added, {len(e['unchanged'])} unchanged, "
+                      f"{len(e['replaced'])} replaced")
 
 
 @app.command()

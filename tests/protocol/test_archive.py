@@ -1,6 +1,7 @@
 import gzip
 import json
 
+import numpy as np
 import pytest
 
 from scorelm.protocol import sweep
@@ -146,3 +147,38 @@ def test_the_archive_command_reports_what_it_did_and_names_a_missing_run(run, tm
     assert res.exit_code == 0 and "2 records added, 0 unchanged, 0 replaced" in " ".join(res.output.split())
     res = CliRunner().invoke(app, ["archive", "--run", str(tmp_path / "nothing"), "--out", str(tmp_path / "a2")])
     assert res.exit_code != 0 and "nojobs/folder" in "".join(ch for ch in res.output if ch not in "│ \n")
+
+
+def _cache_file(folder, name, value):
+    from safetensors.numpy import save_file
+
+    folder.mkdir(parents=True, exist_ok=True)
+    save_file({"encoder.w": np.full(3, value, np.float32)}, str(folder / name))
+
+
+def test_encoders_travel_only_when_asked_and_a_differing_one_is_refused_before_anything_is_written(run, tmp_path):
+    cache = run.out_dir / "encoder_cache"
+    _cache_file(cache, "a.safetensors", 1.0)
+    archive_run(run.out_dir, tmp_path / "archive")
+    assert not (tmp_path / "archive" / "encoder_cache").exists()
+    s = archive_run(run.out_dir, tmp_path / "archive", encoders=True)
+    assert s.encoders["added"] == ["a.safetensors"] and len(s.unchanged) == 2
+    assert (tmp_path / "archive" / "encoder_cache" / "a.safetensors").read_bytes() == (cache / "a.safetensors").read_bytes()
+    assert archive_run(run.out_dir, tmp_path / "archive", encoders=True).encoders["unchanged"] == ["a.safetensors"]
+    _cache_file(cache, "a.safetensors", 2.0)
+    sorted((tmp_path / "archive" / "jobs").iterdir())[0].unlink()      # a record the next call would add
+    before = {p: p.read_bytes() for p in (tmp_path / "archive").rglob("*") if p.is_file()}
+    with pytest.raises(ValueError, match="differ"):
+        archive_run(run.out_dir, tmp_path / "archive", encoders=True)
+    assert {p: p.read_bytes() for p in (tmp_path / "archive").rglob("*") if p.is_file()} == before
+    s = archive_run(run.out_dir, tmp_path / "archive", encoders=True, replace=True)
+    assert s.encoders["replaced"] == ["a.safetensors"] and len(s.added) == 1
+
+
+def test_a_torn_cached_encoder_is_named_and_not_archived(run, tmp_path):
+    cache = run.out_dir / "encoder_cache"
+    _cache_file(cache, "b.safetensors", 1.0)
+    (cache / "b.safetensors").write_bytes((cache / "b.safetensors").read_bytes()[:7])
+    with pytest.raises(ValueError, match="b.safetensors"):
+        archive_run(run.out_dir, tmp_path / "archive", encoders=True)
+    assert not (tmp_path / "archive").exists()

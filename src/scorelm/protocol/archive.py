@@ -10,7 +10,11 @@ bytes. Everything that reads a run reads an archive (``sweep.collect``, ``scorel
 only the jobs it lacks, so results computed on different days accumulate in one place.
 
 The label-budget selections (``label_selections.json``) are archived too, so a later label job
-reuses exactly the stored resamples.
+reuses exactly the stored resamples. With ``encoders=True`` (``scorelm archive --encoders``) the
+run's label-free pretrained fold encoders (``encoder_cache/<key>.safetensors``, keyed by source
+tokens, seed and configuration) are copied as well: label-budget, severity and session studies over
+the archive then load them instead of pretraining again, and the archive keeps the weights behind
+its records, not only their predictions.
 """
 from __future__ import annotations
 
@@ -34,6 +38,7 @@ class ArchiveSummary:
     added: list[str] = field(default_factory=list)
     unchanged: list[str] = field(default_factory=list)
     replaced: list[str] = field(default_factory=list)
+    encoders: dict[str, list[str]] = field(default_factory=lambda: {"added": [], "unchanged": [], "replaced": []})
 
 
 def record_bytes(record: dict) -> bytes:
@@ -42,7 +47,31 @@ def record_bytes(record: dict) -> bytes:
     return gzip.compress(text.encode(), compresslevel=GZIP_LEVEL, mtime=0)
 
 
-def archive_run(run_dir: Path, archive_dir: Path, replace: bool = False) -> ArchiveSummary:
+ENCODER_DIR = "encoder_cache"
+
+
+def _encoder_plan(run_dir: Path, archive_dir: Path) -> list[tuple[Path, Path, str]]:
+    """(source, destination, "added" | "unchanged" | "replaced") for every cached encoder of the run.
+
+    Each source must read as a safetensors file (ValueError naming it otherwise), so a torn
+    cache entry never reaches the archive.
+    """
+    from safetensors import safe_open
+
+    plan = []
+    for src in sorted((run_dir / ENCODER_DIR).glob("*.safetensors")):
+        try:
+            with safe_open(str(src), framework="numpy") as fh:
+                list(fh.keys())
+        except Exception as exc:      # safetensors raises its own error types for a damaged header
+            raise ValueError(f"{src}: not a readable safetensors encoder ({type(exc).__name__}: {exc})") from exc
+        dst = archive_dir / ENCODER_DIR / src.name
+        how = "added" if not dst.is_file() else ("unchanged" if dst.read_bytes() == src.read_bytes() else "replaced")
+        plan.append((src, dst, how))
+    return plan
+
+
+def archive_run(run_dir: Path, archive_dir: Path, replace: bool = False, encoders: bool = False) -> ArchiveSummary:
     """Copy every done record of ``run_dir`` into ``archive_dir/jobs`` as ``<key>.json.gz``.
 
     A record whose key the archive already holds with different content is a conflict (a rerun
@@ -82,6 +111,11 @@ def archive_run(run_dir: Path, archive_dir: Path, replace: bool = False) -> Arch
     for src, dst in sides:                     # checked before anything is written
         if dst.is_file() and json.loads(dst.read_text()) != json.loads(src.read_text()):
             raise ValueError(f"{dst} differs from {src}: the run drew other label selections than the archive")
+    enc_plan = _encoder_plan(run_dir, archive_dir) if encoders else []
+    enc_conflicts = [src.name for src, _, how in enc_plan if how == "replaced"]
+    if enc_conflicts and not replace:
+        raise ValueError(f"{archive_dir / ENCODER_DIR}: {len(enc_conflicts)} archived encoders differ from the run's "
+                         f"(first: {enc_conflicts[0]}); pass replace=True (--replace) to overwrite them")
     for key, data, how in plan:
         with atomic_path(jobs / f"{key}.json{ARCHIVED_SUFFIX}", ".gz.part") as tmp:
             tmp.write_bytes(data)
@@ -89,6 +123,12 @@ def archive_run(run_dir: Path, archive_dir: Path, replace: bool = False) -> Arch
     for src, dst in sides:
         with atomic_path(dst, ".part") as tmp:
             shutil.copyfile(src, tmp)
+    for src, dst, how in enc_plan:
+        if how != "unchanged":
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            with atomic_path(dst, ".part") as tmp:
+                shutil.copyfile(src, tmp)
+        summary.encoders[how].append(src.name)
     return summary
 
 
