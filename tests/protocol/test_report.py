@@ -79,6 +79,23 @@ def test_the_report_appends_the_language_tables_of_the_run(tmp_path):
     assert "## Language results" in text and "### Projector study" in text and "| raw |" in text
 
 
+def test_study_sections_kept_inside_the_run_are_appended_once_and_old_reports_are_not_studies(tmp_path):
+    from scorelm.protocol.report import write_report
+
+    run = tmp_path / "run"
+    (run / "jobs").mkdir(parents=True)
+    (run / "severity").mkdir()
+    (run / "severity" / "severity.section.md").write_text("### Severity ordering\n")
+    (run / "old_report").mkdir()
+    (run / "old_report" / "report.md").write_text("# Results\n")
+    (run / "old_report" / "stale.section.md").write_text("### Stale copy\n")
+    text = write_report(run, tmp_path / "out").read_text()
+    assert text.count("### Severity ordering") == 1 and "Stale copy" not in text
+    (tmp_path / "out" / "severity.section.md").write_text("### Severity ordering (copied)\n")
+    text = write_report(run, tmp_path / "out").read_text()
+    assert "(copied)" in text and text.count("### Severity ordering") == 1
+
+
 def test_methods_without_a_config_dataclass_or_unknown_to_the_registry_are_skipped():
     assert recipe_deviations([_record("centroid", "centroid", "quick"), _record("nope", "nope", "quick")]) == {}
 

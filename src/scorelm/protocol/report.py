@@ -354,8 +354,13 @@ def write_report(run_dir: Path, out: Path | None = None, extra_sections: list[st
     if lang.is_file():                                     # written by `scorelm lm evaluate --run RUN`
         body = lang.read_text().replace("# Language results", "", 1).replace("\n## ", "\n### ")
         sections.append(f"## Language results (`{lang}`)\n{body}")
-    for extra in sorted(out.glob("*.section.md")):
-        sections.append(extra.read_text())
+    # study sections: copied into the report folder (--report-dir), or kept in a study folder inside
+    # the run or archive (e.g. results/paper/severity/severity.section.md; other report folders, which
+    # hold a report.md, are not study folders); each name appended once, the report folder's copy first
+    extras = {p.name: p for p in sorted(run_dir.glob("*/*.section.md")) if not (p.parent / "report.md").exists()}
+    extras.update({p.name: p for p in sorted(out.glob("*.section.md"))})
+    for name in sorted(extras):
+        sections.append(extras[name].read_text())
     out.mkdir(parents=True, exist_ok=True)
     with atomic_path(out / "report.md", ".md.part") as tmp:
         tmp.write_text("\n".join(sections))
