@@ -43,16 +43,22 @@ def test_off_direction_displacement_moves_the_distance_but_not_the_projection():
 def test_summary_counts_every_capture_once_and_per_fault():
     def rec(fault, truth, acc, call, seed):
         m = {"window_accuracy": acc, "capture_call": call, "ratio": 1.5}
+        before = {"window_accuracy": 1.0, "capture_call": truth, "ratio": 2.0}
         return {"method_label": "score", "seed": seed, "fault": fault, "target_more_severe": truth,
-                "n_target_windows": 4, "measures": {"projection": m, "distance": m}}
-    s = summarise([rec("blockage", True, 1.0, True, 0), rec("blockage", False, 0.5, True, 0),
-                   rec("vibration", True, 0.0, False, 1)])["score"]
+                "n_target_windows": 4, "measures": {"projection": m, "distance": m},
+                "input_measures": {"projection": before, "distance": before}}
+    summary = summarise([rec("blockage", True, 1.0, True, 0), rec("blockage", False, 0.5, True, 0),
+                         rec("vibration", True, 0.0, False, 1)])
+    assert sorted(summary) == ["score | encoded", "score | input tokens"]
+    s = summary["score | encoded"]
     p = s["measures"]["projection"]
     assert s["seeds"] == [0, 1] and p["captures"] == 3 and p["capture_calls_right"] == 1
     assert p["capture_mean"] == pytest.approx(0.5)
     assert p["per_fault"]["blockage"]["captures"] == 2 and p["per_fault"]["blockage"]["window_accuracy"] == 0.75
-    md = section_markdown({"score": s})
-    assert "| score | projection | 0,1 |" in md and "1/3" in md
+    assert summary["score | input tokens"]["measures"]["distance"]["capture_calls_right"] == 3
+    md = section_markdown(summary)
+    assert "| score | encoded | projection | 0,1 |" in md and "1/3" in md
+    assert "| score | input tokens | distance | 0,1 |" in md and "3/3" in md
 
 
 def test_a_healthy_target_is_refused(ci_tokens, tmp_path):
@@ -72,6 +78,7 @@ def test_a_fold_reuses_the_primary_protocols_encoder_and_orders_against_its_sour
     assert rec["source_capture"] == "blockage2" and rec["target_more_severe"] is False
     assert rec["n_target_windows"] == len(rec["predicted"]) == len(rec["measures"]["projection"]["more_severe"]) > 0
     assert rec["n_source_windows"] > 0 and 0 not in rec["predicted"]
+    assert len(rec["input_measures"]["distance"]["more_severe"]) == rec["n_target_windows"]
     again, computed = run_fold(frames, "blockage1", 0, SeverityConfig("ci"), tmp_path / "sev", tmp_path / "nowhere")
     assert not computed and again == rec
 
@@ -85,9 +92,9 @@ def test_the_severity_command_writes_records_summary_and_a_report_section(ci_tok
                                    "--out", str(tmp_path / "sev"), "--profile", "ci", "--folds", "vibration1",
                                    "--report-dir", str(tmp_path / "report")])
     assert res.exit_code == 0, res.output
-    assert "Severity ordering" in res.output and "| score | projection | 0 |" in res.output
+    assert "Severity ordering" in res.output and "| score | encoded | projection | 0 |" in res.output
     summary = json.loads((tmp_path / "sev" / "severity.json").read_text())
-    assert summary["records"] == ["vibration1__score__s0"] and summary["summary"]["score"]["captures"] == 1
+    assert summary["records"] == ["vibration1__score__s0"] and summary["summary"]["score | encoded"]["captures"] == 1
     assert (tmp_path / "report" / "severity.section.md").read_text().startswith("### Severity ordering")
     res = CliRunner().invoke(app, ["severity", "--tokens", str(ci_tokens), "--out", str(tmp_path / "sev"),
                                    "--profile", "ci", "--folds", "nothing1"])
@@ -99,7 +106,8 @@ def test_run_severity_summarises_every_variant_it_ran(ci_tokens, tmp_path):
 
     configs = [SeverityConfig("ci"), SeverityConfig("ci", variant="physical_only")]
     s = run_severity(load_frameset(ci_tokens), configs, [0], tmp_path / "sev", tmp_path / "cache", ["blockage2"])
-    assert sorted(s) == ["score", "score[variant=physical_only]"]
+    assert sorted(s) == ["score | encoded", "score | input tokens", "score[variant=physical_only] | encoded",
+                         "score[variant=physical_only] | input tokens"]
     assert len(list((tmp_path / "sev" / "folds").glob("*.json"))) == 2
 
 
@@ -109,7 +117,7 @@ def test_the_summary_covers_every_record_the_study_folder_holds_and_refuses_othe
     frames = load_frameset(ci_tokens)
     run_severity(frames, [SeverityConfig("ci")], [0], tmp_path / "sev", tmp_path / "cache", ["vibration1"])
     s = run_severity(frames, [SeverityConfig("ci")], [1], tmp_path / "sev", tmp_path / "cache", ["vibration1"])
-    assert s["score"]["seeds"] == [0, 1] and s["score"]["captures"] == 2
+    assert s["score | encoded"]["seeds"] == [0, 1] and s["score | encoded"]["captures"] == 2
     path = next((tmp_path / "sev" / "folds").glob("*s0.json"))
     path.write_text(json.dumps({**json.loads(path.read_text()), "data_identity": "elsewhere"}))
     with pytest.raises(ValueError, match="other token stores"):

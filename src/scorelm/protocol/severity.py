@@ -19,6 +19,11 @@ when its value exceeds that reference; the truth is whether the target's severit
 2, ``recordings.RecordingSpec``) exceeds the source capture's. Nothing here is fitted on, or
 normalised by, the target: the rule has no free parameter.
 
+The same two measures are also taken before encoding, on the frames' standardised tokens (masked
+mean over valid peaks; the standardiser and a directional readout of its own fitted on the same
+source windows), the space of the paper's "before" t-SNE. That separates what the encoder does to
+the severity ordering from what the tokens already carry.
+
 The projection uses the held-out capture's true fault (severity is judged given the diagnosis),
 so these numbers are conditional on a correct fault decision; the record also keeps each
 window's predicted fault so the two can be read together.
@@ -54,6 +59,8 @@ from .sweep import _safe, data_identity, encoder_cache, set_job_threads, source_
 from .windows import CENTRE_WINDOW, make_windows
 
 MEASURES = ("projection", "distance")
+SPACES = {"measures": "encoded", "input_measures": "input tokens"}   # record field -> representation
+STUDY_VERSION = 2            # part of each record's hash: records of an older study are recomputed
 
 
 @dataclass(frozen=True)
@@ -107,7 +114,7 @@ def order_windows(target: dict[str, np.ndarray], source: dict[str, np.ndarray], 
 
 
 def _fold_hash(config: SeverityConfig, target: str, seed: int, ident: str, method_cfg: dict) -> str:
-    blob = json.dumps([asdict(config), target, seed, ident, method_cfg], sort_keys=True, default=str)
+    blob = json.dumps([STUDY_VERSION, asdict(config), target, seed, ident, method_cfg], sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
@@ -139,6 +146,9 @@ def run_fold(frames: FrameSet, target: str, seed: int, config: SeverityConfig, o
     tgt = frames.subset(frames.of_recording(spec.name))
     tgt_windows = make_windows(tgt, config.window)
     tgt_means = window_means(method.embed(tgt), tgt_windows)
+    src_in = method.pooled_inputs(data.frames)
+    readout_in = DirectionalReadout.fit(window_means(src_in, data.windows), np.asarray(data.window_labels),
+                                        classes=method.classes)
     source_name = other_severity(spec.name)
     truth = spec.severity > recording_spec(source_name).severity
     record = {"key": path.stem, "target": spec.name, "source_capture": source_name, "fault": FAULT_NAMES[fault - 1],
@@ -152,37 +162,44 @@ def run_fold(frames: FrameSet, target: str, seed: int, config: SeverityConfig, o
               "measures": order_windows(severity_measures(method.readout, tgt_means, fault),
                                         severity_measures(method.readout, window_means(src_z, src_fault), fault),
                                         truth),
+              "input_measures": order_windows(
+                  severity_measures(readout_in, window_means(method.pooled_inputs(tgt), tgt_windows), fault),
+                  severity_measures(readout_in, window_means(src_in, src_fault), fault), truth),
               "done": True}
     write_json(path, record)
     return record, True
 
 
 def summarise(records: list[dict]) -> dict:
-    """Per method label and measure: capture-mean window accuracy, capture calls right, per fault, over seeds.
+    """Per method label, representation and measure: capture-mean window accuracy, capture calls right, per fault.
 
     A (fold, seed) record is one capture; ``capture_mean`` averages the per-capture window accuracies
-    (every capture counts once, as the paper's capture-mean recall does).
+    (every capture counts once, as the paper's capture-mean recall does). Rows are keyed
+    ``(label, representation)``: "encoded" (the method's embedding) and "input tokens" (before
+    encoding), flattened to ``"label | representation"``.
     """
     out: dict = {}
     for label in sorted({r["method_label"] for r in records}):
-        recs = [r for r in records if r["method_label"] == label]
-        entry = {"seeds": sorted({r["seed"] for r in recs}), "captures": len(recs), "measures": {}}
-        for m in MEASURES:
-            acc = [r["measures"][m]["window_accuracy"] for r in recs if r["n_target_windows"]]
-            calls = [r["measures"][m]["capture_call"] == r["target_more_severe"] for r in recs if r["n_target_windows"]]
-            per_fault = {}
-            for f in FAULT_NAMES:
-                fr = [r for r in recs if r["fault"] == f and r["n_target_windows"]]
-                if fr:
-                    per_fault[f] = {"window_accuracy": float(np.mean([r["measures"][m]["window_accuracy"] for r in fr])),
-                                    "capture_calls_right": int(sum(r["measures"][m]["capture_call"] == r["target_more_severe"]
-                                                                   for r in fr)),
-                                    "captures": len(fr),
-                                    "median_ratio": float(np.median([r["measures"][m]["ratio"] for r in fr]))}
-            entry["measures"][m] = {"capture_mean": float(np.mean(acc)) if acc else float("nan"),
-                                    "capture_calls_right": int(sum(calls)), "captures": len(calls),
-                                    "per_fault": per_fault}
-        out[label] = entry
+        for field, space in SPACES.items():
+            recs = [r for r in records if r["method_label"] == label and field in r and r["n_target_windows"]]
+            if not recs:
+                continue
+            entry = {"method": label, "representation": space, "seeds": sorted({r["seed"] for r in recs}),
+                     "captures": len(recs), "measures": {}}
+            for m in MEASURES:
+                def right(r):
+                    return r[field][m]["capture_call"] == r["target_more_severe"]
+                per_fault = {}
+                for f in FAULT_NAMES:
+                    fr = [r for r in recs if r["fault"] == f]
+                    if fr:
+                        per_fault[f] = {"window_accuracy": float(np.mean([r[field][m]["window_accuracy"] for r in fr])),
+                                        "capture_calls_right": int(sum(map(right, fr))), "captures": len(fr),
+                                        "median_ratio": float(np.median([r[field][m]["ratio"] for r in fr]))}
+                entry["measures"][m] = {"capture_mean": float(np.mean([r[field][m]["window_accuracy"] for r in recs])),
+                                        "capture_calls_right": int(sum(map(right, recs))), "captures": len(recs),
+                                        "per_fault": per_fault}
+            out[f"{label} | {space}"] = entry
     return out
 
 
@@ -192,11 +209,13 @@ def section_markdown(summary: dict) -> str:
              "Is the held-out capture more or less severe than the source capture of the same fault? A window "
              "is called more severe when its healthy-relative projection on the fault's source direction "
              "(or its distance from the healthy centre) exceeds the source capture's mean. Chance is 50 %; "
-             "the projection uses the true fault. Vibration's severities are 20 and 40 Hz, so no ordering "
-             "follows from the physics there.", ""]
-    header = ["Method", "measure", "seeds", *FAULT_NAMES, "capture-mean window acc.", "capture calls right"]
+             "the projection uses the true fault. \"input tokens\" takes the same measures before encoding "
+             "(standardised tokens pooled over peaks, a readout of their own). Vibration's severities are "
+             "20 and 40 Hz, so no ordering follows from the physics there.", ""]
+    header = ["Method", "representation", "measure", "seeds", *FAULT_NAMES, "capture-mean window acc.",
+              "capture calls right"]
     lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    for label, e in summary.items():
+    for e in summary.values():
         for m in MEASURES:
             s = e["measures"][m]
             cells = []
@@ -204,7 +223,7 @@ def section_markdown(summary: dict) -> str:
                 pf = s["per_fault"].get(f)
                 cells.append("-" if pf is None else f"{100 * pf['window_accuracy']:.1f} "
                                                     f"({pf['capture_calls_right']}/{pf['captures']}; x{pf['median_ratio']:.2f})")
-            lines.append("| " + " | ".join([label, m, ",".join(map(str, e["seeds"])), *cells,
+            lines.append("| " + " | ".join([e["method"], e["representation"], m, ",".join(map(str, e["seeds"])), *cells,
                                             f"{100 * s['capture_mean']:.1f}",
                                             f"{s['capture_calls_right']}/{s['captures']}"]) + " |")
     lines += ["", "Per fault: window accuracy % (capture calls right / captures; median target / source ratio). "

@@ -243,11 +243,16 @@ class ScoreMethod(Method):
         after:  (n, 128) z_w, the mean of the window's frame embeddings z_f.
         """
         self._check_fitted()
-        x = self.standardiser.transform(frames.tokens)
-        m = frames.mask.astype(np.float32)[..., None]
-        pooled = (x * m).sum(axis=1) / np.maximum(m.sum(axis=1), 1.0)
+        pooled = self.pooled_inputs(frames)
         z = self.embed(frames)
         return {"before": window_means(pooled, windows).tolist(), "after": window_means(z, windows).tolist()}
+
+    def pooled_inputs(self, frames: FrameSet) -> np.ndarray:
+        """(F, W) the frames before encoding: standardised tokens, masked mean over valid peaks."""
+        self._check_fitted()
+        x = self.standardiser.transform(frames.tokens)
+        m = frames.mask.astype(np.float32)[..., None]
+        return (x * m).sum(axis=1) / np.maximum(m.sum(axis=1), 1.0)
 
     # --- bookkeeping -------------------------------------------------------------------
     def n_inference_params(self) -> int:
