@@ -47,18 +47,22 @@ def test_summary_counts_every_capture_once_and_per_fault():
         return {"method_label": "score", "seed": seed, "fault": fault, "target_more_severe": truth,
                 "n_target_windows": 4, "measures": {"projection": m, "distance": m},
                 "input_measures": {"projection": before, "distance": before}}
-    summary = summarise([rec("blockage", True, 1.0, True, 0), rec("blockage", False, 0.5, True, 0),
-                         rec("vibration", True, 0.0, False, 1)])
+    records = [rec("blockage", True, 1.0, True, 0), rec("blockage", False, 0.5, True, 0),
+               rec("vibration", True, 0.0, False, 1)]
+    for r, target in zip(records, ("blockage2", "blockage2", "vibration2")):
+        r["target"] = target
+    summary = summarise(records)
     assert sorted(summary) == ["score | encoded", "score | input tokens"]
     s = summary["score | encoded"]
     p = s["measures"]["projection"]
     assert s["seeds"] == [0, 1] and p["captures"] == 3 and p["capture_calls_right"] == 1
     assert p["capture_mean"] == pytest.approx(0.5)
     assert p["per_fault"]["blockage"]["captures"] == 2 and p["per_fault"]["blockage"]["window_accuracy"] == 0.75
-    assert summary["score | input tokens"]["measures"]["distance"]["capture_calls_right"] == 3
+    inputs = summary["score | input tokens"]
+    assert inputs["seeds"] == ["any"] and inputs["captures"] == 2          # seed-free: one record per capture
     md = section_markdown(summary)
     assert "| score | encoded | projection | 0,1 |" in md and "1/3" in md
-    assert "| score | input tokens | distance | 0,1 |" in md and "3/3" in md
+    assert "| score | input tokens | distance | any |" in md and "2/2" in md
 
 
 def test_a_healthy_target_is_refused(ci_tokens, tmp_path):

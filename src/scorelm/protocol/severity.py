@@ -182,9 +182,12 @@ def summarise(records: list[dict]) -> dict:
     for label in sorted({r["method_label"] for r in records}):
         for field, space in SPACES.items():
             recs = [r for r in records if r["method_label"] == label and field in r and r["n_target_windows"]]
+            if field == "input_measures":       # source-fitted standardiser and readout: no seed enters
+                recs = list({r["target"]: r for r in sorted(recs, key=lambda r: r["seed"], reverse=True)}.values())
             if not recs:
                 continue
-            entry = {"method": label, "representation": space, "seeds": sorted({r["seed"] for r in recs}),
+            entry = {"method": label, "representation": space,
+                     "seeds": sorted({r["seed"] for r in recs}) if field == "measures" else ["any"],
                      "captures": len(recs), "measures": {}}
             for m in MEASURES:
                 def right(r):
@@ -210,7 +213,8 @@ def section_markdown(summary: dict) -> str:
              "is called more severe when its healthy-relative projection on the fault's source direction "
              "(or its distance from the healthy centre) exceeds the source capture's mean. Chance is 50 %; "
              "the projection uses the true fault. \"input tokens\" takes the same measures before encoding "
-             "(standardised tokens pooled over peaks, a readout of their own). Vibration's severities are "
+             "(standardised tokens pooled over peaks, a readout of their own; no seed enters, so each capture "
+             "counts once). Vibration's severities are "
              "20 and 40 Hz, so no ordering follows from the physics there.", ""]
     header = ["Method", "representation", "measure", "seeds", *FAULT_NAMES, "capture-mean window acc.",
               "capture calls right"]
