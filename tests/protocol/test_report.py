@@ -116,6 +116,40 @@ def test_primary_means_use_only_seeds_that_cover_every_fold():
     assert row["recall_10"] == (50.0, 0.0)
 
 
+def test_a_methods_only_seed_is_incomplete_when_it_misses_folds_other_methods_cover(tmp_path):
+    from scorelm.protocol.report import primary_rows
+
+    def rec(method, seed, target, pred):
+        return {"method_label": method, "job": {"experiment": "primary", "budget": None, "resample": 0, "seed": seed,
+                                                "target": target, "method": method, "profile": "quick",
+                                                "overrides": []},
+                "horizons": _h([1, 1], pred, target)}
+
+    records = [rec("coral", 0, "vibration1", [1, 1]), rec("coral", 0, "yaw1", [2, 2]),
+               rec("darm", 0, "vibration1", [1, 1])]                   # darm: still running, one fold of two
+    rows = {r["method"]: r for r in primary_rows(records)}
+    assert rows["coral"]["seeds"] == 1 and rows["coral"]["recall_10"] == (50.0, 0.0)
+    assert rows["darm"]["seeds"] == 0 and rows["darm"]["incomplete_seeds"] == [0] and "recall_10" not in rows["darm"]
+
+
+def test_the_report_prints_a_row_without_complete_seeds_as_not_available(tmp_path):
+    import json
+
+    from scorelm.protocol.report import write_report
+
+    (tmp_path / "jobs").mkdir()
+    for i, (method, target) in enumerate([("coral", "vibration1"), ("coral", "blockage1"), ("darm", "vibration1")]):
+        h = {"true": [1, 1], "pred": [1, 2], "recording": [target] * 2, "scores": [[0.1] * 5] * 2,
+             "start_index": [0, 10]}
+        rec = {"method_label": method, "key": f"k{i}", "done": True, "n_params": 10, "fit_seconds": 1.0,
+               "job": {"experiment": "primary", "budget": None, "resample": 0, "seed": 0, "target": target,
+                       "method": method, "profile": "quick", "overrides": []},
+               "horizons": {"1": h, "10": h}}
+        (tmp_path / "jobs" / f"k{i}.json").write_text(json.dumps(rec))
+    text = write_report(tmp_path).read_text()
+    assert "| darm | quick | 0 | 1 | n/a |" in text and "darm (seeds 0)" in text
+
+
 def _score_rec(seed, target, pred):
     h = {"true": [1, 1], "pred": pred, "recording": [target] * 2, "scores": [[0.9, 0.1, 0.0, 0.0]] * 2}
     return {"method_label": "score", "job": {"experiment": "primary", "budget": None, "resample": 0, "seed": seed,

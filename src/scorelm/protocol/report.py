@@ -43,14 +43,16 @@ def by_seed(records: list[dict]) -> dict[int, list[dict]]:
     return dict(sorted(out.items()))
 
 
-def complete_seeds(records: list[dict]) -> tuple[dict[int, list[dict]], list[int]]:
-    """Split one method's records by seed into the seeds that cover every fold any seed covers and the rest.
+def complete_seeds(records: list[dict], targets: set[str] | None = None) -> tuple[dict[int, list[dict]], list[int]]:
+    """Split one method's records by seed into the seeds that cover every fold and the rest.
 
-    A capture-mean over a subset of folds is a different quantity, so only complete seeds enter
-    means (an interrupted or still-running seed is reported as incomplete instead).
+    "Every fold" is ``targets`` when given (the folds the run's primary records cover, over all
+    methods: ``primary_targets``), else every fold any of these records covers. A capture-mean over
+    a subset of folds is a different quantity, so only complete seeds enter means (an interrupted or
+    still-running seed is reported as incomplete instead, even when it is the method's only seed).
     """
     all_seeds = by_seed(records)
-    targets = {r["job"]["target"] for r in records}
+    targets = {r["job"]["target"] for r in records} if targets is None else set(targets)
     done = {s: rs for s, rs in all_seeds.items() if {r["job"]["target"] for r in rs} == targets}
     return done, sorted(set(all_seeds) - set(done))
 
@@ -64,15 +66,25 @@ def primary_groups(records: list[dict], experiment: str = "primary", field: str 
     return groups
 
 
+def primary_targets(records: list[dict], experiment: str = "primary") -> set[str]:
+    """The folds (target recordings) that the all-window records of ``experiment`` cover, over every method."""
+    return {r["job"]["target"] for recs in primary_groups(records, experiment).values() for r in recs}
+
+
 def primary_rows(records: list[dict], experiment: str = "primary") -> list[dict]:
-    """One row per method label: recall at each horizon, 10-frame BA/F1, mean and population SD over seeds."""
+    """One row per method label: recall at each horizon, 10-frame BA/F1, mean and population SD over seeds.
+
+    A seed enters the means only if it covers every fold of the run (:func:`primary_targets`).
+    """
     rows = []
-    for label, recs in primary_groups(records, experiment).items():
+    folds = primary_targets(records, experiment)
+    for label, group in primary_groups(records, experiment).items():
+        recs = group
         profiles = sorted({r["job"]["profile"] for r in recs})
         if len(profiles) > 1:
             raise ValueError(f"the {experiment} records of {label} mix profiles {', '.join(profiles)}; "
                              "a row averages one recipe, so report each profile from its own run folder")
-        seeds, incomplete = complete_seeds(recs)
+        seeds, incomplete = complete_seeds(recs, folds)
         row: dict = {"method": label, "seeds": len(seeds), "folds": len({r["job"]["target"] for r in recs}),
                      "incomplete_seeds": incomplete,
                      "profile": profiles[0]}
@@ -88,9 +100,9 @@ def primary_rows(records: list[dict], experiment: str = "primary") -> list[dict]
             t, p, _ = _pooled(recs, "10")
             row["class_recall_10"] = {FAULT_NAMES[c - 1]: v * PCT for c, v in per_class_recall(t, p).items()}
             row["confusion_10"] = fault_confusion(t, p).tolist()
-        n = [r.get("n_params") for r in recs if r.get("n_params")]
+        n = [r.get("n_params") for r in group if r.get("n_params")]          # incomplete seeds count here too
         row["n_params"] = int(n[0]) if n else None
-        row["fit_seconds"] = float(np.mean([r.get("fit_seconds", np.nan) for r in recs]))
+        row["fit_seconds"] = float(np.mean([r.get("fit_seconds", np.nan) for r in group]))
         rows.append(row)
     return sorted(rows, key=lambda r: method_order(r["method"]))
 
@@ -213,7 +225,7 @@ def selective_rows(records: list[dict], coverage: float = 0.90) -> list[dict]:
     with accepted windows. Seeds that do not cover every fold are left out (``complete_seeds``).
     """
     rows = []
-    seeds, _ = complete_seeds(primary_groups(records).get("score", []))
+    seeds, _ = complete_seeds(primary_groups(records).get("score", []), primary_targets(records))
     for seed, recs in seeds.items():
         covs, recalls = [], []
         for r in recs:
@@ -241,8 +253,9 @@ def _maxsoft(s: np.ndarray) -> np.ndarray:
 def gap_rows(records: list[dict]) -> list[dict]:
     """Frame-gap removal: 10-frame recall per central gap, over the seeds that cover every fold."""
     rows = []
+    folds = primary_targets(records)
     for label, recs in sorted(primary_groups(records, field="gaps").items()):
-        seeds = complete_seeds(recs)[0]
+        seeds = complete_seeds(recs, folds)[0]
         if not seeds:
             continue
         for g in sorted({g for r in recs for g in r["gaps"]}, key=float):
