@@ -182,3 +182,24 @@ def test_label_curve_means_leave_out_a_seed_that_misses_folds():
                rec(1, "vibration1", [2, 2])]                             # seed 1: one fold only
     (row,) = label_rows(records)
     assert row["recall_10"] == (50.0, 0.0) and row["folds"] == 2
+
+
+def test_a_resample_that_ran_only_some_folds_stays_out_of_the_label_curve_but_a_budget_skip_does_not():
+    from scorelm.protocol.report import label_rows
+
+    def rec(resample, target, pred, budget=1, skipped=False):
+        r = {"method_label": "coral", "job": {"experiment": "labels", "budget": budget, "resample": resample,
+                                              "seed": 0, "target": target, "method": "coral", "profile": "quick",
+                                              "overrides": []}}
+        if skipped:
+            r["skipped"] = "too few windows"
+        else:
+            r["horizons"] = _h([1, 1], pred, target)
+        return r
+
+    records = [rec(0, "vibration1", [1, 1]), rec(0, "yaw1", [2, 2]),      # resample 0: both folds, 50 %
+               rec(1, "vibration1", [1, 1]),                              # resample 1: still running (100 % so far)
+               rec(0, "vibration1", [1, 1], budget=20), rec(0, "yaw1", None, budget=20, skipped=True)]
+    rows = {r["budget"]: r for r in label_rows(records)}
+    assert rows["1"]["recall_10"] == (50.0, 0.0) and rows["1"]["resamples"] == 1
+    assert rows["20"]["recall_10"] == (100.0, 0.0) and rows["20"]["skipped_folds"] == ["yaw1"]

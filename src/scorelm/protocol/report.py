@@ -200,13 +200,18 @@ def label_rows(records: list[dict]) -> list[dict]:
                 and (r["method_label"], "all") not in groups):
             groups[(r["method_label"], "all (primary)")][0].append(r)
     rows = []
+    run_folds = primary_targets(records) | {r["job"]["target"] for r in records if r["job"]["experiment"] == "labels"}
     for (label, b), by_res in groups.items():
         means, folds, skipped = [], set(), set()
+        for recs in by_res.values():
+            skipped |= {r["job"]["target"] for r in recs if "skipped" in r}
         for res, recs in by_res.items():
             done = [r for r in recs if "horizons" in r]
-            skipped |= {r["job"]["target"] for r in recs if "skipped" in r}
             folds |= {r["job"]["target"] for r in done}
-            per_seed = [capture_mean_recall(*_pooled(rs, "10")) * PCT for rs in complete_seeds(done)[0].values()]
+            # every fold of the run except the budget's skipped ones, so a partly run resample stays out
+            expected = run_folds - skipped
+            per_seed = [capture_mean_recall(*_pooled(rs, "10")) * PCT
+                        for rs in complete_seeds(done, expected)[0].values()]
             if per_seed:
                 means.append(float(np.mean(per_seed)))
         m, sd = summarise(means)
