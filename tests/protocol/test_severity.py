@@ -126,3 +126,13 @@ def test_the_summary_covers_every_record_the_study_folder_holds_and_refuses_othe
     path.write_text(json.dumps({**json.loads(path.read_text()), "data_identity": "elsewhere"}))
     with pytest.raises(ValueError, match="other token stores"):
         run_severity(frames, [SeverityConfig("ci")], [1], tmp_path / "sev", tmp_path / "cache", ["vibration1"])
+
+
+def test_a_damaged_fold_record_is_named(ci_tokens, tmp_path):
+    from scorelm.io.stores import load_frameset
+
+    (tmp_path / "sev" / "folds").mkdir(parents=True)
+    bad = tmp_path / "sev" / "folds" / "vibration1__score__s0.json"
+    bad.write_text('{"done": tr')
+    with pytest.raises(ValueError, match="vibration1__score__s0.json"):
+        run_fold(load_frameset(ci_tokens), "vibration1", 0, SeverityConfig("ci"), tmp_path / "sev", tmp_path / "c")

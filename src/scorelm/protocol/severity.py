@@ -133,7 +133,7 @@ def run_fold(frames: FrameSet, target: str, seed: int, config: SeverityConfig, o
     chash = _fold_hash(config, spec.name, seed, ident, method.config_dict())
     path = Path(out) / "folds" / f"{_safe(f'{spec.name}__{config.method_label}__s{seed}')}.json"
     if not force and path.is_file():
-        old = json.loads(path.read_text())
+        old = _read_record(path)
         if old.get("done") and old.get("config_hash") == chash:
             return old, False
     set_job_threads()
@@ -237,6 +237,14 @@ def section_markdown(summary: dict) -> str:
     return "\n".join(lines)
 
 
+def _read_record(path: Path) -> dict:
+    """One fold record; ValueError naming the file when it is not readable JSON."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: not a readable severity record ({type(exc).__name__}: {exc})") from exc
+
+
 def study_records(out: Path, identity: str) -> list[dict]:
     """Every done fold record of the study folder ``out`` that ran on the token stores ``identity``.
 
@@ -245,10 +253,7 @@ def study_records(out: Path, identity: str) -> list[dict]:
     """
     records = []
     for path in sorted((Path(out) / "folds").glob("*.json")):
-        try:
-            rec = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ValueError(f"{path}: not a readable severity record ({exc})") from exc
+        rec = _read_record(path)
         if not rec.get("done"):
             continue
         if rec.get("data_identity") != identity:
