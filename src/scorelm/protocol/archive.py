@@ -153,7 +153,7 @@ def compact_archive(archive_dir: Path, replace: bool = False) -> ArchiveSummary:
     if len(identities) > 1:
         raise ValueError(f"{archive_dir}: records from {len(identities)} different token stores (data identities "
                          f"{sorted(map(str, identities))}); an archive holds one campaign")
-    plan: list[tuple[Path, Path, bytes, str]] = []
+    plan: list[tuple[Path, Path, dict, str]] = []
     for plain in sorted(jobs.glob("*.json")):
         rec = read_record(plain)
         if not rec.get("done"):
@@ -162,16 +162,16 @@ def compact_archive(archive_dir: Path, replace: bool = False) -> ArchiveSummary:
         how = "added"
         if packed.is_file():
             how = "unchanged" if read_record(packed) == rec else "replaced"
-        plan.append((plain, packed, record_bytes(rec), how))
+        plan.append((plain, packed, rec, how))
     conflicts = [p.name for p, _, _, how in plan if how == "replaced"]
     if conflicts and not replace:
         raise ValueError(f"{archive_dir}: {len(conflicts)} plain records differ from their compressed copies "
                          f"(first: {conflicts[0]}); pass replace=True (--replace) to keep the plain ones")
-    for plain, packed, data, how in plan:
+    for plain, packed, rec, how in plan:
         if how != "unchanged":
             with atomic_path(packed, ".gz.part") as tmp:
-                tmp.write_bytes(data)
-            if read_record(packed) != read_record(plain):
+                tmp.write_bytes(record_bytes(rec))
+            if read_record(packed) != rec:
                 raise ValueError(f"{packed}: compressed copy does not read back as {plain}")
         plain.unlink()
         getattr(summary, how).append(plain.name[: -len(".json")])

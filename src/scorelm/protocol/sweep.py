@@ -199,11 +199,15 @@ def done_record(job: Job, ctx: SweepContext) -> dict | None:
     folder that holds a method's ``quick`` record would otherwise answer a ``paper`` request with
     it: a done record of another profile raises ValueError naming its file.
     """
-    path = ctx.record_path(job)
-    if not is_done(path):
+    found = record_file(ctx.record_path(job))
+    if found is None:
         return None
-    found = record_file(path)
-    record = read_record(found)
+    try:
+        record = read_record(found)
+    except ValueError:                  # unreadable: not done (as ``is_done``), so the job runs again
+        return None
+    if not record.get("done"):
+        return None
     had = record.get("job", {}).get("profile")
     if had != job.profile:
         raise ValueError(f"{found}: this done record of {job.key} ran at profile {had!r}, but the sweep asks for "
