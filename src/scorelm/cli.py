@@ -7,6 +7,8 @@
     scorelm evaluate --methods score --tokens runs/tokens --out runs/eval --profile quick --seeds 0
     scorelm report --run runs/eval
     scorelm sessions --tokens runs/tokens --run runs/eval --out runs/sessions
+    scorelm severity --tokens runs/tokens --run runs/eval --out runs/severity
+    scorelm receivers --input runs/campaign --out runs/receivers
     scorelm train --recordings runs/tokens --out bundle
     scorelm diagnose --bundle bundle INPUT [--json]
     scorelm lm info | lm evaluate ...
@@ -350,6 +352,16 @@ def archive(run: Path = typer.Option(Path("runs/eval"), help="run folder written
                       f"{len(e['replaced'])} replaced")
 
 
+def _emit_section(section: str, report_dir: Optional[Path], name: str) -> None:
+    """Print a study's Markdown section (plain, unwrapped) and, when asked, copy it into ``report_dir``."""
+    if report_dir is not None:
+        from .atomic import atomic_path
+
+        with atomic_path(Path(report_dir) / name, ".md.part") as tmp:
+            tmp.write_text(section)
+    typer.echo(section)
+
+
 @app.command()
 def sessions(tokens: Path = typer.Option(Path("runs/tokens"), help="main-session token-store folder"),
              run: Optional[Path] = typer.Option(None, help="evaluation run folder whose encoder_cache holds the "
@@ -380,13 +392,7 @@ def sessions(tokens: Path = typer.Option(Path("runs/tokens"), help="main-session
         bars = _RecordingBars(p, "session")
         summary = run_sessions(cfg, paths, store_progress=bars,
                                fold_progress=lambda t, what: p.console.print(f"fold {t}-excluded: {what}"))
-    section = section_markdown(summary)
-    if report_dir is not None:
-        from .atomic import atomic_path
-
-        with atomic_path(Path(report_dir) / "sessions.section.md", ".md.part") as tmp:
-            tmp.write_text(section)
-    typer.echo(section)                       # plain Markdown, unwrapped
+    _emit_section(section_markdown(summary), report_dir, "sessions.section.md")
     console.print(f"records in [bold]{out / 'folds'}[/bold]; summary [bold]{out / 'sessions.json'}[/bold]")
 
 
@@ -402,7 +408,6 @@ def severity(tokens: Path = typer.Option(Path("runs/tokens"), help="token-store 
              report_dir: Optional[Path] = typer.Option(None, help="also copy severity.section.md here (e.g. "
                                                                   "RUN/report) so `scorelm report` includes it")) -> None:
     """Severity ordering beyond the paper: is each held-out capture more or less severe than its source twin?"""
-    from .atomic import atomic_path
     from .io.stores import load_frameset
     from .protocol.severity import SeverityConfig, run_severity, section_markdown
 
@@ -418,12 +423,37 @@ def severity(tokens: Path = typer.Option(Path("runs/tokens"), help="token-store 
                                    markup=False))
     except (KeyError, ValueError) as exc:
         raise typer.BadParameter(str(exc))
-    section = section_markdown(summary)
-    if report_dir is not None:
-        with atomic_path(Path(report_dir) / "severity.section.md", ".md.part") as tmp:
-            tmp.write_text(section)
-    typer.echo(section)
+    _emit_section(section_markdown(summary), report_dir, "severity.section.md")
     console.print(f"records in [bold]{out / 'folds'}[/bold]; summary [bold]{out / 'severity.json'}[/bold]")
+
+
+@app.command()
+def receivers(input: Path = typer.Option(..., "--input", help="raw input with a 'healthy' recording: campaign "
+                                                               "folder, IQ store, TI capture folder"),
+              out: Path = typer.Option(Path("runs/receivers"), help="study folder (level caches, summary)"),
+              window: int = typer.Option(10, help="frames per evidence window"),
+              threshold_db: float = typer.Option(3.0, help="deficit (dB below the healthy reference) that flags "
+                                                           "a receiver"),
+              max_frames: Optional[int] = typer.Option(None, help="only the first N frames of each recording"),
+              workers: int = typer.Option(0, help="reading processes")) -> None:
+    """Per-receiver evidence beyond the paper: which receivers read below the healthy reference, against truth."""
+    from .errors import DataError
+    from .pipeline import open_source, source_identity
+    from .protocol.receivers import run_receiver_study, section_markdown
+
+    try:
+        source = open_source(input)
+        ident = source_identity(source)
+        if ident == type(source).__name__:            # no content identity: the input's location names it
+            ident = f"{ident}:{input.resolve()}"
+        with _progress(to_stderr=True) as p:
+            result = run_receiver_study(source, ident, out, window, threshold_db,
+                                        max_frames=max_frames, workers=_workers(workers),
+                                        progress=_RecordingBars(p, "receiver levels"))
+    except DataError as exc:
+        raise typer.BadParameter(str(exc))
+    _emit_section(section_markdown(result), None, "receivers.section.md")
+    console.print(f"summary [bold]{out / 'receivers.json'}[/bold]")
 
 
 # --------------------------------------------------------------------------- a model to take home
@@ -437,7 +467,7 @@ def train(recordings: Path = typer.Option(..., "--recordings", help="token-store
     from .methods.base import FitData
     from .methods.score.bundle import save_bundle
     from .methods.score.method import ScoreMethod
-    from .pipeline import open_frames
+    from .pipeline import is_token_folder, open_frames, open_source
     from .protocol.windows import CENTRE_WINDOW, make_windows, window_labels
     from .recordings import FAULT_NAMES
 
@@ -459,22 +489,42 @@ def train(recordings: Path = typer.Option(..., "--recordings", help="token-store
     save_bundle(m, out)
     console.print(f"SCORE bundle ({m.n_inference_params():,} inference coefficients, {len(windows)} ten-frame "
                   f"windows from {len(frames.recordings())} recordings) written to [bold]{out}[/bold]")
+    if is_token_folder(recordings):
+        console.print("no receiver reference: token stores carry no per-receiver IQ (train on raw input for "
+                      "the evidence channel)")
+        return
+    from .methods.score.bundle import save_receiver_reference
+    from .protocol.receivers import healthy_reference
+
+    with _progress() as p:
+        ref = healthy_reference(open_source(recordings), workers=_workers(workers),
+                                progress=_RecordingBars(p, "receiver levels"), where=str(recordings))
+    if ref is None:
+        console.print("no receiver reference: the input has no healthy recording")
+        return
+    save_receiver_reference(ref, out)
+    console.print(f"receiver reference ({ref.n_frames} healthy frames, {ref.n_rx} receivers, flag above "
+                  f"{ref.threshold_db:.0f} dB) written to [bold]{out}[/bold]")
 
 
 def _diagnose_rows(bundle: Path, input: Path, window: int, workers: int, recording: Optional[str] = None,
-                   quiet: bool = False):
+                   quiet: bool = False, receivers: bool = True):
+    """Per-window rows; with ``receivers`` and a bundle receiver reference and raw input, each row also
+    carries the evidence channel's per-receiver deficits (``"receivers"``)."""
     import numpy as np
 
-    from .methods.score.bundle import load_bundle
+    from .methods.score.bundle import load_bundle, load_receiver_reference
     from .methods.score.readout import certified_radius, margins
-    from .pipeline import open_frames
+    from .pipeline import is_token_folder, open_frames, open_source, receiver_levels_of
     from .protocol.windows import make_windows
     from .recordings import FAULT_NAMES
 
     m = load_bundle(bundle)
+    ref = load_receiver_reference(bundle) if receivers and not is_token_folder(input) else None
     with _progress(to_stderr=quiet) as p:
         frames = open_frames(input, workers=_workers(workers), progress=_RecordingBars(p, "front end"),
                              recordings=[recording] if recording else None)
+    source = open_source(input) if ref is not None else None
     rows = []
     for rec in frames.recordings():
         sub = frames.subset(frames.of_recording(rec))
@@ -484,11 +534,18 @@ def _diagnose_rows(bundle: Path, input: Path, window: int, workers: int, recordi
                                                     f"({int(sub.quality.sum())}/{len(sub)} frames pass the quality check)"})
             continue
         s = m.scores(sub, wins)
+        levels = None
+        if source is not None:      # positions in ``sub`` are the recording's frame positions in the source
+            with _progress(to_stderr=quiet) as p:
+                levels = receiver_levels_of(source, rec, ref.n_bins, _workers(workers), _RecordingBars(p, "receivers"))
         for w, sc, mg, rad in zip(wins, s, margins(s), certified_radius(s)):
-            rows.append({"recording": rec, "first_frame": int(sub.index[w[0]]), "frames": len(w),
-                         "scores": {FAULT_NAMES[c - 1]: float(v) for c, v in zip(m.classes, sc)},
-                         "decision": FAULT_NAMES[int(m.classes[int(np.argmax(sc))]) - 1],
-                         "margin": float(mg), "certified_radius": float(rad)})
+            row = {"recording": rec, "first_frame": int(sub.index[w[0]]), "frames": len(w),
+                   "scores": {FAULT_NAMES[c - 1]: float(v) for c, v in zip(m.classes, sc)},
+                   "decision": FAULT_NAMES[int(m.classes[int(np.argmax(sc))]) - 1],
+                   "margin": float(mg), "certified_radius": float(rad)}
+            if levels is not None:
+                row["receivers"] = ref.window_evidence(levels[w])
+            rows.append(row)
     return rows
 
 
@@ -498,25 +555,39 @@ def diagnose(input: Path = typer.Argument(..., help="TI capture folder, Rad-R ca
              window: int = typer.Option(10, help="frames per decision (1, 10, 50, 100)"),
              recording: Optional[str] = typer.Option(None, help="only this recording"),
              as_json: bool = typer.Option(False, "--json", help="print JSON instead of a table"),
+             receivers: bool = typer.Option(True, help="per-receiver evidence (needs raw input and a bundle "
+                                                       "trained on raw input)"),
              workers: int = typer.Option(0, help="front-end processes")) -> None:
-    """Per-window fault scores, the decision, the top-two margin and the perturbation radius it certifies."""
-    rows = _diagnose_rows(bundle, input, window, workers, recording, quiet=as_json)
+    """Per-window fault scores, the decision, the top-two margin and the perturbation radius it certifies;
+    with raw input, also the receivers that read below the bundle's healthy reference."""
+    rows = _diagnose_rows(bundle, input, window, workers, recording, quiet=as_json, receivers=receivers)
     if as_json:
         typer.echo(json.dumps(rows, indent=2))
         return
     from .recordings import FAULT_NAMES
 
+    evidence = any("receivers" in r for r in rows)
     t = Table(title=f"SCORE diagnosis ({window}-frame windows); radius = margin / 2 (Cauchy-Schwarz)")
-    for c in ["recording", "first frame", *FAULT_NAMES, "decision", "margin", "radius"]:
+    for c in ["recording", "first frame", *FAULT_NAMES, "decision", "margin", "radius",
+              *(["RX below ref. (dB)"] if evidence else [])]:
         t.add_column(c, justify="right")
     for r in rows:
         if "error" in r:
-            t.add_row(r["recording"], "-", *["-"] * 4, r["error"], "-", "-")
+            t.add_row(r["recording"], "-", *["-"] * 4, r["error"], "-", "-", *(["-"] if evidence else []))
             continue
+        rx = []
+        if evidence:
+            ev = r["receivers"]
+            d = [ev["deficit_db"][k - 1] for k in ev["attenuated_rx"]]
+            rx = [f"{','.join(map(str, sorted(ev['attenuated_rx'])))} ({min(d):.0f}-{max(d):.0f})" if d else "none"]
         t.add_row(r["recording"], str(r["first_frame"]), *[f"{r['scores'][f]:+.3f}" for f in FAULT_NAMES],
-                  r["decision"], f"{r['margin']:.3f}", f"{r['certified_radius']:.3f}")
+                  r["decision"], f"{r['margin']:.3f}", f"{r['certified_radius']:.3f}", *rx)
     console.print(t)
     console.print("SCORE has no Healthy output: its decision assumes a fault is present.")
+    if evidence:
+        console.print("RX below ref.: receivers (1-based) reading more than the bundle's threshold below its "
+                      "healthy reference, with the range of their deficits in dB; measured evidence, independent "
+                      "of the decision.")
 
 
 # --------------------------------------------------------------------------- language
@@ -612,6 +683,10 @@ def ask(input: Path = typer.Argument(..., help="recording input (as for diagnose
     console.print(g.text)
     if g.fired:
         console.print(f"[yellow](generated answer replaced by the deterministic guidance: {'; '.join(g.reasons)})[/yellow]")
+    if "receivers" in r:
+        from .dsp.receivers import describe
+
+        console.print(f"{describe(r['receivers'])} (measured, not generated)")
 
 
 # --------------------------------------------------------------------------- demo

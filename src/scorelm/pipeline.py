@@ -160,6 +160,36 @@ def _extract_chunk(args):
     return res
 
 
+def _levels_chunk(args):
+    """Per-receiver levels (dB) over one chunk of a recording's frames, in a worker: [(position, (n_rx,))]."""
+    from .dsp.receivers import receiver_levels
+
+    rec, positions = args
+    src, (n_bins, geometry, fe_config) = _WORKER["source"], _WORKER["levels_args"]
+    return [(p, receiver_levels(src.read(rec, p), n_bins, geometry, fe_config, where=f"{rec} frame {p}"))
+            for p in positions]
+
+
+def receiver_levels_of(source: FrameSource, rec: str, n_bins: int | None = None, workers: int = 1,
+                       progress: ProgressFn | None = None, fe_config=None) -> np.ndarray:
+    """(n_frames, n_rx) per-receiver levels, dB, of every frame of ``rec`` (see :mod:`.dsp.receivers`)."""
+    from .dsp.frontend import FrontEndConfig
+    from .dsp.receivers import DEFAULT_BINS
+    from .radar import DEFAULT_GEOMETRY
+
+    geometry = getattr(source, "geometry", DEFAULT_GEOMETRY)
+    n = len(source.frame_infos(rec))
+    if n == 0:
+        raise DataError(rec, "recording has no frames")
+    out = np.empty((n, geometry.n_rx))
+    _WORKER["levels_args"] = (DEFAULT_BINS if n_bins is None else n_bins, geometry, fe_config or FrontEndConfig())
+    for pos, lv in _parallel_map(_levels_chunk, source, rec, n, workers):
+        out[pos] = lv
+        if progress:
+            progress(rec, pos + 1, n)
+    return out
+
+
 def _sim_chunk(args):
     rec, positions = args
     return [(p, _WORKER["source"].read(rec, p)) for p in positions]
@@ -275,11 +305,17 @@ def frames_from_source(source: FrameSource, recordings: list[str] | None = None,
     return FrameSet.concat(parts)
 
 
+def is_token_folder(path: str | Path) -> bool:
+    """True for a folder of token stores (no raw IQ behind it)."""
+    path = Path(path)
+    return path.is_dir() and any(path.glob("*.tokens.h5"))
+
+
 def open_frames(path: str | Path, workers: int = 1, progress: ProgressFn | None = None,
                 recordings: list[str] | None = None):
     """A FrameSet from a token-store folder, or by running the front end over any raw input."""
     path = Path(path)
-    if path.is_dir() and any(path.glob("*.tokens.h5")):
+    if is_token_folder(path):
         from .io.stores import load_frameset
 
         return load_frameset(path, recordings=recordings)

@@ -35,6 +35,33 @@ def test_train_then_diagnose_a_ti_capture_as_json(ci_campaign, ci_tokens, tmp_pa
     assert np.isclose(r["margin"], top[-1] - top[-2]) and np.isclose(r["certified_radius"], r["margin"] / 2)
 
 
+def test_a_bundle_trained_on_raw_input_names_the_foiled_receivers_of_a_ti_capture(ci_campaign, tmp_path):
+    bundle = tmp_path / "bundle"
+    res = runner.invoke(app, ["train", "--recordings", str(ci_campaign), "--out", str(bundle), "--profile", "ci",
+                              "--workers", "1"])
+    assert res.exit_code == 0, res.output
+    assert (bundle / "receivers.json").is_file()
+    camp = load_campaign(ci_campaign)
+    foil = sorted(r + 1 for r in camp.recording_summary("degradation1")["foil_rx"])
+    cap = tmp_path / "deg1_capture"
+    write_cascade_capture(cap, [camp.read("degradation1", i) for i in range(11)], camp.profile, camp.geometry)
+    res = runner.invoke(app, ["diagnose", str(cap), "--bundle", str(bundle), "--json", "--workers", "1"])
+    assert res.exit_code == 0, res.output
+    (row,) = json.loads(res.stdout)
+    assert sorted(row["receivers"]["attenuated_rx"]) == foil
+    res = runner.invoke(app, ["diagnose", str(cap), "--bundle", str(bundle), "--json", "--no-receivers"])
+    assert "receivers" not in json.loads(res.stdout)[0]
+
+
+def test_the_receivers_command_prints_the_validation_table_and_names_a_missing_input(ci_campaign, tmp_path):
+    res = runner.invoke(app, ["receivers", "--input", str(ci_campaign), "--out", str(tmp_path / "rx"),
+                              "--window", "5", "--max-frames", "12", "--workers", "1"])
+    assert res.exit_code == 0, res.output
+    assert "| degradation1 |" in res.stdout and (tmp_path / "rx" / "receivers.json").is_file()
+    res = runner.invoke(app, ["receivers", "--input", str(tmp_path / "absent"), "--out", str(tmp_path / "rx2")])
+    assert res.exit_code != 0 and "absent" in res.output + (res.stderr if hasattr(res, "stderr") else "")
+
+
 def test_diagnose_reports_a_missing_bundle_clearly(ci_tokens, tmp_path):
     res = runner.invoke(app, ["diagnose", str(ci_tokens), "--bundle", str(tmp_path / "nope")])
     assert res.exit_code != 0

@@ -5,13 +5,17 @@ A bundle is a folder with two files, never a pickle:
     weights.safetensors   encoder.<name> (its state dict), standardiser.mean / .scale (W,),
                           readout.mu0 (128,), readout.directions (4, 128)
     config.json           ScoreConfig, EncoderConfig, readout classes, seed, profile, format version
+    receivers.json        optional: the healthy per-receiver reference of the evidence channel
+                          (:class:`scorelm.dsp.receivers.ReceiverReference`), present when the
+                          bundle was trained on raw input with IQ
 
-Both files are written atomically (temporary file + rename).
+Every file is written atomically (temporary file + rename).
 """
 from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -24,9 +28,13 @@ from .method import ScoreConfig, ScoreMethod
 from .pretrain import Standardiser
 from .readout import DirectionalReadout
 
+if TYPE_CHECKING:
+    from ...dsp.receivers import ReceiverReference
+
 FORMAT = "scorelm.score.bundle/1"
 WEIGHTS = "weights.safetensors"
 CONFIG = "config.json"
+RECEIVERS = "receivers.json"
 
 
 def save_bundle(method: ScoreMethod, folder: str | Path) -> Path:
@@ -75,3 +83,26 @@ def load_bundle(folder: str | Path) -> ScoreMethod:
                                         tuple(int(c) for c in meta["classes"]))
     method.seed = meta.get("seed")
     return method
+
+
+def save_receiver_reference(reference: "ReceiverReference", folder: str | Path) -> Path:
+    """Write the evidence channel's healthy reference into a bundle folder; returns the file."""
+    path = Path(folder) / RECEIVERS
+    write_json(path, {"format": FORMAT, **reference.to_dict()})
+    return path
+
+
+def load_receiver_reference(folder: str | Path) -> "ReceiverReference | None":
+    """The bundle's healthy per-receiver reference, or None when the bundle has none."""
+    from ...dsp.receivers import ReceiverReference
+
+    path = Path(folder) / RECEIVERS
+    if not path.is_file():
+        return None
+    try:
+        meta = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DataError(path, f"not readable JSON ({type(exc).__name__}); expected a receiver reference") from None
+    if meta.get("format") != FORMAT:
+        raise DataError(path, f"format must be {FORMAT!r}; got {meta.get('format')!r}")
+    return ReceiverReference.from_dict(meta, where=str(path))

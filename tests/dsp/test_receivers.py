@@ -1,0 +1,94 @@
+"""The per-receiver evidence channel on point-scatterer frames with known receiver losses."""
+import numpy as np
+import pytest
+
+from scorelm.dsp import FrontEndConfig
+from scorelm.dsp.receivers import ReceiverReference, describe, receiver_levels
+from scorelm.errors import DataError
+
+from .conftest import Scatterer, make_frame
+
+SCENE = [Scatterer(10, 2, 40.0, 0.1), Scatterer(17, -3, 25.0, -0.3), Scatterer(25, 5, 15.0, 0.5)]
+
+
+def _frames(profile, geometry, n, seed0=0, rx_loss_db=None, tx_loss_db=None, scale=1.0):
+    """n noisy frames of SCENE; rx_loss_db / tx_loss_db: {0-based antenna: one-way loss dB} on the channels."""
+    out = []
+    rx_of, slot_of = geometry.channel_rx, geometry.channel_slot
+    for i in range(n):
+        f = make_frame(profile, geometry, SCENE, noise_std=1.0, seed=seed0 + i).astype(np.complex128) * scale
+        for k, db in (rx_loss_db or {}).items():
+            f[:, :, rx_of == k] *= 10 ** (-db / 20)
+        for k, db in (tx_loss_db or {}).items():
+            f[:, :, slot_of == k] *= 10 ** (-db / 20)
+        out.append(f.astype(np.complex64))
+    return out
+
+
+def _levels(frames, profile, geometry):
+    cfg = FrontEndConfig.for_radar(profile)
+    return np.array([receiver_levels(f, geometry=geometry, config=cfg) for f in frames])
+
+
+@pytest.fixture(scope="module")
+def reference(small_profile, mmwcas):
+    return ReceiverReference.fit(_levels(_frames(small_profile, mmwcas, 6), small_profile, mmwcas))
+
+
+def test_foil_like_losses_are_flagged_on_exactly_the_covered_receivers(reference, small_profile, mmwcas):
+    lv = _levels(_frames(small_profile, mmwcas, 5, seed0=100, rx_loss_db={2: 20.0, 6: 25.0}), small_profile, mmwcas)
+    ev = reference.window_evidence(lv)
+    assert ev["attenuated_rx"] == [7, 3]                   # 1-based, strongest deficit first
+    assert ev["deficit_db"][6] == pytest.approx(25.0, abs=1.0) and ev["deficit_db"][2] == pytest.approx(20.0, abs=1.0)
+
+
+def test_healthy_frames_flag_nothing_and_a_louder_scene_is_not_a_receiver_fault(reference, small_profile, mmwcas):
+    for scale in (1.0, 10.0, 0.3):
+        lv = _levels(_frames(small_profile, mmwcas, 5, seed0=200, scale=scale), small_profile, mmwcas)
+        ev = reference.window_evidence(lv)
+        assert ev["attenuated_rx"] == [] and max(abs(d) for d in ev["deficit_db"]) < 1.0
+
+
+def test_a_transmit_side_loss_is_common_to_every_receiver_and_cancels(reference, small_profile, mmwcas):
+    lv = _levels(_frames(small_profile, mmwcas, 5, seed0=300, tx_loss_db={0: 10.0, 1: 10.0, 2: 10.0}),
+                 small_profile, mmwcas)
+    assert reference.window_evidence(lv)["attenuated_rx"] == []
+
+
+def test_a_loss_below_the_half_power_threshold_is_not_flagged_and_one_above_is(reference, small_profile, mmwcas):
+    lv = _levels(_frames(small_profile, mmwcas, 5, seed0=400, rx_loss_db={4: 1.5, 12: 6.0}), small_profile, mmwcas)
+    assert reference.window_evidence(lv)["attenuated_rx"] == [13]
+
+
+def test_the_scene_offset_holds_while_a_quarter_of_the_receivers_is_unattenuated(reference, small_profile, mmwcas):
+    covered = {k: 20.0 for k in range(12)}                  # 12 of 16 receivers under foil
+    lv = _levels(_frames(small_profile, mmwcas, 5, seed0=500, rx_loss_db=covered), small_profile, mmwcas)
+    assert sorted(reference.window_evidence(lv)["attenuated_rx"]) == list(range(1, 13))
+
+
+def test_bad_frames_are_refused_with_the_place_named(small_profile, mmwcas):
+    cfg = FrontEndConfig.for_radar(small_profile)
+    good = _frames(small_profile, mmwcas, 1)[0]
+    with pytest.raises(DataError, match="cap.bin frame 3.*expected a complex"):
+        receiver_levels(good[:, :, :100], geometry=mmwcas, config=cfg, where="cap.bin frame 3")
+    bad = good.copy()
+    bad[0, 0, 0] = np.nan
+    with pytest.raises(DataError, match="NaN"):
+        receiver_levels(bad, geometry=mmwcas, config=cfg, where="x")
+
+
+def test_the_reference_round_trips_and_a_damaged_one_is_named(reference):
+    assert ReceiverReference.from_dict(reference.to_dict()) == reference
+    d = reference.to_dict()
+    del d["level_db"]
+    with pytest.raises(DataError, match="bundle/receivers.json"):
+        ReceiverReference.from_dict(d, where="bundle/receivers.json")
+    with pytest.raises(DataError, match="frames >= 2"):
+        ReceiverReference.fit(np.zeros((1, 16)))
+
+
+def test_describe_names_receivers_with_their_device_and_deficit():
+    ev = {"attenuated_rx": [5, 2], "deficit_db": [0.0, 21.4] + [0.0] * 2 + [24.0] + [0.0] * 11}
+    text = describe(ev)
+    assert "RX5 (slave1, 24 dB)" in text and "RX2 (master, 21 dB)" in text and "2 of 16" in text
+    assert "within the healthy reference" in describe({"attenuated_rx": [], "deficit_db": [0.0] * 16})
