@@ -8,7 +8,7 @@
     scorelm report --run runs/eval
     scorelm sessions --tokens runs/tokens --run runs/eval --out runs/sessions
     scorelm severity --tokens runs/tokens --run runs/eval --out runs/severity
-    scorelm receivers --input runs/campaign --out runs/receivers
+    scorelm antennas --input runs/campaign --out runs/antennas
     scorelm train --recordings runs/tokens --out bundle
     scorelm diagnose --bundle bundle INPUT [--json]
     scorelm lm info | lm evaluate ...
@@ -428,18 +428,19 @@ def severity(tokens: Path = typer.Option(Path("runs/tokens"), help="token-store 
 
 
 @app.command()
-def receivers(input: Path = typer.Option(..., "--input", help="raw input with a 'healthy' recording: campaign "
-                                                               "folder, IQ store, TI capture folder"),
-              out: Path = typer.Option(Path("runs/receivers"), help="study folder (level caches, summary)"),
-              window: int = typer.Option(10, help="frames per evidence window"),
-              threshold_db: float = typer.Option(3.0, help="deficit (dB below the healthy reference) that flags "
-                                                           "a receiver"),
-              max_frames: Optional[int] = typer.Option(None, help="only the first N frames of each recording"),
-              workers: int = typer.Option(0, help="reading processes")) -> None:
-    """Per-receiver evidence beyond the paper: which receivers read below the healthy reference, against truth."""
+def antennas(input: Path = typer.Option(..., "--input", help="raw input with a 'healthy' recording: campaign "
+                                                              "folder, IQ store, TI capture folder"),
+             out: Path = typer.Option(Path("runs/antennas"), help="study folder (level caches, summary)"),
+             window: int = typer.Option(10, help="frames per evidence window"),
+             threshold_db: float = typer.Option(3.0, help="deficit (dB below the healthy reference) that flags "
+                                                          "an antenna"),
+             max_frames: Optional[int] = typer.Option(None, help="only the first N frames of each recording"),
+             workers: int = typer.Option(0, help="reading processes")) -> None:
+    """Per-antenna evidence beyond the paper: which receivers and transmitters read below the healthy
+    reference, scored against the known covered antennas."""
     from .errors import DataError
     from .pipeline import open_source, source_identity
-    from .protocol.receivers import run_receiver_study, section_markdown
+    from .protocol.antennas import run_antenna_study, section_markdown
 
     try:
         source = open_source(input)
@@ -447,13 +448,12 @@ def receivers(input: Path = typer.Option(..., "--input", help="raw input with a 
         if ident == type(source).__name__:            # no content identity: the input's location names it
             ident = f"{ident}:{input.resolve()}"
         with _progress(to_stderr=True) as p:
-            result = run_receiver_study(source, ident, out, window, threshold_db,
-                                        max_frames=max_frames, workers=_workers(workers),
-                                        progress=_RecordingBars(p, "receiver levels"))
+            result = run_antenna_study(source, ident, out, window, threshold_db, max_frames=max_frames,
+                                       workers=_workers(workers), progress=_RecordingBars(p, "antenna levels"))
     except DataError as exc:
         raise typer.BadParameter(str(exc))
-    _emit_section(section_markdown(result), None, "receivers.section.md")
-    console.print(f"summary [bold]{out / 'receivers.json'}[/bold]")
+    _emit_section(section_markdown(result), None, "antennas.section.md")
+    console.print(f"summary [bold]{out / 'antennas.json'}[/bold]")
 
 
 # --------------------------------------------------------------------------- a model to take home
@@ -490,37 +490,37 @@ def train(recordings: Path = typer.Option(..., "--recordings", help="token-store
     console.print(f"SCORE bundle ({m.n_inference_params():,} inference coefficients, {len(windows)} ten-frame "
                   f"windows from {len(frames.recordings())} recordings) written to [bold]{out}[/bold]")
     if is_token_folder(recordings):
-        console.print("no receiver reference: token stores carry no per-receiver IQ (train on raw input for "
+        console.print("no antenna reference: token stores carry no per-antenna IQ (train on raw input for "
                       "the evidence channel)")
         return
-    from .methods.score.bundle import save_receiver_reference
-    from .protocol.receivers import healthy_reference
+    from .methods.score.bundle import save_antenna_reference
+    from .protocol.antennas import healthy_reference
 
     with _progress() as p:
         ref = healthy_reference(open_source(recordings), workers=_workers(workers),
-                                progress=_RecordingBars(p, "receiver levels"), where=str(recordings))
+                                progress=_RecordingBars(p, "antenna levels"), where=str(recordings))
     if ref is None:
-        console.print("no receiver reference: the input has no healthy recording")
+        console.print("no antenna reference: the input has no healthy recording")
         return
-    save_receiver_reference(ref, out)
-    console.print(f"receiver reference ({ref.n_frames} healthy frames, {ref.n_rx} receivers, flag above "
-                  f"{ref.threshold_db:.0f} dB) written to [bold]{out}[/bold]")
+    save_antenna_reference(ref, out)
+    console.print(f"antenna reference ({ref.n_frames} healthy frames, {ref.n_rx} receivers, {ref.n_tx} "
+                  f"transmitters, flag above {ref.threshold_db:.0f} dB) written to [bold]{out}[/bold]")
 
 
 def _diagnose_rows(bundle: Path, input: Path, window: int, workers: int, recording: Optional[str] = None,
-                   quiet: bool = False, receivers: bool = True):
-    """Per-window rows; with ``receivers`` and a bundle receiver reference and raw input, each row also
-    carries the evidence channel's per-receiver deficits (``"receivers"``)."""
+                   quiet: bool = False, antennas: bool = True):
+    """Per-window rows; with ``antennas``, a bundle antenna reference and raw input, each row also
+    carries the evidence channel's per-antenna deficits (``"antennas"``)."""
     import numpy as np
 
-    from .methods.score.bundle import load_bundle, load_receiver_reference
+    from .methods.score.bundle import load_antenna_reference, load_bundle
     from .methods.score.readout import certified_radius, margins
-    from .pipeline import is_token_folder, open_frames, open_source, receiver_levels_of
+    from .pipeline import antenna_levels_of, is_token_folder, open_frames, open_source
     from .protocol.windows import make_windows
     from .recordings import FAULT_NAMES
 
     m = load_bundle(bundle)
-    ref = load_receiver_reference(bundle) if receivers and not is_token_folder(input) else None
+    ref = load_antenna_reference(bundle) if antennas and not is_token_folder(input) else None
     with _progress(to_stderr=quiet) as p:
         frames = open_frames(input, workers=_workers(workers), progress=_RecordingBars(p, "front end"),
                              recordings=[recording] if recording else None)
@@ -537,14 +537,14 @@ def _diagnose_rows(bundle: Path, input: Path, window: int, workers: int, recordi
         levels = None
         if source is not None:      # positions in ``sub`` are the recording's frame positions in the source
             with _progress(to_stderr=quiet) as p:
-                levels = receiver_levels_of(source, rec, ref.n_bins, _workers(workers), _RecordingBars(p, "receivers"))
+                levels = antenna_levels_of(source, rec, ref.n_bins, _workers(workers), _RecordingBars(p, "antennas"))
         for w, sc, mg, rad in zip(wins, s, margins(s), certified_radius(s)):
             row = {"recording": rec, "first_frame": int(sub.index[w[0]]), "frames": len(w),
                    "scores": {FAULT_NAMES[c - 1]: float(v) for c, v in zip(m.classes, sc)},
                    "decision": FAULT_NAMES[int(m.classes[int(np.argmax(sc))]) - 1],
                    "margin": float(mg), "certified_radius": float(rad)}
             if levels is not None:
-                row["receivers"] = ref.window_evidence(levels[w])
+                row["antennas"] = ref.window_evidence(levels[w])
             rows.append(row)
     return rows
 
@@ -555,39 +555,44 @@ def diagnose(input: Path = typer.Argument(..., help="TI capture folder, Rad-R ca
              window: int = typer.Option(10, help="frames per decision (1, 10, 50, 100)"),
              recording: Optional[str] = typer.Option(None, help="only this recording"),
              as_json: bool = typer.Option(False, "--json", help="print JSON instead of a table"),
-             receivers: bool = typer.Option(True, help="per-receiver evidence (needs raw input and a bundle "
-                                                       "trained on raw input)"),
+             antennas: bool = typer.Option(True, help="per-antenna evidence (needs raw input and a bundle "
+                                                      "trained on raw input)"),
              workers: int = typer.Option(0, help="front-end processes")) -> None:
     """Per-window fault scores, the decision, the top-two margin and the perturbation radius it certifies;
-    with raw input, also the receivers that read below the bundle's healthy reference."""
-    rows = _diagnose_rows(bundle, input, window, workers, recording, quiet=as_json, receivers=receivers)
+    with raw input, also the receivers and transmitters that read below the bundle's healthy reference."""
+    rows = _diagnose_rows(bundle, input, window, workers, recording, quiet=as_json, antennas=antennas)
     if as_json:
         typer.echo(json.dumps(rows, indent=2))
         return
     from .recordings import FAULT_NAMES
 
-    evidence = any("receivers" in r for r in rows)
+    evidence = any("antennas" in r for r in rows)
     t = Table(title=f"SCORE diagnosis ({window}-frame windows); radius = margin / 2 (Cauchy-Schwarz)")
     for c in ["recording", "first frame", *FAULT_NAMES, "decision", "margin", "radius",
-              *(["RX below ref. (dB)"] if evidence else [])]:
+              *(["RX below ref.", "TX below ref."] if evidence else [])]:
         t.add_column(c, justify="right")
     for r in rows:
         if "error" in r:
-            t.add_row(r["recording"], "-", *["-"] * 4, r["error"], "-", "-", *(["-"] if evidence else []))
+            t.add_row(r["recording"], "-", *["-"] * 4, r["error"], "-", "-", *(["-", "-"] if evidence else []))
             continue
-        rx = []
-        if evidence:
-            ev = r["receivers"]
-            d = [ev["deficit_db"][k - 1] for k in ev["attenuated_rx"]]
-            rx = [f"{','.join(map(str, sorted(ev['attenuated_rx'])))} ({min(d):.0f}-{max(d):.0f})" if d else "none"]
+        cells = [_antenna_cell(r["antennas"], side) for side in ("rx", "tx")] if evidence else []
         t.add_row(r["recording"], str(r["first_frame"]), *[f"{r['scores'][f]:+.3f}" for f in FAULT_NAMES],
-                  r["decision"], f"{r['margin']:.3f}", f"{r['certified_radius']:.3f}", *rx)
+                  r["decision"], f"{r['margin']:.3f}", f"{r['certified_radius']:.3f}", *cells)
     console.print(t)
     console.print("SCORE has no Healthy output: its decision assumes a fault is present.")
     if evidence:
-        console.print("RX below ref.: receivers (1-based) reading more than the bundle's threshold below its "
+        console.print("RX/TX below ref.: antennas (1-based) reading more than the bundle's threshold below its "
                       "healthy reference, with the range of their deficits in dB; measured evidence, independent "
                       "of the decision.")
+
+
+def _antenna_cell(evidence: dict, side: str) -> str:
+    """'2,3,4 (20-24 dB)' for one side of a window's antenna evidence, or 'none'."""
+    k = sorted(evidence[f"attenuated_{side}"])
+    if not k:
+        return "none"
+    d = [evidence[f"deficit_{side}_db"][i - 1] for i in k]
+    return f"{','.join(map(str, k))} ({min(d):.0f}-{max(d):.0f} dB)"
 
 
 # --------------------------------------------------------------------------- language
@@ -683,10 +688,10 @@ def ask(input: Path = typer.Argument(..., help="recording input (as for diagnose
     console.print(g.text)
     if g.fired:
         console.print(f"[yellow](generated answer replaced by the deterministic guidance: {'; '.join(g.reasons)})[/yellow]")
-    if "receivers" in r:
-        from .dsp.receivers import describe
+    if "antennas" in r:
+        from .dsp.antennas import describe
 
-        console.print(f"{describe(r['receivers'])} (measured, not generated)")
+        console.print(f"{describe(r['antennas'])} (measured, not generated)")
 
 
 # --------------------------------------------------------------------------- demo

@@ -161,27 +161,27 @@ def _extract_chunk(args):
 
 
 def _levels_chunk(args):
-    """Per-receiver levels (dB) over one chunk of a recording's frames, in a worker: [(position, (n_rx,))]."""
-    from .dsp.receivers import receiver_levels
+    """Per-antenna levels (dB) over one chunk of a recording's frames, in a worker: [(position, (n_rx + n_tx,))]."""
+    from .dsp.antennas import antenna_levels
 
     rec, positions = args
     src, (n_bins, geometry, fe_config) = _WORKER["source"], _WORKER["levels_args"]
-    return [(p, receiver_levels(src.read(rec, p), n_bins, geometry, fe_config, where=f"{rec} frame {p}"))
+    return [(p, antenna_levels(src.read(rec, p), n_bins, geometry, fe_config, where=f"{rec} frame {p}"))
             for p in positions]
 
 
-def receiver_levels_of(source: FrameSource, rec: str, n_bins: int | None = None, workers: int = 1,
-                       progress: ProgressFn | None = None, fe_config=None) -> np.ndarray:
-    """(n_frames, n_rx) per-receiver levels, dB, of every frame of ``rec`` (see :mod:`.dsp.receivers`)."""
+def antenna_levels_of(source: FrameSource, rec: str, n_bins: int | None = None, workers: int = 1,
+                      progress: ProgressFn | None = None, fe_config=None) -> np.ndarray:
+    """(n_frames, n_rx + n_tx) per-antenna levels, dB, of every frame of ``rec`` (see :mod:`.dsp.antennas`)."""
+    from .dsp.antennas import DEFAULT_BINS
     from .dsp.frontend import FrontEndConfig
-    from .dsp.receivers import DEFAULT_BINS
     from .radar import DEFAULT_GEOMETRY
 
     geometry = getattr(source, "geometry", DEFAULT_GEOMETRY)
     n = len(source.frame_infos(rec))
     if n == 0:
         raise DataError(rec, "recording has no frames")
-    out = np.empty((n, geometry.n_rx))
+    out = np.empty((n, geometry.n_rx + geometry.n_tx))
     _WORKER["levels_args"] = (DEFAULT_BINS if n_bins is None else n_bins, geometry, fe_config or FrontEndConfig())
     for pos, lv in _parallel_map(_levels_chunk, source, rec, n, workers):
         out[pos] = lv

@@ -40,7 +40,7 @@ def test_a_bundle_trained_on_raw_input_names_the_foiled_receivers_of_a_ti_captur
     res = runner.invoke(app, ["train", "--recordings", str(ci_campaign), "--out", str(bundle), "--profile", "ci",
                               "--workers", "1"])
     assert res.exit_code == 0, res.output
-    assert (bundle / "receivers.json").is_file()
+    assert (bundle / "antennas.json").is_file()
     camp = load_campaign(ci_campaign)
     foil = sorted(r + 1 for r in camp.recording_summary("degradation1")["foil_rx"])
     cap = tmp_path / "deg1_capture"
@@ -48,17 +48,17 @@ def test_a_bundle_trained_on_raw_input_names_the_foiled_receivers_of_a_ti_captur
     res = runner.invoke(app, ["diagnose", str(cap), "--bundle", str(bundle), "--json", "--workers", "1"])
     assert res.exit_code == 0, res.output
     (row,) = json.loads(res.stdout)
-    assert sorted(row["receivers"]["attenuated_rx"]) == foil
-    res = runner.invoke(app, ["diagnose", str(cap), "--bundle", str(bundle), "--json", "--no-receivers"])
-    assert "receivers" not in json.loads(res.stdout)[0]
+    assert sorted(row["antennas"]["attenuated_rx"]) == foil and row["antennas"]["attenuated_tx"] == []
+    res = runner.invoke(app, ["diagnose", str(cap), "--bundle", str(bundle), "--json", "--no-antennas"])
+    assert "antennas" not in json.loads(res.stdout)[0]
 
 
-def test_the_receivers_command_prints_the_validation_table_and_names_a_missing_input(ci_campaign, tmp_path):
-    res = runner.invoke(app, ["receivers", "--input", str(ci_campaign), "--out", str(tmp_path / "rx"),
+def test_the_antennas_command_prints_the_validation_table_and_names_a_missing_input(ci_campaign, tmp_path):
+    res = runner.invoke(app, ["antennas", "--input", str(ci_campaign), "--out", str(tmp_path / "rx"),
                               "--window", "5", "--max-frames", "12", "--workers", "1"])
     assert res.exit_code == 0, res.output
-    assert "| degradation1 |" in res.stdout and (tmp_path / "rx" / "receivers.json").is_file()
-    res = runner.invoke(app, ["receivers", "--input", str(tmp_path / "absent"), "--out", str(tmp_path / "rx2")])
+    assert "| degradation1 |" in res.stdout and (tmp_path / "rx" / "antennas.json").is_file()
+    res = runner.invoke(app, ["antennas", "--input", str(tmp_path / "absent"), "--out", str(tmp_path / "rx2")])
     assert res.exit_code != 0 and "absent" in res.output + (res.stderr if hasattr(res, "stderr") else "")
 
 

@@ -5,8 +5,8 @@ A bundle is a folder with two files, never a pickle:
     weights.safetensors   encoder.<name> (its state dict), standardiser.mean / .scale (W,),
                           readout.mu0 (128,), readout.directions (4, 128)
     config.json           ScoreConfig, EncoderConfig, readout classes, seed, profile, format version
-    receivers.json        optional: the healthy per-receiver reference of the evidence channel
-                          (:class:`scorelm.dsp.receivers.ReceiverReference`), present when the
+    antennas.json         optional: the healthy per-antenna reference of the evidence channel
+                          (:class:`scorelm.dsp.antennas.AntennaReference`), present when the
                           bundle was trained on raw input with IQ
 
 Every file is written atomically (temporary file + rename).
@@ -29,12 +29,12 @@ from .pretrain import Standardiser
 from .readout import DirectionalReadout
 
 if TYPE_CHECKING:
-    from ...dsp.receivers import ReceiverReference
+    from ...dsp.antennas import AntennaReference
 
 FORMAT = "scorelm.score.bundle/1"
 WEIGHTS = "weights.safetensors"
 CONFIG = "config.json"
-RECEIVERS = "receivers.json"
+ANTENNAS = "antennas.json"
 
 
 def save_bundle(method: ScoreMethod, folder: str | Path) -> Path:
@@ -85,24 +85,24 @@ def load_bundle(folder: str | Path) -> ScoreMethod:
     return method
 
 
-def save_receiver_reference(reference: "ReceiverReference", folder: str | Path) -> Path:
+def save_antenna_reference(reference: "AntennaReference", folder: str | Path) -> Path:
     """Write the evidence channel's healthy reference into a bundle folder; returns the file."""
-    path = Path(folder) / RECEIVERS
+    path = Path(folder) / ANTENNAS
     write_json(path, {"format": FORMAT, **reference.to_dict()})
     return path
 
 
-def load_receiver_reference(folder: str | Path) -> "ReceiverReference | None":
-    """The bundle's healthy per-receiver reference, or None when the bundle has none."""
-    from ...dsp.receivers import ReceiverReference
+def load_antenna_reference(folder: str | Path) -> "AntennaReference | None":
+    """The bundle's healthy per-antenna reference, or None when the bundle has none."""
+    from ...dsp.antennas import AntennaReference
 
-    path = Path(folder) / RECEIVERS
+    path = Path(folder) / ANTENNAS
     if not path.is_file():
         return None
     try:
         meta = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise DataError(path, f"not readable JSON ({type(exc).__name__}); expected a receiver reference") from None
+        raise DataError(path, f"not readable JSON ({type(exc).__name__}); expected an antenna reference") from None
     if meta.get("format") != FORMAT:
         raise DataError(path, f"format must be {FORMAT!r}; got {meta.get('format')!r}")
-    return ReceiverReference.from_dict(meta, where=str(path))
+    return AntennaReference.from_dict(meta, where=str(path))

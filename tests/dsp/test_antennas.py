@@ -1,9 +1,9 @@
-"""The per-receiver evidence channel on point-scatterer frames with known receiver losses."""
+"""The per-antenna evidence channel on point-scatterer frames with known receiver and transmitter losses."""
 import numpy as np
 import pytest
 
 from scorelm.dsp import FrontEndConfig
-from scorelm.dsp.receivers import ReceiverReference, describe, receiver_levels
+from scorelm.dsp.antennas import AntennaReference, antenna_levels, describe
 from scorelm.errors import DataError
 
 from .conftest import Scatterer, make_frame
@@ -27,32 +27,44 @@ def _frames(profile, geometry, n, seed0=0, rx_loss_db=None, tx_loss_db=None, sca
 
 def _levels(frames, profile, geometry):
     cfg = FrontEndConfig.for_radar(profile)
-    return np.array([receiver_levels(f, geometry=geometry, config=cfg) for f in frames])
+    return np.array([antenna_levels(f, geometry=geometry, config=cfg) for f in frames])
 
 
 @pytest.fixture(scope="module")
 def reference(small_profile, mmwcas):
-    return ReceiverReference.fit(_levels(_frames(small_profile, mmwcas, 6), small_profile, mmwcas))
+    return AntennaReference.fit(_levels(_frames(small_profile, mmwcas, 6), small_profile, mmwcas))
 
 
 def test_foil_like_losses_are_flagged_on_exactly_the_covered_receivers(reference, small_profile, mmwcas):
     lv = _levels(_frames(small_profile, mmwcas, 5, seed0=100, rx_loss_db={2: 20.0, 6: 25.0}), small_profile, mmwcas)
     ev = reference.window_evidence(lv)
     assert ev["attenuated_rx"] == [7, 3]                   # 1-based, strongest deficit first
-    assert ev["deficit_db"][6] == pytest.approx(25.0, abs=1.0) and ev["deficit_db"][2] == pytest.approx(20.0, abs=1.0)
+    assert ev["deficit_rx_db"][6] == pytest.approx(25.0, abs=1.0) and ev["deficit_rx_db"][2] == pytest.approx(20.0, abs=1.0)
+    assert ev["attenuated_tx"] == []
 
 
 def test_healthy_frames_flag_nothing_and_a_louder_scene_is_not_a_receiver_fault(reference, small_profile, mmwcas):
     for scale in (1.0, 10.0, 0.3):
         lv = _levels(_frames(small_profile, mmwcas, 5, seed0=200, scale=scale), small_profile, mmwcas)
         ev = reference.window_evidence(lv)
-        assert ev["attenuated_rx"] == [] and max(abs(d) for d in ev["deficit_db"]) < 1.0
+        assert ev["attenuated_rx"] == ev["attenuated_tx"] == []
+        assert max(abs(d) for d in ev["deficit_rx_db"] + ev["deficit_tx_db"]) < 1.0
 
 
-def test_a_transmit_side_loss_is_common_to_every_receiver_and_cancels(reference, small_profile, mmwcas):
+def test_a_transmit_side_loss_flags_its_transmitters_and_no_receiver(reference, small_profile, mmwcas):
+    # slots 0..2 fire physical TX 12, 11, 10 (the MMWCAS order)
     lv = _levels(_frames(small_profile, mmwcas, 5, seed0=300, tx_loss_db={0: 10.0, 1: 10.0, 2: 10.0}),
                  small_profile, mmwcas)
-    assert reference.window_evidence(lv)["attenuated_rx"] == []
+    ev = reference.window_evidence(lv)
+    assert ev["attenuated_rx"] == [] and sorted(ev["attenuated_tx"]) == [10, 11, 12]
+    assert ev["deficit_tx_db"][11] == pytest.approx(10.0, abs=1.0)
+
+
+def test_a_receive_side_loss_flags_no_transmitter(reference, small_profile, mmwcas):
+    lv = _levels(_frames(small_profile, mmwcas, 5, seed0=350, rx_loss_db={k: 15.0 for k in range(6)}),
+                 small_profile, mmwcas)
+    ev = reference.window_evidence(lv)
+    assert sorted(ev["attenuated_rx"]) == [1, 2, 3, 4, 5, 6] and ev["attenuated_tx"] == []
 
 
 def test_a_loss_below_the_half_power_threshold_is_not_flagged_and_one_above_is(reference, small_profile, mmwcas):
@@ -70,25 +82,28 @@ def test_bad_frames_are_refused_with_the_place_named(small_profile, mmwcas):
     cfg = FrontEndConfig.for_radar(small_profile)
     good = _frames(small_profile, mmwcas, 1)[0]
     with pytest.raises(DataError, match="cap.bin frame 3.*expected a complex"):
-        receiver_levels(good[:, :, :100], geometry=mmwcas, config=cfg, where="cap.bin frame 3")
+        antenna_levels(good[:, :, :100], geometry=mmwcas, config=cfg, where="cap.bin frame 3")
     bad = good.copy()
     bad[0, 0, 0] = np.nan
     with pytest.raises(DataError, match="NaN"):
-        receiver_levels(bad, geometry=mmwcas, config=cfg, where="x")
+        antenna_levels(bad, geometry=mmwcas, config=cfg, where="x")
 
 
 def test_the_reference_round_trips_and_a_damaged_one_is_named(reference):
-    assert ReceiverReference.from_dict(reference.to_dict()) == reference
+    assert AntennaReference.from_dict(reference.to_dict()) == reference
     d = reference.to_dict()
     del d["level_db"]
-    with pytest.raises(DataError, match="bundle/receivers.json"):
-        ReceiverReference.from_dict(d, where="bundle/receivers.json")
+    with pytest.raises(DataError, match="bundle/antennas.json"):
+        AntennaReference.from_dict(d, where="bundle/antennas.json")
     with pytest.raises(DataError, match="frames >= 2"):
-        ReceiverReference.fit(np.zeros((1, 16)))
+        AntennaReference.fit(np.zeros((1, 28)))
 
 
-def test_describe_names_receivers_with_their_device_and_deficit():
-    ev = {"attenuated_rx": [5, 2], "deficit_db": [0.0, 21.4] + [0.0] * 2 + [24.0] + [0.0] * 11}
+def test_describe_names_receivers_with_their_device_and_transmitters_with_their_deficit():
+    ev = {"attenuated_rx": [5, 2], "deficit_rx_db": [0.0, 21.4] + [0.0] * 2 + [24.0] + [0.0] * 11,
+          "attenuated_tx": [4], "deficit_tx_db": [0.0] * 3 + [7.2] + [0.0] * 8}
     text = describe(ev)
-    assert "RX5 (slave1, 24 dB)" in text and "RX2 (master, 21 dB)" in text and "2 of 16" in text
-    assert "within the healthy reference" in describe({"attenuated_rx": [], "deficit_db": [0.0] * 16})
+    assert "RX5 slave1 24 dB" in text and "RX2 master 21 dB" in text and "2 of 16 receivers" in text
+    assert "1 of 12 transmitters (TX4 7 dB)" in text
+    assert "within the healthy reference" in describe({"attenuated_rx": [], "deficit_rx_db": [0.0] * 16,
+                                                       "attenuated_tx": [], "deficit_tx_db": [0.0] * 12})

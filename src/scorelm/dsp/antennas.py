@@ -1,0 +1,187 @@
+"""Per-antenna evidence: which receivers and transmitters read below a healthy reference, and by how much.
+
+SCORE's language interface sees four fault scores, so an answer cannot say *which* receiver
+is at fault (paper, "What the language results support"). This module is the separate,
+deterministic evidence channel for such statements, computed from raw IQ only.
+
+Per frame (complex64 (L, S, C), C = n_tx x n_rx virtual channels, channel = slot x n_rx + rx):
+
+1. range FFT of every chirp over the front end's kept bins ``lo..hi-1`` (the same transform
+   as the front end, no window): X[l, r, c];
+2. power per (range bin, TX slot, physical RX), averaged over loops:
+   P[r, s, k] = mean_l |X[l, r, s x n_rx + k]|^2   (ADC counts^2);
+3. the ``n_bins`` strongest range bins of sum_{s,k} P (the scatterer returns, so levels are
+   signal-dominated rather than thermal noise), and over them
+   rx[k] = 10 log10(mean_{r, s} P[r, s, k] + floor),  tx[t] = 10 log10(mean_{r, k} P[r, s(t), k] + floor)
+   (dB re 1 count^2; s(t) is the slot that fires physical TX t, ``CascadeGeometry.tx_order``).
+   A channel's gain is the product of its TX and RX gains, so a TX-side loss is common to
+   every receiver and cancels in the RX scene offset below, and an RX-side loss cancels in
+   the TX one;
+4. deficit against a healthy reference ``ref`` (each antenna's mean healthy level):
+   raw = ref - level; the scene's common power change (a nearer or stronger scatterer raises
+   every antenna alike) is removed as the lower quartile of raw over that side's antennas,
+   deficit = raw - quartile_25(raw). This assumes at least a quarter of each side (4 of 16
+   RX, 3 of 12 TX) is unattenuated; a loss common to a whole side is indistinguishable from
+   a weaker scene and is left to the fault scores.
+
+A window's evidence is the mean deficit over its frames; an antenna is reported as attenuated
+when that mean exceeds ``threshold_db``. The default 3 dB is the half-power criterion. It
+sits far above the healthy scatter of an antenna's level between recordings (gain drift
+0.2-0.3 dB, noise figure 0.3 dB in the simulator's calibration model) and below the losses
+the channel exists to see: conductive foil over a receiver costs 20-30 dB, a radome layer
+6-10 dB one way.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import DataError
+from ..radar import DEFAULT_GEOMETRY, CascadeGeometry
+from .frontend import FrontEndConfig
+from .spectra import range_fft_kept
+
+#: Half-power criterion, dB (see the module docstring for the physical scale on both sides).
+DEFAULT_THRESHOLD_DB = 3.0
+#: Strongest range bins per frame that set an antenna's level.
+DEFAULT_BINS = 16
+#: Fraction of a side's antennas assumed unattenuated (the scene offset is this quantile of the raw deficits).
+SCENE_QUANTILE = 0.25
+#: Power floor before the logarithm, counts^2: keeps a dead antenna at a finite (very low) level.
+POWER_FLOOR = 1e-12
+SIDES = ("rx", "tx")
+
+
+def antenna_levels(frame: np.ndarray, n_bins: int = DEFAULT_BINS, geometry: CascadeGeometry = DEFAULT_GEOMETRY,
+                   config: FrontEndConfig | None = None, where: str = "") -> np.ndarray:
+    """Levels of one frame, dB re 1 ADC count^2: (n_rx + n_tx,) float64, the physical receivers
+    1..n_rx first, then the physical transmitters 1..n_tx.
+
+    frame: complex (L, S, C) with C = geometry.n_channels; the kept range bins are the front
+    end's (``FrontEndConfig.range_bin_lo/hi``). Raises DataError (naming ``where``) for a wrong
+    shape or non-finite samples.
+    """
+    cfg = config or FrontEndConfig()
+    lo, hi = cfg.range_bin_lo, cfg.range_bin_hi
+    frame = np.asarray(frame)
+    if frame.ndim != 3 or frame.shape[2] != geometry.n_channels or frame.shape[1] < hi:
+        raise DataError(where or "frame", f"expected a complex (loops, samples >= {hi}, {geometry.n_channels}) "
+                                          f"frame; got shape {frame.shape}")
+    if not np.isfinite(frame).all():
+        raise DataError(where or "frame", "frame holds NaN or infinite samples")
+    spec = range_fft_kept(frame.astype(np.complex64, copy=False), lo, hi)          # (L, R, C)
+    power = (spec.real ** 2 + spec.imag ** 2).mean(axis=0)                         # (R, C)
+    power = power.reshape(power.shape[0], geometry.n_tx, geometry.n_rx)            # (R, slot, rx)
+    k = min(int(n_bins), power.shape[0])
+    top = power[np.argsort(power.sum(axis=(1, 2)))[-k:]].mean(axis=0).astype(np.float64)   # (slot, rx)
+    tx = np.empty(geometry.n_tx)
+    tx[np.asarray(geometry.tx_order) - 1] = top.mean(axis=1)                       # slot -> physical TX
+    return 10.0 * np.log10(np.concatenate([top.mean(axis=0), tx]) + POWER_FLOOR)
+
+
+def scene_offset(raw: np.ndarray) -> np.ndarray:
+    """The common (scene) part of raw deficits (..., n): their lower quartile over the antennas, dB."""
+    return np.quantile(raw, SCENE_QUANTILE, axis=-1, keepdims=True)
+
+
+@dataclass(frozen=True)
+class AntennaReference:
+    """Healthy per-antenna levels, fitted on healthy frames only.
+
+    level_db     (n_rx + n_tx,) each antenna's mean healthy level relative to its side's scene offset, dB
+    spread_db    (n_rx + n_tx,) standard deviation of the healthy frames' deficits, dB
+    n_rx         receivers (the first n_rx entries; the rest are transmitters)
+    n_frames     healthy frames behind the fit
+    threshold_db deficit above which a window reports an antenna as attenuated, dB
+    n_bins       strongest range bins per frame (as in :func:`antenna_levels`)
+    """
+
+    level_db: tuple[float, ...]
+    spread_db: tuple[float, ...]
+    n_rx: int
+    n_frames: int
+    threshold_db: float = DEFAULT_THRESHOLD_DB
+    n_bins: int = DEFAULT_BINS
+
+    @property
+    def n_tx(self) -> int:
+        return len(self.level_db) - self.n_rx
+
+    def _sides(self, a: np.ndarray) -> dict[str, np.ndarray]:
+        return {"rx": a[..., :self.n_rx], "tx": a[..., self.n_rx:]}
+
+    @classmethod
+    def fit(cls, levels: np.ndarray, n_rx: int = DEFAULT_GEOMETRY.n_rx, threshold_db: float = DEFAULT_THRESHOLD_DB,
+            n_bins: int = DEFAULT_BINS, where: str = "healthy frames") -> "AntennaReference":
+        """Fit on healthy-frame levels (n_frames, n_rx + n_tx), dB. Needs at least two frames."""
+        levels = np.asarray(levels, np.float64)
+        if levels.ndim != 2 or levels.shape[0] < 2 or min(n_rx, levels.shape[1] - n_rx) < 4:
+            raise DataError(where, f"expected (frames >= 2, {n_rx} receivers + >= 4 transmitters) levels; "
+                                   f"got shape {levels.shape}")
+        if not np.isfinite(levels).all():
+            raise DataError(where, "antenna levels hold NaN or infinite values")
+        if not threshold_db > 0:
+            raise ValueError(f"threshold_db must be positive; got {threshold_db}")
+        ref, spread = [], []
+        for side in (levels[:, :n_rx], levels[:, n_rx:]):
+            rel = side - scene_offset(side)       # a louder or quieter healthy frame does not move the reference
+            ref.append(rel.mean(axis=0))
+            dev = ref[-1] - rel
+            spread.append((dev - scene_offset(dev)).std(axis=0))
+        return cls(tuple(map(float, np.concatenate(ref))), tuple(map(float, np.concatenate(spread))), int(n_rx),
+                   int(levels.shape[0]), float(threshold_db), int(n_bins))
+
+    def deficits(self, levels: np.ndarray) -> np.ndarray:
+        """Scene-corrected deficits (frames, n_rx + n_tx) dB of levels (frames, n_rx + n_tx) dB; positive = below healthy."""
+        levels = np.atleast_2d(np.asarray(levels, np.float64))
+        if levels.shape[-1] != len(self.level_db):
+            raise DataError("antenna levels", f"expected {self.n_rx} receivers + {self.n_tx} transmitters; "
+                                              f"got shape {levels.shape}")
+        raw = np.asarray(self.level_db)[None, :] - levels
+        return np.concatenate([s - scene_offset(s) for s in self._sides(raw).values()], axis=-1)
+
+    def window_evidence(self, levels: np.ndarray) -> dict:
+        """Evidence of one window from its frames' levels (frames, n_rx + n_tx), dB.
+
+        Returns, per side ("rx", "tx"): ``deficit_<side>_db`` the per-antenna mean deficit (antenna
+        k at index k - 1) and ``attenuated_<side>`` the 1-based antennas whose mean deficit exceeds
+        the threshold, strongest first.
+        """
+        out = {}
+        for side, d in self._sides(self.deficits(levels).mean(axis=0)).items():
+            out[f"attenuated_{side}"] = [int(k) + 1 for k in np.argsort(-d, kind="stable") if d[k] > self.threshold_db]
+            out[f"deficit_{side}_db"] = [float(v) for v in d]
+        return out
+
+    def to_dict(self) -> dict:
+        return {"level_db": list(self.level_db), "spread_db": list(self.spread_db), "n_rx": self.n_rx,
+                "n_frames": self.n_frames, "threshold_db": self.threshold_db, "n_bins": self.n_bins}
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str = "antenna reference") -> "AntennaReference":
+        try:
+            ref = cls(tuple(float(v) for v in d["level_db"]), tuple(float(v) for v in d["spread_db"]), int(d["n_rx"]),
+                      int(d["n_frames"]), float(d["threshold_db"]), int(d["n_bins"]))
+        except (KeyError, TypeError, ValueError) as e:
+            raise DataError(where, f"expected level_db, spread_db, n_rx, n_frames, threshold_db, n_bins; {e!r}") from None
+        if len(ref.spread_db) != len(ref.level_db) or not 0 < ref.n_rx < len(ref.level_db) \
+                or not np.isfinite(ref.level_db).all():
+            raise DataError(where, "level_db and spread_db must be finite, of equal length, with 0 < n_rx < length")
+        return ref
+
+
+def describe(evidence: dict, geometry: CascadeGeometry = DEFAULT_GEOMETRY) -> str:
+    """One sentence for an operator: the attenuated receivers (with their device) and transmitters, or none."""
+    rx, tx = evidence["attenuated_rx"], evidence["attenuated_tx"]
+    if not rx and not tx:
+        return "Antenna evidence: every receiver and transmitter reads within the healthy reference."
+    parts = []
+    if rx:
+        d = evidence["deficit_rx_db"]
+        parts.append(f"{len(rx)} of {len(d)} receivers (" + ", ".join(
+            f"RX{k} {geometry.device_names[(k - 1) // geometry.rx_per_device]} {d[k - 1]:.0f} dB" for k in rx) + ")")
+    if tx:
+        d = evidence["deficit_tx_db"]
+        parts.append(f"{len(tx)} of {len(d)} transmitters (" + ", ".join(f"TX{k} {d[k - 1]:.0f} dB" for k in tx) + ")")
+    return "Antenna evidence: " + " and ".join(parts) + " read below the healthy reference."

@@ -1,0 +1,108 @@
+"""The antenna evidence study on the simulated ci campaign: truth, resumption and refused inputs."""
+import json
+
+import numpy as np
+import pytest
+
+import scorelm.pipeline as pipeline
+from scorelm.errors import DataError
+from scorelm.pipeline import load_campaign
+from scorelm.protocol.antennas import extent_ordering, healthy_reference, quality_windows, run_antenna_study
+
+FRAMES = 12          # first frames per recording: the healthy half is 6 frames, windows of 5
+
+
+@pytest.fixture(scope="module")
+def result(ci_campaign, tmp_path_factory):
+    out = tmp_path_factory.mktemp("antennas")
+    res = run_antenna_study(load_campaign(ci_campaign), "ci", out, window=5, max_frames=FRAMES)
+    return out, res
+
+
+def test_the_foil_and_the_blockage_layer_are_found_on_their_receivers_and_nothing_elsewhere(result):
+    _, res = result
+    rows = res["recordings"]
+    for name in ("degradation1", "blockage1", "blockage2"):
+        rx = rows[name]["rx"]
+        assert rows[name]["truth"]["rx"] and rx["recall"] == 1.0 and rx["precision"] == 1.0, name
+    assert rows["degradation1"]["rx"]["truth_deficit_db"] > 15.0      # foil: 20-30 dB
+    assert rows["degradation1"]["truth"]["tx"] == [] and rows["degradation1"]["tx"]["false_flags_per_window"] == 0.0
+    for name in ("healthy", "vibration1", "vibration2", "misalignment1"):
+        assert rows[name]["truth"] == {"rx": [], "tx": []}, name
+        assert rows[name]["rx"]["false_flags_per_window"] == rows[name]["tx"]["false_flags_per_window"] == 0.0
+        assert rows[name]["exact"] == 1.0
+
+
+def test_the_transmitters_under_the_wider_blockage_are_found(result):
+    rows = result[1]["recordings"]
+    # the strip reaches the transmitters only at the 60 % setting
+    assert rows["blockage1"]["truth"]["tx"] == [] and rows["blockage2"]["truth"]["tx"] == [4, 5, 6]
+    assert rows["blockage2"]["tx"]["recall"] == 1.0 and rows["blockage2"]["tx"]["precision"] == 1.0
+    assert rows["blockage1"]["tx"]["false_flags_per_window"] == 0.0
+
+
+def test_extent_ordering_compares_the_flagged_counts_of_the_two_captures():
+    rows = {"blockage1": {"mean_flagged": 8.0}, "blockage2": {"mean_flagged": 11.0},
+            "degradation1": {"mean_flagged": 6.0}, "degradation2": {"mean_flagged": 5.0}, "vibration1": {}}
+    ext = extent_ordering(rows)
+    assert ext["blockage"]["ordered"] and not ext["degradation"]["ordered"] and set(ext) == {"blockage", "degradation"}
+
+
+def test_healthy_windows_come_only_from_frames_the_reference_did_not_fit(result):
+    _, res = result
+    assert res["reference_frames"] == FRAMES // 2
+    assert res["recordings"]["healthy"]["windows"] == 1               # frames 6..11 -> one window of 5
+
+
+def test_the_summary_and_section_are_written_and_a_rerun_reads_the_level_caches(result, ci_campaign, monkeypatch):
+    out, res = result
+    assert json.loads((out / "antennas.json").read_text())["recordings"].keys() == res["recordings"].keys()
+    assert "degradation1" in (out / "antennas.section.md").read_text()
+
+    def boom(*a, **k):
+        raise AssertionError("levels recomputed")
+    monkeypatch.setattr("scorelm.pipeline.antenna_levels_of", boom)
+    again = run_antenna_study(load_campaign(ci_campaign), "ci", out, window=5, max_frames=FRAMES)
+    assert again["recordings"] == res["recordings"]
+
+
+def test_a_cache_of_another_input_is_refused_by_name(result, ci_campaign):
+    out, _ = result
+    with pytest.raises(DataError, match=r"healthy\.npz.*another input"):
+        run_antenna_study(load_campaign(ci_campaign), "another", out, window=5, max_frames=FRAMES)
+
+
+def test_a_source_without_a_healthy_recording_is_refused(ci_campaign, tmp_path):
+    camp = load_campaign(ci_campaign)
+
+    class NoHealthy:
+        def recordings(self):
+            return [r for r in camp.recordings() if r != "healthy"]
+
+        def frame_infos(self, rec):
+            return camp.frame_infos(rec)
+
+        def read(self, rec, i):
+            return camp.read(rec, i)
+    with pytest.raises(DataError, match="needs a 'healthy' recording"):
+        run_antenna_study(NoHealthy(), "x", tmp_path)
+    assert not (tmp_path / "antennas.json").exists()
+
+
+def test_quality_windows_never_cross_an_excluded_frame_or_an_index_gap():
+    idx = np.array([0, 1, 2, 3, 4, 5, 8, 9, 10, 11])
+    q = np.array([True, True, False, True, True, True, True, True, True, True])
+    wins = quality_windows(idx, q, 2)
+    assert [list(idx[w]) for w in wins] == [[0, 1], [3, 4], [8, 9], [10, 11]]
+
+
+def test_the_bundle_reference_uses_only_healthy_recordings(ci_campaign, monkeypatch):
+    seen = []
+    orig = pipeline.antenna_levels_of
+
+    def spy(source, rec, *a, **k):
+        seen.append(rec)
+        return orig(source, rec, *a, **k)
+    monkeypatch.setattr(pipeline, "antenna_levels_of", spy)
+    ref = healthy_reference(load_campaign(ci_campaign))
+    assert seen == ["healthy"] and (ref.n_rx, ref.n_tx, ref.n_frames) == (16, 12, 24)
