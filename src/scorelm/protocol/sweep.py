@@ -333,10 +333,11 @@ def run_sweep(jobs: list[Job], ctx: SweepContext, executor: str = "local", worke
               address: str | None = None, progress: Callable[[Job, dict], None] | None = None) -> list[dict]:
     """Run every job not yet done; returns all records (old and new), in job order."""
     Path(ctx.jobs_dir).mkdir(parents=True, exist_ok=True)
-    todo = [j for j in jobs if done_record(j, ctx) is None]      # raises on a record of another profile
+    records: dict[Job, dict | None] = {j: done_record(j, ctx) for j in jobs}   # raises on another profile's record
+    todo = [j for j, r in records.items() if r is None]
     if executor == "local" or (executor == "process" and workers <= 1):
         for j in todo:
-            rec = run_job(j, ctx)
+            records[j] = rec = run_job(j, ctx)
             if progress:
                 progress(j, rec)
     elif executor == "process":
@@ -346,7 +347,7 @@ def run_sweep(jobs: list[Job], ctx: SweepContext, executor: str = "local", worke
         with cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
             futs = {pool.submit(_run_one, (j, ctx)): j for j in todo}
             for fut in cf.as_completed(futs):
-                rec = fut.result()
+                records[futs[fut]] = rec = fut.result()
                 if progress:
                     progress(futs[fut], rec)
     elif executor == "ray":
@@ -365,14 +366,14 @@ def run_sweep(jobs: list[Job], ctx: SweepContext, executor: str = "local", worke
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
             for r in done:
-                rec = ray.get(r)
+                records[refs[r]] = rec = ray.get(r)
                 if progress:
                     progress(refs[r], rec)
     else:
         raise ValueError(f"unknown executor {executor!r}; choose local, process or ray")
-    records = [read_record(record_file(ctx.record_path(j))) for j in jobs]
-    write_results_jsonl(ctx, records)
-    return records
+    out = [records[j] for j in jobs]          # each record read or returned once, in job order
+    write_results_jsonl(ctx, out)
+    return out
 
 
 def write_results_jsonl(ctx: SweepContext, records: list[dict]) -> Path:
