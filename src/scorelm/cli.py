@@ -701,7 +701,7 @@ def demo(profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | pa
          seed: int = typer.Option(0, help="campaign and model seed"),
          workers: int = typer.Option(0, help="processes (0 = all cores)"),
          language: bool = typer.Option(True, help="run the language step")) -> None:
-    """Main job: simulate -> extract -> summary and figures -> SCORE on all folds -> report -> language."""
+    """Main job: simulate -> extract -> summary and figures -> antenna evidence -> SCORE on all folds -> report -> language."""
     from .pipeline import extract_tokens, write_campaign, load_campaign
 
     check_profile(profile)
@@ -714,6 +714,14 @@ def demo(profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | pa
         extract_tokens(src, out / "tokens", workers=_workers(workers), progress=_RecordingBars(p, "simulate+extract"))
     console.print(f"front end done in {time.perf_counter() - t0:.0f} s")
     _print_summary(out / "tokens", out / "figures")
+    from .protocol.antennas import run_antenna_study
+
+    with _progress() as p:
+        ant = run_antenna_study(src, src.identity(), out / "eval" / "antennas", workers=_workers(workers),
+                                progress=_RecordingBars(p, "antenna levels"))
+    from .protocol.antennas import headline
+
+    console.print(headline(ant))
     try:
         from .methods import registry
 

@@ -75,3 +75,4 @@ def test_demo_runs_simulate_to_report_on_the_ci_profile(tmp_path):
     report = (tmp_path / "demo" / "report" / "report.md").read_text()
     assert "| score | ci | 1 | 8 |" in report
     assert len(list((tmp_path / "demo" / "eval" / "jobs").glob("primary__score__*.json"))) == 8
+    assert "Per-antenna evidence channel" in report and "antenna evidence: covered receivers found" in res.output

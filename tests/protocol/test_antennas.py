@@ -7,7 +7,7 @@ import pytest
 import scorelm.pipeline as pipeline
 from scorelm.errors import DataError
 from scorelm.pipeline import load_campaign
-from scorelm.protocol.antennas import extent_ordering, healthy_reference, quality_windows, run_antenna_study
+from scorelm.protocol.antennas import extent_ordering, headline, healthy_reference, quality_windows, run_antenna_study
 
 FRAMES = 12          # first frames per recording: the healthy half is 6 frames, windows of 5
 
@@ -106,3 +106,9 @@ def test_the_bundle_reference_uses_only_healthy_recordings(ci_campaign, monkeypa
     monkeypatch.setattr(pipeline, "antenna_levels_of", spy)
     ref = healthy_reference(load_campaign(ci_campaign))
     assert seen == ["healthy"] and (ref.n_rx, ref.n_tx, ref.n_frames) == (16, 12, 24)
+
+
+def test_the_headline_states_recall_per_side_and_the_false_flags_of_clean_recordings(result):
+    line = headline(result[1])
+    assert "covered receivers found in 100.0 %" in line and "covered transmitters found in 100.0 %" in line
+    assert "0.00 false flags per window on 4 recordings" in line

@@ -223,6 +223,23 @@ def run_antenna_study(source: FrameSource, source_id: str, out: Path, window: in
     return result
 
 
+def headline(result: dict) -> str:
+    """One line: mean recall and precision per side over the recordings with covered antennas, and the
+    largest false-flag rate over the others."""
+    rows = [r for r in result["recordings"].values() if r.get("truth") is not None and r["windows"]]
+    parts = []
+    for side, name in (("rx", "receivers"), ("tx", "transmitters")):
+        hit = [r[side] for r in rows if r["truth"][side]]
+        if hit:
+            parts.append(f"covered {name} found in {_pct(np.mean([h['recall'] for h in hit]))} % "
+                         f"(precision {_pct(np.mean([h['precision'] or 0.0 for h in hit]))} %) over {len(hit)} recordings")
+    clean = [r for r in rows if not r["truth"]["rx"] and not r["truth"]["tx"]]
+    if clean:
+        worst = max(r["rx"]["false_flags_per_window"] + r["tx"]["false_flags_per_window"] for r in clean)
+        parts.append(f"at most {worst:.2f} false flags per window on {len(clean)} recordings without covered antennas")
+    return "antenna evidence: " + ("; ".join(parts) if parts else "no ground truth to score against")
+
+
 def _pct(v) -> str:
     return "-" if v is None else f"{100 * v:.1f}"
 
