@@ -107,3 +107,13 @@ def test_describe_names_receivers_with_their_device_and_transmitters_with_their_
     assert "1 of 12 transmitters (TX4 7 dB)" in text
     assert "within the healthy reference" in describe({"attenuated_rx": [], "deficit_rx_db": [0.0] * 16,
                                                        "attenuated_tx": [], "deficit_tx_db": [0.0] * 12})
+
+
+def test_a_single_chip_geometry_runs_through_the_same_code(small_profile):
+    from scorelm.radar import CascadeGeometry
+
+    g = CascadeGeometry.single_chip(3)
+    ref = AntennaReference.fit(_levels(_frames(small_profile, g, 4), small_profile, g), n_rx=g.n_rx)
+    assert (ref.n_rx, ref.n_tx) == (4, 3)
+    ev = ref.window_evidence(_levels(_frames(small_profile, g, 3, seed0=50, rx_loss_db={1: 20.0}), small_profile, g))
+    assert ev["attenuated_rx"] == [2] and ev["attenuated_tx"] == []

@@ -21,8 +21,9 @@ Per frame (complex64 (L, S, C), C = n_tx x n_rx virtual channels, channel = slot
    raw = ref - level; the scene's common power change (a nearer or stronger scatterer raises
    every antenna alike) is removed as the lower quartile of raw over that side's antennas,
    deficit = raw - quartile_25(raw). This assumes at least a quarter of each side (4 of 16
-   RX, 3 of 12 TX) is unattenuated; a loss common to a whole side is indistinguishable from
-   a weaker scene and is left to the fault scores.
+   RX, 3 of 12 TX on the cascade; one antenna of a single chip's 4 RX / 3 TX) is unattenuated;
+   a loss common to a whole side is indistinguishable from a weaker scene and is left to the
+   fault scores.
 
 A window's evidence is the mean deficit over its frames; an antenna is reported as attenuated
 when that mean exceeds ``threshold_db``. The default 3 dB is the half-power criterion. It
@@ -116,8 +117,8 @@ class AntennaReference:
             n_bins: int = DEFAULT_BINS, where: str = "healthy frames") -> "AntennaReference":
         """Fit on healthy-frame levels (n_frames, n_rx + n_tx), dB. Needs at least two frames."""
         levels = np.asarray(levels, np.float64)
-        if levels.ndim != 2 or levels.shape[0] < 2 or min(n_rx, levels.shape[1] - n_rx) < 4:
-            raise DataError(where, f"expected (frames >= 2, {n_rx} receivers + >= 4 transmitters) levels; "
+        if levels.ndim != 2 or levels.shape[0] < 2 or min(n_rx, levels.shape[1] - n_rx) < 2:
+            raise DataError(where, f"expected (frames >= 2, {n_rx} >= 2 receivers + >= 2 transmitters) levels; "
                                    f"got shape {levels.shape}")
         if not np.isfinite(levels).all():
             raise DataError(where, "antenna levels hold NaN or infinite values")
