@@ -37,7 +37,7 @@ from ..atomic import atomic_path, write_json
 from ..dsp.antennas import DEFAULT_BINS, DEFAULT_THRESHOLD_DB, SIDES, AntennaReference
 from ..errors import DataError
 from ..radar import DEFAULT_GEOMETRY
-from ..recordings import Fault, FrameSource
+from ..recordings import RECORDING_NAMES, Fault, FrameSource
 from .windows import CENTRE_WINDOW
 
 STUDY_VERSION = 1
@@ -261,14 +261,17 @@ def section_markdown(result: dict) -> str:
              f"change removed as the lower quartile over each side's antennas) are reported as attenuated, per "
              f"{result['window']}-frame window. Truth: antennas under the blockage layer or the foil. Healthy "
              "rows use only the second half of the healthy recording. Exact: both flagged sets equal the truth.", "",
-             "| recording | windows | exact % | side | truth | precision % | recall % | false flags / window "
-             "| truth deficit dB | other deficit dB (max) |", "|---|---|---|---|---|---|---|---|---|---|"]
-    for name, r in result["recordings"].items():
+             "| recording | windows | exact % | side | flagged / window | truth | precision % | recall % "
+             "| false flags / window | truth deficit dB | other deficit dB (max) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    order = {n: i for i, n in enumerate(RECORDING_NAMES)}
+    for name, r in sorted(result["recordings"].items(), key=lambda kv: (order.get(kv[0], len(order)), kv[0])):
         for i, side in enumerate(SIDES):
             s = r.get(side, {})
             truth = None if r["truth"] is None else r["truth"][side]
             head = [name, str(r["windows"]), _pct(r.get("exact"))] if i == 0 else ["", "", ""]
-            lines.append("| " + " | ".join(head + [side.upper(), _truth(truth), _pct(s.get("precision")),
+            flagged = f"{sum(r[f'flag_counts_{side}']) / r['windows']:.2f}" if r["windows"] else "-"
+            lines.append("| " + " | ".join(head + [side.upper(), flagged, _truth(truth), _pct(s.get("precision")),
                                                    _pct(s.get("recall")), _db(s.get("false_flags_per_window")),
                                                    _db(s.get("truth_deficit_db")),
                                                    f"{_db(s.get('other_deficit_db'))} ({_db(s.get('other_max_deficit_db'))})"])
