@@ -537,7 +537,7 @@ def _diagnose_rows(bundle: Path, input: Path, window: int, workers: int, recordi
         levels = None
         if source is not None:      # positions in ``sub`` are the recording's frame positions in the source
             with _progress(to_stderr=quiet) as p:
-                levels = antenna_levels_of(source, rec, ref.n_bins, _workers(workers), _RecordingBars(p, "antennas"))
+                levels, _ = antenna_levels_of(source, rec, ref.n_bins, _workers(workers), _RecordingBars(p, "antennas"))
         for w, sc, mg, rad in zip(wins, s, margins(s), certified_radius(s)):
             row = {"recording": rec, "first_frame": int(sub.index[w[0]]), "frames": len(w),
                    "scores": {FAULT_NAMES[c - 1]: float(v) for c, v in zip(m.classes, sc)},

@@ -161,18 +161,25 @@ def _extract_chunk(args):
 
 
 def _levels_chunk(args):
-    """Per-antenna levels (dB) over one chunk of a recording's frames, in a worker: [(position, (n_rx + n_tx,))]."""
+    """Per-antenna levels over one chunk of a recording's frames, in a worker:
+    [(position, ((n_rx + n_tx,) dB, quality ok))]."""
     from .dsp.antennas import antenna_levels
+    from .dsp.quality import frame_quality_ok
 
     rec, positions = args
     src, (n_bins, geometry, fe_config) = _WORKER["source"], _WORKER["levels_args"]
-    return [(p, antenna_levels(src.read(rec, p), n_bins, geometry, fe_config, where=f"{rec} frame {p}"))
-            for p in positions]
+    out = []
+    for p in positions:
+        frame = src.read(rec, p)
+        out.append((p, (antenna_levels(frame, n_bins, geometry, fe_config, where=f"{rec} frame {p}"),
+                        frame_quality_ok(frame, geometry))))
+    return out
 
 
 def antenna_levels_of(source: FrameSource, rec: str, n_bins: int | None = None, workers: int = 1,
-                      progress: ProgressFn | None = None, fe_config=None) -> np.ndarray:
-    """(n_frames, n_rx + n_tx) per-antenna levels, dB, of every frame of ``rec`` (see :mod:`.dsp.antennas`)."""
+                      progress: ProgressFn | None = None, fe_config=None) -> tuple[np.ndarray, np.ndarray]:
+    """Per-antenna levels of every frame of ``rec`` (see :mod:`.dsp.antennas`): ((n_frames, n_rx + n_tx) dB,
+    (n_frames,) bool quality, False where a receiving device is all zero, the paper's exclusion)."""
     from .dsp.antennas import DEFAULT_BINS
     from .dsp.frontend import FrontEndConfig
     from .radar import DEFAULT_GEOMETRY
@@ -181,13 +188,13 @@ def antenna_levels_of(source: FrameSource, rec: str, n_bins: int | None = None, 
     n = len(source.frame_infos(rec))
     if n == 0:
         raise DataError(rec, "recording has no frames")
-    out = np.empty((n, geometry.n_rx + geometry.n_tx))
+    out, ok = np.empty((n, geometry.n_rx + geometry.n_tx)), np.empty(n, bool)
     _WORKER["levels_args"] = (DEFAULT_BINS if n_bins is None else n_bins, geometry, fe_config or FrontEndConfig())
-    for pos, lv in _parallel_map(_levels_chunk, source, rec, n, workers):
-        out[pos] = lv
+    for pos, (lv, good) in _parallel_map(_levels_chunk, source, rec, n, workers):
+        out[pos], ok[pos] = lv, good
         if progress:
             progress(rec, pos + 1, n)
-    return out
+    return out, ok
 
 
 def _sim_chunk(args):

@@ -72,6 +72,30 @@ def test_a_cache_of_another_input_is_refused_by_name(result, ci_campaign):
         run_antenna_study(load_campaign(ci_campaign), "another", out, window=5, max_frames=FRAMES)
 
 
+def test_a_frame_with_an_all_zero_device_leaves_the_windows_like_in_the_protocol(ci_campaign, tmp_path):
+    camp = load_campaign(ci_campaign)
+
+    class ZeroDevice:                      # healthy and degradation1, frame 7 of degradation1 loses a device
+        geometry = camp.geometry
+
+        def recordings(self):
+            return ["healthy", "degradation1"]
+
+        def frame_infos(self, rec):
+            return camp.frame_infos(rec)
+
+        def read(self, rec, i):
+            f = camp.read(rec, i)
+            if rec == "degradation1" and i == 7:
+                f = f.copy()
+                f[:, :, camp.geometry.device_channels(3)] = 0
+            return f
+    res = run_antenna_study(ZeroDevice(), "zero", tmp_path, window=5, max_frames=FRAMES)
+    assert res["recordings"]["degradation1"]["windows"] == 1        # frames 0..4; 5, 6 and 8..11 are too short
+    with np.load(tmp_path / "levels" / "degradation1.npz") as z:
+        assert np.flatnonzero(~z["quality"]).tolist() == [7]
+
+
 def test_a_source_without_a_healthy_recording_is_refused(ci_campaign, tmp_path):
     camp = load_campaign(ci_campaign)
 

@@ -8,7 +8,8 @@ Protocol (healthy-only reference, no fault recording enters any fit):
 
 * the reference is fitted on the first half of the healthy recording's quality frames;
 * every recording is cut into non-overlapping windows (ten frames by default) inside runs of
-  consecutive quality frames; the healthy recording contributes only windows of its second
+  consecutive quality frames (a frame with an all-zero receiving device is excluded, as in the
+  paper's protocol); the healthy recording contributes only windows of its second
   half, so no evaluated healthy frame was fitted;
 * truth: the receivers and transmitters under the blockage layer, the receivers under the
   conductive foil (the simulator's ground truth ``covered_rx`` / ``covered_tx``); none for
@@ -112,9 +113,9 @@ def cached_levels(source: FrameSource, source_id: str, rec: str, cache: Path, n_
         return levels, index, quality
     view = _Head(source, max_frames)
     infos = view.frame_infos(rec)
-    levels = pipeline.antenna_levels_of(view, rec, n_bins, workers, progress)
+    levels, ok = pipeline.antenna_levels_of(view, rec, n_bins, workers, progress)
     index = np.array([i.index for i in infos], np.int64)
-    quality = np.array([i.quality_ok for i in infos], bool)
+    quality = np.array([i.quality_ok for i in infos], bool) & ok
     with atomic_path(path, ".npz.part") as tmp:
         with open(tmp, "wb") as fh:
             np.savez(fh, key=np.array(key), levels=levels, index=index, quality=quality)
@@ -133,8 +134,8 @@ def healthy_reference(source: FrameSource, threshold_db: float = DEFAULT_THRESHO
         infos = source.frame_infos(rec)
         if not infos or infos[0].fault != Fault.HEALTHY:
             continue
-        levels = pipeline.antenna_levels_of(source, rec, n_bins, workers, progress)
-        parts.append(levels[np.array([i.quality_ok for i in infos], bool)])
+        levels, ok = pipeline.antenna_levels_of(source, rec, n_bins, workers, progress)
+        parts.append(levels[np.array([i.quality_ok for i in infos], bool) & ok])
     if not parts:
         return None
     n_rx = getattr(source, "geometry", DEFAULT_GEOMETRY).n_rx
