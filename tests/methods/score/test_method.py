@@ -52,3 +52,41 @@ def test_scoring_before_fit_is_an_error(fit_split):
     _, tgt, tw, _ = fit_split()
     with pytest.raises(RuntimeError, match="fit"):
         registry.create("score", profile="ci").scores(tgt, tw)
+
+
+def test_cached_encoders_memoise_embeddings_exactly_and_only_for_their_own_weights(fit_split, tmp_path, monkeypatch):
+    from scorelm.methods.base import ENCODER_CACHE_ENV
+    from scorelm.methods.score import method as score_method
+
+    monkeypatch.setenv(ENCODER_CACHE_ENV, str(tmp_path / "cache"))
+    monkeypatch.setattr(score_method, "_EMBED_MEMO", type(score_method._EMBED_MEMO)())
+    calls = []
+    real = ScoreMethod._embed_uncached
+
+    def counting(self, x, mask):
+        calls.append(x.shape[0])
+        return real(self, x, mask)
+    monkeypatch.setattr(ScoreMethod, "_embed_uncached", counting)
+    a, tgt, tw, _ = fit_tiny(fit_split, seed=2)                  # pretrains and stores: keyed from here on
+    sa = a.scores(tgt, tw)
+    n_first = len(calls)
+    b, _, _, _ = fit_tiny(fit_split, seed=2)                     # loads the cached encoder: every embedding hits
+    assert len(calls) == n_first and np.array_equal(b.scores(tgt, tw), sa) and len(calls) == n_first
+    monkeypatch.delenv(ENCODER_CACHE_ENV)
+    c, _, _, _ = fit_tiny(fit_split, seed=2)                     # no cache folder: no key, so no memo
+    assert len(calls) == n_first + 1
+    b.encoder = c.encoder                                        # other weights behind the same object
+    b.scores(tgt, tw)
+    assert len(calls) == n_first + 2
+
+
+def test_the_embedding_memo_stays_within_its_byte_bound(monkeypatch):
+    from collections import OrderedDict
+
+    from scorelm.methods.score import method as score_method
+
+    monkeypatch.setattr(score_method, "_EMBED_MEMO", OrderedDict())
+    monkeypatch.setattr(score_method, "EMBED_MEMO_BYTES", 3 * 4000)
+    for i in range(5):
+        score_method._memo_put(("w", str(i)), np.zeros(1000, np.float32))
+    assert list(score_method._EMBED_MEMO) == [("w", "2"), ("w", "3"), ("w", "4")]

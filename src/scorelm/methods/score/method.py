@@ -19,6 +19,8 @@ Fitted parts for the language stage: ``standardiser``, ``encoder``, ``readout``,
 """
 from __future__ import annotations
 
+import hashlib
+from collections import OrderedDict
 from dataclasses import asdict, dataclass, field
 from typing import Any, Optional
 
@@ -131,7 +133,8 @@ def _cache_load(method: "ScoreMethod", frames: FrameSet, enc_cfg: EncoderConfig)
     return True
 
 
-def _cache_store(method: "ScoreMethod", frames: FrameSet) -> None:
+def _cache_store(method: "ScoreMethod", frames: FrameSet) -> bool:
+    """Store the fitted standardiser and encoder under their key; False when no cache folder is set."""
     import os
     from pathlib import Path
 
@@ -141,13 +144,40 @@ def _cache_store(method: "ScoreMethod", frames: FrameSet) -> None:
 
     root = os.environ.get(ENCODER_CACHE_ENV)
     if not root:
-        return
+        return False
     Path(root).mkdir(parents=True, exist_ok=True)
     tensors = {f"encoder.{k}": v.detach().cpu().numpy().copy() for k, v in method.encoder.state_dict().items()}
     tensors["standardiser.mean"] = np.ascontiguousarray(method.standardiser.mean)
     tensors["standardiser.scale"] = np.ascontiguousarray(method.standardiser.scale)
     with atomic_path(Path(root) / f"{_cache_key(method, frames)}.safetensors", ".part") as tmp:
         save_file(tensors, str(tmp))
+    return True
+
+
+# --------------------------------------------------------------------------- embedding memo
+# Label-budget jobs of one (fold, seed) load the same cached encoder and embed the same source
+# frames and the same target windows again and again (26 jobs per fold; about 90 % of a job's
+# time). Encoders whose weights are identified by their cache key memoise their no-grad
+# embeddings here, keyed by (cache key, digest of the exact standardised inputs and mask): a hit
+# returns what the same computation on the same inputs returned, so records stay bit-identical.
+# Bounded by EMBED_MEMO_BYTES (least recently used out first); in-process only.
+EMBED_MEMO_BYTES = 256 * 2 ** 20
+_EMBED_MEMO: "OrderedDict[tuple[str, str], np.ndarray]" = OrderedDict()
+
+
+def _inputs_digest(x: np.ndarray, mask: np.ndarray) -> str:
+    h = hashlib.sha256()
+    for a in (x, np.asarray(mask, bool)):
+        h.update(str((a.dtype, a.shape)).encode())
+        h.update(np.ascontiguousarray(a).data)
+    return h.hexdigest()
+
+
+def _memo_put(key: tuple[str, str], z: np.ndarray) -> None:
+    _EMBED_MEMO[key] = z
+    _EMBED_MEMO.move_to_end(key)
+    while sum(v.nbytes for v in _EMBED_MEMO.values()) > EMBED_MEMO_BYTES and len(_EMBED_MEMO) > 1:
+        _EMBED_MEMO.popitem(last=False)
 
 
 @register("score")
@@ -167,6 +197,8 @@ class ScoreMethod(Method):
         self.seed: Optional[int] = None
         self.progress: Optional[ProgressFn] = None
         self.encoder_from_cache = False   # True when the last fit loaded its pretrained encoder from the cache
+        self._weights_key: Optional[str] = None   # encoder-cache key of the fitted weights (embedding memo)
+        self._weights_of: tuple[int, int] = (0, 0)  # ids of the encoder and standardiser that key names
 
     # --- fitting -----------------------------------------------------------------------
     def encoder_config(self, frames: FrameSet) -> EncoderConfig:
@@ -181,6 +213,7 @@ class ScoreMethod(Method):
         frames = data.frames
         enc_cfg = self.encoder_config(frames)
         self.seed = int(seed)
+        self._weights_key = None
         cached = _cache_load(self, frames, enc_cfg)
         self.encoder_from_cache = cached is not None
         if cached is None:
@@ -188,9 +221,12 @@ class ScoreMethod(Method):
             x = self.standardiser.transform(frames.tokens)
             self.encoder, info = pretrain(x, frames.mask, enc_cfg, self.config.pretrain, seed, self.progress)
             self.history = info["history"]
-            _cache_store(self, frames)
+            if _cache_store(self, frames):
+                self._weights_key = _cache_key(self, frames)
         else:
+            self._weights_key = _cache_key(self, frames)
             x = self.standardiser.transform(frames.tokens)
+        self._weights_of = (id(self.encoder), id(self.standardiser))
         z = self._embed_standardised(x, frames.mask)
         self.readout = DirectionalReadout.fit(window_means(z, data.windows), np.asarray(data.window_labels),
                                               classes=self.classes)
@@ -202,6 +238,20 @@ class ScoreMethod(Method):
 
     # --- inference ---------------------------------------------------------------------
     def _embed_standardised(self, x: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """(F, 128) no-grad embeddings of standardised tokens x (F, P, W) with mask (F, P); memoised
+        (exact inputs) when the weights carry an encoder-cache key."""
+        key = None
+        if self._weights_key is not None and self._weights_of == (id(self.encoder), id(self.standardiser)):
+            key = (self._weights_key, _inputs_digest(x, mask))   # weights still those the key names
+        if key is not None and key in _EMBED_MEMO:
+            _EMBED_MEMO.move_to_end(key)
+            return _EMBED_MEMO[key].copy()
+        out = self._embed_uncached(x, mask)
+        if key is not None:
+            _memo_put(key, out.copy())
+        return out
+
+    def _embed_uncached(self, x: np.ndarray, mask: np.ndarray) -> np.ndarray:
         out = np.zeros((x.shape[0], self.encoder.embed_dim), np.float32)
         step = self.config.embed_batch_frames
         self.encoder.eval()
