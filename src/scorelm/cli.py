@@ -689,9 +689,11 @@ def ask(input: Path = typer.Argument(..., help="recording input (as for diagnose
     if g.fired:
         console.print(f"[yellow](generated answer replaced by the deterministic guidance: {'; '.join(g.reasons)})[/yellow]")
     if "antennas" in r:
-        from .dsp.antennas import describe
+        from .language.renderer import evidence_step
 
-        console.print(f"{describe(r['antennas'])} (measured, not generated)")
+        step = evidence_step(decision, r["antennas"])
+        if step:
+            console.print(f"[bold]measured, not generated:[/bold] {escape(step)}")
 
 
 # --------------------------------------------------------------------------- demo

@@ -12,3 +12,34 @@ from scorelm.language.qa_data import guidance
 def render_answer(decision: int, question: str | None = None) -> str:
     """Guidance for fault id ``decision`` (1..4); ``question`` is accepted and ignored by design."""
     return guidance(decision)
+
+
+def evidence_step(decision: int, evidence: dict | None) -> str | None:
+    """A located inspection step from the measured antenna evidence (:mod:`scorelm.dsp.antennas`), or None.
+
+    Beyond the paper: the four scores cannot say which antenna is at fault, the evidence channel can.
+    ``evidence`` is one window's ``AntennaReference.window_evidence``; ``decision`` is SCORE's fault id.
+    The sentence is measured, never generated, and says so when it does not fit the decision (the
+    place a second, simultaneous fault would show).
+    """
+    from scorelm.dsp.antennas import describe
+    from scorelm.recordings import Fault
+
+    if evidence is None:
+        return None
+    flagged = bool(evidence["attenuated_rx"] or evidence["attenuated_tx"])
+    measured = describe(evidence)
+    decision = int(decision)
+    if decision == Fault.DEGRADATION:
+        if evidence["attenuated_rx"]:
+            return (f"{measured} Start the receiver inspection with those receivers: check their patches and "
+                    f"feed lines for covering foil, tape or damage.")
+        return f"{measured} The evidence does not localise the receiver fault; inspect every receiver channel."
+    if decision == Fault.BLOCKAGE:
+        if flagged:
+            return f"{measured} Start the radome inspection over those antennas."
+        return f"{measured} No local attenuation confirms the blockage; inspect the whole radome."
+    if flagged:
+        return (f"{measured} This attenuation is not explained by the {Fault(decision).label} decision: inspect "
+                f"those antennas for blockage or receiver damage as well.")
+    return None
