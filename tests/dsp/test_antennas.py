@@ -99,12 +99,15 @@ def test_the_reference_round_trips_and_a_damaged_one_is_named(reference):
         AntennaReference.fit(np.zeros((1, 28)))
 
 
-def test_describe_names_receivers_with_their_device_and_transmitters_with_their_deficit():
-    ev = {"attenuated_rx": [5, 2], "deficit_rx_db": [0.0, 21.4] + [0.0] * 2 + [24.0] + [0.0] * 11,
-          "attenuated_tx": [4], "deficit_tx_db": [0.0] * 3 + [7.2] + [0.0] * 8}
+def test_describe_groups_receivers_by_device_in_antenna_order_and_lists_transmitters():
+    d_rx = [0.0] * 16
+    for k, v in {2: 21.4, 3: 24.0, 4: 20.2, 5: 22.0, 9: 23.0}.items():
+        d_rx[k - 1] = v
+    ev = {"attenuated_rx": [3, 9, 5, 2, 4], "deficit_rx_db": d_rx,
+          "attenuated_tx": [5, 4], "deficit_tx_db": [0.0] * 3 + [7.2, 6.9] + [0.0] * 7}
     text = describe(ev)
-    assert "RX5 slave1 24 dB" in text and "RX2 master 21 dB" in text and "2 of 16 receivers" in text
-    assert "1 of 12 transmitters (TX4 7 dB)" in text
+    assert "5 of 16 receivers (master RX2-RX4 (20-24 dB); slave1 RX5 (22 dB); slave2 RX9 (23 dB))" in text
+    assert "2 of 12 transmitters (TX4-TX5, 7 dB)" in text
     assert "within the healthy reference" in describe({"attenuated_rx": [], "deficit_rx_db": [0.0] * 16,
                                                        "attenuated_tx": [], "deficit_tx_db": [0.0] * 12})
 

@@ -172,17 +172,39 @@ class AntennaReference:
         return ref
 
 
+def _runs(ids: list[int], prefix: str) -> str:
+    """'RX2-RX4, RX7' for sorted 1-based ids."""
+    out, start = [], None
+    for i, k in enumerate(ids):
+        if start is None:
+            start = k
+        if i + 1 == len(ids) or ids[i + 1] != k + 1:
+            out.append(f"{prefix}{start}" if start == k else f"{prefix}{start}-{prefix}{k}")
+            start = None
+    return ", ".join(out)
+
+
+def _span(values: list[float]) -> str:
+    lo, hi = min(values), max(values)
+    return f"{lo:.0f} dB" if round(lo) == round(hi) else f"{lo:.0f}-{hi:.0f} dB"
+
+
 def describe(evidence: dict, geometry: CascadeGeometry = DEFAULT_GEOMETRY) -> str:
-    """One sentence for an operator: the attenuated receivers (with their device) and transmitters, or none."""
-    rx, tx = evidence["attenuated_rx"], evidence["attenuated_tx"]
+    """One sentence for an operator: the attenuated receivers grouped by device and the attenuated
+    transmitters, in antenna order with their deficit range, or that none is attenuated."""
+    rx, tx = sorted(evidence["attenuated_rx"]), sorted(evidence["attenuated_tx"])
     if not rx and not tx:
         return "Antenna evidence: every receiver and transmitter reads within the healthy reference."
     parts = []
     if rx:
         d = evidence["deficit_rx_db"]
-        parts.append(f"{len(rx)} of {len(d)} receivers (" + ", ".join(
-            f"RX{k} {geometry.device_names[(k - 1) // geometry.rx_per_device]} {d[k - 1]:.0f} dB" for k in rx) + ")")
+        groups = []
+        for dev, name in enumerate(geometry.device_names):
+            ids = [k for k in rx if (k - 1) // geometry.rx_per_device == dev]
+            if ids:
+                groups.append(f"{name} {_runs(ids, 'RX')} ({_span([d[k - 1] for k in ids])})")
+        parts.append(f"{len(rx)} of {len(d)} receivers ({'; '.join(groups)})")
     if tx:
         d = evidence["deficit_tx_db"]
-        parts.append(f"{len(tx)} of {len(d)} transmitters (" + ", ".join(f"TX{k} {d[k - 1]:.0f} dB" for k in tx) + ")")
+        parts.append(f"{len(tx)} of {len(d)} transmitters ({_runs(tx, 'TX')}, {_span([d[k - 1] for k in tx])})")
     return "Antenna evidence: " + " and ".join(parts) + " read below the healthy reference."
