@@ -87,6 +87,19 @@ def test_a_done_record_of_another_profile_is_refused_not_reused(ctx):
     assert len(FITS) == 1
 
 
+def test_a_done_record_of_other_token_stores_is_refused_not_reused(ctx, make_frameset):
+    FITS.clear()
+    run_sweep([Job("toy_centroid", "vibration1", 0, "ci")], ctx)
+    other = make_frameset()
+    other.tokens[0, 0, 0] += 1.0                     # re-extracted from another campaign: other data identity
+    sweep._FRAMES_CACHE[str(ctx.token_dir.resolve())] = other
+    with pytest.raises(ValueError, match="ran on other token stores"):
+        run_sweep([Job("toy_centroid", "vibration1", 0, "ci")], ctx)
+    with pytest.raises(ValueError, match="ran on other token stores"):
+        sweep.run_job(Job("toy_centroid", "vibration1", 0, "ci"), ctx)
+    assert len(FITS) == 1
+
+
 def test_report_refuses_a_row_that_mixes_profiles(ctx):
     from scorelm.protocol.report import primary_rows
 

@@ -177,27 +177,29 @@ def _score_windows(method, frames: FrameSet, windows: list[np.ndarray]) -> dict:
 def run_job(job: Job, ctx: SweepContext, force: bool = False) -> dict:
     """Fit one method on one fold's source data and score its target windows; write the record."""
     path = ctx.record_path(job)
+    frames = load_frames(ctx)
+    ident = data_identity(frames)
     if not force:
-        done = done_record(job, ctx)
+        done = done_record(job, ctx, ident)
         if done is not None:
             return done
     set_job_threads()
-    frames = load_frames(ctx)
     fold = get_fold(job.target, frames.recordings())
     selections = selections_for(ctx, frames) if job.budget is not None else None
     built = source_fit_data(frames, fold, job.budget, job.resample, selections)
-    ident = data_identity(frames)
     method = registry.create(job.method, profile=job.profile, **dict(job.overrides))
     with encoder_cache(Path(ctx.out_dir) / "encoder_cache"):
         return _run_fitted(job, ctx, path, frames, fold, built, ident, method)
 
 
-def done_record(job: Job, ctx: SweepContext) -> dict | None:
+def done_record(job: Job, ctx: SweepContext, identity: str | None = None) -> dict | None:
     """The done record of ``job`` in the run folder, or None when it still has to run.
 
-    Job keys leave the profile out (the archived paper-profile keys stay as they are), so a run
-    folder that holds a method's ``quick`` record would otherwise answer a ``paper`` request with
-    it: a done record of another profile raises ValueError naming its file.
+    Job keys leave the profile and the data out (the archived paper-profile keys stay as they
+    are), so a run folder that holds a method's ``quick`` record, or a record of token stores
+    since re-extracted from another campaign, would otherwise answer the request with it: a done
+    record of another profile, or of another data identity than ``identity`` (when given), raises
+    ValueError naming its file.
     """
     found = record_file(ctx.record_path(job))
     if found is None:
@@ -212,6 +214,10 @@ def done_record(job: Job, ctx: SweepContext) -> dict | None:
     if had != job.profile:
         raise ValueError(f"{found}: this done record of {job.key} ran at profile {had!r}, but the sweep asks for "
                          f"{job.profile!r}; use another run folder (--out), or delete the record to rerun it")
+    if identity is not None and record.get("data_identity") != identity:
+        raise ValueError(f"{found}: this done record of {job.key} ran on other token stores (data identity "
+                         f"{record.get('data_identity')}, these are {identity}); use another run folder (--out), "
+                         "or delete the record to rerun it")
     return record
 
 
@@ -333,7 +339,9 @@ def run_sweep(jobs: list[Job], ctx: SweepContext, executor: str = "local", worke
               address: str | None = None, progress: Callable[[Job, dict], None] | None = None) -> list[dict]:
     """Run every job not yet done; returns all records (old and new), in job order."""
     Path(ctx.jobs_dir).mkdir(parents=True, exist_ok=True)
-    records: dict[Job, dict | None] = {j: done_record(j, ctx) for j in jobs}   # raises on another profile's record
+    ident = data_identity(load_frames(ctx)) if jobs else None
+    # raises on a record of another profile or other token stores
+    records: dict[Job, dict | None] = {j: done_record(j, ctx, ident) for j in jobs}
     todo = [j for j, r in records.items() if r is None]
     if executor == "local" or (executor == "process" and workers <= 1):
         for j in todo:
