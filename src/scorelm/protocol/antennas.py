@@ -95,6 +95,11 @@ class _Head:
         return self.source.read(rec, index)
 
 
+def _quality(infos, no_zero_device: np.ndarray) -> np.ndarray:
+    """(n,) bool: the source's quality flag and no all-zero receiving device (the paper's exclusion)."""
+    return np.array([i.quality_ok for i in infos], bool) & no_zero_device
+
+
 def cached_levels(source: FrameSource, source_id: str, rec: str, cache: Path, n_bins: int, max_frames: int | None,
                   workers: int, progress: ProgressFn | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(levels (n, n_rx + n_tx) dB, frame indices (n,), quality (n,)) of ``rec``, from ``cache`` when computed."""
@@ -115,7 +120,7 @@ def cached_levels(source: FrameSource, source_id: str, rec: str, cache: Path, n_
     infos = view.frame_infos(rec)
     levels, ok = pipeline.antenna_levels_of(view, rec, n_bins, workers, progress)
     index = np.array([i.index for i in infos], np.int64)
-    quality = np.array([i.quality_ok for i in infos], bool) & ok
+    quality = _quality(infos, ok)
     with atomic_path(path, ".npz.part") as tmp:
         with open(tmp, "wb") as fh:
             np.savez(fh, key=np.array(key), levels=levels, index=index, quality=quality)
@@ -135,7 +140,7 @@ def healthy_reference(source: FrameSource, threshold_db: float = DEFAULT_THRESHO
         if not infos or infos[0].fault != Fault.HEALTHY:
             continue
         levels, ok = pipeline.antenna_levels_of(source, rec, n_bins, workers, progress)
-        parts.append(levels[np.array([i.quality_ok for i in infos], bool) & ok])
+        parts.append(levels[_quality(infos, ok)])
     if not parts:
         return None
     n_rx = getattr(source, "geometry", DEFAULT_GEOMETRY).n_rx
