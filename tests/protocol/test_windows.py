@@ -1,6 +1,8 @@
 import numpy as np
+import pytest
 
-from scorelm.protocol.windows import make_windows, remove_central_gap, valid_blocks, window_labels
+from scorelm.protocol.windows import (consecutive_runs, make_windows, remove_central_gap, split_windows, valid_blocks,
+                                     window_labels)
 
 
 def test_windows_never_cross_recordings_or_excluded_frames(frames):
@@ -40,3 +42,17 @@ def test_central_gap_is_not_bridged(frames):
     assert len(wins) == 2
     for w in wins:
         assert np.all(np.diff(v.index[w]) == 1)
+
+
+def test_consecutive_runs_split_at_index_gaps_and_sort_by_index():
+    indices = np.array([5, 3, 4, 9, 10, 7])
+    runs = consecutive_runs(indices, np.arange(6))
+    assert [indices[r].tolist() for r in runs] == [[3, 4, 5], [7], [9, 10]]
+    assert consecutive_runs(indices, np.array([], dtype=np.int64)) == []
+
+
+def test_split_windows_drops_leftovers_and_rejects_empty_length():
+    blocks = [np.arange(7), np.arange(10, 13)]
+    assert [w.tolist() for w in split_windows(blocks, 3)] == [[0, 1, 2], [3, 4, 5], [10, 11, 12]]
+    with pytest.raises(ValueError, match="window length"):
+        split_windows(blocks, 0)

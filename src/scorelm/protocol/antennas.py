@@ -39,7 +39,7 @@ from ..dsp.antennas import DEFAULT_BINS, DEFAULT_THRESHOLD_DB, SIDES, AntennaRef
 from ..errors import DataError
 from ..radar import DEFAULT_GEOMETRY
 from ..recordings import RECORDING_NAMES, Fault, FrameSource
-from .windows import CENTRE_WINDOW
+from .windows import CENTRE_WINDOW, consecutive_runs, split_windows
 
 STUDY_VERSION = 1
 HEALTHY = "healthy"
@@ -50,17 +50,12 @@ ProgressFn = Callable[[str, int, int], None]
 
 
 def quality_windows(indices: np.ndarray, quality: np.ndarray, length: int) -> list[np.ndarray]:
-    """Non-overlapping windows of ``length`` positions inside runs of consecutive quality frames.
+    """Non-overlapping windows of ``length`` positions inside runs of consecutive quality frames of one
+    recording (the protocol's window rule, ``windows.consecutive_runs`` + ``windows.split_windows``).
 
     indices: (n,) frame indices in store order; quality: (n,) bool. Returns position arrays.
     """
-    out: list[np.ndarray] = []
-    pos = np.flatnonzero(quality)
-    if pos.size == 0:
-        return out
-    for block in np.split(pos, np.flatnonzero(np.diff(indices[pos]) != 1) + 1):
-        out.extend(block[k * length:(k + 1) * length] for k in range(len(block) // length))
-    return out
+    return split_windows(consecutive_runs(np.asarray(indices), np.flatnonzero(quality)), length)
 
 
 def source_truth(source: FrameSource, rec: str) -> dict[str, list[int]] | None:

@@ -15,6 +15,29 @@ HORIZONS: tuple[int, ...] = (1, 10, 50, 100)   # frames per decision (paper, Tab
 CENTRE_WINDOW = 10                              # source centres always use ten-frame windows
 
 
+def consecutive_runs(indices: np.ndarray, positions: np.ndarray) -> list[np.ndarray]:
+    """Runs of consecutive frame indices among ``positions`` of one recording (the array-level core).
+
+    Args:
+        indices: frame index of every position (indexable by ``positions``).
+        positions: (n,) int positions of one recording's usable frames, in any order.
+    Returns:
+        list of non-empty int arrays of positions, each sorted by frame index with no index gap.
+    """
+    p = np.asarray(positions, dtype=np.int64)
+    if p.size == 0:
+        return []
+    p = p[np.argsort(indices[p], kind="stable")]
+    return np.split(p, np.flatnonzero(np.diff(indices[p]) != 1) + 1)
+
+
+def split_windows(blocks: list[np.ndarray], length: int) -> list[np.ndarray]:
+    """Non-overlapping ``length``-frame windows from the start of each block; leftovers are dropped."""
+    if length < 1:
+        raise ValueError(f"window length must be >= 1; got {length}")
+    return [b[k * length:(k + 1) * length] for b in blocks for k in range(len(b) // length)]
+
+
 def valid_blocks(frames: FrameSet, positions: np.ndarray | None = None,
                  use_quality: bool = True) -> list[np.ndarray]:
     """Contiguous runs of usable frames, per recording.
@@ -32,13 +55,8 @@ def valid_blocks(frames: FrameSet, positions: np.ndarray | None = None,
         pos = pos[frames.quality[pos]]
     blocks: list[np.ndarray] = []
     for rec in dict.fromkeys(frames.recording[pos].tolist()):
-        p = pos[frames.recording[pos] == rec]
-        p = p[np.argsort(frames.index[p], kind="stable")]
-        if len(p) == 0:
-            continue
-        breaks = np.flatnonzero(np.diff(frames.index[p]) != 1) + 1
-        blocks.extend(np.split(p, breaks))
-    return [b for b in blocks if len(b)]
+        blocks.extend(consecutive_runs(frames.index, pos[frames.recording[pos] == rec]))
+    return blocks
 
 
 def make_windows(frames: FrameSet, length: int, positions: np.ndarray | None = None,
@@ -48,13 +66,7 @@ def make_windows(frames: FrameSet, length: int, positions: np.ndarray | None = N
     Returns:
         list of (length,) int arrays of positions into ``frames``.
     """
-    if length < 1:
-        raise ValueError(f"window length must be >= 1; got {length}")
-    out: list[np.ndarray] = []
-    for b in valid_blocks(frames, positions, use_quality):
-        for k in range(len(b) // length):
-            out.append(b[k * length:(k + 1) * length])
-    return out
+    return split_windows(valid_blocks(frames, positions, use_quality), length)
 
 
 def window_labels(frames: FrameSet, windows: list[np.ndarray]) -> np.ndarray:
