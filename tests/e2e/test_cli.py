@@ -2,6 +2,7 @@
 import json
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from scorelm.cli import app
@@ -35,22 +36,73 @@ def test_train_then_diagnose_a_ti_capture_as_json(ci_campaign, ci_tokens, tmp_pa
     assert np.isclose(r["margin"], top[-1] - top[-2]) and np.isclose(r["certified_radius"], r["margin"] / 2)
 
 
-def test_a_bundle_trained_on_raw_input_names_the_foiled_receivers_of_a_ti_capture(ci_campaign, tmp_path):
-    bundle = tmp_path / "bundle"
+@pytest.fixture(scope="module")
+def raw_bundle(ci_campaign, tmp_path_factory):
+    """A ci SCORE bundle trained on the raw campaign, so it carries the antennas' healthy reference."""
+    bundle = tmp_path_factory.mktemp("raw") / "bundle"
     res = runner.invoke(app, ["train", "--recordings", str(ci_campaign), "--out", str(bundle), "--profile", "ci",
                               "--workers", "1"])
     assert res.exit_code == 0, res.output
-    assert (bundle / "antennas.json").is_file()
+    return bundle
+
+
+def _capture(ci_campaign, folder, recording: str, n: int = 11):
+    """The first ``n`` frames of a ci recording written as a TI cascade capture; returns (folder, campaign)."""
     camp = load_campaign(ci_campaign)
+    write_cascade_capture(folder, [camp.read(recording, i) for i in range(n)], camp.profile, camp.geometry)
+    return folder, camp
+
+
+def test_a_bundle_trained_on_raw_input_names_the_foiled_receivers_of_a_ti_capture(ci_campaign, raw_bundle, tmp_path):
+    bundle = raw_bundle
+    assert (bundle / "antennas.json").is_file()
+    cap, camp = _capture(ci_campaign, tmp_path / "deg1_capture", "degradation1")
     foil = sorted(r + 1 for r in camp.recording_summary("degradation1")["foil_rx"])
-    cap = tmp_path / "deg1_capture"
-    write_cascade_capture(cap, [camp.read("degradation1", i) for i in range(11)], camp.profile, camp.geometry)
     res = runner.invoke(app, ["diagnose", str(cap), "--bundle", str(bundle), "--json", "--workers", "1"])
     assert res.exit_code == 0, res.output
     (row,) = json.loads(res.stdout)
     assert sorted(row["antennas"]["attenuated_rx"]) == foil and row["antennas"]["attenuated_tx"] == []
     res = runner.invoke(app, ["diagnose", str(cap), "--bundle", str(bundle), "--json", "--no-antennas"])
     assert "antennas" not in json.loads(res.stdout)[0]
+
+
+def test_ask_answers_a_ti_capture_guarded_from_a_saved_backbone_and_interface(ci_campaign, raw_bundle, tmp_path):
+    """The whole user path: a backbone folder on disk, a trained interface checkpoint, a SCORE bundle and a
+    raw capture; the printed answer is the guard's, and the measured antenna step names the foiled receivers."""
+    from scorelm.language.backbone import tiny_backbone
+    from scorelm.language.guard import guard_answer
+    from scorelm.language.projector import ProjectorConfig
+    from scorelm.language.qa_data import EVAL_QUESTIONS, ScoredWindow, build_training_pairs, corpus_texts
+    from scorelm.language.train import LMTrainConfig, save_interface, train_interface
+
+    tiny = tiny_backbone(corpus_texts(), d_model=32, n_layers=1)
+    backbone = tmp_path / "backbone"
+    tiny.model.save_pretrained(backbone)
+    tiny.tokenizer.save_pretrained(backbone)
+    windows = [ScoredWindow(f"{f}", "vibration1", 0, f, f, np.eye(4, dtype=np.float32)[f - 1], (f,))
+               for f in range(1, 5)]
+    iface = train_interface(tiny, build_training_pairs(windows), ProjectorConfig(tiny.d_model, hidden=(16, 32)),
+                            LMTrainConfig(epochs=1, lr=1e-2, max_updates=2, grad_accum=1), "t")
+    save_interface(iface, tmp_path / "interface")
+    cap, camp = _capture(ci_campaign, tmp_path / "deg1_capture", "degradation1")
+    question = EVAL_QUESTIONS[0]
+    res = runner.invoke(app, ["ask", str(cap), question, "--bundle", str(raw_bundle), "--interface",
+                              str(tmp_path / "interface"), "--backbone", str(backbone), "--max-new-tokens", "12",
+                              "--workers", "1"])
+    assert res.exit_code == 0, res.output
+    out = " ".join(res.stdout.split())                          # undo the console's line wrapping
+    assert "SCORE decision" in out and "measured, not generated" in out
+    (row,) = json.loads(runner.invoke(app, ["diagnose", str(cap), "--bundle", str(raw_bundle), "--json",
+                                            "--workers", "1"]).stdout)
+    decision = ["vibration", "misalignment", "blockage", "degradation"].index(row["decision"]) + 1
+    assert f"SCORE decision {row['decision']}" in out
+    # a 12-token answer from a two-update tiny model never passes the guard: the printed text is its guidance
+    assert guard_answer("", decision, question).text.split()[0] in out
+    foil = sorted(r + 1 for r in camp.recording_summary("degradation1")["foil_rx"])
+    assert all(f"RX{r}" in out for r in (foil[0], foil[-1]))
+    res = runner.invoke(app, ["ask", str(cap), "Is the vibration sensor fine?", "--bundle", str(raw_bundle),
+                              "--interface", str(tmp_path / "interface"), "--backbone", str(backbone)])
+    assert res.exit_code != 0                                  # a question naming a fault label is refused
 
 
 def test_the_antennas_command_prints_the_validation_table_and_names_a_missing_input(ci_campaign, tmp_path):
