@@ -444,11 +444,8 @@ def antennas(input: Path = typer.Option(..., "--input", help="raw input with a '
 
     try:
         source = open_source(input)
-        ident = source_identity(source)
-        if ident == type(source).__name__:            # no content identity: the input's location names it
-            ident = f"{ident}:{input.resolve()}"
         with _progress(to_stderr=True) as p:
-            result = run_antenna_study(source, ident, out, window, threshold_db, max_frames=max_frames,
+            result = run_antenna_study(source, source_identity(source), out, window, threshold_db, max_frames=max_frames,
                                        workers=_workers(workers), progress=_RecordingBars(p, "antenna levels"))
     except DataError as exc:
         raise typer.BadParameter(str(exc))

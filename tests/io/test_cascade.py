@@ -291,3 +291,13 @@ def test_index_header_and_entries_match_documented_layout(tmp_path):
     assert [e.device for e in ix.entries] == [2, 2] and ix.timestamps.tolist() == [5, 9]
     assert [e.offset for e in ix.entries] == [0, fb]
     assert device_frame_bytes(ChirpProfile(), MMWCAS) == 3_145_728
+
+
+def test_identity_names_the_content_not_the_folder(tmp_path):
+    a = _capture(tmp_path / "a")
+    ident = CascadeCapture(a, SMALL, MMWCAS).identity()
+    a.rename(tmp_path / "moved")
+    assert CascadeCapture(tmp_path / "moved", SMALL, MMWCAS).identity() == ident                 # a moved capture keeps it
+    write_cascade_capture(tmp_path / "b", random_frames(3, SMALL, MMWCAS, seed=7), SMALL, MMWCAS)
+    assert CascadeCapture(tmp_path / "b", SMALL, MMWCAS).identity() != ident                     # another capture does not
+    assert CascadeCapture(tmp_path / "moved", SMALL, MMWCAS, skip_first_frame=False).identity() != ident

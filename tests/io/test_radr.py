@@ -112,3 +112,12 @@ def test_unknown_capture_takes_the_files_labels(tmp_path):
     cache = RadRCache(tmp_path / "c.h5", profile=P, geometry=G)
     assert cache.recordings() == ["parking_lot"]
     assert (cache.frame_infos("parking_lot")[0].fault, cache.frame_infos("parking_lot")[0].severity) == (3, 1)
+
+
+def test_identity_follows_the_cache_content_and_survives_a_move(tmp_path):
+    make_cache(tmp_path / "a.h5")
+    ident = RadRCache(tmp_path / "a.h5", profile=P, geometry=G).identity()
+    (tmp_path / "a.h5").rename(tmp_path / "b.h5")
+    assert RadRCache(tmp_path / "b.h5", profile=P, geometry=G).identity() == ident and ident.startswith("radr:")
+    make_cache(tmp_path / "c.h5", seed=1)
+    assert RadRCache(tmp_path / "c.h5", profile=P, geometry=G).identity() != ident

@@ -197,3 +197,15 @@ def test_load_frameset_refuses_mixed_configurations(tmp_path):
 def test_empty_token_folder_is_an_error(tmp_path):
     with pytest.raises(DataError, match="found none"):
         load_frameset(tmp_path)
+
+
+def test_identity_is_the_written_source_or_else_the_files_content(tmp_path):
+    write_iq(tmp_path / "one", "healthy")
+    assert IQStore(tmp_path / "one").identity() == "sim:healthy"                  # the source it was written from
+    write_iq(tmp_path / "two", "healthy")
+    write_iq(tmp_path / "two", "vibration1", seed=1)                             # sources disagree: content
+    ident = IQStore(tmp_path / "two").identity()
+    assert ident.startswith("iq-store:")
+    write_iq(tmp_path / "three", "healthy")
+    write_iq(tmp_path / "three", "vibration1", seed=2)
+    assert IQStore(tmp_path / "three").identity() != ident

@@ -365,6 +365,18 @@ class CascadeCapture:
                 for i in range(n)]
 
     # --- FrameSource --------------------------------------------------------------------
+    def identity(self) -> str:
+        """Content identity of the kept frames (:func:`~scorelm.io.fingerprint.files_fingerprint` of every
+        data and index file, with the first-frame rule, chirp profile and TX order)."""
+        from dataclasses import asdict
+
+        from .fingerprint import files_fingerprint
+
+        files = [p for seg in self._segments for p in seg.data] + \
+                [ix.path for seg in self._segments for ix in seg.index]
+        return "ti-cascade:" + files_fingerprint(files, self.skip_first_frame, sorted(asdict(self.profile).items()),
+                                                 tuple(self.geometry.tx_order))
+
     def recordings(self) -> list[str]:
         return [self.recording]
 

@@ -240,6 +240,13 @@ class RadRCache:
         return state
 
     # --- FrameSource --------------------------------------------------------------------
+    def identity(self) -> str:
+        """Content identity of the cache file with the dataset roles read from it
+        (:func:`~scorelm.io.fingerprint.files_fingerprint`)."""
+        from .fingerprint import files_fingerprint
+
+        return "radr:" + files_fingerprint([self.path], sorted(self.keys.items()))
+
     def recordings(self) -> list[str]:
         return list(self._rows)
 

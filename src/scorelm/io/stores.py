@@ -304,6 +304,17 @@ class IQStore:
                 self.attrs[rec] = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
         self._handles: dict[str, Any] = {}
 
+    def identity(self) -> str:
+        """What the frames are: the identity of the source the stores were written from when every file
+        records the same one (``IQStoreWriter`` meta ``source``, e.g. a simulated campaign's), else the
+        content fingerprint of the files (:func:`~scorelm.io.fingerprint.files_fingerprint`)."""
+        from .fingerprint import files_fingerprint
+
+        sources = {str(a.get("source", "")) for a in self.attrs.values()}
+        if len(sources) == 1 and "" not in sources:
+            return sources.pop()
+        return "iq-store:" + files_fingerprint(self._paths.values())
+
     def recordings(self) -> list[str]:
         return _recording_order(self._paths)
 
