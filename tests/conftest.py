@@ -25,3 +25,17 @@ def ci_tokens(ci_campaign, tmp_path_factory):
 @pytest.fixture(scope="session")
 def ci_subset():
     return list(SUBSET)
+
+
+@pytest.fixture(scope="session")
+def tiny_backbone_dir(tmp_path_factory):
+    """A tiny Llama backbone saved as a Hugging Face folder (weights, tokenizer, chat template), loadable
+    by ``--backbone PATH`` like any local model."""
+    from scorelm.language.backbone import tiny_backbone
+    from scorelm.language.qa_data import corpus_texts
+
+    tiny = tiny_backbone(corpus_texts(), d_model=32, n_layers=1)
+    folder = tmp_path_factory.mktemp("tiny_backbone") / "backbone"
+    tiny.model.save_pretrained(folder)
+    tiny.tokenizer.save_pretrained(folder)
+    return folder

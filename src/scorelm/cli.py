@@ -621,12 +621,17 @@ def lm_evaluate(run: Path = typer.Option(Path("runs/eval"), help="radar run fold
                 profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | paper"),
                 seed: int = typer.Option(0, help="SCORE seed whose fold models are frozen"),
                 projector_study: bool = typer.Option(False, help="also run the five-variant projector study"),
+                projector_only: bool = typer.Option(False, help="beyond the paper: also train each fold's projector "
+                                                                "alone (adapter untrained) and answer the same "
+                                                                "questions, the separately trained projector-only "
+                                                                "comparison of the paper's Discussion"),
                 maintenance: bool = typer.Option(True, help="run the maintenance evaluation (off: only the "
                                                             "projector study)")) -> None:
     """Train each fold's interface and answer the 75 maintenance questions (adapted, LoRA removed,
     renderer, guarded); optionally the projector study. Resumes from saved fold checkpoints."""
     from .language.backbone import load_backbone
-    from .language.evaluate import LanguageEvalConfig, run_maintenance_evaluation, run_projector_study
+    from .language.evaluate import (PROJECTOR_ONLY, VARIANTS, LanguageEvalConfig, run_maintenance_evaluation,
+                                    run_projector_study)
     from .language.radar_link import fold_windows_from_run
     from .language.train import LMTrainConfig
 
@@ -639,7 +644,9 @@ def lm_evaluate(run: Path = typer.Option(Path("runs/eval"), help="radar run fold
     say = lambda msg: console.print(msg)
     if not (maintenance or projector_study):
         raise typer.BadParameter("nothing to run: give --maintenance and/or --projector-study")
-    summary = run_maintenance_evaluation(bb, fw, out, tcfg, ecfg, progress=say) if maintenance else None
+    variants = VARIANTS + ((PROJECTOR_ONLY,) if projector_only else ())
+    summary = run_maintenance_evaluation(bb, fw, out, tcfg, ecfg, variants=variants, progress=say) \
+        if maintenance else None
     if projector_study:
         run_projector_study(bb, fw, out, tcfg, ecfg, progress=say)
     console.print((Path(out) / "language_tables.md").read_text())

@@ -66,19 +66,18 @@ def test_a_bundle_trained_on_raw_input_names_the_foiled_receivers_of_a_ti_captur
     assert "antennas" not in json.loads(res.stdout)[0]
 
 
-def test_ask_answers_a_ti_capture_guarded_from_a_saved_backbone_and_interface(ci_campaign, raw_bundle, tmp_path):
+def test_ask_answers_a_ti_capture_guarded_from_a_saved_backbone_and_interface(ci_campaign, raw_bundle,
+                                                                             tiny_backbone_dir, tmp_path):
     """The whole user path: a backbone folder on disk, a trained interface checkpoint, a SCORE bundle and a
     raw capture; the printed answer is the guard's, and the measured antenna step names the foiled receivers."""
-    from scorelm.language.backbone import tiny_backbone
+    from scorelm.language.backbone import load_backbone
     from scorelm.language.guard import guard_answer
     from scorelm.language.projector import ProjectorConfig
-    from scorelm.language.qa_data import EVAL_QUESTIONS, ScoredWindow, build_training_pairs, corpus_texts
+    from scorelm.language.qa_data import EVAL_QUESTIONS, ScoredWindow, build_training_pairs
     from scorelm.language.train import LMTrainConfig, save_interface, train_interface
 
-    tiny = tiny_backbone(corpus_texts(), d_model=32, n_layers=1)
-    backbone = tmp_path / "backbone"
-    tiny.model.save_pretrained(backbone)
-    tiny.tokenizer.save_pretrained(backbone)
+    backbone = tiny_backbone_dir
+    tiny = load_backbone(str(backbone))
     windows = [ScoredWindow(f"{f}", "vibration1", 0, f, f, np.eye(4, dtype=np.float32)[f - 1], (f,))
                for f in range(1, 5)]
     iface = train_interface(tiny, build_training_pairs(windows), ProjectorConfig(tiny.d_model, hidden=(16, 32)),

@@ -1,6 +1,6 @@
 import json
 
-from scorelm.language.evaluate import (LanguageEvalConfig, run_maintenance_evaluation, run_projector_study,
+from scorelm.language.evaluate import (PROJECTOR_ONLY, LanguageEvalConfig, run_maintenance_evaluation, run_projector_study,
                                        synthetic_fold_windows)
 from scorelm.language.train import LMTrainConfig
 
@@ -34,3 +34,21 @@ def test_projector_study_trains_every_variant(tiny, tmp_path):
     assert [(r["transform"], r["kind"]) for r in s["rows"]] == [("sigmoid", "linear"), ("raw", "mlp")]
     assert all(r["n"] == ecfg.n_diagnosis for r in s["rows"])
     assert "Projector study" in (tmp_path / "language_tables.md").read_text()
+
+
+def test_projector_only_variant_trains_a_second_interface_whose_adapter_stays_identity(tiny, tmp_path):
+    tcfg = LMTrainConfig.for_profile("ci")
+    ecfg = LanguageEvalConfig.for_profile("ci")
+    fw = synthetic_fold_windows(seed=0, windows_per_recording=6)
+    s = run_maintenance_evaluation(tiny, fw, tmp_path, tcfg, ecfg, variants=("adapted", PROJECTOR_ONLY))
+    recs = [json.loads(l) for l in (tmp_path / "maintenance_answers.jsonl").read_text().splitlines()]
+    alone = [r for r in recs if r["variant"] == PROJECTOR_ONLY]
+    adapted = [r for r in recs if r["variant"] == "adapted"]
+    assert [r["qid"] for r in alone] == [r["qid"] for r in adapted] and len(alone) == ecfg.n_questions
+    assert s["variants"][PROJECTOR_ONLY]["n"] == ecfg.n_questions
+    for f in ecfg.folds:
+        meta = s["folds"][f][PROJECTOR_ONLY]
+        assert meta["checks"]["adapter_is_identity"]
+        assert meta["identity"]["projector_sha256"] != s["folds"][f]["identity"]["projector_sha256"]
+    assert (tmp_path / "checkpoints" / PROJECTOR_ONLY / "fold0" / "interface.json").is_file()
+    assert "projector_only" in (tmp_path / "language_tables.md").read_text()

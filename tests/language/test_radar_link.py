@@ -55,3 +55,16 @@ def test_prepare_gives_75_questions_on_24_windows_from_the_records(run_dir):
 def test_a_run_without_score_records_is_refused(tmp_path):
     with pytest.raises(DataError, match="no primary SCORE records"):
         fold_windows_from_run(tmp_path)
+
+
+def test_lm_evaluate_runs_the_projector_only_comparison_from_run_records(run_dir, tiny_backbone_dir):
+    from typer.testing import CliRunner
+
+    from scorelm.cli import app
+
+    res = CliRunner().invoke(app, ["lm", "evaluate", "--run", str(run_dir), "--backbone", str(tiny_backbone_dir),
+                                   "--profile", "ci", "--projector-only"])
+    assert res.exit_code == 0, res.output
+    table = (run_dir / "language" / "language_tables.md").read_text()
+    assert "| Measure | adapted | lora_removed | renderer | guarded | projector_only |" in table
+    assert (run_dir / "language" / "checkpoints" / "projector_only" / "fold1" / "interface.json").is_file()

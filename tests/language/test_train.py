@@ -43,3 +43,21 @@ def test_checkpoint_reload_gives_identical_logits(tiny, pairs, tmp_path):
     other.release()
     iface.release()
     assert tiny.peft is None
+
+
+def test_projector_only_training_leaves_the_adapter_an_exact_no_op(tiny, pairs):
+    from scorelm.language.generate import generate_answer
+    from scorelm.language.train import adapter_parameters
+
+    iface = train_interface(tiny, pairs, ProjectorConfig(tiny.d_model, hidden=(16, 32)),
+                            _cfg(train_adapters=False), "alone")
+    lora = adapter_parameters(tiny, "alone")
+    assert lora and not any(p.requires_grad for p in lora.values())
+    assert all(not p.any() for n, p in lora.items() if "lora_B" in n)
+    assert iface.checks["adapter_is_identity"] and iface.history[-1]["loss"] < iface.history[0]["loss"]
+    assert lm_info(iface)["lora_parameters"] == 0
+    s = pairs[0].window.scores
+    on = generate_answer(iface, s, pairs[0].question, 8, adapters=True)
+    off = generate_answer(iface, s, pairs[0].question, 8, adapters=False)
+    assert on.token_ids == off.token_ids
+    iface.release()

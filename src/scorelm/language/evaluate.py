@@ -39,6 +39,10 @@ from scorelm.recordings import FAULT_RECORDINGS, recording_spec
 
 FoldWindows = Callable[[int], tuple[Sequence[ScoredWindow], Sequence[ScoredWindow]]]
 VARIANTS = ("adapted", "lora_removed", "renderer", "guarded")
+# beyond the paper: a separately trained projector-only interface (no adapter training; the paper's
+# Discussion lists this comparison as future work, its LoRA-removed row being a removal control)
+PROJECTOR_ONLY = "projector_only"
+TABLE_VARIANTS = VARIANTS + (PROJECTOR_ONLY,)
 # Table "projector": (score transform, projector kind), in the paper's row order.
 PROJECTOR_VARIANTS = (("softmax", "linear"), ("sigmoid", "linear"), ("raw", "linear"), ("sigmoid", "mlp"),
                       ("raw", "mlp"))
@@ -195,7 +199,12 @@ def run_maintenance_evaluation(backbone: Backbone, fold_windows: FoldWindows, ou
                                train_config: LMTrainConfig, eval_config: LanguageEvalConfig,
                                proj_config: ProjectorConfig | None = None, variants: Sequence[str] = VARIANTS,
                                progress: Callable[[str], None] | None = None) -> dict:
-    """Train (or reload) each fold's raw-score MLP interface and answer the maintenance questions."""
+    """Train (or reload) each fold's raw-score MLP interface and answer the maintenance questions.
+
+    ``variants`` are answer variants of that interface (:data:`VARIANTS`), plus :data:`PROJECTOR_ONLY`:
+    a second interface per fold, trained with the same recipe and windows but with the adapter left
+    untrained (``LMTrainConfig.train_adapters=False``), answering the same questions.
+    """
     out = Path(out_dir)
     prep = prepare(fold_windows, eval_config)
     pcfg = proj_config or ProjectorConfig(backbone.d_model)
@@ -205,13 +214,25 @@ def run_maintenance_evaluation(backbone: Backbone, fold_windows: FoldWindows, ou
         iface = fit_or_load(backbone, prep.train_windows[f], pcfg, train_config,
                             out / "checkpoints" / "maintenance" / f"fold{f}", f"fold{f}",
                             _fold_progress(progress, f"maintenance fold {f}"))
+        qs = [q for q in prep.questions if q.window.fold == f]
         try:
-            qs = [q for q in prep.questions if q.window.fold == f]
-            records += answer_questions(iface, qs, variants, eval_config.max_new_tokens)
+            records += answer_questions(iface, qs, [v for v in variants if v != PROJECTOR_ONLY],
+                                        eval_config.max_new_tokens)
             folds_meta[f] = {"identity": iface.identity, "checks": iface.checks,
                              "final_loss": iface.history[-1]["loss"] if iface.history else None}
         finally:
             iface.release()
+        if PROJECTOR_ONLY in variants:
+            alone = fit_or_load(backbone, prep.train_windows[f], pcfg, replace(train_config, train_adapters=False),
+                                out / "checkpoints" / PROJECTOR_ONLY / f"fold{f}", f"{PROJECTOR_ONLY}-fold{f}",
+                                _fold_progress(progress, f"projector-only fold {f}"))
+            try:
+                for r in answer_questions(alone, qs, ("adapted",), eval_config.max_new_tokens):
+                    records.append({**r, "variant": PROJECTOR_ONLY})
+                folds_meta[f][PROJECTOR_ONLY] = {"identity": alone.identity, "checks": alone.checks,
+                                                 "final_loss": alone.history[-1]["loss"] if alone.history else None}
+            finally:
+                alone.release()
         _write_jsonl(out / "maintenance_answers.jsonl", records)
         if progress:
             progress(f"maintenance fold {f}: {len(qs)} questions answered")
@@ -284,7 +305,7 @@ def _frac(a, n) -> str:
 
 def lora_table(summary: dict) -> str:
     v = summary["variants"]
-    cols = [c for c in VARIANTS if c in v]
+    cols = [c for c in TABLE_VARIANTS if c in v]
     head = "| Measure | " + " | ".join(cols) + " |\n|---|" + "---:|" * len(cols) + "\n"
     rows = [
         ("Correct fault, all questions", lambda s: _frac(s["correct"], s["n"])),

@@ -59,6 +59,9 @@ class LMTrainConfig:
     target_modules: tuple[str, ...] = LORA_TARGETS  # attention and MLP projections
     max_updates: int | None = None     # None: epochs * pairs / (batch * accum); profiles may cap it
     check_frozen: bool = True          # hash base weights before and after training
+    train_adapters: bool = True        # False: the projector alone is trained (beyond the paper, the
+                                       # "separately trained projector-only comparison" of its Discussion);
+                                       # the adapter stays at its initialisation, LoRA B = 0, an exact no-op
 
     def __post_init__(self):
         for name in ("epochs", "batch_size", "grad_accum", "lora_rank", "lora_alpha"):
@@ -196,6 +199,11 @@ def base_fingerprint(backbone: Backbone) -> dict[str, str]:
     return out
 
 
+def adapter_parameters(backbone: Backbone, name: str) -> dict[str, torch.nn.Parameter]:
+    """The LoRA parameters of adapter ``name`` (name -> parameter)."""
+    return {n: p for n, p in backbone.peft.named_parameters() if "lora_" in n and f".{name}." in n}
+
+
 def trainable_parameters(interface_or_backbone, projector: ScoreProjector | None = None) -> list[torch.nn.Parameter]:
     bb = interface_or_backbone
     params = [p for n, p in bb.peft.named_parameters() if p.requires_grad] if bb.peft is not None else []
@@ -263,6 +271,9 @@ def train_interface(backbone: Backbone, pairs: Sequence[TrainPair], proj_config:
     if config.check_frozen:
         fp_before = base_fingerprint(backbone)
     score_fp = hashlib.sha256(np.stack([p.window.scores for p in pairs]).tobytes()).hexdigest()
+    if not config.train_adapters:
+        for p in adapter_parameters(backbone, adapter_name).values():
+            p.requires_grad_(False)
     params = trainable_parameters(backbone, projector)
     opt = torch.optim.AdamW(params, lr=config.lr, weight_decay=config.weight_decay)
     n_updates = config.n_updates(len(pairs))
@@ -309,6 +320,11 @@ def train_interface(backbone: Backbone, pairs: Sequence[TrainPair], proj_config:
         if changed:
             raise TrainingCheckFailed(f"frozen base weights changed during training: {changed[:5]}")
         checks["base_unchanged"] = True
+    if not config.train_adapters:
+        nonzero = [n for n, p in adapter_parameters(backbone, adapter_name).items() if "lora_B" in n and p.any()]
+        if nonzero:
+            raise TrainingCheckFailed(f"projector-only training changed the adapter: {nonzero[:3]}")
+        checks["adapter_is_identity"] = True
     if hashlib.sha256(np.stack([p.window.scores for p in pairs]).tobytes()).hexdigest() != score_fp:
         raise TrainingCheckFailed("SCORE inputs changed during training")
     checks["score_inputs_unchanged"] = True  # SCORE contributes only constant score vectors (no graph)
@@ -410,7 +426,8 @@ def verify_reload(iface: LanguageInterface, folder: str | Path, pair: TrainPair)
 def lm_info(iface: LanguageInterface) -> dict:
     """Trainable parameter counts: projector, LoRA (active adapter), total; plus the frozen base size."""
     bb = iface.backbone
-    lora = sum(p.numel() for n, p in bb.peft.named_parameters() if "lora_" in n and f".{iface.adapter}." in n)
+    lora = sum(p.numel() for p in adapter_parameters(bb, iface.adapter).values()) if iface.train_config.train_adapters \
+        else 0
     base = sum(p.numel() for n, p in bb.base_model().named_parameters() if "lora_" not in n)
     proj = parameter_count(iface.projector, trainable_only=False)
     return {"backbone": bb.spec.key, "d_model": bb.d_model, "projector_kind": iface.proj_config.kind,
