@@ -512,16 +512,21 @@ def _diagnose_rows(bundle: Path, input: Path, window: int, workers: int, recordi
 
     from .methods.score.bundle import load_antenna_reference, load_bundle
     from .methods.score.readout import certified_radius, margins
-    from .pipeline import antenna_levels_of, is_token_folder, open_frames, open_source
+    from .pipeline import frames_and_levels_from_source, is_token_folder, open_frames, open_source
     from .protocol.windows import make_windows
     from .recordings import FAULT_NAMES
 
     m = load_bundle(bundle)
     ref = load_antenna_reference(bundle) if antennas and not is_token_folder(input) else None
+    recs = [recording] if recording else None
+    levels: dict = {}
     with _progress(to_stderr=quiet) as p:
-        frames = open_frames(input, workers=_workers(workers), progress=_RecordingBars(p, "front end"),
-                             recordings=[recording] if recording else None)
-    source = open_source(input) if ref is not None else None
+        bars = _RecordingBars(p, "front end")
+        if ref is None:
+            frames = open_frames(input, workers=_workers(workers), progress=bars, recordings=recs)
+        else:               # one read of each raw frame feeds both the front end and the antenna levels
+            frames, levels = frames_and_levels_from_source(open_source(input), ref.n_bins, recordings=recs,
+                                                           workers=_workers(workers), progress=bars)
     rows = []
     for rec in frames.recordings():
         sub = frames.subset(frames.of_recording(rec))
@@ -531,17 +536,15 @@ def _diagnose_rows(bundle: Path, input: Path, window: int, workers: int, recordi
                                                     f"({int(sub.quality.sum())}/{len(sub)} frames pass the quality check)"})
             continue
         s = m.scores(sub, wins)
-        levels = None
-        if source is not None:      # positions in ``sub`` are the recording's frame positions in the source
-            with _progress(to_stderr=quiet) as p:
-                levels, _ = antenna_levels_of(source, rec, ref.n_bins, _workers(workers), _RecordingBars(p, "antennas"))
+        # positions in ``sub`` are the recording's frame positions in the source, as in ``levels[rec]``
+        lv = levels.get(rec)
         for w, sc, mg, rad in zip(wins, s, margins(s), certified_radius(s)):
             row = {"recording": rec, "first_frame": int(sub.index[w[0]]), "frames": len(w),
                    "scores": {FAULT_NAMES[c - 1]: float(v) for c, v in zip(m.classes, sc)},
                    "decision": FAULT_NAMES[int(m.classes[int(np.argmax(sc))]) - 1],
                    "margin": float(mg), "certified_radius": float(rad)}
-            if levels is not None:
-                row["antennas"] = ref.window_evidence(levels[w])
+            if lv is not None:
+                row["antennas"] = ref.window_evidence(lv[w])
             rows.append(row)
     return rows
 

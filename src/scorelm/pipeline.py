@@ -146,15 +146,32 @@ def _init_worker(source, fe_args) -> None:
 
 def _extract_chunk(args):
     """Front end over one chunk of a recording's frames, in a worker: [(position, FrameTokens)]."""
+    return _front_end_chunk(args, with_levels=False)
+
+
+def _extract_levels_chunk(args):
+    """Front end and per-antenna levels (:mod:`.dsp.antennas`) of one chunk, each frame read once, in a
+    worker: [(position, (FrameTokens, (n_rx + n_tx,) dB))]."""
+    return _front_end_chunk(args, with_levels=True)
+
+
+def _front_end_chunk(args, with_levels: bool):
     rec, positions = args
     src, fe = _WORKER["source"], _WORKER["frontend"]
     infos = _WORKER.setdefault("infos", {})
     if rec not in infos:
         infos[rec] = src.frame_infos(rec)
+    if with_levels:
+        from .dsp.antennas import antenna_levels
+
+        n_bins, geometry, fe_config = _WORKER["levels_args"]
     res = []
     for p in positions:
         try:
-            res.append((p, fe.process(src.read(rec, p), infos[rec][p].ego_speed_m_s)))
+            frame = src.read(rec, p)
+            ft = fe.process(frame, infos[rec][p].ego_speed_m_s)
+            res.append((p, (ft, antenna_levels(frame, n_bins, geometry, fe_config, where=f"{rec} frame {p}"))
+                        if with_levels else ft))
         except DataError as exc:
             raise DataError(exc.where, f"{exc.problem} (recording {rec}, frame {p})") from None
     return res
@@ -281,6 +298,19 @@ def frames_from_source(source: FrameSource, recordings: list[str] | None = None,
 
     For diagnosing a capture on the spot; use :func:`extract_tokens` to build reusable stores.
     """
+    return _front_end_pass(source, recordings, workers, progress, fe_config, None)[0]
+
+
+def frames_and_levels_from_source(source: FrameSource, n_bins: int, recordings: list[str] | None = None,
+                                  workers: int = 1, progress: ProgressFn | None = None, fe_config=None):
+    """:func:`frames_from_source` plus every frame's per-antenna levels from the same read of each frame.
+
+    Returns (FrameSet, {recording: (n_frames, n_rx + n_tx) dB in the recording's frame positions}).
+    """
+    return _front_end_pass(source, recordings, workers, progress, fe_config, int(n_bins))
+
+
+def _front_end_pass(source, recordings, workers, progress, fe_config, n_bins):
     from dataclasses import replace
 
     from .dsp.frontend import FrontEndConfig
@@ -290,16 +320,25 @@ def frames_from_source(source: FrameSource, recordings: list[str] | None = None,
     profile = getattr(source, "profile", DEFAULT_PROFILE)
     geometry = getattr(source, "geometry", DEFAULT_GEOMETRY)
     fe_config = fe_config or FrontEndConfig()
-    parts = []
+    chunk_fn = _extract_chunk if n_bins is None else _extract_levels_chunk
+    if n_bins is not None:
+        _WORKER["levels_args"] = (n_bins, geometry, fe_config)
+    parts, levels = [], {}
     for rec in recordings or source.recordings():
         infos = source.frame_infos(rec)
         if not infos:
             raise DataError(rec, "recording has no frames")
         outs = [None] * len(infos)
-        for pos, ft in _parallel_map(_extract_chunk, source, rec, len(infos), workers, (profile, geometry, fe_config)):
-            outs[pos] = ft
+        lv = np.empty((len(infos), geometry.n_rx + geometry.n_tx)) if n_bins is not None else None
+        for pos, res in _parallel_map(chunk_fn, source, rec, len(infos), workers, (profile, geometry, fe_config)):
+            if lv is None:
+                outs[pos] = res
+            else:
+                outs[pos], lv[pos] = res
             if progress:
                 progress(rec, pos + 1, len(infos))
+        if lv is not None:
+            levels[rec] = lv
         infos = [replace(i, quality_ok=i.quality_ok and o.quality_ok) for i, o in zip(infos, outs)]
         n = len(infos)
         parts.append(FrameSet(
@@ -309,7 +348,7 @@ def frames_from_source(source: FrameSource, recordings: list[str] | None = None,
             recording=np.array([rec] * n, dtype=object), index=np.array([i.index for i in infos], np.int64),
             time_s=np.array([i.time_s for i in infos]), ego_speed=np.array([i.ego_speed_m_s for i in infos]),
             quality=np.array([i.quality_ok for i in infos], bool)))
-    return FrameSet.concat(parts)
+    return FrameSet.concat(parts), (levels if n_bins is not None else None)
 
 
 def is_token_folder(path: str | Path) -> bool:

@@ -53,3 +53,20 @@ def test_in_memory_front_end_matches_the_token_store(ci_campaign, ci_tokens):
     stored = load_frameset(ci_tokens, recordings=["vibration2"])
     np.testing.assert_allclose(mem.tokens, stored.tokens, rtol=0, atol=0)
     assert np.array_equal(mem.quality, stored.quality)
+
+
+def test_one_read_per_frame_gives_the_same_tokens_and_antenna_levels_as_two_passes(ci_campaign):
+    from scorelm.pipeline import antenna_levels_of, frames_and_levels_from_source, frames_from_source
+
+    src = load_campaign(ci_campaign)
+    reads = []
+    orig = src.read
+    src.read = lambda rec, p: reads.append((rec, p)) or orig(rec, p)
+    frames, levels = frames_and_levels_from_source(src, 16, recordings=["degradation1"])
+    n = len(src.frame_infos("degradation1"))
+    assert sorted(reads) == [("degradation1", p) for p in range(n)]              # each frame read once
+    alone = frames_from_source(load_campaign(ci_campaign), recordings=["degradation1"])
+    np.testing.assert_array_equal(frames.tokens, alone.tokens)
+    ref, _ = antenna_levels_of(load_campaign(ci_campaign), "degradation1", 16)
+    assert set(levels) == {"degradation1"}
+    np.testing.assert_array_equal(levels["degradation1"], ref)
