@@ -1,4 +1,7 @@
 import json
+from dataclasses import replace
+
+import pytest
 
 from scorelm.language.evaluate import (PROJECTOR_ONLY, LanguageEvalConfig, run_maintenance_evaluation, run_projector_study,
                                        synthetic_fold_windows)
@@ -52,3 +55,24 @@ def test_projector_only_variant_trains_a_second_interface_whose_adapter_stays_id
         assert meta["identity"]["projector_sha256"] != s["folds"][f]["identity"]["projector_sha256"]
     assert (tmp_path / "checkpoints" / PROJECTOR_ONLY / "fold0" / "interface.json").is_file()
     assert "projector_only" in (tmp_path / "language_tables.md").read_text()
+
+
+def test_answered_folds_are_reused_on_resume_and_a_changed_cap_answers_again(tiny, tmp_path, monkeypatch):
+    import scorelm.language.evaluate as ev
+
+    tcfg = LMTrainConfig.for_profile("ci")
+    ecfg = LanguageEvalConfig.for_profile("ci")
+    fw = synthetic_fold_windows(seed=0, windows_per_recording=6)
+    first = run_maintenance_evaluation(tiny, fw, tmp_path, tcfg, ecfg, variants=("adapted", "renderer"))
+    assert sorted(p.name for p in (tmp_path / "answers").iterdir()) == [f"maintenance_fold{f}.jsonl"
+                                                                        for f in ecfg.folds]
+
+    def no_generation(*a, **k):
+        raise AssertionError("an answered fold was generated again")
+
+    monkeypatch.setattr(ev, "generate_answer", no_generation)
+    again = run_maintenance_evaluation(tiny, fw, tmp_path, tcfg, ecfg, variants=("adapted", "renderer"))
+    assert again["variants"] == first["variants"]
+    with pytest.raises(AssertionError, match="generated again"):
+        run_maintenance_evaluation(tiny, fw, tmp_path, tcfg, replace(ecfg, max_new_tokens=ecfg.max_new_tokens + 1),
+                                   variants=("adapted", "renderer"))

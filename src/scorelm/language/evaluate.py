@@ -158,6 +158,25 @@ def _write_jsonl(path: Path, records: list[dict]) -> None:
                 fh.write(json.dumps(r, sort_keys=True, default=float) + "\n")
 
 
+def answers_of_fold(path: Path, iface: LanguageInterface, questions: Sequence[Question], variants: Sequence[str],
+                    max_new_tokens: int) -> list[dict]:
+    """:func:`answer_questions`, resumable: the fold's answers are kept in ``path`` (JSON lines after a key
+    line) and reused when the checkpoint identity, questions, variants and cap are the same. Greedy
+    decoding makes a reused answer the one a fresh run would give."""
+    blob = json.dumps({"checkpoint": iface.identity, "questions": [q.to_dict() for q in questions],
+                       "variants": list(variants), "max_new_tokens": int(max_new_tokens)}, sort_keys=True,
+                      default=str)
+    key = hashlib.sha256(blob.encode()).hexdigest()
+    if path.is_file():
+        lines = path.read_text().splitlines()
+        if lines and json.loads(lines[0]).get("answers_key") == key:
+            return [json.loads(line) for line in lines[1:]]
+    records = answer_questions(iface, questions, variants, max_new_tokens)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    _write_jsonl(path, [{"answers_key": key}] + records)
+    return records
+
+
 def answer_questions(iface: LanguageInterface, questions: Sequence[Question], variants: Sequence[str],
                      max_new_tokens: int) -> list[dict]:
     out = []
@@ -216,8 +235,8 @@ def run_maintenance_evaluation(backbone: Backbone, fold_windows: FoldWindows, ou
                             _fold_progress(progress, f"maintenance fold {f}"))
         qs = [q for q in prep.questions if q.window.fold == f]
         try:
-            records += answer_questions(iface, qs, [v for v in variants if v != PROJECTOR_ONLY],
-                                        eval_config.max_new_tokens)
+            records += answers_of_fold(out / "answers" / f"maintenance_fold{f}.jsonl", iface, qs,
+                                       [v for v in variants if v != PROJECTOR_ONLY], eval_config.max_new_tokens)
             folds_meta[f] = {"identity": iface.identity, "checks": iface.checks,
                              "final_loss": iface.history[-1]["loss"] if iface.history else None}
         finally:
@@ -227,7 +246,8 @@ def run_maintenance_evaluation(backbone: Backbone, fold_windows: FoldWindows, ou
                                 out / "checkpoints" / PROJECTOR_ONLY / f"fold{f}", f"{PROJECTOR_ONLY}-fold{f}",
                                 _fold_progress(progress, f"projector-only fold {f}"))
             try:
-                for r in answer_questions(alone, qs, ("adapted",), eval_config.max_new_tokens):
+                for r in answers_of_fold(out / "answers" / f"{PROJECTOR_ONLY}_fold{f}.jsonl", alone, qs, ("adapted",),
+                                         eval_config.max_new_tokens):
                     records.append({**r, "variant": PROJECTOR_ONLY})
                 folds_meta[f][PROJECTOR_ONLY] = {"identity": alone.identity, "checks": alone.checks,
                                                  "final_loss": alone.history[-1]["loss"] if alone.history else None}
@@ -274,7 +294,8 @@ def run_projector_study(backbone: Backbone, fold_windows: FoldWindows, out_dir: 
                                 _fold_progress(progress, f"projector {tag} fold {f}"))
             try:
                 qs = [q for q in prep.diagnosis if q.window.fold == f]
-                for r in answer_questions(iface, qs, ("adapted",), eval_config.max_new_tokens):
+                for r in answers_of_fold(out / "answers" / f"projector_{tag}_fold{f}.jsonl", iface, qs, ("adapted",),
+                                         eval_config.max_new_tokens):
                     r["projector"] = tag
                     recs.append(r)
             finally:
