@@ -96,7 +96,7 @@ def test_ask_answers_a_ti_capture_guarded_from_a_saved_backbone_and_interface(ci
     decision = ["vibration", "misalignment", "blockage", "degradation"].index(row["decision"]) + 1
     assert f"SCORE decision {row['decision']}" in out
     # a 12-token answer from a two-update tiny model never passes the guard: the printed text is its guidance
-    assert guard_answer("", decision, question).text.split()[0] in out
+    assert " ".join(guard_answer("", decision, question).text.split()) in out
     foil = sorted(r + 1 for r in camp.recording_summary("degradation1")["foil_rx"])
     assert all(f"RX{r}" in out for r in (foil[0], foil[-1]))
     res = runner.invoke(app, ["ask", str(cap), "Is the vibration sensor fine?", "--bundle", str(raw_bundle),

@@ -125,3 +125,14 @@ def test_report_writes_primary_table_and_figures(ctx):
     text = md.read_text()
     assert "toy_centroid" in text and "Primary" in text and "Frame-gap" in text
     assert (md.parent / "primary.csv").exists() and (md.parent / "confusion.png").exists()
+
+
+def test_a_sweep_hashes_its_token_stores_once_and_again_only_when_they_are_reloaded(ctx, make_frameset, monkeypatch):
+    calls = []
+    real = sweep.data_identity
+    monkeypatch.setattr(sweep, "data_identity", lambda frames: calls.append(1) or real(frames))
+    run_sweep([Job("toy_centroid", t, 0, "ci") for t in ("vibration1", "blockage2")], ctx)
+    assert len(calls) == 1
+    sweep._FRAMES_CACHE[str(ctx.token_dir.resolve())] = make_frameset()           # stores loaded anew
+    sweep.frames_identity(ctx)
+    assert len(calls) == 2

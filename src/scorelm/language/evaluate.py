@@ -214,6 +214,12 @@ def _summaries(records: list[dict], canonical: set[str], variants: Sequence[str]
     return out
 
 
+def _fold_meta(iface: LanguageInterface) -> dict:
+    """A fold interface's checkpoint identity, training checks and final answer loss (for the summary)."""
+    return {"identity": iface.identity, "checks": iface.checks,
+            "final_loss": iface.history[-1]["loss"] if iface.history else None}
+
+
 def run_maintenance_evaluation(backbone: Backbone, fold_windows: FoldWindows, out_dir: str | Path,
                                train_config: LMTrainConfig, eval_config: LanguageEvalConfig,
                                proj_config: ProjectorConfig | None = None, variants: Sequence[str] = VARIANTS,
@@ -237,8 +243,7 @@ def run_maintenance_evaluation(backbone: Backbone, fold_windows: FoldWindows, ou
         try:
             records += answers_of_fold(out / "answers" / f"maintenance_fold{f}.jsonl", iface, qs,
                                        [v for v in variants if v != PROJECTOR_ONLY], eval_config.max_new_tokens)
-            folds_meta[f] = {"identity": iface.identity, "checks": iface.checks,
-                             "final_loss": iface.history[-1]["loss"] if iface.history else None}
+            folds_meta[f] = _fold_meta(iface)
         finally:
             iface.release()
         if PROJECTOR_ONLY in variants:
@@ -249,8 +254,7 @@ def run_maintenance_evaluation(backbone: Backbone, fold_windows: FoldWindows, ou
                 for r in answers_of_fold(out / "answers" / f"{PROJECTOR_ONLY}_fold{f}.jsonl", alone, qs, ("adapted",),
                                          eval_config.max_new_tokens):
                     records.append({**r, "variant": PROJECTOR_ONLY})
-                folds_meta[f][PROJECTOR_ONLY] = {"identity": alone.identity, "checks": alone.checks,
-                                                 "final_loss": alone.history[-1]["loss"] if alone.history else None}
+                folds_meta[f][PROJECTOR_ONLY] = _fold_meta(alone)
             finally:
                 alone.release()
         _write_jsonl(out / "maintenance_answers.jsonl", records)

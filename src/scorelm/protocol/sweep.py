@@ -97,6 +97,19 @@ def load_frames(ctx: SweepContext) -> FrameSet:
     return _FRAMES_CACHE[key]
 
 
+_IDENTITY_CACHE: dict[str, tuple[FrameSet, str]] = {}
+
+
+def frames_identity(ctx: SweepContext) -> str:
+    """:func:`data_identity` of :func:`load_frames` ``(ctx)``, computed once per loaded token folder."""
+    frames = load_frames(ctx)
+    key = str(Path(ctx.token_dir).resolve())
+    cached = _IDENTITY_CACHE.get(key)
+    if cached is None or cached[0] is not frames:
+        cached = _IDENTITY_CACHE[key] = (frames, data_identity(frames))
+    return cached[1]
+
+
 def data_identity(frames: FrameSet) -> str:
     """Hash of what the frames are: recordings, frame indices, labels and a token checksum."""
     h = hashlib.sha256()
@@ -178,7 +191,7 @@ def run_job(job: Job, ctx: SweepContext, force: bool = False) -> dict:
     """Fit one method on one fold's source data and score its target windows; write the record."""
     path = ctx.record_path(job)
     frames = load_frames(ctx)
-    ident = data_identity(frames)
+    ident = frames_identity(ctx)
     if not force:
         done = done_record(job, ctx, ident)
         if done is not None:
@@ -339,7 +352,7 @@ def run_sweep(jobs: list[Job], ctx: SweepContext, executor: str = "local", worke
               address: str | None = None, progress: Callable[[Job, dict], None] | None = None) -> list[dict]:
     """Run every job not yet done; returns all records (old and new), in job order."""
     Path(ctx.jobs_dir).mkdir(parents=True, exist_ok=True)
-    ident = data_identity(load_frames(ctx)) if jobs else None
+    ident = frames_identity(ctx) if jobs else None
     # raises on a record of another profile or other token stores
     records: dict[Job, dict | None] = {j: done_record(j, ctx, ident) for j in jobs}
     todo = [j for j, r in records.items() if r is None]
