@@ -65,12 +65,18 @@ def open_source(path: str | Path, skip_first_frame: bool | None = None) -> Frame
 
 
 def source_identity(source: FrameSource) -> str:
+    """The content identity of ``source`` (its ``identity()``), which keys token stores and level caches.
+
+    A source without one is refused: a class-name stand-in would give two different inputs of the
+    same reader one identity, and a store extracted from one could be reused for the other.
+    """
     ident = getattr(source, "identity", None)
     if callable(ident):
-        return str(ident())
-    if isinstance(ident, str):
-        return ident
-    return type(source).__name__
+        ident = ident()
+    if not isinstance(ident, str) or not ident:
+        raise TypeError(f"{type(source).__name__} has no content identity: a frame source needs an identity() "
+                        "that returns a non-empty string naming what it reads")
+    return ident
 
 
 # --------------------------------------------------------------------------- simulation

@@ -127,6 +127,10 @@ class FrameSource(Protocol):
 
     def read(self, recording: str, index: int) -> np.ndarray: ...
 
+    def identity(self) -> str:
+        """A content identity: equal for the same frames, different for other inputs or reader settings."""
+        ...
+
 
 def iter_frames(source: FrameSource, recording: str) -> Iterator[tuple[np.ndarray, FrameInfo]]:
     """Stream (frame, info) pairs of one recording, one frame in memory at a time."""

@@ -3,7 +3,7 @@ import pytest
 
 from scorelm.errors import DataError
 from scorelm.io.stores import load_frameset, token_store_path
-from scorelm.pipeline import extract_tokens, load_campaign, open_frames, open_source
+from scorelm.pipeline import extract_tokens, load_campaign, open_frames, open_source, source_identity
 from scorelm.recordings import Fault
 
 
@@ -70,3 +70,23 @@ def test_one_read_per_frame_gives_the_same_tokens_and_antenna_levels_as_two_pass
     ref, _ = antenna_levels_of(load_campaign(ci_campaign), "degradation1", 16)
     assert set(levels) == {"degradation1"}
     np.testing.assert_array_equal(levels["degradation1"], ref)
+
+
+def test_a_frame_source_without_a_content_identity_is_refused_before_any_store_is_written(ci_campaign, tmp_path):
+    camp = load_campaign(ci_campaign)
+
+    class Anonymous:                       # reads the same frames, but cannot say what it reads
+        geometry = camp.geometry
+
+        def recordings(self):
+            return ["healthy"]
+
+        def frame_infos(self, rec):
+            return camp.frame_infos(rec)
+
+        def read(self, rec, i):
+            return camp.read(rec, i)
+    assert source_identity(camp) == camp.identity()
+    with pytest.raises(TypeError, match="Anonymous has no content identity"):
+        extract_tokens(Anonymous(), tmp_path)
+    assert not any(tmp_path.iterdir())
