@@ -139,15 +139,22 @@ def load_campaign(folder: str | Path):
 
 
 # --------------------------------------------------------------------------- extraction
+# The context of one pass over one recording, in each worker process (or in this process when
+# workers <= 1). :func:`_init_worker` replaces all of it at the start of every pass, so nothing of
+# an earlier source (its frame infos, its level settings) can reach a later one.
 _WORKER: dict = {}
 
 
-def _init_worker(source, fe_args) -> None:
+def _init_worker(source, fe_args, levels_args=None) -> None:
+    """Set this process's pass context: the source, a front end built from ``fe_args`` (profile,
+    geometry, FrontEndConfig) and the antenna-level settings ``levels_args`` (n_bins, geometry,
+    FrontEndConfig), each None when the pass does not need it."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     from .dsp.frontend import FrontEnd
 
-    _WORKER["source"] = source
-    _WORKER["frontend"] = FrontEnd(*fe_args) if fe_args is not None else None
+    _WORKER.clear()
+    _WORKER.update(source=source, frontend=FrontEnd(*fe_args) if fe_args is not None else None,
+                   levels_args=levels_args, infos={})
 
 
 def _extract_chunk(args):
@@ -164,7 +171,7 @@ def _extract_levels_chunk(args):
 def _front_end_chunk(args, with_levels: bool):
     rec, positions = args
     src, fe = _WORKER["source"], _WORKER["frontend"]
-    infos = _WORKER.setdefault("infos", {})
+    infos = _WORKER["infos"]
     if rec not in infos:
         infos[rec] = src.frame_infos(rec)
     if with_levels:
@@ -212,8 +219,8 @@ def antenna_levels_of(source: FrameSource, rec: str, n_bins: int | None = None, 
     if n == 0:
         raise DataError(rec, "recording has no frames")
     out, ok = np.empty((n, geometry.n_rx + geometry.n_tx)), np.empty(n, bool)
-    _WORKER["levels_args"] = (DEFAULT_BINS if n_bins is None else n_bins, geometry, fe_config or FrontEndConfig())
-    for pos, (lv, good) in _parallel_map(_levels_chunk, source, rec, n, workers):
+    levels_args = (DEFAULT_BINS if n_bins is None else n_bins, geometry, fe_config or FrontEndConfig())
+    for pos, (lv, good) in _parallel_map(_levels_chunk, source, rec, n, workers, levels_args=levels_args):
         out[pos], ok[pos] = lv, good
         if progress:
             progress(rec, pos + 1, n)
@@ -225,12 +232,13 @@ def _sim_chunk(args):
     return [(p, _WORKER["source"].read(rec, p)) for p in positions]
 
 
-def _parallel_map(fn, source, rec: str, n: int, workers: int, fe_args=None):
-    """Yield (position, result) in position order, computing chunks of ``fn`` in a process pool."""
+def _parallel_map(fn, source, rec: str, n: int, workers: int, fe_args=None, levels_args=None):
+    """Yield (position, result) in position order, computing chunks of ``fn`` in a process pool
+    whose workers each hold the pass context of :func:`_init_worker`."""
     chunk = 4
     tasks = [(rec, list(range(i, min(n, i + chunk)))) for i in range(0, n, chunk)]
     if workers <= 1:
-        _init_worker(source, fe_args)
+        _init_worker(source, fe_args, levels_args)
         for t in tasks:
             yield from fn(t)
         return
@@ -238,7 +246,7 @@ def _parallel_map(fn, source, rec: str, n: int, workers: int, fe_args=None):
     import multiprocessing as mp
 
     with cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork"),
-                                initializer=_init_worker, initargs=(source, fe_args)) as pool:
+                                initializer=_init_worker, initargs=(source, fe_args, levels_args)) as pool:
         yield from (item for res in pool.map(fn, tasks) for item in res)
 
 
@@ -327,8 +335,7 @@ def _front_end_pass(source, recordings, workers, progress, fe_config, n_bins):
     geometry = getattr(source, "geometry", DEFAULT_GEOMETRY)
     fe_config = fe_config or FrontEndConfig()
     chunk_fn = _extract_chunk if n_bins is None else _extract_levels_chunk
-    if n_bins is not None:
-        _WORKER["levels_args"] = (n_bins, geometry, fe_config)
+    levels_args = None if n_bins is None else (n_bins, geometry, fe_config)
     parts, levels = [], {}
     for rec in recordings or source.recordings():
         infos = source.frame_infos(rec)
@@ -336,7 +343,8 @@ def _front_end_pass(source, recordings, workers, progress, fe_config, n_bins):
             raise DataError(rec, "recording has no frames")
         outs = [None] * len(infos)
         lv = np.empty((len(infos), geometry.n_rx + geometry.n_tx)) if n_bins is not None else None
-        for pos, res in _parallel_map(chunk_fn, source, rec, len(infos), workers, (profile, geometry, fe_config)):
+        for pos, res in _parallel_map(chunk_fn, source, rec, len(infos), workers, (profile, geometry, fe_config),
+                                      levels_args):
             if lv is None:
                 outs[pos] = res
             else:

@@ -90,3 +90,14 @@ def test_a_frame_source_without_a_content_identity_is_refused_before_any_store_i
     with pytest.raises(TypeError, match="Anonymous has no content identity"):
         extract_tokens(Anonymous(), tmp_path)
     assert not any(tmp_path.iterdir())
+
+
+def test_a_pass_in_this_process_keeps_nothing_of_an_earlier_source(ci_campaign):
+    from scorelm.pipeline import frames_from_source
+    from scorelm.protocol.antennas import _Head
+
+    camp = load_campaign(ci_campaign)
+    head = frames_from_source(_Head(camp, 8), recordings=["healthy"])       # the first 8 frames only
+    full = frames_from_source(camp, recordings=["healthy"])                 # then all of the same recording
+    assert len(head.tokens) == 8 and len(full.tokens) == len(camp.frame_infos("healthy"))
+    np.testing.assert_array_equal(full.tokens[:8], head.tokens)
