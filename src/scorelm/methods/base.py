@@ -46,10 +46,15 @@ class Method(ABC):
 
     Subclasses set ``name`` and ``classes`` (the Fault ids of the score columns:
     four faults for SCORE's directional readout, all five for native classifiers).
+    ``scores_source_windows`` asks the sweep to also record the scores of the labelled
+    fault source windows (SCORE: the selective-prediction threshold and the language
+    interface's training windows); other methods skip that pass, which for RadrNet-DS-CI
+    would be about 1,300 more forward passes per fold.
     """
 
     name: str = "method"
     classes: tuple[int, ...] = tuple(int(f) for f in Fault)
+    scores_source_windows: bool = False
 
     def __init__(self, profile: str = "quick", **overrides: Any):
         self.profile = profile

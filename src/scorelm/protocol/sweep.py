@@ -283,8 +283,9 @@ def _run_fitted(job: Job, ctx: SweepContext, path: Path, frames: FrameSet, fold:
     t0 = time.perf_counter()
     record["horizons"] = {str(h): _score_windows(method, tgt, make_windows(tgt, h)) for h in ctx.horizons}
     record["score_seconds"] = time.perf_counter() - t0
-    fault_src = [w for w, y in zip(src_windows, src_labels) if y != 0]
-    record["source_windows"] = _score_windows(method, data.frames, fault_src)
+    if method.scores_source_windows:
+        fault_src = [w for w, y in zip(src_windows, src_labels) if y != 0]
+        record["source_windows"] = _score_windows(method, data.frames, fault_src)
     if job.gaps:
         all_t = np.arange(len(tgt))
         record["gaps"] = {f"{g:.2f}": _score_windows(method, tgt, make_windows(tgt, CENTRE_WINDOW,
