@@ -408,23 +408,47 @@ def severity(tokens: Path = typer.Option(Path("runs/tokens"), help="token-store 
              report_dir: Optional[Path] = typer.Option(None, help="also copy severity.section.md here (e.g. "
                                                                   "RUN/report) so `scorelm report` includes it")) -> None:
     """Severity ordering beyond the paper: is each held-out capture more or less severe than its source twin?"""
+    from .protocol.severity import run_severity
+
+    _fold_study(run_severity, "severity", tokens, run, out, profile, seeds, variants, folds, report_dir)
+
+
+def _fold_study(run_study, name: str, tokens: Path, run: Path, out: Path, profile: str, seeds: str, variants: str,
+                folds: str, report_dir: Optional[Path]) -> None:
+    """A per-fold study over SCORE's fold models (``protocol.fold_study``): run it, print and copy its section."""
     from .io.stores import load_frameset
-    from .protocol.severity import SeverityConfig, run_severity, section_markdown
+    from .protocol.fold_study import FoldStudyConfig
 
     check_profile(profile)
     try:
-        configs = [SeverityConfig(profile=profile, variant=None if v.strip() == "full" else v.strip())
+        configs = [FoldStudyConfig(profile=profile, variant=None if v.strip() == "full" else v.strip())
                    for v in variants.split(",")]
         frames = load_frameset(tokens)
-        summary = run_severity(frames, configs, [int(x) for x in seeds.split(",")], out, Path(run) / "encoder_cache",
-                               None if folds == "all" else [f.strip() for f in folds.split(",")],
-                               progress=lambda label, t, seed, new: err_console.print(
-                                   f"{label} seed {seed} {t}-excluded: {'computed' if new else 'reused'}",
-                                   markup=False))
+        run_study(frames, configs, [int(x) for x in seeds.split(",")], out, Path(run) / "encoder_cache",
+                  None if folds == "all" else [f.strip() for f in folds.split(",")],
+                  progress=lambda label, t, seed, new: err_console.print(
+                      f"{label} seed {seed} {t}-excluded: {'computed' if new else 'reused'}", markup=False))
     except (KeyError, ValueError) as exc:
         raise typer.BadParameter(str(exc))
-    _emit_section(section_markdown(summary), report_dir, "severity.section.md")
-    console.print(f"records in [bold]{out / 'folds'}[/bold]; summary [bold]{out / 'severity.json'}[/bold]")
+    _emit_section((Path(out) / f"{name}.section.md").read_text(), report_dir, f"{name}.section.md")
+    console.print(f"records in [bold]{out / 'folds'}[/bold]; summary [bold]{out / (name + '.json')}[/bold]")
+
+
+@app.command()
+def geometry(tokens: Path = typer.Option(Path("runs/tokens"), help="token-store folder of the evaluation campaign"),
+             run: Path = typer.Option(Path("runs/eval"), help="evaluation run folder whose encoder_cache holds the "
+                                                            "fold encoders (a fold without one is pretrained)"),
+             out: Path = typer.Option(Path("runs/geometry"), help="study folder (fold records, summary)"),
+             profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | paper (SCORE's recipe)"),
+             seeds: str = typer.Option("0", help="comma-separated SCORE seeds"),
+             variants: str = typer.Option("full", help="comma-separated: full, or SCORE variants such as physical_only"),
+             folds: str = typer.Option("all", help="comma-separated held-out fault recordings, or 'all'"),
+             report_dir: Optional[Path] = typer.Option(None, help="also copy geometry.section.md here (e.g. "
+                                                                  "RUN/report) so `scorelm report` includes it")) -> None:
+    """Capture geometry beyond the paper: does each held-out capture point towards its source twin, before and after encoding?"""
+    from .protocol.geometry import run_geometry
+
+    _fold_study(run_geometry, "geometry", tokens, run, out, profile, seeds, variants, folds, report_dir)
 
 
 @app.command()

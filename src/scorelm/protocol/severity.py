@@ -40,9 +40,7 @@ Layout under the output folder (atomic files; reruns reuse records whose hash ma
 """
 from __future__ import annotations
 
-import hashlib
-import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Callable
 
@@ -50,39 +48,18 @@ import numpy as np
 
 from ..atomic import atomic_path, write_json
 from ..frameset import FrameSet
-from ..methods import registry
 from ..methods.score.readout import DirectionalReadout, window_means
-from ..profiles import check_profile
-from ..recordings import FAULT_NAMES, FAULT_RECORDINGS, Fault, other_severity, recording_spec
-from .folds import get_fold
-from .sweep import _safe, data_identity, encoder_cache, set_job_threads, source_fit_data
-from .windows import CENTRE_WINDOW, make_windows
+from ..recordings import FAULT_NAMES, other_severity, recording_spec
+from .fold_study import FoldStudyConfig, fit_fold, fold_record, run_folds, study_records
+from .sweep import data_identity
+from .windows import make_windows
 
 MEASURES = ("projection", "distance")
 SPACES = {"measures": "encoded", "input_measures": "input tokens"}   # record field -> representation
 STUDY_VERSION = 2            # part of each record's hash: records of an older study are recomputed
 
 
-@dataclass(frozen=True)
-class SeverityConfig:
-    """One severity-ordering study: SCORE (or a variant) at ``profile``, one seed per record."""
-
-    profile: str = "paper"
-    variant: str | None = None          # None: the full encoder; else a ScoreConfig variant
-    window: int = CENTRE_WINDOW
-
-    def __post_init__(self) -> None:
-        check_profile(self.profile)
-        if self.window < 1:
-            raise ValueError(f"SeverityConfig.window must be >= 1; got {self.window}")
-
-    @property
-    def overrides(self) -> dict:
-        return {} if self.variant is None else {"variant": self.variant}
-
-    @property
-    def method_label(self) -> str:
-        return "score" if self.variant is None else f"score[variant={self.variant}]"
+SeverityConfig = FoldStudyConfig     # profile, variant, window (``fold_study``)
 
 
 def severity_measures(readout: DirectionalReadout, window_z: np.ndarray, fault: int) -> dict[str, np.ndarray]:
@@ -113,33 +90,18 @@ def order_windows(target: dict[str, np.ndarray], source: dict[str, np.ndarray], 
     return out
 
 
-def _fold_hash(config: SeverityConfig, target: str, seed: int, ident: str, method_cfg: dict) -> str:
-    blob = json.dumps([STUDY_VERSION, asdict(config), target, seed, ident, method_cfg], sort_keys=True, default=str)
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]
-
-
 def run_fold(frames: FrameSet, target: str, seed: int, config: SeverityConfig, out: Path, cache: Path,
              force: bool = False) -> tuple[dict, bool]:
     """Fit SCORE on ``target``'s fold (source only; the cache's encoder when present) and order the held-out capture.
 
     Returns (record, whether this call computed it).
     """
-    spec = recording_spec(target)
-    if spec.fault == Fault.HEALTHY:
-        raise ValueError("severity ordering needs a fault recording as the held-out target; got healthy")
-    fold = get_fold(spec.name, frames.recordings())
-    method = registry.create("score", profile=config.profile, **config.overrides)
-    ident = data_identity(frames)
-    chash = _fold_hash(config, spec.name, seed, ident, method.config_dict())
-    path = Path(out) / "folds" / f"{_safe(f'{spec.name}__{config.method_label}__s{seed}')}.json"
-    if not force and path.is_file():
-        old = _read_record(path)
-        if old.get("done") and old.get("config_hash") == chash:
-            return old, False
-    set_job_threads()
-    data, src_windows, src_labels = source_fit_data(frames, fold)
-    with encoder_cache(Path(cache)):
-        method.fit(data, seed)
+    key = fold_record(frames, target, seed, config, out, STUDY_VERSION, "severity", force)
+    if key.done is not None:
+        return key.done, False
+    spec, method, ident, chash, path = key.spec, key.method, key.identity, key.config_hash, key.path
+    fit = fit_fold(frames, spec.name, seed, method, cache)
+    data, src_windows, src_labels = fit.data, fit.windows, fit.labels
     fault = int(spec.fault)
     src_z = method.embed(data.frames)
     src_fault = [w for w, y in zip(src_windows, src_labels) if int(y) == fault]
@@ -237,32 +199,6 @@ def section_markdown(summary: dict) -> str:
     return "\n".join(lines)
 
 
-def _read_record(path: Path) -> dict:
-    """One fold record; ValueError naming the file when it is not readable JSON."""
-    try:
-        return json.loads(Path(path).read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: not a readable severity record ({type(exc).__name__}: {exc})") from exc
-
-
-def study_records(out: Path, identity: str) -> list[dict]:
-    """Every done fold record of the study folder ``out`` that ran on the token stores ``identity``.
-
-    A study folder accumulates like a run folder: later calls with other seeds or variants add
-    records, and the summary covers them all. A record of other token stores is an error.
-    """
-    records = []
-    for path in sorted((Path(out) / "folds").glob("*.json")):
-        rec = _read_record(path)
-        if not rec.get("done"):
-            continue
-        if rec.get("data_identity") != identity:
-            raise ValueError(f"{path}: ran on other token stores (data identity {rec.get('data_identity')}, "
-                             f"expected {identity}); use another --out")
-        records.append(rec)
-    return records
-
-
 def run_severity(frames: FrameSet, configs: list[SeverityConfig], seeds: list[int], out: Path, cache: Path,
                  targets: list[str] | None = None,
                  progress: Callable[[str, str, int, bool], None] | None = None) -> dict:
@@ -270,14 +206,8 @@ def run_severity(frames: FrameSet, configs: list[SeverityConfig], seeds: list[in
     over all the folder's records (:func:`study_records`). ``progress(method label, target, seed, computed)``
     after each record.
     """
-    targets = list(FAULT_RECORDINGS) if targets is None else [recording_spec(t).name for t in targets]
-    for config in configs:
-        for seed in seeds:
-            for t in targets:
-                _, computed = run_fold(frames, t, seed, config, out, cache)
-                if progress:
-                    progress(config.method_label, t, seed, computed)
-    records = study_records(out, data_identity(frames))
+    run_folds(run_fold, frames, configs, seeds, out, cache, targets, progress)
+    records = study_records(out, data_identity(frames), "severity")
     summary = summarise(records)
     write_json(Path(out) / "severity.json", {"data_identity": data_identity(frames),
                                              "records": sorted(r["key"] for r in records), "summary": summary})

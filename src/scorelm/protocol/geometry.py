@@ -1,0 +1,229 @@
+"""Capture geometry under the capture-excluded protocol (beyond the paper).
+
+The directional readout calls a held-out capture fault c when its healthy-relative displacement
+points along the displacement of c's source capture(s). Whether that can work is a question of
+geometry: does the held-out capture's displacement point towards its source twin (the same fault
+at the other severity) more than towards any capture of another fault? And is that so before the
+encoder (standardised tokens pooled over peaks) as well as after it?
+
+For every capture r of a fold (the source fault captures and the held-out one), with windows of
+``window`` frames and the source healthy centre h (mean of the healthy capture's window means):
+
+    c_r = mean of r's window means                  capture centre (embedding or token units)
+    d_r = c_r - h                                   displacement from healthy
+    cos(r, q) = d_r . d_q / (|d_r| |d_q|)           pairwise displacement cosine
+
+Two numbers per fold and representation summarise it:
+
+* the held-out capture's cosine with its twin against its largest cosine with a capture of
+  another fault (``margin`` = twin - other; the readout can only be right when it is positive,
+  as a class direction is the mean displacement of that class's source windows);
+* among the source captures, the mean cosine of same-fault pairs (both severities in the
+  source) against that of different-fault pairs: how much fault-family structure the
+  representation keeps. Captures at the vertices of a regular simplex (each its own cluster,
+  equidistant) give 0.5 for every pair, so equal values mean capture identity without family.
+
+Nothing is fitted here: the encoder, standardiser and readout are the fold's source-only ones,
+and the target enters only as the capture whose geometry is measured (like the t-SNE figure).
+The input-token representation uses the fold's source-fitted standardiser alone, so no seed
+enters and each capture counts once in the summary.
+
+Layout under the output folder (atomic files; reruns reuse records whose hash matches):
+
+    folds/<target>__<method label>__s<seed>.json     one record per (fold, variant, seed)
+    geometry.json, geometry.section.md               summary
+"""
+from __future__ import annotations
+
+from dataclasses import asdict
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..atomic import atomic_path, write_json
+from ..frameset import FrameSet
+from ..methods.score.readout import window_means
+from ..recordings import FAULT_NAMES, other_severity, recording_spec
+from .fold_study import FoldStudyConfig, fit_fold, fold_record, run_folds, study_records
+from .sweep import data_identity
+from .windows import make_windows
+
+STUDY_VERSION = 1
+SPACES = ("encoded", "input tokens")
+GeometryConfig = FoldStudyConfig
+
+
+def displacement_cosines(centres: dict[str, np.ndarray], healthy: np.ndarray) -> dict:
+    """Pairwise cosines of the captures' displacements from ``healthy``.
+
+    centres: capture -> (d,) centre; healthy (d,). Returns {"norm": {r: |d_r|}, "cosine": {r: {q: cos}}}.
+    A capture whose centre equals the healthy centre has no direction: ValueError naming it.
+    """
+    names = list(centres)
+    d = np.array([np.asarray(centres[r], np.float64) - healthy for r in names])
+    norms = np.linalg.norm(d, axis=1)
+    if np.any(norms == 0):
+        raise ValueError(f"capture {names[int(np.argmin(norms))]} sits on the healthy centre: no displacement direction")
+    u = d / norms[:, None]
+    c = u @ u.T
+    return {"norm": {r: float(n) for r, n in zip(names, norms)},
+            "cosine": {r: {q: float(c[i, j]) for j, q in enumerate(names)} for i, r in enumerate(names)}}
+
+
+def fold_geometry(cos: dict[str, dict[str, float]], target: str) -> dict:
+    """Per-fold summary numbers from the cosine table (captures: source fault captures and ``target``).
+
+    twin: cos(target, its other-severity capture), or None when it is not among the captures;
+    nearest_other: the other-fault capture with the largest cosine and that cosine; margin:
+    twin - nearest_other; nearest_is_twin; source_same / source_other: mean cosine of source
+    same-fault pairs / different-fault pairs (None when there is no such pair).
+    """
+    fault = recording_spec(target).fault
+    twin = other_severity(target)
+    others = {q: v for q, v in cos[target].items() if q != target and recording_spec(q).fault != fault}
+    near = max(others, key=others.get) if others else None
+    t = cos[target].get(twin)
+    source = [r for r in cos if r != target]
+    same, other = [], []
+    for i, r in enumerate(source):
+        for q in source[i + 1:]:
+            (same if recording_spec(r).fault == recording_spec(q).fault else other).append(cos[r][q])
+    return {"twin": t, "nearest_other": near, "nearest_other_cos": others.get(near) if near else None,
+            "margin": None if t is None or near is None else t - others[near],
+            "nearest_is_twin": None if t is None else bool(near is None or t > others[near]),
+            "source_same": float(np.mean(same)) if same else None,
+            "source_other": float(np.mean(other)) if other else None}
+
+
+def _centres(z_of, fit, target_frames: FrameSet, target: str, window: int) -> tuple[dict, np.ndarray]:
+    """Capture centres of every source fault capture and the target, and the healthy centre."""
+    src = fit.data.frames
+    centres, healthy = {}, None
+    for rec in src.recordings():
+        sub = src.subset(src.of_recording(rec))
+        wins = make_windows(sub, window)
+        if not wins:
+            continue
+        c = window_means(z_of(sub), wins).mean(axis=0)
+        if recording_spec(rec).name == "healthy":
+            healthy = c
+        else:
+            centres[rec] = c
+    wins = make_windows(target_frames, window)
+    if healthy is None or not wins:
+        raise ValueError(f"fold {target}: needs windows of the healthy source capture and of the held-out capture")
+    centres[target] = window_means(z_of(target_frames), wins).mean(axis=0)
+    return centres, healthy
+
+
+def run_fold(frames: FrameSet, target: str, seed: int, config: GeometryConfig, out: Path, cache: Path,
+             force: bool = False) -> tuple[dict, bool]:
+    """Fit SCORE on ``target``'s fold (source only; the cache's encoder when present) and measure its geometry.
+
+    Returns (record, whether this call computed it).
+    """
+    key = fold_record(frames, target, seed, config, out, STUDY_VERSION, "geometry", force)
+    if key.done is not None:
+        return key.done, False
+    spec, method, path = key.spec, key.method, key.path
+    fit = fit_fold(frames, spec.name, seed, method, cache)
+    tgt = frames.subset(frames.of_recording(spec.name))
+    spaces = {}
+    for space, z_of in zip(SPACES, (method.embed, method.pooled_inputs)):
+        centres, healthy = _centres(z_of, fit, tgt, spec.name, config.window)
+        table = displacement_cosines(centres, healthy)
+        spaces[space] = {**table, **fold_geometry(table["cosine"], spec.name)}
+    record = {"key": path.stem, "target": spec.name, "twin": other_severity(spec.name),
+              "fault": FAULT_NAMES[int(spec.fault) - 1], "seed": int(seed), "method_label": config.method_label,
+              "config": asdict(config), "config_hash": key.config_hash, "data_identity": key.identity,
+              "encoder_from_cache": bool(method.encoder_from_cache), "spaces": spaces, "done": True}
+    write_json(path, record)
+    return record, True
+
+
+def _mean(values) -> float | None:
+    v = [x for x in values if x is not None]
+    return float(np.mean(v)) if v else None
+
+
+def summarise(records: list[dict]) -> dict:
+    """Per method label and representation: mean per-fold numbers over captures (and seeds for "encoded").
+
+    "input tokens" has no seed, so each capture counts once there (its latest-seed record).
+    """
+    out: dict = {}
+    for label in sorted({r["method_label"] for r in records}):
+        for space in SPACES:
+            recs = [r for r in records if r["method_label"] == label and space in r.get("spaces", {})]
+            if space == "input tokens":
+                recs = list({r["target"]: r for r in sorted(recs, key=lambda r: r["seed"], reverse=True)}.values())
+            if not recs:
+                continue
+            g = [r["spaces"][space] for r in recs]
+            per_fault = {}
+            for f in FAULT_NAMES:
+                fr = [r["spaces"][space] for r in recs if r["fault"] == f]
+                if fr:
+                    per_fault[f] = {"twin": _mean(x["twin"] for x in fr), "margin": _mean(x["margin"] for x in fr),
+                                    "nearest_is_twin": sum(bool(x["nearest_is_twin"]) for x in fr), "records": len(fr)}
+            out[f"{label} | {space}"] = {
+                "method": label, "representation": space,
+                "seeds": sorted({r["seed"] for r in recs}) if space == "encoded" else ["any"], "records": len(recs),
+                "twin": _mean(x["twin"] for x in g), "nearest_other_cos": _mean(x["nearest_other_cos"] for x in g),
+                "margin": _mean(x["margin"] for x in g),
+                "nearest_is_twin": sum(bool(x["nearest_is_twin"]) for x in g),
+                "source_same": _mean(x["source_same"] for x in g), "source_other": _mean(x["source_other"] for x in g),
+                "per_fault": per_fault}
+    return out
+
+
+def _f(x: float | None) -> str:
+    return "-" if x is None else f"{x:.2f}"
+
+
+def section_markdown(summary: dict, records: list[dict] | None = None) -> str:
+    """The report section: the summary table and, when ``records`` are given, every fold's nearest capture."""
+    lines = ["### Capture geometry of the held-out capture (beyond the paper)", "",
+             "Cosine between healthy-relative capture displacements (capture centre = mean of its 10-frame window "
+             "means, minus the source healthy centre). \"twin\": the held-out capture with the same fault at the "
+             "other severity (in the source); \"other\": its largest cosine with a capture of another fault; the "
+             "directional readout needs twin > other. \"same\" / \"different\": mean cosine of source capture "
+             "pairs with the same / a different fault, i.e. how much fault-family structure the representation "
+             "keeps (equidistant capture clusters give 0.5 for every pair). \"input tokens\": standardised tokens "
+             "pooled over peaks, before encoding (no seed enters).", ""]
+    header = ["Method", "representation", "seeds", "held-out: twin", "other", "twin - other", "nearest is twin",
+              "source pairs: same fault", "different fault", *(f"twin - other: {f}" for f in FAULT_NAMES)]
+    lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for e in summary.values():
+        per = [f"{_f(p['margin'])} ({p['nearest_is_twin']}/{p['records']})" if (p := e["per_fault"].get(f)) else "-"
+               for f in FAULT_NAMES]
+        lines.append("| " + " | ".join([e["method"], e["representation"], ",".join(map(str, e["seeds"])),
+                                        _f(e["twin"]), _f(e["nearest_other_cos"]), _f(e["margin"]),
+                                        f"{e['nearest_is_twin']}/{e['records']}", _f(e["source_same"]),
+                                        _f(e["source_other"]), *per]) + " |")
+    if records:
+        lines += ["", "Per fold: twin cosine, and the nearest capture of another fault (cosine).", "",
+                  "| Method | seed | held-out | " + " | ".join(SPACES) + " |", "|---|---|---|---|---|"]
+        for r in sorted(records, key=lambda r: (r["method_label"], r["seed"], r["target"])):
+            cells = [f"{_f(s['twin'])} vs {s['nearest_other']} {_f(s['nearest_other_cos'])}"
+                     for s in (r["spaces"][sp] for sp in SPACES)]
+            lines.append(f"| {r['method_label']} | {r['seed']} | {r['target']} | " + " | ".join(cells) + " |")
+    lines.append("")
+    return "\n".join(lines)
+
+
+def run_geometry(frames: FrameSet, configs: list[GeometryConfig], seeds: list[int], out: Path, cache: Path,
+                 targets: list[str] | None = None,
+                 progress: Callable[[str, str, int, bool], None] | None = None) -> dict:
+    """Every (config, seed, target) record, then one summary (geometry.json, geometry.section.md) under ``out``
+    over all the folder's records. ``progress(method label, target, seed, computed)`` after each record."""
+    run_folds(run_fold, frames, configs, seeds, out, cache, targets, progress)
+    ident = data_identity(frames)
+    records = study_records(out, ident, "geometry")
+    summary = summarise(records)
+    write_json(Path(out) / "geometry.json", {"data_identity": ident, "records": sorted(r["key"] for r in records),
+                                             "summary": summary})
+    with atomic_path(Path(out) / "geometry.section.md", ".md.part") as tmp:
+        tmp.write_text(section_markdown(summary, records))
+    return summary
