@@ -66,6 +66,9 @@ def test_the_summary_averages_folds_and_counts_each_capture_once_before_encoding
     md = section_markdown(s, recs)
     assert "| score | encoded | 0,1 | 0.67 | 0.53 |" in md and "2/3" in md
     assert "| score | 0 | degradation1 | 0.40 vs blockage1 0.60 | 0.80 vs blockage1 0.60 |" in md
+    variant = dict(recs[0], method_label="score[variant=physical_only]")
+    md = section_markdown(summarise(recs + [variant]), recs + [variant])
+    assert "| score[variant=physical_only] | encoded |" in md and "| score[variant=physical_only] | 0 |" not in md
 
 
 def test_a_fold_reuses_the_primary_protocols_encoder_and_never_fits_on_the_held_out_capture(ci_tokens, tmp_path,

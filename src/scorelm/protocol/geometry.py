@@ -183,7 +183,8 @@ def _f(x: float | None) -> str:
 
 
 def section_markdown(summary: dict, records: list[dict] | None = None) -> str:
-    """The report section: the summary table and, when ``records`` are given, every fold's nearest capture."""
+    """The report section: the summary table and, when ``records`` are given, every fold's nearest capture
+    (the full encoder's records when there are any, else all)."""
     lines = ["### Capture geometry of the held-out capture (beyond the paper)", "",
              "Cosine between healthy-relative capture displacements (capture centre = mean of its 10-frame window "
              "means, minus the source healthy centre). \"twin\": the held-out capture with the same fault at the "
@@ -202,10 +203,12 @@ def section_markdown(summary: dict, records: list[dict] | None = None) -> str:
                                         _f(e["twin"]), _f(e["nearest_other_cos"]), _f(e["margin"]),
                                         f"{e['nearest_is_twin']}/{e['records']}", _f(e["source_same"]),
                                         _f(e["source_other"]), *per]) + " |")
-    if records:
-        lines += ["", "Per fold: twin cosine, and the nearest capture of another fault (cosine).", "",
+    full = [r for r in records or [] if r["method_label"] == "score"] or list(records or [])
+    if full:
+        lines += ["", f"Per fold ({'the full encoder' if full[0]['method_label'] == 'score' else 'every record'}): "
+                  "twin cosine, and the nearest capture of another fault (cosine).", "",
                   "| Method | seed | held-out | " + " | ".join(SPACES) + " |", "|---|---|---|---|---|"]
-        for r in sorted(records, key=lambda r: (r["method_label"], r["seed"], r["target"])):
+        for r in sorted(full, key=lambda r: (r["method_label"], r["seed"], r["target"])):
             cells = [f"{_f(s['twin'])} vs {s['nearest_other']} {_f(s['nearest_other_cos'])}"
                      for s in (r["spaces"][sp] for sp in SPACES)]
             lines.append(f"| {r['method_label']} | {r['seed']} | {r['target']} | " + " | ".join(cells) + " |")
