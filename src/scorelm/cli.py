@@ -734,7 +734,8 @@ def demo(profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | pa
          seed: int = typer.Option(0, help="campaign and model seed"),
          workers: int = typer.Option(0, help="processes (0 = all cores)"),
          language: bool = typer.Option(True, help="run the language step")) -> None:
-    """Main job: simulate -> extract -> summary and figures -> antenna evidence -> SCORE on all folds -> report -> language."""
+    """Main job: simulate -> extract -> summary and figures -> antenna evidence -> SCORE on all folds -> capture
+    geometry -> report -> language."""
     from .pipeline import extract_tokens, write_campaign, load_campaign
 
     check_profile(profile)
@@ -764,6 +765,11 @@ def demo(profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | pa
         return
     run_evaluation(["score"], out / "tokens", out / "eval", profile, [seed], ["primary"],
                    executor="process" if _workers(workers) > 1 else "local", workers=_workers(workers))
+    from .io.stores import load_frameset
+    from .protocol.geometry import GeometryConfig, headline as geometry_headline, run_geometry
+
+    console.print(geometry_headline(run_geometry(load_frameset(out / "tokens"), [GeometryConfig(profile)], [seed],
+                                                 out / "eval" / "geometry", out / "eval" / "encoder_cache")))
     from .protocol.report import write_report
 
     console.print(f"report: [bold]{write_report(out / 'eval', out / 'report')}[/bold]")

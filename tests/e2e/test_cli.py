@@ -127,3 +127,5 @@ def test_demo_runs_simulate_to_report_on_the_ci_profile(tmp_path):
     assert "| score | ci | 1 | 8 |" in report
     assert len(list((tmp_path / "demo" / "eval" / "jobs").glob("primary__score__*.json"))) == 8
     assert "Per-antenna evidence channel" in report and "antenna evidence: covered receivers found" in res.output
+    assert "Capture geometry" in report and "capture geometry: held-out capture nearest its source twin, encoded" \
+        in " ".join(res.output.split())

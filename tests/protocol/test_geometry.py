@@ -3,8 +3,8 @@ import json
 import numpy as np
 import pytest
 
-from scorelm.protocol.geometry import (GeometryConfig, displacement_cosines, fold_geometry, run_fold, run_geometry,
-                                       section_markdown, summarise)
+from scorelm.protocol.geometry import (GeometryConfig, displacement_cosines, fold_geometry, headline, run_fold,
+                                       run_geometry, section_markdown, summarise)
 from scorelm.protocol.sweep import Job, SweepContext, run_job
 
 CAPTURES = ["vibration1", "vibration2", "blockage1", "blockage2", "degradation1"]
@@ -66,6 +66,8 @@ def test_the_summary_averages_folds_and_counts_each_capture_once_before_encoding
     md = section_markdown(s, recs)
     assert "| score | encoded | 0,1 | 0.67 | 0.53 |" in md and "2/3" in md
     assert "| score | 0 | degradation1 | 0.40 vs blockage1 0.60 | 0.80 vs blockage1 0.60 |" in md
+    assert headline(s).startswith("capture geometry: held-out capture nearest its source twin, encoded 2/3 (margin")
+    assert "input tokens 1/2" in headline(s)
     variant = dict(recs[0], method_label="score[variant=physical_only]")
     md = section_markdown(summarise(recs + [variant]), recs + [variant])
     assert "| score[variant=physical_only] | encoded |" in md and "| score[variant=physical_only] | 0 |" not in md

@@ -178,6 +178,17 @@ def summarise(records: list[dict]) -> dict:
     return out
 
 
+def headline(summary: dict, label: str = "score") -> str:
+    """One line: in how many folds the held-out capture points to its twin, after and before encoding."""
+    parts = []
+    for space in SPACES:
+        e = summary.get(f"{label} | {space}")
+        if e:
+            parts.append(f"{space} {e['nearest_is_twin']}/{e['records']} (margin {_f(e['margin'])}, source "
+                         f"same-fault pairs {_f(e['source_same'])} vs {_f(e['source_other'])})")
+    return "capture geometry: held-out capture nearest its source twin, " + "; ".join(parts)
+
+
 def _f(x: float | None) -> str:
     return "-" if x is None else f"{x:.2f}"
 
