@@ -19,7 +19,7 @@ import numpy as np
 from ..frameset import FrameSet
 from ..methods import registry
 from ..profiles import check_profile
-from ..recordings import FAULT_RECORDINGS, Fault, recording_spec
+from ..recordings import FAULT_NAMES, FAULT_RECORDINGS, Fault, recording_spec
 from .folds import Fold, get_fold
 from .sweep import _safe, data_identity, encoder_cache, set_job_threads, source_fit_data
 from .windows import CENTRE_WINDOW
@@ -68,6 +68,13 @@ class FoldRecord:
     config_hash: str
     path: Path
     done: dict | None                   # the reusable record already there, if any
+
+    def header(self, config: FoldStudyConfig, seed: int) -> dict:
+        """The fields every study's record starts with (call after the method is fitted)."""
+        return {"key": self.path.stem, "target": self.spec.name, "fault": FAULT_NAMES[int(self.spec.fault) - 1],
+                "seed": int(seed), "method_label": config.method_label, "config": asdict(config),
+                "config_hash": self.config_hash, "data_identity": self.identity,
+                "encoder_from_cache": bool(self.method.encoder_from_cache)}
 
 
 def fold_record(frames: FrameSet, target: str, seed: int, config: FoldStudyConfig, out: Path, version: int,
@@ -148,3 +155,8 @@ def run_folds(run_fold, frames: FrameSet, configs: list[FoldStudyConfig], seeds:
                 _, computed = run_fold(frames, t, seed, config, out, cache)
                 if progress:
                     progress(config.method_label, t, seed, computed)
+
+
+def one_per_capture(records: list[dict]) -> list[dict]:
+    """One record per held-out capture (its highest seed): for measures in which no seed enters."""
+    return list({r["target"]: r for r in sorted(records, key=lambda r: r["seed"], reverse=True)}.values())

@@ -35,7 +35,6 @@ Layout under the output folder (atomic files; reruns reuse records whose hash ma
 """
 from __future__ import annotations
 
-from dataclasses import asdict
 from pathlib import Path
 from typing import Callable
 
@@ -44,8 +43,8 @@ import numpy as np
 from ..atomic import atomic_path, write_json
 from ..frameset import FrameSet
 from ..methods.score.readout import window_means
-from ..recordings import FAULT_NAMES, other_severity, recording_spec
-from .fold_study import FoldStudyConfig, fit_fold, fold_record, run_folds, study_records
+from ..recordings import FAULT_NAMES, Fault, other_severity, recording_spec
+from .fold_study import FoldStudyConfig, fit_fold, fold_record, one_per_capture, run_folds, study_records
 from .sweep import data_identity
 from .windows import make_windows
 
@@ -106,7 +105,7 @@ def _centres(z_of, fit, target_frames: FrameSet, target: str, window: int) -> tu
         if not wins:
             continue
         c = window_means(z_of(sub), wins).mean(axis=0)
-        if recording_spec(rec).name == "healthy":
+        if recording_spec(rec).fault == Fault.HEALTHY:
             healthy = c
         else:
             centres[rec] = c
@@ -134,10 +133,7 @@ def run_fold(frames: FrameSet, target: str, seed: int, config: GeometryConfig, o
         centres, healthy = _centres(z_of, fit, tgt, spec.name, config.window)
         table = displacement_cosines(centres, healthy)
         spaces[space] = {**table, **fold_geometry(table["cosine"], spec.name)}
-    record = {"key": path.stem, "target": spec.name, "twin": other_severity(spec.name),
-              "fault": FAULT_NAMES[int(spec.fault) - 1], "seed": int(seed), "method_label": config.method_label,
-              "config": asdict(config), "config_hash": key.config_hash, "data_identity": key.identity,
-              "encoder_from_cache": bool(method.encoder_from_cache), "spaces": spaces, "done": True}
+    record = {**key.header(config, seed), "twin": other_severity(spec.name), "spaces": spaces, "done": True}
     write_json(path, record)
     return record, True
 
@@ -157,7 +153,7 @@ def summarise(records: list[dict]) -> dict:
         for space in SPACES:
             recs = [r for r in records if r["method_label"] == label and space in r.get("spaces", {})]
             if space == "input tokens":
-                recs = list({r["target"]: r for r in sorted(recs, key=lambda r: r["seed"], reverse=True)}.values())
+                recs = one_per_capture(recs)
             if not recs:
                 continue
             g = [r["spaces"][space] for r in recs]

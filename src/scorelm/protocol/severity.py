@@ -40,7 +40,6 @@ Layout under the output folder (atomic files; reruns reuse records whose hash ma
 """
 from __future__ import annotations
 
-from dataclasses import asdict
 from pathlib import Path
 from typing import Callable
 
@@ -50,7 +49,7 @@ from ..atomic import atomic_path, write_json
 from ..frameset import FrameSet
 from ..methods.score.readout import DirectionalReadout, window_means
 from ..recordings import FAULT_NAMES, other_severity, recording_spec
-from .fold_study import FoldStudyConfig, fit_fold, fold_record, run_folds, study_records
+from .fold_study import FoldStudyConfig, fit_fold, fold_record, one_per_capture, run_folds, study_records
 from .sweep import data_identity
 from .windows import make_windows
 
@@ -99,7 +98,7 @@ def run_fold(frames: FrameSet, target: str, seed: int, config: SeverityConfig, o
     key = fold_record(frames, target, seed, config, out, STUDY_VERSION, "severity", force)
     if key.done is not None:
         return key.done, False
-    spec, method, ident, chash, path = key.spec, key.method, key.identity, key.config_hash, key.path
+    spec, method = key.spec, key.method
     fit = fit_fold(frames, spec.name, seed, method, cache)
     data, src_windows, src_labels = fit.data, fit.windows, fit.labels
     fault = int(spec.fault)
@@ -113,11 +112,9 @@ def run_fold(frames: FrameSet, target: str, seed: int, config: SeverityConfig, o
                                         classes=method.classes)
     source_name = other_severity(spec.name)
     truth = spec.severity > recording_spec(source_name).severity
-    record = {"key": path.stem, "target": spec.name, "source_capture": source_name, "fault": FAULT_NAMES[fault - 1],
+    record = {**key.header(config, seed), "source_capture": source_name,
               "target_severity": spec.severity, "source_severity": recording_spec(source_name).severity,
-              "target_more_severe": bool(truth), "seed": int(seed), "method_label": config.method_label,
-              "config": asdict(config), "config_hash": chash, "data_identity": ident,
-              "encoder_from_cache": bool(method.encoder_from_cache),
+              "target_more_severe": bool(truth),
               "n_source_windows": len(src_fault), "n_target_windows": len(tgt_windows),
               "predicted": np.asarray(method.classes)[np.argmax(method.readout.scores(tgt_means), axis=1)].tolist()
               if len(tgt_windows) else [],
@@ -128,7 +125,7 @@ def run_fold(frames: FrameSet, target: str, seed: int, config: SeverityConfig, o
                   severity_measures(readout_in, window_means(method.pooled_inputs(tgt), tgt_windows), fault),
                   severity_measures(readout_in, window_means(src_in, src_fault), fault), truth),
               "done": True}
-    write_json(path, record)
+    write_json(key.path, record)
     return record, True
 
 
@@ -145,7 +142,7 @@ def summarise(records: list[dict]) -> dict:
         for field, space in SPACES.items():
             recs = [r for r in records if r["method_label"] == label and field in r and r["n_target_windows"]]
             if field == "input_measures":       # source-fitted standardiser and readout: no seed enters
-                recs = list({r["target"]: r for r in sorted(recs, key=lambda r: r["seed"], reverse=True)}.values())
+                recs = one_per_capture(recs)
             if not recs:
                 continue
             entry = {"method": label, "representation": space,
