@@ -8,6 +8,8 @@
     scorelm report --run runs/eval
     scorelm sessions --tokens runs/tokens --run runs/eval --out runs/sessions
     scorelm severity --tokens runs/tokens --run runs/eval --out runs/severity
+    scorelm geometry --tokens runs/tokens --run runs/eval --out runs/geometry
+    scorelm compound --tokens runs/tokens --run runs/eval --out runs/compound
     scorelm antennas --input runs/campaign --out runs/antennas
     scorelm train --recordings runs/tokens --out bundle
     scorelm diagnose --bundle bundle INPUT [--json]
@@ -414,20 +416,26 @@ def severity(tokens: Path = typer.Option(Path("runs/tokens"), help="token-store 
 
 
 def _fold_study(run_study, name: str, tokens: Path, run: Path, out: Path, profile: str, seeds: str, variants: str,
-                folds: str, report_dir: Optional[Path]) -> None:
-    """A per-fold study over SCORE's fold models (``protocol.fold_study``): run it, print and copy its section."""
+                folds: str, report_dir: Optional[Path], config_cls=None, config_kw: Optional[dict] = None,
+                **study_kw) -> None:
+    """A per-fold study over SCORE's fold models (``protocol.fold_study``): run it, print and copy its section.
+
+    ``config_cls`` (default FoldStudyConfig) takes ``config_kw`` besides profile and variant; ``study_kw``
+    go to ``run_study``."""
     from .io.stores import load_frameset
     from .protocol.fold_study import FoldStudyConfig
 
     check_profile(profile)
+    config_cls = config_cls or FoldStudyConfig
     try:
-        configs = [FoldStudyConfig(profile=profile, variant=None if v.strip() == "full" else v.strip())
+        configs = [config_cls(profile=profile, variant=None if v.strip() == "full" else v.strip(), **(config_kw or {}))
                    for v in variants.split(",")]
         frames = load_frameset(tokens)
         run_study(frames, configs, [int(x) for x in seeds.split(",")], out, Path(run) / "encoder_cache",
                   None if folds == "all" else [f.strip() for f in folds.split(",")],
                   progress=lambda label, t, seed, new: err_console.print(
-                      f"{label} seed {seed} {t}-excluded: {'computed' if new else 'reused'}", markup=False))
+                      f"{label} seed {seed} {t}-excluded: {'computed' if new else 'reused'}", markup=False),
+                  **study_kw)
     except (KeyError, ValueError) as exc:
         raise typer.BadParameter(str(exc))
     _emit_section((Path(out) / f"{name}.section.md").read_text(), report_dir, f"{name}.section.md")
@@ -449,6 +457,36 @@ def geometry(tokens: Path = typer.Option(Path("runs/tokens"), help="token-store 
     from .protocol.geometry import run_geometry
 
     _fold_study(run_geometry, "geometry", tokens, run, out, profile, seeds, variants, folds, report_dir)
+
+
+@app.command()
+def compound(tokens: Path = typer.Option(Path("runs/tokens"), help="token-store folder of the evaluation campaign"),
+             run: Path = typer.Option(Path("runs/eval"), help="evaluation run folder whose encoder_cache holds the "
+                                                            "fold encoders (a fold without one is pretrained)"),
+             out: Path = typer.Option(Path("runs/compound"), help="study folder (session stores, fold records, summary)"),
+             profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | paper (SCORE's recipe, session size)"),
+             seeds: str = typer.Option("0", help="comma-separated SCORE seeds"),
+             variants: str = typer.Option("full", help="comma-separated: full, or SCORE variants such as physical_only"),
+             folds: str = typer.Option("all", help="comma-separated held-out fault recordings, or 'all'"),
+             session_seed: int = typer.Option(1, help="campaign seed of the independent session (not 0)"),
+             severity: int = typer.Option(1, help="acquisition setting of the fault pairs (1 or 2)"),
+             pairs: Optional[str] = typer.Option(None, help="only these pairs, e.g. 'blockage1+degradation1,"
+                                                             "vibration1+misalignment1' (default: all six)"),
+             commission: int = typer.Option(3, help="session healthy windows that re-centre the commissioned readout"),
+             frames: Optional[int] = typer.Option(None, help="frames per counterfactual recording (default: the "
+                                                              "profile's)"),
+             workers: int = typer.Option(0, help="front-end processes (0 = all cores)"),
+             report_dir: Optional[Path] = typer.Option(None, help="also copy compound.section.md here (e.g. "
+                                                                  "RUN/report) so `scorelm report` includes it")) -> None:
+    """Simultaneous faults beyond the paper: SCORE's fold models on one fault and on two faults at once."""
+    from .protocol.compound import CompoundConfig, run_compound
+
+    kw = dict(session_seed=session_seed, severity=severity, commission_windows=commission, frames=frames,
+              pairs=None if pairs is None else tuple(tuple(p.split("+")) for p in pairs.split(",")))
+    with _progress(to_stderr=True) as p:
+        _fold_study(run_compound, "compound", tokens, run, out, profile, seeds, variants, folds, report_dir,
+                    config_cls=CompoundConfig, config_kw=kw, workers=_workers(workers),
+                    store_progress=_RecordingBars(p, "session"))
 
 
 @app.command()

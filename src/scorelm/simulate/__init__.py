@@ -4,9 +4,10 @@
 - :mod:`.scene`     parking-lot scenes, ego motion, mounting and calibration nuisance
 - :mod:`.faults`    vibration, yaw misalignment, radome blockage, receiver degradation
 - :mod:`.campaign`  the nine recordings as a ``FrameSource`` (``SimulatedCampaign``)
+- :mod:`.compound`  simultaneous faults: counterfactual renderings of a healthy drive (``CompoundSession``)
 """
 from .campaign import CampaignConfig, RecordingState, SimulatedCampaign, stable_seed
-from .faults import FaultConfig, FaultState, FrameEffects, draw_fault_state, frame_effects
+from .faults import FaultConfig, FaultState, FrameEffects, combine_fault_states, draw_fault_state, frame_effects
 from .fmcw import (FMCWSynthesizer, LinkBudget, NearFieldReturn, Scatterers, add_noise_and_quantize,
                    gaussian_noise_fast, synthesize_reference)
 from .scene import (KIND, KIND_NAMES, CalibrationState, EgoTrack, MountState, SceneConfig, WorldScene, draw_ego_track,
@@ -14,7 +15,7 @@ from .scene import (KIND, KIND_NAMES, CalibrationState, EgoTrack, MountState, Sc
 
 __all__ = [
     "CampaignConfig", "RecordingState", "SimulatedCampaign", "stable_seed",
-    "FaultConfig", "FaultState", "FrameEffects", "draw_fault_state", "frame_effects",
+    "FaultConfig", "FaultState", "FrameEffects", "combine_fault_states", "draw_fault_state", "frame_effects",
     "FMCWSynthesizer", "LinkBudget", "NearFieldReturn", "Scatterers", "add_noise_and_quantize",
     "gaussian_noise_fast", "synthesize_reference",
     "KIND", "KIND_NAMES", "CalibrationState", "EgoTrack", "MountState", "SceneConfig", "WorldScene",

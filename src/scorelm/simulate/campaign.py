@@ -22,7 +22,7 @@ from ..errors import DataError
 from ..profiles import check_profile
 from ..radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE, CascadeGeometry, ChirpProfile
 from ..recordings import RECORDING_NAMES, FrameInfo, canonical_name, recording_spec
-from .faults import FaultConfig, FaultState, draw_fault_state, frame_effects
+from .faults import FaultConfig, FaultState, combine_fault_states, draw_fault_state, frame_effects
 from .fmcw import FMCWSynthesizer, LinkBudget, Scatterers, add_noise_and_quantize
 from .scene import (CalibrationState, EgoTrack, MountState, SceneConfig, WorldScene, draw_board_calibration,
                     draw_calibration_drift, draw_ego_track, draw_mount_offsets, draw_world, observe)
@@ -270,6 +270,18 @@ class SimulatedCampaign:
         other = self.state(fault_from).fault
         mount = replace(st.mount, yaw_rad=st.mount.yaw_rad - st.fault.yaw_rad + other.yaw_rad)
         return self._render(st, int(index), other, mount, as_int16)
+
+    def read_with_faults(self, recording: str, index: int, faults_from: tuple[str, ...] | list[str],
+                         as_int16: bool = False) -> np.ndarray:
+        """Counterfactual frame with simultaneous faults: ``recording``'s scene, calibration and frame draws
+        with the faults of every recording in ``faults_from`` acting together
+        (:func:`~scorelm.simulate.faults.combine_fault_states`; capture dropouts are not carried).
+        ``read_with_faults(r, i, [f])`` equals ``read_with_fault(r, i, f)`` where ``f`` has no dropout."""
+        name = self._check(recording, index)
+        st = self.state(name)
+        fault = combine_fault_states([self.state(f).fault for f in faults_from])
+        mount = replace(st.mount, yaw_rad=st.mount.yaw_rad - st.fault.yaw_rad + fault.yaw_rad)
+        return self._render(st, int(index), fault, mount, as_int16)
 
     def _render(self, st: RecordingState, index: int, fault: FaultState, mount: MountState,
                 as_int16: bool) -> np.ndarray:

@@ -189,6 +189,49 @@ def draw_fault_state(fault: Fault, severity: int, recording: str, geometry: Casc
     return st
 
 
+def combine_fault_states(states: list[FaultState]) -> FaultState:
+    """Several recordings' faults acting on one sensor at once (simultaneous faults, beyond the paper).
+
+    Each fault is a physical perturbation of its own part of the chain, so they compose:
+
+    - antenna losses are layers in series: the complex one-way amplitude factors multiply (a dirt
+      layer over a receiver under foil loses both, dB add);
+    - covered antennas are the union; the layer reflection is the strongest one present
+      (``radome_coupling_db`` max) with the first state's per-channel reflection phase;
+    - noise-floor rises are independent excess powers: 1 + sum(10**(dB/10) - 1);
+    - yaw angles add; at most one state may vibrate (one shaker: two vibrations would need a
+      combined displacement spectrum, which no Rad-R setting has);
+    - foil receivers are the union;
+    - a capture-card dropout (the quality run) is an acquisition event, not a fault: dropped.
+
+    ``fault`` and ``severity`` are the first state's (a FaultState is single-labelled; callers keep
+    the component list). One state gives that state without its dropout. ValueError on an empty
+    list, two vibrating states, or states of different sizes.
+    """
+    if not states:
+        raise ValueError("combine_fault_states needs at least one fault state")
+    vib = [s for s in states if s.vibration_hz > 0]
+    if len(vib) > 1:
+        raise ValueError(f"combine_fault_states: {len(vib)} vibrating states; at most one shaker can drive the sensor")
+    first = states[0]
+    shapes = {(s.tx_loss.shape, s.rx_loss.shape) for s in states}
+    if len(shapes) != 1:
+        raise ValueError(f"combine_fault_states: states of different antenna counts {sorted(shapes)}")
+    out = FaultState(first.fault, first.severity, radome_coupling_db=max(s.radome_coupling_db for s in states))
+    out.yaw_rad = float(sum(s.yaw_rad for s in states))
+    if vib:
+        out.vibration_hz, out.vibration_amplitude_m = vib[0].vibration_hz, vib[0].vibration_amplitude_m
+    out.tx_loss = np.prod([s.tx_loss for s in states], axis=0)
+    out.rx_loss = np.prod([s.rx_loss for s in states], axis=0)
+    out.covered_tx = np.logical_or.reduce([s.covered_tx for s in states])
+    out.covered_rx = np.logical_or.reduce([s.covered_rx for s in states])
+    excess = sum(10 ** (s.noise_rise_db / 10) - 1 for s in states)
+    out.noise_rise_db = float(10 * np.log10(1 + excess))
+    out.foil_rx = tuple(sorted({r for s in states for r in s.foil_rx}))
+    out.radome_phase = None if first.radome_phase is None else first.radome_phase.copy()
+    return out
+
+
 def vibration_displacement(st: FaultState, cfg: FaultConfig, t_chirp: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """(L, n_tx) boresight displacement (m) at the chirp times ``t_chirp`` (L, n_tx) s of one frame.
 
