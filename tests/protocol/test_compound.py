@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 
-from scorelm.protocol.compound import (CompoundConfig, entry_measures, headline, run_compound, run_fold,
+from scorelm.protocol.compound import (CompoundConfig, entry_measures, headline, pair_rises, run_compound, run_fold,
                                        section_markdown, summarise)
 from scorelm.protocol.sweep import Job, SweepContext, run_job
 
@@ -34,9 +34,23 @@ def test_window_rates_of_one_fault_and_of_two_faults_at_once():
     assert m["top1_share"] == {"blockage1": 0.5, "degradation1": 0.25}
 
 
+def test_the_cosine_rise_compares_both_faults_with_the_other_fault_alone_on_the_same_frames():
+    e = {"blockage1": {"start_index": [10, 20], "scores": [[0, 0, 0.5, 0.1], [0, 0, 0.4, 0.3]]},
+         "degradation1": {"start_index": [20, 30], "scores": [[0, 0, 0.1, 0.6], [0, 0, 0.0, 0.9]]},
+         "blockage1+degradation1": {"start_index": [20, 30], "scores": [[0, 0, 0.3, 0.5], [0, 0, 0.2, 0.8]]}}
+    r = pair_rises(e, "blockage1+degradation1")
+    # blockage1's cosine: 0.3/0.2 with both against 0.1/0.0 with degradation1 alone (windows 20, 30)
+    assert r["blockage1"] == pytest.approx(0.2)
+    # degradation1's: window 20 only is shared with blockage1 alone: 0.5 against 0.3
+    assert r["degradation1"] == pytest.approx(0.2)
+    assert pair_rises({"blockage1+degradation1": e["blockage1+degradation1"]}, "blockage1+degradation1") is None
+
+
 def _record(seed, top1_pair, target="vibration1"):
-    single = {"components": ["blockage1"], "top1": [3, 3], "top2": [[3, 4]] * 2}
-    pair = {"components": list(PAIR), "top1": top1_pair, "top2": [[3, 4]] * len(top1_pair)}
+    single = {"components": ["blockage1"], "top1": [3, 3], "top2": [[3, 4]] * 2, "start_index": [0, 10],
+              "scores": [[0, 0, 0.5, 0.1]] * 2}
+    pair = {"components": list(PAIR), "top1": top1_pair, "top2": [[3, 4]] * len(top1_pair), "start_index": [0, 10],
+            "scores": [[0, 0, 0.5, 0.3]] * 2}
     readouts = {r: {"blockage1": single, "+".join(PAIR): pair} for r in ("source", "commissioned")}
     return {"method_label": "score", "seed": seed, "target": target, "readouts": readouts}
 
@@ -51,6 +65,8 @@ def test_the_summary_averages_folds_and_seeds_and_reports_the_spread_of_seed_mea
     assert s["score | commissioned"]["sets"]["blockage1"]["recall"] == 1.0
     md = section_markdown(s)
     assert "| score | source | 0,1 | blockage1+degradation1 | 2 | 66.7 (25.0) | 100.0 (0.0) |" in md
+    assert md.index("| blockage1 |") < md.index("| blockage1+degradation1 |")      # single faults first
+    assert "rise" not in row                     # no degradation1-alone entry to compare with
     assert headline(s).startswith("simultaneous faults: source readout: top-1 one of the two 66.7% (chance 50)")
 
 

@@ -129,6 +129,8 @@ def score_session(method, session: FrameSet, config: CompoundConfig) -> dict:
         raise ValueError(f"the session's healthy drive has {len(hw)} {config.window}-frame windows; "
                          f"commissioning needs more than {k}")
     centre = window_means(method.embed(healthy), hw[:k]).mean(axis=0)
+    if [int(c) for c in method.readout.classes] != [1, 2, 3, 4]:
+        raise ValueError(f"the compound study needs a readout over the four faults; got classes {method.readout.classes}")
     readouts = {"source": method.readout, "commissioned": method.readout.recentred(centre)}
     used = _shared_positions(healthy, hw[:k])
     out = {r: {} for r in READOUTS}
@@ -186,6 +188,33 @@ def entry_measures(entry: dict) -> dict:
             "windows": len(top1)}
 
 
+def pair_rises(entries: dict, name: str) -> dict | None:
+    """For a two-fault recording ``name``: per component c, the mean over windows of c's cosine with both
+    faults present minus c's cosine with only the other fault present (the same frame positions), i.e.
+    how far adding fault c moves the scores towards c. None when a single-fault entry is missing."""
+    comps = components_of(name)
+    if len(comps) != 2 or any(c not in entries for c in comps):
+        return None
+    pair = entries[name]
+    cls = [int(recording_spec(c).fault) for c in comps]
+    out = {}
+    for c, f, other in zip(comps, cls, reversed(comps)):
+        alone = entries[other]
+        common = sorted(set(pair["start_index"]) & set(alone["start_index"]))
+        if not common:
+            return None
+        col = f - 1                                        # score columns follow the fault ids 1..4
+        a = {i: row[col] for i, row in zip(pair["start_index"], pair["scores"])}
+        b = {i: row[col] for i, row in zip(alone["start_index"], alone["scores"])}
+        out[c] = float(np.mean([a[i] - b[i] for i in common]))
+    return out
+
+
+def _set_order(name: str) -> tuple:
+    comps = components_of(name)
+    return (len(comps), [int(recording_spec(c).fault) for c in comps])
+
+
 def summarise(records: list[dict]) -> dict:
     """Per method label, readout and fault set: the mean of each measure over records (folds x seeds)
     and the population SD of the per-seed means."""
@@ -194,7 +223,7 @@ def summarise(records: list[dict]) -> dict:
         recs = [r for r in records if r["method_label"] == label]
         for readout in READOUTS:
             sets: dict = {}
-            names = list(dict.fromkeys(n for r in recs for n in r["readouts"][readout]))
+            names = sorted({n for r in recs for n in r["readouts"][readout]}, key=_set_order)
             for name in names:
                 per = [(r["seed"], entry_measures(r["readouts"][readout][name])) for r in recs
                        if name in r["readouts"][readout]]
@@ -210,6 +239,9 @@ def summarise(records: list[dict]) -> dict:
                 if "top1_share" in per[0][1]:
                     row["top1_share"] = {c: float(np.mean([m["top1_share"][c] for _, m in per]))
                                          for c in row["components"]}
+                    rises = [x for r in recs if (x := pair_rises(r["readouts"][readout], name)) is not None]
+                    if rises:
+                        row["rise"] = {c: float(np.mean([x[c] for x in rises])) for c in row["components"]}
                 sets[name] = row
             out[f"{label} | {readout}"] = {"method": label, "readout": readout,
                                            "seeds": sorted({r["seed"] for r in recs}), "records": len(recs),
@@ -245,19 +277,22 @@ def section_markdown(summary: dict) -> str:
              "by every fold model (10-frame windows; mean over folds and seeds, population SD of the per-seed means "
              "in brackets). One fault: recall (top-1 is the fault). Two faults: \"top-1 in pair\" (chance 50 %), "
              "\"top-2 = pair\" (both faults are the two highest cosines; chance 16.7 %), and the share of windows "
-             "whose top-1 is each component. \"commissioned\": the readout re-centred on the session's first "
+             "whose top-1 is each component. \"Cosine rise\": per component c, its cosine with both faults present "
+             "minus its cosine with only the other fault (same frames), i.e. how far adding c moves the scores "
+             "towards c. \"commissioned\": the readout re-centred on the session's first "
              "healthy windows (left out of every recording's windows).", ""]
     header = ["Method", "readout", "seeds", "fault set", "windows", "recall / top-1 in pair", "top-2 = pair",
-              "top-1 split"]
+              "top-1 split", "cosine rise"]
     lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for e in summary.values():
         for name, row in e["sets"].items():
             first = row.get("recall", row.get("top1_in"))
             first_sd = row.get("recall_sd_seeds", row.get("top1_in_sd_seeds"))
             split = " / ".join(f"{c} {_pct(v)}" for c, v in row["top1_share"].items()) if "top1_share" in row else "-"
+            rise = " / ".join(f"{c} {v:+.3f}" for c, v in row["rise"].items()) if "rise" in row else "-"
             lines.append("| " + " | ".join([e["method"], e["readout"], ",".join(map(str, e["seeds"])), name,
                                             str(row["windows"]), _pct(first, first_sd),
-                                            _pct(row.get("top2_is"), row.get("top2_is_sd_seeds")), split]) + " |")
+                                            _pct(row.get("top2_is"), row.get("top2_is_sd_seeds")), split, rise]) + " |")
     lines += ["", headline(summary) if "score | source" in summary else "", ""]
     return "\n".join(lines)
 
