@@ -100,6 +100,28 @@ def test_a_fold_scores_the_counterfactual_session_without_fitting_on_it_or_the_h
     assert not computed and again == json.loads(json.dumps(rec))
 
 
+def test_the_evidence_channel_names_the_covered_antennas_of_both_faults(tmp_path):
+    from scorelm.protocol.compound import evidence_markdown, session_evidence, session_source
+
+    config = CompoundConfig("ci", pairs=(PAIR,), commission_windows=1)
+    source = session_source(config)
+    ev = session_evidence(source, tmp_path, config)
+    truth = {n: source.recording_summary(n) for n in ("blockage1", "degradation1", "blockage1+degradation1")}
+    both = truth["blockage1+degradation1"]
+    assert set(both["covered_rx"]) == set(truth["blockage1"]["covered_rx"]) | set(truth["degradation1"]["covered_rx"])
+    assert both["covered_tx"] == truth["blockage1"]["covered_tx"] and truth["degradation1"]["covered_tx"] == []
+    assert ev["reference_frames"] == 10 and set(ev["rows"]) == set(truth)
+    row = ev["rows"]["blockage1+degradation1"]
+    assert row["windows"] == 1 and row["truth"]["tx"] == both["covered_tx"]
+    # the foil alone (20-30 dB over 6 of 16 receivers) is named exactly; it covers no transmitter
+    foil = ev["rows"]["degradation1"]
+    assert foil["exact"] == 1.0 and foil["rx"]["recall"] == foil["rx"]["precision"] == 1.0
+    assert foil["tx"]["recall"] is None
+    assert "| blockage1+degradation1 |" in evidence_markdown(ev)
+    assert len(list((tmp_path / "levels").glob("*.npz"))) == 4
+    assert session_evidence(source, tmp_path, config) == ev           # cached levels, same result
+
+
 def data_id(frames):
     from scorelm.protocol.sweep import data_identity
 
@@ -128,6 +150,7 @@ def test_the_compound_command_writes_session_stores_records_and_a_report_section
     summary = json.loads((tmp_path / "cmp" / "compound.json").read_text())
     assert summary["records"] == ["vibration1__score__s0"]
     assert len(list((tmp_path / "cmp" / "tokens").glob("*.tokens.h5"))) == 4
-    assert (tmp_path / "report" / "compound.section.md").read_text().startswith("### Simultaneous faults")
+    section = (tmp_path / "report" / "compound.section.md").read_text()
+    assert section.startswith("### Simultaneous faults") and "antenna evidence channel" in section
     res = CliRunner().invoke(app, args[:-2] + ["--pairs", "blockage1+blockage2"])
     assert res.exit_code != 0 and "two severities" in res.output

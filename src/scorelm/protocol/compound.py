@@ -18,9 +18,15 @@ session's first ``commission_windows`` healthy windows (``DirectionalReadout.rec
 the independent-session study); windows that share frame positions with those are left out for
 both, so both score the same windows. Nothing is fitted on the session.
 
+Beside the four scores, the per-antenna evidence channel (:func:`session_evidence`) reads the
+same counterfactual recordings against a healthy reference from the commissioning frames: it
+can name the covered receivers and transmitters of both faults, which no single-fault decision
+can (a transmitter deficit is a blockage layer's, since foil covers receivers only).
+
 Layout under the output folder (atomic files; reruns reuse what is complete):
 
     tokens/*.tokens.h5                       counterfactual session stores (resumable)
+    levels/*.npz                             per-antenna levels of the session (evidence channel)
     folds/<target>__<method label>__s<seed>.json     one record per (fold, variant, seed)
     compound.json, compound.section.md       summary
 """
@@ -113,6 +119,41 @@ def build_session_frames(main: FrameSet, config: CompoundConfig, out: Path, work
     folder = Path(out) / "tokens"
     extract_tokens(source, folder, workers=workers, progress=progress, fe_config=_frontend_of(main))
     return load_frameset(folder, recordings=source.recordings())
+
+
+def session_evidence(source, out: Path, config: CompoundConfig, workers: int = 1,
+                     progress: Callable[[str, int, int], None] | None = None) -> dict:
+    """The per-antenna evidence channel (:mod:`scorelm.dsp.antennas`) on the counterfactual session.
+
+    The healthy reference is fitted on the frames of the session's first ``commission_windows``
+    healthy windows (the commissioning frames; no fault frame enters), and every fault set's
+    windows that share no frame position with them are scored against the simulator's ground
+    truth of the covered antennas (``protocol.antennas.score_recording``). No SCORE model and no
+    seed enter. Levels are cached under ``out/levels``.
+    """
+    from ..dsp.antennas import DEFAULT_BINS, AntennaReference
+    from .antennas import cached_levels, quality_windows, score_recording, source_truth
+
+    cache = Path(out) / "levels"
+    cache.mkdir(parents=True, exist_ok=True)
+    sid = source.identity()
+    levels, index, quality = cached_levels(source, sid, BASE, cache, DEFAULT_BINS, None, workers, progress)
+    hw = quality_windows(index, quality, config.window)
+    k = config.commission_windows
+    if len(hw) <= k:
+        raise ValueError(f"the session's healthy drive has {len(hw)} {config.window}-frame windows; "
+                         f"commissioning needs more than {k}")
+    ref_pos = np.concatenate(hw[:k])
+    ref = AntennaReference.fit(levels[ref_pos], source.geometry.n_rx, where=f"{BASE} of the compound session")
+    used = {int(i) for i in index[ref_pos]}
+    rows = {}
+    for name in source.recordings():
+        if name == BASE:
+            continue
+        lv, idx, q = cached_levels(source, sid, name, cache, DEFAULT_BINS, None, workers, progress)
+        wins = [w for w in quality_windows(idx, q, config.window) if not {int(i) for i in idx[w]} & used]
+        rows[name] = score_recording(ref, lv, wins, source_truth(source, name))
+    return {"reference_frames": int(len(ref_pos)), "threshold_db": ref.threshold_db, "rows": rows}
 
 
 def _shared_positions(frames: FrameSet, windows: list[np.ndarray]) -> set[int]:
@@ -297,6 +338,31 @@ def section_markdown(summary: dict) -> str:
     return "\n".join(lines)
 
 
+def _ratio(x: float | None) -> str:
+    return "-" if x is None else f"{100 * x:.0f}"
+
+
+def evidence_markdown(evidence: dict) -> str:
+    """The evidence channel's table on the counterfactual session."""
+    lines = ["#### The antenna evidence channel on the same counterfactual recordings", "",
+             f"Healthy reference: the session's {evidence['reference_frames']} commissioning frames; an antenna is "
+             f"flagged when its window-mean deficit exceeds {evidence['threshold_db']:.0f} dB. Truth: the antennas "
+             "under the blockage layer (receivers and transmitters) or the foil (receivers). Precision and recall "
+             "in %, false flags per window; no SCORE model enters.", "",
+             "| fault set | truth RX / TX | windows | exact set | RX recall | RX precision | RX false / window | "
+             "TX recall | TX precision | TX false / window |", "|" + "---|" * 10]
+    for name in sorted(evidence["rows"], key=_set_order):
+        row = evidence["rows"][name]
+        t = row.get("truth") or {"rx": [], "tx": []}
+        rx, tx = row.get("rx", {}), row.get("tx", {})
+        lines.append(f"| {name} | {len(t['rx'])} / {len(t['tx'])} | {row['windows']} | {_ratio(row.get('exact'))} | "
+                     f"{_ratio(rx.get('recall'))} | {_ratio(rx.get('precision'))} | "
+                     f"{rx.get('false_flags_per_window', 0):.2f} | {_ratio(tx.get('recall'))} | "
+                     f"{_ratio(tx.get('precision'))} | {tx.get('false_flags_per_window', 0):.2f} |")
+    lines.append("")
+    return "\n".join(lines)
+
+
 def run_compound(frames: FrameSet, configs: list[CompoundConfig], seeds: list[int], out: Path, cache: Path,
                  targets: list[str] | None = None, progress: Callable[[str, str, int, bool], None] | None = None,
                  workers: int = 1, store_progress: Callable[[str, int, int], None] | None = None) -> dict:
@@ -307,6 +373,7 @@ def run_compound(frames: FrameSet, configs: list[CompoundConfig], seeds: list[in
     if len(sessions) != 1:
         raise ValueError("run_compound: every config must describe the same counterfactual session")
     session = build_session_frames(frames, configs[0], out, workers, store_progress)
+    evidence = session_evidence(session_source(configs[0]), out, configs[0], workers, store_progress)
 
     def one(frames_, target, seed, config, out_, cache_):
         return run_fold(frames_, session, target, seed, config, out_, cache_)
@@ -317,11 +384,13 @@ def run_compound(frames: FrameSet, configs: list[CompoundConfig], seeds: list[in
                if r.get("session_identity") == data_identity(session)]
     summary = summarise(records)
     write_json(Path(out) / "compound.json", {"data_identity": ident, "session_identity": data_identity(session),
-                                             "records": sorted(r["key"] for r in records), "summary": summary})
+                                             "records": sorted(r["key"] for r in records), "summary": summary,
+                                             "evidence": evidence})
     with atomic_path(Path(out) / "compound.section.md", ".md.part") as tmp:
-        tmp.write_text(section_markdown(summary))
+        tmp.write_text(section_markdown(summary) + evidence_markdown(evidence))
     return summary
 
 
 __all__ = ["CompoundConfig", "READOUTS", "build_session_frames", "entry_measures", "headline", "run_compound",
-           "run_fold", "score_session", "section_markdown", "session_source", "summarise"]
+           "run_fold", "score_session", "section_markdown", "session_evidence", "session_source", "summarise",
+           "evidence_markdown", "pair_rises"]

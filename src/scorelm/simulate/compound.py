@@ -23,6 +23,7 @@ import numpy as np
 from ..errors import DataError
 from ..recordings import Fault, FrameInfo, canonical_name, recording_spec
 from .campaign import SimulatedCampaign
+from .faults import combine_fault_states
 
 SEPARATOR = "+"
 BASE = "healthy"
@@ -94,6 +95,18 @@ class CompoundSession:
             return base
         first = recording_spec(comps[0])
         return [replace(i, recording=recording, fault=int(first.fault), severity=int(first.severity)) for i in base]
+
+    def recording_summary(self, recording: str) -> dict:
+        """Ground truth of one recording: its components and the antennas under a blockage layer or foil
+        (``covered_rx`` 0-based receivers, ``covered_tx`` 1-based physical transmitters, as
+        ``SimulatedCampaign.recording_summary``)."""
+        comps = self._components(recording)
+        if not comps:
+            return {"recording": BASE, "components": [], "covered_rx": [], "covered_tx": []}
+        st = combine_fault_states([self.campaign.state(c).fault for c in comps])
+        return {"recording": recording, "components": list(comps),
+                "covered_rx": [int(r) for r in np.flatnonzero(st.covered_rx)],
+                "covered_tx": [int(t) + 1 for t in np.flatnonzero(st.covered_tx)]}
 
     def read(self, recording: str, index: int, as_int16: bool = False) -> np.ndarray:
         comps = self._components(recording)
