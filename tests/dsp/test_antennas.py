@@ -78,6 +78,32 @@ def test_the_scene_offset_holds_while_a_quarter_of_the_receivers_is_unattenuated
     assert sorted(reference.window_evidence(lv)["attenuated_rx"]) == list(range(1, 13))
 
 
+def test_a_strong_radome_reflection_does_not_fill_in_the_loss_of_the_antennas_it_covers(mmwcas):
+    from scorelm.radar import ChirpProfile
+
+    profile = ChirpProfile(n_samples=256, n_loops=16)       # the cascade's 256 samples: kept bins 8..127
+    cfg = FrontEndConfig.for_radar(profile)
+    scene = [Scatterer(40, 2, 40.0, 0.1), Scatterer(68, -3, 25.0, -0.3), Scatterer(100, 5, 15.0, 0.5)]
+    covered = np.isin(mmwcas.channel_rx, [2, 6])
+    rng = np.random.default_rng(5)
+
+    def frames(n, fault):
+        out = []
+        for i in range(n):
+            f = make_frame(profile, mmwcas, scene, noise_std=1.0, seed=10 + i).astype(np.complex128)
+            near = make_frame(profile, mmwcas, [Scatterer(0.3, 0, 1.0, 0.0, rng.uniform(-np.pi, np.pi))])
+            amp = np.where(covered, 2000.0, 20.0) if fault else 20.0   # the layer: ~40 dB above the scene
+            if fault:
+                f[:, :, covered] *= 10 ** (-8.0 / 20)                  # its one-way loss on the covered receivers
+            out.append((f + amp * near).astype(np.complex64))
+        return np.array([antenna_levels(x, geometry=mmwcas, config=cfg) for x in out])
+
+    ref = AntennaReference.fit(frames(4, False))
+    ev = ref.window_evidence(frames(4, True))
+    assert sorted(ev["attenuated_rx"]) == [3, 7] and ev["attenuated_tx"] == []
+    assert ev["deficit_rx_db"][2] == pytest.approx(8.0, abs=1.0) and ev["deficit_rx_db"][6] == pytest.approx(8.0, abs=1.0)
+
+
 def test_bad_frames_are_refused_with_the_place_named(small_profile, mmwcas):
     cfg = FrontEndConfig.for_radar(small_profile)
     good = _frames(small_profile, mmwcas, 1)[0]
@@ -97,6 +123,10 @@ def test_the_reference_round_trips_and_a_damaged_one_is_named(reference):
         AntennaReference.from_dict(d, where="bundle/antennas.json")
     with pytest.raises(DataError, match="frames >= 2"):
         AntennaReference.fit(np.zeros((1, 28)))
+    old = reference.to_dict()
+    del old["range_window"]                                   # written before the levels had a range window
+    with pytest.raises(DataError, match="rectangular range window.*fit the reference again"):
+        AntennaReference.from_dict(old, where="bundle/antennas.json")
 
 
 def test_describe_groups_receivers_by_device_in_antenna_order_and_lists_transmitters():

@@ -117,6 +117,11 @@ def test_the_evidence_channel_names_the_covered_antennas_of_both_faults(tmp_path
     foil = ev["rows"]["degradation1"]
     assert foil["exact"] == 1.0 and foil["rx"]["recall"] == foil["rx"]["precision"] == 1.0
     assert foil["tx"]["recall"] is None
+    # the layer covers receivers and transmitters; its own near-range reflection must not hide its loss
+    layer = ev["rows"]["blockage1"]
+    assert layer["rx"]["recall"] == layer["tx"]["recall"] == 1.0 and layer["rx"]["precision"] == 1.0
+    # together the transmitter deficits still name the layer (foil covers receivers only)
+    assert row["tx"]["recall"] == 1.0 and row["tx"]["precision"] == 1.0
     assert "| blockage1+degradation1 |" in evidence_markdown(ev)
     assert len(list((tmp_path / "levels").glob("*.npz"))) == 4
     assert session_evidence(source, tmp_path, config) == ev           # cached levels, same result

@@ -6,8 +6,15 @@ deterministic evidence channel for such statements, computed from raw IQ only.
 
 Per frame (complex64 (L, S, C), C = n_tx x n_rx virtual channels, channel = slot x n_rx + rx):
 
-1. range FFT of every chirp over the front end's kept bins ``lo..hi-1`` (the same transform
-   as the front end, no window): X[l, r, c];
+1. range FFT of every chirp, ADC mean removed and a Hann window over the samples, over the
+   front end's kept bins ``lo..hi-1``: X[l, r, c]. The window is there for the radome: a
+   blockage layer reflects at a few cm (range bin 0-1) at about -22 dB of the transmit power
+   on a covered pair, some 20-40 dB above the scene's returns in the kept bins. Without a
+   window its sidelobes (-13 dB, falling as 1/k) leak into every kept bin and fill in the very
+   loss the layer causes on the antennas it covers: measured on a session whose layer covers 7
+   TX and 8 RX, the covered receivers read 1 dB below healthy instead of their 6-9 dB one-way
+   loss. Hann sidelobes fall as 1/k^3 (below -100 dB eight bins away), which keeps the
+   reflection out;
 2. power per (range bin, TX slot, physical RX), averaged over loops:
    P[r, s, k] = mean_l |X[l, r, s x n_rx + k]|^2   (ADC counts^2);
 3. the ``n_bins`` strongest range bins of sum_{s,k} P (the scatterer returns, so levels are
@@ -35,6 +42,7 @@ the channel exists to see: conductive foil over a receiver costs 20-30 dB, a rad
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -51,6 +59,8 @@ DEFAULT_BINS = 16
 SCENE_QUANTILE = 0.25
 #: Power floor before the logarithm, counts^2: keeps a dead antenna at a finite (very low) level.
 POWER_FLOOR = 1e-12
+#: Range window of the levels (see step 1 of the module docstring); references record it.
+RANGE_WINDOW = "hann"
 SIDES = ("rx", "tx")
 
 
@@ -71,7 +81,9 @@ def antenna_levels(frame: np.ndarray, n_bins: int = DEFAULT_BINS, geometry: Casc
                                           f"frame; got shape {frame.shape}")
     if not np.isfinite(frame).all():
         raise DataError(where or "frame", "frame holds NaN or infinite samples")
-    spec = range_fft_kept(frame.astype(np.complex64, copy=False), lo, hi)          # (L, R, C)
+    x = frame.astype(np.complex64, copy=False)
+    x = (x - x.mean(axis=1, keepdims=True)) * _hann(frame.shape[1])[None, :, None]
+    spec = range_fft_kept(x, lo, hi)                                               # (L, R, C)
     power = (spec.real ** 2 + spec.imag ** 2).mean(axis=0)                         # (R, C)
     power = power.reshape(power.shape[0], geometry.n_tx, geometry.n_rx)            # (R, slot, rx)
     k = min(int(n_bins), power.shape[0])
@@ -79,6 +91,14 @@ def antenna_levels(frame: np.ndarray, n_bins: int = DEFAULT_BINS, geometry: Casc
     tx = np.empty(geometry.n_tx)
     tx[np.asarray(geometry.tx_order) - 1] = top.mean(axis=1)                       # slot -> physical TX
     return 10.0 * np.log10(np.concatenate([top.mean(axis=0), tx]) + POWER_FLOOR)
+
+
+@lru_cache(maxsize=8)
+def _hann(n_samples: int) -> np.ndarray:
+    """(n_samples,) float32 Hann window (read-only)."""
+    w = np.hanning(n_samples).astype(np.float32)
+    w.flags.writeable = False
+    return w
 
 
 def scene_offset(raw: np.ndarray) -> np.ndarray:
@@ -96,6 +116,7 @@ class AntennaReference:
     n_frames     healthy frames behind the fit
     threshold_db deficit above which a window reports an antenna as attenuated, dB
     n_bins       strongest range bins per frame (as in :func:`antenna_levels`)
+    range_window the range window its levels were measured with (:data:`RANGE_WINDOW`)
     """
 
     level_db: tuple[float, ...]
@@ -104,6 +125,7 @@ class AntennaReference:
     n_frames: int
     threshold_db: float = DEFAULT_THRESHOLD_DB
     n_bins: int = DEFAULT_BINS
+    range_window: str = RANGE_WINDOW
 
     @property
     def n_tx(self) -> int:
@@ -157,7 +179,8 @@ class AntennaReference:
 
     def to_dict(self) -> dict:
         return {"level_db": list(self.level_db), "spread_db": list(self.spread_db), "n_rx": self.n_rx,
-                "n_frames": self.n_frames, "threshold_db": self.threshold_db, "n_bins": self.n_bins}
+                "n_frames": self.n_frames, "threshold_db": self.threshold_db, "n_bins": self.n_bins,
+                "range_window": self.range_window}
 
     @classmethod
     def from_dict(cls, d: dict, where: str = "antenna reference") -> "AntennaReference":
@@ -166,6 +189,11 @@ class AntennaReference:
                       int(d["n_frames"]), float(d["threshold_db"]), int(d["n_bins"]))
         except (KeyError, TypeError, ValueError) as e:
             raise DataError(where, f"expected level_db, spread_db, n_rx, n_frames, threshold_db, n_bins; {e!r}") from None
+        window = d.get("range_window", "rectangular")      # references written before the window have none
+        if window != RANGE_WINDOW:
+            raise DataError(where, f"a reference measured with a {window} range window; this evidence channel "
+                                   f"measures with a {RANGE_WINDOW} window: fit the reference again "
+                                   "(`scorelm train` on the healthy recording)")
         if len(ref.spread_db) != len(ref.level_db) or not 0 < ref.n_rx < len(ref.level_db) \
                 or not np.isfinite(ref.level_db).all():
             raise DataError(where, "level_db and spread_db must be finite, of equal length, with 0 < n_rx < length")

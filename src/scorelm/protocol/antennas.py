@@ -41,7 +41,7 @@ from ..radar import DEFAULT_GEOMETRY
 from ..recordings import RECORDING_NAMES, Fault, FrameSource
 from .windows import CENTRE_WINDOW, consecutive_runs, split_windows
 
-STUDY_VERSION = 1
+STUDY_VERSION = 2                # 2: levels through a Hann range window (dsp.antennas)
 HEALTHY = "healthy"
 #: Faults whose second acquisition setting covers more antennas (blockage 30 -> 60 %, foil 6 -> 10 RX).
 EXTENT_FAULTS = ("blockage", "degradation")
