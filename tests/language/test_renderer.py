@@ -18,6 +18,14 @@ def test_a_degradation_decision_with_attenuated_receivers_names_them_as_the_firs
     assert "RX2" in step and "RX3" in step and "Start the receiver inspection with those receivers" in step
 
 
+def test_transmitter_deficits_under_a_receiver_decision_point_to_a_second_fault_on_the_radome():
+    step = evidence_step(int(Fault.DEGRADATION), _ev(rx=(2, 3), tx=(9, 10)))
+    assert "Start the receiver inspection" in step and "TX9-TX10" in step
+    assert "a receiver fault cannot cause: inspect the radome over them for a blockage too" in step
+    assert "blockage too" not in evidence_step(int(Fault.DEGRADATION), _ev(rx=(2, 3)))
+    assert "blockage too" in evidence_step(int(Fault.DEGRADATION), _ev(tx=(4,)))
+
+
 def test_a_blockage_decision_points_the_radome_inspection_at_the_attenuated_antennas():
     step = evidence_step(int(Fault.BLOCKAGE), _ev(rx=(5,), tx=(4,)))
     assert "RX5" in step and "TX4" in step and "radome inspection over those antennas" in step

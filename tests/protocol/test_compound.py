@@ -3,8 +3,8 @@ import json
 import numpy as np
 import pytest
 
-from scorelm.protocol.compound import (CompoundConfig, entry_measures, headline, pair_rises, run_compound, run_fold,
-                                       section_markdown, summarise)
+from scorelm.protocol.compound import (CompoundConfig, entry_measures, guidance_markdown, guidance_names_both,
+                                       headline, pair_rises, run_compound, run_fold, section_markdown, summarise)
 from scorelm.protocol.sweep import Job, SweepContext, run_job
 
 PAIR = ("blockage1", "degradation1")
@@ -44,6 +44,20 @@ def test_the_cosine_rise_compares_both_faults_with_the_other_fault_alone_on_the_
     # degradation1's: window 20 only is shared with blockage1 alone: 0.5 against 0.3
     assert r["degradation1"] == pytest.approx(0.2)
     assert pair_rises({"blockage1+degradation1": e["blockage1+degradation1"]}, "blockage1+degradation1") is None
+
+
+def test_a_degradation_decision_with_low_transmitters_names_both_faults_the_scores_alone_do_not():
+    name = "+".join(PAIR)
+    # four windows: top-2 = pair in the first; degradation decisions in the next two, one with low transmitters
+    e = {"start_index": [0, 10, 20, 30], "top1": [3, 4, 4, 3], "top2": [[3, 4], [1, 4], [2, 4], [1, 3]]}
+    recs = [{"readouts": {"source": {name: e}, "commissioned": {name: e}}}]
+    evidence = {"rows": {name: {"tx_flagged_windows": [10, 30]}, "blockage1": {"tx_flagged_windows": [0]}}}
+    named = guidance_names_both(recs, evidence)
+    assert list(named) == [name]
+    v = named[name]["source"]
+    assert v["scores_top2"] == 0.25 and v["with_evidence"] == 0.5 and v["windows"] == 4
+    assert "scores alone 25.0 %, with the evidence step 50.0 %" in guidance_markdown(named)
+    assert guidance_markdown({}) == ""
 
 
 def _record(seed, top1_pair, target="vibration1"):
@@ -121,7 +135,7 @@ def test_the_evidence_channel_names_the_covered_antennas_of_both_faults(tmp_path
     layer = ev["rows"]["blockage1"]
     assert layer["rx"]["recall"] == layer["tx"]["recall"] == 1.0 and layer["rx"]["precision"] == 1.0
     # together the transmitter deficits still name the layer (foil covers receivers only)
-    assert row["tx"]["recall"] == 1.0 and row["tx"]["precision"] == 1.0
+    assert row["tx"]["recall"] == 1.0 and row["tx"]["precision"] == 1.0 and row["tx_flagged_windows"] == [10]
     assert "| blockage1+degradation1 |" in evidence_markdown(ev)
     assert len(list((tmp_path / "levels").glob("*.npz"))) == 4
     assert session_evidence(source, tmp_path, config) == ev           # cached levels, same result

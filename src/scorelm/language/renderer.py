@@ -31,10 +31,14 @@ def evidence_step(decision: int, evidence: dict | None) -> str | None:
     measured = describe(evidence)
     decision = int(decision)
     if decision == Fault.DEGRADATION:
+        # a receiver fault cannot lower a transmitter: transmitter deficits are a second fault's (a layer on
+        # the radome over them), the simultaneous-fault case of the compound study
+        second = (" Transmitters read low as well, which a receiver fault cannot cause: inspect the radome over "
+                  "them for a blockage too.") if evidence["attenuated_tx"] else ""
         if evidence["attenuated_rx"]:
             return (f"{measured} Start the receiver inspection with those receivers: check their patches and "
-                    f"feed lines for covering foil, tape or damage.")
-        return f"{measured} The evidence does not localise the receiver fault; inspect every receiver channel."
+                    f"feed lines for covering foil, tape or damage.{second}")
+        return f"{measured} The evidence does not localise the receiver fault; inspect every receiver channel.{second}"
     if decision == Fault.BLOCKAGE:
         if flagged:
             return f"{measured} Start the radome inspection over those antennas."

@@ -153,6 +153,7 @@ def session_evidence(source, out: Path, config: CompoundConfig, workers: int = 1
         lv, idx, q = cached_levels(source, sid, name, cache, DEFAULT_BINS, None, workers, progress)
         wins = [w for w in quality_windows(idx, q, config.window) if not {int(i) for i in idx[w]} & used]
         rows[name] = score_recording(ref, lv, wins, source_truth(source, name))
+        rows[name]["tx_flagged_windows"] = [int(idx[w[0]]) for w in wins if ref.window_evidence(lv[w])["attenuated_tx"]]
     return {"reference_frames": int(len(ref_pos)), "threshold_db": ref.threshold_db, "rows": rows}
 
 
@@ -338,6 +339,41 @@ def section_markdown(summary: dict) -> str:
     return "\n".join(lines)
 
 
+def guidance_names_both(records: list[dict], evidence: dict) -> dict:
+    """Blockage together with receiver degradation, as the guarded guidance would treat it: the share of
+    windows in which SCORE's decision and the evidence step (``language.renderer.evidence_step``) name
+    both faults, against the scores alone (top-2 = the pair).
+
+    Both are named when the decision is one of the two and the other is named by the evidence:
+    a degradation decision with transmitter deficits (foil covers receivers only, so the step sends
+    the inspection to the radome too). A blockage decision's step names no receiver fault, so it
+    counts only through the top-2. Returns {pair name: {readout: {"scores_top2", "with_evidence",
+    "windows"}}} for every blockage+degradation pair present.
+    """
+    from ..recordings import Fault
+
+    out: dict = {}
+    for name, row in evidence.get("rows", {}).items():
+        comps = components_of(name)
+        if sorted(int(recording_spec(c).fault) for c in comps) != [int(Fault.BLOCKAGE), int(Fault.DEGRADATION)]:
+            continue
+        tx = set(row.get("tx_flagged_windows", []))
+        for readout in READOUTS:
+            both, top2, n = 0, 0, 0
+            for r in records:
+                e = r["readouts"][readout].get(name)
+                if e is None:
+                    continue
+                for start, t1, t2 in zip(e["start_index"], e["top1"], e["top2"]):
+                    pair = sorted(t2) == [int(Fault.BLOCKAGE), int(Fault.DEGRADATION)]
+                    top2 += pair
+                    both += pair or (t1 == int(Fault.DEGRADATION) and start in tx)
+                    n += 1
+            if n:
+                out.setdefault(name, {})[readout] = {"scores_top2": top2 / n, "with_evidence": both / n, "windows": n}
+    return out
+
+
 def _ratio(x: float | None) -> str:
     return "-" if x is None else f"{100 * x:.0f}"
 
@@ -363,6 +399,21 @@ def evidence_markdown(evidence: dict) -> str:
     return "\n".join(lines)
 
 
+def guidance_markdown(named: dict) -> str:
+    """One line per blockage+degradation pair and readout (:func:`guidance_names_both`)."""
+    if not named:
+        return ""
+    lines = ["Both faults named, blockage with receiver degradation (windows over folds and seeds): by the "
+             "scores alone (top-2 = the pair) against the decision plus the evidence step (a degradation decision "
+             "whose transmitters read low sends the inspection to the radome as well).", ""]
+    for name, per in named.items():
+        for readout, v in per.items():
+            lines.append(f"- {name}, {readout} readout: scores alone {_pct(v['scores_top2'])} %, with the evidence "
+                         f"step {_pct(v['with_evidence'])} % ({v['windows']} windows)")
+    lines.append("")
+    return "\n".join(lines)
+
+
 def run_compound(frames: FrameSet, configs: list[CompoundConfig], seeds: list[int], out: Path, cache: Path,
                  targets: list[str] | None = None, progress: Callable[[str, str, int, bool], None] | None = None,
                  workers: int = 1, store_progress: Callable[[str, int, int], None] | None = None) -> dict:
@@ -383,14 +434,15 @@ def run_compound(frames: FrameSet, configs: list[CompoundConfig], seeds: list[in
     records = [r for r in study_records(out, ident, "compound")
                if r.get("session_identity") == data_identity(session)]
     summary = summarise(records)
+    named = guidance_names_both(records, evidence)
     write_json(Path(out) / "compound.json", {"data_identity": ident, "session_identity": data_identity(session),
                                              "records": sorted(r["key"] for r in records), "summary": summary,
-                                             "evidence": evidence})
+                                             "evidence": evidence, "guidance_names_both": named})
     with atomic_path(Path(out) / "compound.section.md", ".md.part") as tmp:
-        tmp.write_text(section_markdown(summary) + evidence_markdown(evidence))
+        tmp.write_text(section_markdown(summary) + evidence_markdown(evidence) + guidance_markdown(named))
     return summary
 
 
 __all__ = ["CompoundConfig", "READOUTS", "build_session_frames", "entry_measures", "headline", "run_compound",
            "run_fold", "score_session", "section_markdown", "session_evidence", "session_source", "summarise",
-           "evidence_markdown", "pair_rises"]
+           "evidence_markdown", "guidance_markdown", "guidance_names_both", "pair_rises"]
