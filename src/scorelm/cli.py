@@ -773,7 +773,7 @@ def demo(profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | pa
          workers: int = typer.Option(0, help="processes (0 = all cores)"),
          language: bool = typer.Option(True, help="run the language step")) -> None:
     """Main job: simulate -> extract -> summary and figures -> antenna evidence -> SCORE on all folds -> capture
-    geometry -> report -> language."""
+    geometry -> simultaneous faults -> report -> language."""
     from .pipeline import extract_tokens, write_campaign, load_campaign
 
     check_profile(profile)
@@ -806,14 +806,34 @@ def demo(profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | pa
     from .io.stores import load_frameset
     from .protocol.geometry import GeometryConfig, headline as geometry_headline, run_geometry
 
-    console.print(geometry_headline(run_geometry(load_frameset(out / "tokens"), [GeometryConfig(profile)], [seed],
+    tokens = load_frameset(out / "tokens")
+    console.print(geometry_headline(run_geometry(tokens, [GeometryConfig(profile)], [seed],
                                                  out / "eval" / "geometry", out / "eval" / "encoder_cache")))
+    _demo_compound(tokens, out, profile, seed, workers)
     from .protocol.report import write_report
 
     console.print(f"report: [bold]{write_report(out / 'eval', out / 'report')}[/bold]")
     if language:
         _demo_language(out, profile, seed)
     console.print(f"demo finished in {time.perf_counter() - t0:.0f} s; results in [bold]{out}[/bold]")
+
+
+def _demo_compound(tokens, out: Path, profile: str, seed: int, workers: int) -> None:
+    """The demo's simultaneous-fault step: blockage1 and degradation1, alone and together, on an independent
+    session, scored by the fresh fold encoders and read by the evidence channel."""
+    from .protocol.compound import CompoundConfig, headline, run_compound
+
+    # a ci recording holds two ten-frame windows: one commissions, one is scored
+    cfg = CompoundConfig(profile, pairs=(("blockage1", "degradation1"),), commission_windows=1 if profile == "ci" else 3)
+    with _progress() as p:
+        summary = run_compound(tokens, [cfg], [seed], out / "eval" / "compound", out / "eval" / "encoder_cache",
+                               workers=_workers(workers), store_progress=_RecordingBars(p, "compound session"))
+    console.print(headline(summary))
+    done = json.loads((out / "eval" / "compound" / "compound.json").read_text())
+    for name, per in done.get("guidance_names_both", {}).items():
+        v = per["source"]
+        console.print(f"{name}: both faults named by the scores alone {100 * v['scores_top2']:.0f} %, with the "
+                      f"evidence step {100 * v['with_evidence']:.0f} % of windows")
 
 
 def _demo_language(out: Path, profile: str, seed: int) -> None:

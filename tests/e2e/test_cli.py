@@ -129,3 +129,5 @@ def test_demo_runs_simulate_to_report_on_the_ci_profile(tmp_path):
     assert "Per-antenna evidence channel" in report and "antenna evidence: covered receivers found" in res.output
     assert "Capture geometry" in report and "capture geometry: held-out capture nearest its source twin, encoded" \
         in " ".join(res.output.split())
+    assert "Simultaneous faults" in report and "simultaneous faults: source readout" in " ".join(res.output.split())
+    assert "blockage1+degradation1: both faults named by the scores alone" in " ".join(res.output.split())
