@@ -71,7 +71,9 @@ def _record(seed, top1_pair, target="vibration1"):
 
 def test_the_summary_averages_folds_and_seeds_and_reports_the_spread_of_seed_means():
     recs = [_record(0, [3, 3]), _record(0, [1, 1], "blockage2"), _record(1, [4, 4])]
+    recs[0]["session_offset"] = {"norm": 1.0, "cosines": [0.1, 0.8, 0.0, -0.2]}
     s = summarise(recs)
+    assert s["score | source"]["session_offset_cosines"] == [0.1, 0.8, 0.0, -0.2]
     row = s["score | source"]["sets"]["blockage1+degradation1"]
     assert row["records"] == 3 and row["top1_in"] == pytest.approx(2 / 3)
     assert row["top1_in_sd_seeds"] == pytest.approx(0.25)          # seed means 0.5 and 1.0
@@ -81,6 +83,7 @@ def test_the_summary_averages_folds_and_seeds_and_reports_the_spread_of_seed_mea
     assert "| score | source | 0,1 | blockage1+degradation1 | 2 | 66.7 (25.0) | 100.0 (0.0) |" in md
     assert md.index("| blockage1 |") < md.index("| blockage1+degradation1 |")      # single faults first
     assert "rise" not in row                     # no degradation1-alone entry to compare with
+    assert "mean cosines vibration +0.10, misalignment +0.80, blockage +0.00, degradation -0.20" in md
     assert headline(s).startswith("simultaneous faults: source readout: top-1 one of the two 66.7% (chance 50)")
 
 
@@ -110,6 +113,8 @@ def test_a_fold_scores_the_counterfactual_session_without_fitting_on_it_or_the_h
             assert e["start_index"] == [10] and np.asarray(e["scores"]).shape == (1, 4)
             assert e["top1"][0] in (1, 2, 3, 4) and sorted(e["top2"][0]) == e["top2"][0]
     assert rec["readouts"]["source"]["blockage1"]["scores"] != rec["readouts"]["commissioned"]["blockage1"]["scores"]
+    off = rec["session_offset"]
+    assert off["norm"] > 0 and len(off["cosines"]) == 4 and all(-1 <= c <= 1 for c in off["cosines"])
     again, computed = run_fold(frames, session, "blockage1", 0, config, tmp_path / "cmp", tmp_path / "nowhere")
     assert not computed and again == json.loads(json.dumps(rec))
 

@@ -43,13 +43,13 @@ from ..atomic import atomic_path, write_json
 from ..errors import DataError
 from ..frameset import FrameSet
 from ..methods.score.readout import window_means
-from ..recordings import FAULT_RECORDINGS, recording_spec
+from ..recordings import FAULT_NAMES, FAULT_RECORDINGS, recording_spec
 from ..simulate.compound import BASE, compound_name, components_of
 from .fold_study import FoldStudyConfig, fit_fold, fold_record, run_folds, study_records
 from .sweep import data_identity
 from .windows import make_windows
 
-STUDY_VERSION = 1
+STUDY_VERSION = 2                # 2: records carry the session's healthy offset
 READOUTS = ("source", "commissioned")
 
 
@@ -163,7 +163,9 @@ def _shared_positions(frames: FrameSet, windows: list[np.ndarray]) -> set[int]:
 
 def score_session(method, session: FrameSet, config: CompoundConfig) -> dict:
     """Per readout and counterfactual recording: the windows' first frames, scores (n, 4) in the
-    readout's class order, the top-1 fault id and the top-2 fault ids (ascending) per window."""
+    readout's class order, the top-1 fault id and the top-2 fault ids (ascending) per window; and
+    ``session_offset``: the commissioning centre minus the source healthy centre, its norm and its
+    cosines with the four source fault directions (why the source readout leans one way on a new session)."""
     healthy = session.subset(session.of_recording(BASE))
     hw = make_windows(healthy, config.window)
     k = config.commission_windows
@@ -175,7 +177,11 @@ def score_session(method, session: FrameSet, config: CompoundConfig) -> dict:
         raise ValueError(f"the compound study needs a readout over the four faults; got classes {method.readout.classes}")
     readouts = {"source": method.readout, "commissioned": method.readout.recentred(centre)}
     used = _shared_positions(healthy, hw[:k])
+    offset = centre - method.readout.mu0
     out = {r: {} for r in READOUTS}
+    # where the session's own healthy drive sits for the source readout: its cosines with the fault directions
+    out["session_offset"] = {"norm": float(np.linalg.norm(offset)),
+                             "cosines": method.readout.scores(centre[None])[0].round(7).tolist()}
     for name in session.recordings():
         if name == BASE:
             continue
@@ -208,8 +214,9 @@ def run_fold(frames: FrameSet, session: FrameSet, target: str, seed: int, config
     if key.done is not None and key.done.get("session_identity") == ident:
         return key.done, False
     fit = fit_fold(frames, key.spec.name, seed, key.method, cache)
+    scored = score_session(fit.method, session, config)
     record = {**key.header(config, seed), "session_identity": ident,
-              "readouts": score_session(fit.method, session, config), "done": True}
+              "readouts": {r: scored[r] for r in READOUTS}, "session_offset": scored["session_offset"], "done": True}
     write_json(key.path, record)
     return record, True
 
@@ -285,7 +292,9 @@ def summarise(records: list[dict]) -> dict:
                     if rises:
                         row["rise"] = {c: float(np.mean([x[c] for x in rises])) for c in row["components"]}
                 sets[name] = row
+            offsets = [r["session_offset"]["cosines"] for r in recs if "session_offset" in r]
             out[f"{label} | {readout}"] = {"method": label, "readout": readout,
+                                           "session_offset_cosines": np.mean(offsets, axis=0).tolist() if offsets else None,
                                            "seeds": sorted({r["seed"] for r in recs}), "records": len(recs),
                                            "sets": sets}
     return out
@@ -335,6 +344,12 @@ def section_markdown(summary: dict) -> str:
             lines.append("| " + " | ".join([e["method"], e["readout"], ",".join(map(str, e["seeds"])), name,
                                             str(row["windows"]), _pct(first, first_sd),
                                             _pct(row.get("top2_is"), row.get("top2_is_sd_seeds")), split, rise]) + " |")
+    for e in summary.values():
+        if e["readout"] == "source" and e.get("session_offset_cosines"):
+            cos = ", ".join(f"{f} {c:+.2f}" for f, c in zip(FAULT_NAMES, e["session_offset_cosines"]))
+            lines += ["", f"{e['method']}: the session's healthy centre seen from the source healthy centre points "
+                          f"along the fault directions with mean cosines {cos} (the source readout's lean on a new "
+                          "session; commissioning removes it)."]
     lines += ["", headline(summary) if "score | source" in summary else "", ""]
     return "\n".join(lines)
 
