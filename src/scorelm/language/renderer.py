@@ -14,6 +14,15 @@ def render_answer(decision: int, question: str | None = None) -> str:
     return guidance(decision)
 
 
+def radome_also(decision: int, transmitters_low: bool) -> bool:
+    """Whether the guidance sends the inspection to the radome besides ``decision``'s own: a receiver
+    (degradation) decision whose transmitters read low. Foil covers receivers only, so a transmitter
+    deficit is a second fault's (a layer on the radome over them)."""
+    from scorelm.recordings import Fault
+
+    return int(decision) == Fault.DEGRADATION and bool(transmitters_low)
+
+
 def evidence_step(decision: int, evidence: dict | None) -> str | None:
     """A located inspection step from the measured antenna evidence (:mod:`scorelm.dsp.antennas`), or None.
 
@@ -31,10 +40,8 @@ def evidence_step(decision: int, evidence: dict | None) -> str | None:
     measured = describe(evidence)
     decision = int(decision)
     if decision == Fault.DEGRADATION:
-        # a receiver fault cannot lower a transmitter: transmitter deficits are a second fault's (a layer on
-        # the radome over them), the simultaneous-fault case of the compound study
         second = (" Transmitters read low as well, which a receiver fault cannot cause: inspect the radome over "
-                  "them for a blockage too.") if evidence["attenuated_tx"] else ""
+                  "them for a blockage too.") if radome_also(decision, evidence["attenuated_tx"]) else ""
         if evidence["attenuated_rx"]:
             return (f"{measured} Start the receiver inspection with those receivers: check their patches and "
                     f"feed lines for covering foil, tape or damage.{second}")

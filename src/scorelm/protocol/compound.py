@@ -106,19 +106,30 @@ def session_source(config: CompoundConfig):
 
 
 def build_session_frames(main: FrameSet, config: CompoundConfig, out: Path, workers: int = 1,
-                         progress: Callable[[str, int, int], None] | None = None) -> FrameSet:
-    """Run the main stores' front end over the counterfactual session once (stores under ``out/tokens``)."""
+                         progress: Callable[[str, int, int], None] | None = None, source=None) -> FrameSet:
+    """Run the main stores' front end over the counterfactual session once (stores under ``out/tokens``);
+    ``source`` defaults to :func:`session_source` of ``config``."""
     from ..io.stores import load_frameset
     from ..pipeline import extract_tokens, source_identity
     from .sessions import _frontend_of
 
-    source = session_source(config)
+    source = session_source(config) if source is None else source
     if source_identity(source.campaign) == str(main.meta.get("source", "")):
         raise DataError(str(out), f"session seed {config.session_seed} reproduces the main stores' campaign; "
                                   "choose another --session-seed")
     folder = Path(out) / "tokens"
     extract_tokens(source, folder, workers=workers, progress=progress, fe_config=_frontend_of(main))
     return load_frameset(folder, recordings=source.recordings())
+
+
+def commissioning_windows(windows: list[np.ndarray], config: CompoundConfig) -> list[np.ndarray]:
+    """The first ``config.commission_windows`` of the session's healthy windows; ValueError when no
+    healthy window would be left after them."""
+    k = config.commission_windows
+    if len(windows) <= k:
+        raise ValueError(f"the session's healthy drive has {len(windows)} {config.window}-frame windows; "
+                         f"commissioning needs more than {k}")
+    return windows[:k]
 
 
 def session_evidence(source, out: Path, config: CompoundConfig, workers: int = 1,
@@ -138,12 +149,7 @@ def session_evidence(source, out: Path, config: CompoundConfig, workers: int = 1
     cache.mkdir(parents=True, exist_ok=True)
     sid = source.identity()
     levels, index, quality = cached_levels(source, sid, BASE, cache, DEFAULT_BINS, None, workers, progress)
-    hw = quality_windows(index, quality, config.window)
-    k = config.commission_windows
-    if len(hw) <= k:
-        raise ValueError(f"the session's healthy drive has {len(hw)} {config.window}-frame windows; "
-                         f"commissioning needs more than {k}")
-    ref_pos = np.concatenate(hw[:k])
+    ref_pos = np.concatenate(commissioning_windows(quality_windows(index, quality, config.window), config))
     ref = AntennaReference.fit(levels[ref_pos], source.geometry.n_rx, where=f"{BASE} of the compound session")
     used = {int(i) for i in index[ref_pos]}
     rows = {}
@@ -166,17 +172,13 @@ def score_session(method, session: FrameSet, config: CompoundConfig) -> dict:
     readout's class order, the top-1 fault id and the top-2 fault ids (ascending) per window; and
     ``session_offset``: the commissioning centre minus the source healthy centre, its norm and its
     cosines with the four source fault directions (why the source readout leans one way on a new session)."""
-    healthy = session.subset(session.of_recording(BASE))
-    hw = make_windows(healthy, config.window)
-    k = config.commission_windows
-    if len(hw) <= k:
-        raise ValueError(f"the session's healthy drive has {len(hw)} {config.window}-frame windows; "
-                         f"commissioning needs more than {k}")
-    centre = window_means(method.embed(healthy), hw[:k]).mean(axis=0)
     if [int(c) for c in method.readout.classes] != [1, 2, 3, 4]:
         raise ValueError(f"the compound study needs a readout over the four faults; got classes {method.readout.classes}")
+    healthy = session.subset(session.of_recording(BASE))
+    hw = commissioning_windows(make_windows(healthy, config.window), config)
+    centre = window_means(method.embed(healthy), hw).mean(axis=0)
     readouts = {"source": method.readout, "commissioned": method.readout.recentred(centre)}
-    used = _shared_positions(healthy, hw[:k])
+    used = _shared_positions(healthy, hw)
     offset = centre - method.readout.mu0
     out = {r: {} for r in READOUTS}
     # where the session's own healthy drive sits for the source readout: its cosines with the fault directions
@@ -203,14 +205,14 @@ def score_session(method, session: FrameSet, config: CompoundConfig) -> dict:
 
 
 def run_fold(frames: FrameSet, session: FrameSet, target: str, seed: int, config: CompoundConfig, out: Path,
-             cache: Path, force: bool = False) -> tuple[dict, bool]:
+             cache: Path, force: bool = False, session_identity: str | None = None) -> tuple[dict, bool]:
     """Fit SCORE on ``target``'s fold (source only; the cache's encoder when present) and score the session.
 
     Returns (record, whether this call computed it). A done record is reused when its hash and the
-    session frames' identity match.
+    session frames' identity match (``session_identity``: that identity when the caller has it).
     """
     key = fold_record(frames, target, seed, config, out, STUDY_VERSION, "compound", force)
-    ident = data_identity(session)
+    ident = data_identity(session) if session_identity is None else session_identity
     if key.done is not None and key.done.get("session_identity") == ident:
         return key.done, False
     fit = fit_fold(frames, key.spec.name, seed, key.method, cache)
@@ -365,6 +367,7 @@ def guidance_names_both(records: list[dict], evidence: dict) -> dict:
     counts only through the top-2. Returns {pair name: {readout: {"scores_top2", "with_evidence",
     "windows"}}} for every blockage+degradation pair present.
     """
+    from ..language.renderer import radome_also
     from ..recordings import Fault
 
     out: dict = {}
@@ -382,7 +385,7 @@ def guidance_names_both(records: list[dict], evidence: dict) -> dict:
                 for start, t1, t2 in zip(e["start_index"], e["top1"], e["top2"]):
                     pair = sorted(t2) == [int(Fault.BLOCKAGE), int(Fault.DEGRADATION)]
                     top2 += pair
-                    both += pair or (t1 == int(Fault.DEGRADATION) and start in tx)
+                    both += pair or (t1 == int(Fault.DEGRADATION) and radome_also(t1, start in tx))
                     n += 1
             if n:
                 out.setdefault(name, {})[readout] = {"scores_top2": top2 / n, "with_evidence": both / n, "windows": n}
@@ -438,19 +441,20 @@ def run_compound(frames: FrameSet, configs: list[CompoundConfig], seeds: list[in
     sessions = {(c.profile, c.session_seed, c.severity, c.pairs, c.frames) for c in configs}
     if len(sessions) != 1:
         raise ValueError("run_compound: every config must describe the same counterfactual session")
-    session = build_session_frames(frames, configs[0], out, workers, store_progress)
-    evidence = session_evidence(session_source(configs[0]), out, configs[0], workers, store_progress)
+    source = session_source(configs[0])
+    session = build_session_frames(frames, configs[0], out, workers, store_progress, source=source)
+    session_ident = data_identity(session)
+    evidence = session_evidence(source, out, configs[0], workers, store_progress)
 
     def one(frames_, target, seed, config, out_, cache_):
-        return run_fold(frames_, session, target, seed, config, out_, cache_)
+        return run_fold(frames_, session, target, seed, config, out_, cache_, session_identity=session_ident)
 
     run_folds(one, frames, configs, seeds, out, cache, targets, progress)
     ident = data_identity(frames)
-    records = [r for r in study_records(out, ident, "compound")
-               if r.get("session_identity") == data_identity(session)]
+    records = [r for r in study_records(out, ident, "compound") if r.get("session_identity") == session_ident]
     summary = summarise(records)
     named = guidance_names_both(records, evidence)
-    write_json(Path(out) / "compound.json", {"data_identity": ident, "session_identity": data_identity(session),
+    write_json(Path(out) / "compound.json", {"data_identity": ident, "session_identity": session_ident,
                                              "records": sorted(r["key"] for r in records), "summary": summary,
                                              "evidence": evidence, "guidance_names_both": named})
     with atomic_path(Path(out) / "compound.section.md", ".md.part") as tmp:
@@ -460,4 +464,4 @@ def run_compound(frames: FrameSet, configs: list[CompoundConfig], seeds: list[in
 
 __all__ = ["CompoundConfig", "READOUTS", "build_session_frames", "entry_measures", "headline", "run_compound",
            "run_fold", "score_session", "section_markdown", "session_evidence", "session_source", "summarise",
-           "evidence_markdown", "guidance_markdown", "guidance_names_both", "pair_rises"]
+           "evidence_markdown", "guidance_markdown", "guidance_names_both", "pair_rises", "commissioning_windows"]
