@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from scorelm.dsp import FrontEndConfig
-from scorelm.dsp.antennas import AntennaReference, antenna_levels, describe
+from scorelm.dsp.antennas import AntennaReference, antenna_levels, describe, scene_offset
 from scorelm.errors import DataError
 
 from .conftest import Scatterer, make_frame
@@ -72,10 +72,26 @@ def test_a_loss_below_the_half_power_threshold_is_not_flagged_and_one_above_is(r
     assert reference.window_evidence(lv)["attenuated_rx"] == [13]
 
 
-def test_the_scene_offset_holds_while_a_quarter_of_the_receivers_is_unattenuated(reference, small_profile, mmwcas):
-    covered = {k: 20.0 for k in range(12)}                  # 12 of 16 receivers under foil
+def test_the_scene_offset_holds_while_a_single_antenna_of_a_side_is_clear(reference, small_profile, mmwcas):
+    covered = {k: 20.0 for k in range(15)}                  # 15 of 16 receivers under foil, RX 16 clear
     lv = _levels(_frames(small_profile, mmwcas, 5, seed0=500, rx_loss_db=covered), small_profile, mmwcas)
-    assert sorted(reference.window_evidence(lv)["attenuated_rx"]) == list(range(1, 13))
+    ev = reference.window_evidence(lv)
+    assert sorted(ev["attenuated_rx"]) == list(range(1, 16)) and ev["attenuated_tx"] == []
+    assert ev["deficit_rx_db"][15] < 1.0
+    # 11 of 12 transmitters behind a layer (slot 11 fires physical TX 1, the clear one)
+    lv = _levels(_frames(small_profile, mmwcas, 5, seed0=550, tx_loss_db={s: 8.0 for s in range(11)}),
+                 small_profile, mmwcas)
+    ev = reference.window_evidence(lv)
+    assert sorted(ev["attenuated_tx"]) == list(range(2, 13)) and ev["attenuated_rx"] == []
+
+
+def test_the_scene_offset_is_the_median_of_the_antennas_within_the_threshold_of_the_least_attenuated():
+    covered = np.array([[0.2, -0.2, 0.0] + [9.0] * 13])          # 13 of 16 under a layer, 3 clear
+    assert scene_offset(covered)[0, 0] == pytest.approx(0.0)
+    scatter = np.random.default_rng(0).normal(0.0, 0.3, (2000, 16))   # healthy scatter, sigma 0.3 dB
+    offset = scene_offset(scatter)[:, 0]
+    assert abs(offset.mean()) < 0.05                              # unbiased, where the minimum sits ~0.5 dB low
+    assert scatter.min(axis=1).mean() < -0.4
 
 
 def test_a_strong_radome_reflection_does_not_fill_in_the_loss_of_the_antennas_it_covers(mmwcas):

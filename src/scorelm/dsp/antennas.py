@@ -26,11 +26,22 @@ Per frame (complex64 (L, S, C), C = n_tx x n_rx virtual channels, channel = slot
    the TX one;
 4. deficit against a healthy reference ``ref`` (each antenna's mean healthy level):
    raw = ref - level; the scene's common power change (a nearer or stronger scatterer raises
-   every antenna alike) is removed as the lower quartile of raw over that side's antennas,
-   deficit = raw - quartile_25(raw). This assumes at least a quarter of each side (4 of 16
-   RX, 3 of 12 TX on the cascade; one antenna of a single chip's 4 RX / 3 TX) is unattenuated;
-   a loss common to a whole side is indistinguishable from a weaker scene and is left to the
-   fault scores.
+   every antenna alike) is removed per frame as the median raw deficit of that side's clear
+   antennas, deficit = raw - median{raw[k] : raw[k] <= min(raw) + threshold}. The clear
+   antennas are those that the flagging criterion below cannot call attenuated relative to the
+   least attenuated one. This assumes only that one antenna of each side is clear. A blockage
+   may cover most of the aperture: on the simultaneous-fault session a layer covers 13 of 16
+   receivers, and a lower-quartile offset (which assumed a quarter of each side clear) landed
+   on covered receivers and missed 7 of the 13. The minimum alone would need one clear antenna
+   too, but it is biased by the healthy scatter (the expected minimum of 16 values scattered by
+   sigma is about -1.8 sigma): measured on the simulated campaign, the largest clear-antenna
+   window deficit is 2.5 dB with the minimum, 1.8 dB with the quartile and 1.5 dB with the
+   clear-set median, against the 3 dB threshold. Two limits remain. Covered antennas whose loss
+   is below the threshold join the clear set and, if they are most of it, raise the offset by
+   up to their loss. An antenna that reads louder than its healthy reference by more than the
+   threshold becomes the reference point and raises every other deficit; nothing in the fault
+   model makes an antenna louder by more than its drift (0.2-0.3 dB). A loss common to a whole
+   side is indistinguishable from a weaker scene and is left to the fault scores.
 
 A window's evidence is the mean deficit over its frames; an antenna is reported as attenuated
 when that mean exceeds ``threshold_db``. The default 3 dB is the half-power criterion. It
@@ -55,8 +66,6 @@ from .spectra import range_fft_kept
 DEFAULT_THRESHOLD_DB = 3.0
 #: Strongest range bins per frame that set an antenna's level.
 DEFAULT_BINS = 16
-#: Fraction of a side's antennas assumed unattenuated (the scene offset is this quantile of the raw deficits).
-SCENE_QUANTILE = 0.25
 #: Power floor before the logarithm, counts^2: keeps a dead antenna at a finite (very low) level.
 POWER_FLOOR = 1e-12
 #: Range window of the levels (see step 1 of the module docstring); references record it.
@@ -101,9 +110,11 @@ def _hann(n_samples: int) -> np.ndarray:
     return w
 
 
-def scene_offset(raw: np.ndarray) -> np.ndarray:
-    """The common (scene) part of raw deficits (..., n): their lower quartile over the antennas, dB."""
-    return np.quantile(raw, SCENE_QUANTILE, axis=-1, keepdims=True)
+def scene_offset(raw: np.ndarray, width_db: float = DEFAULT_THRESHOLD_DB) -> np.ndarray:
+    """The common (scene) part of raw deficits (..., n) dB -> (..., 1) dB: the median over the clear
+    antennas, those within ``width_db`` of the least attenuated one (module docstring, step 4)."""
+    clear = np.where(raw <= raw.min(axis=-1, keepdims=True) + width_db, raw, np.nan)
+    return np.nanmedian(clear, axis=-1, keepdims=True)
 
 
 @dataclass(frozen=True)
@@ -148,10 +159,10 @@ class AntennaReference:
             raise ValueError(f"threshold_db must be positive; got {threshold_db}")
         ref, spread = [], []
         for side in (levels[:, :n_rx], levels[:, n_rx:]):
-            rel = side - scene_offset(side)       # a louder or quieter healthy frame does not move the reference
+            rel = side - scene_offset(side, threshold_db)    # a louder or quieter healthy frame does not move it
             ref.append(rel.mean(axis=0))
             dev = ref[-1] - rel
-            spread.append((dev - scene_offset(dev)).std(axis=0))
+            spread.append((dev - scene_offset(dev, threshold_db)).std(axis=0))
         return cls(tuple(map(float, np.concatenate(ref))), tuple(map(float, np.concatenate(spread))), int(n_rx),
                    int(levels.shape[0]), float(threshold_db), int(n_bins))
 
@@ -162,7 +173,7 @@ class AntennaReference:
             raise DataError("antenna levels", f"expected {self.n_rx} receivers + {self.n_tx} transmitters; "
                                               f"got shape {levels.shape}")
         raw = np.asarray(self.level_db)[None, :] - levels
-        return np.concatenate([s - scene_offset(s) for s in self._sides(raw).values()], axis=-1)
+        return np.concatenate([s - scene_offset(s, self.threshold_db) for s in self._sides(raw).values()], axis=-1)
 
     def window_evidence(self, levels: np.ndarray) -> dict:
         """Evidence of one window from its frames' levels (frames, n_rx + n_tx), dB.

@@ -41,7 +41,8 @@ from ..radar import DEFAULT_GEOMETRY
 from ..recordings import RECORDING_NAMES, Fault, FrameSource
 from .windows import CENTRE_WINDOW, consecutive_runs, split_windows
 
-STUDY_VERSION = 2                # 2: levels through a Hann range window (dsp.antennas)
+STUDY_VERSION = 3                # 2: levels through a Hann range window; 3: scene offset = median of the clear antennas
+LEVELS_VERSION = 2               # key of the level caches: 2 = Hann range window (levels unchanged by version 3)
 HEALTHY = "healthy"
 #: Faults whose second acquisition setting covers more antennas (blockage 30 -> 60 %, foil 6 -> 10 RX).
 EXTENT_FAULTS = ("blockage", "degradation")
@@ -69,7 +70,7 @@ def source_truth(source: FrameSource, rec: str) -> dict[str, list[int]] | None:
 
 
 def _levels_key(source_id: str, rec: str, n_bins: int, max_frames: int | None) -> str:
-    blob = json.dumps([STUDY_VERSION, source_id, rec, n_bins, max_frames], sort_keys=True)
+    blob = json.dumps([LEVELS_VERSION, source_id, rec, n_bins, max_frames], sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
@@ -259,7 +260,7 @@ def section_markdown(result: dict) -> str:
     lines = ["### Per-antenna evidence channel (beyond the paper)", "",
              f"Receivers and transmitters reading more than {ref['threshold_db']:.0f} dB below a healthy reference "
              f"({result['reference_frames']} frames of the healthy recording's first half; the scene's common power "
-             f"change removed as the lower quartile over each side's antennas) are reported as attenuated, per "
+             f"change removed as the median deficit of each side's clear antennas, those within the threshold of the least attenuated one) are reported as attenuated, per "
              f"{result['window']}-frame window. Truth: antennas under the blockage layer or the foil. Healthy "
              "rows use only the second half of the healthy recording. Exact: both flagged sets equal the truth.", "",
              "| recording | windows | exact % | side | flagged / window | truth | precision % | recall % "
