@@ -91,6 +91,32 @@ def main() -> None:
     ok_median, ok_ratio = np.median(fast) <= TARGET_MEDIAN_MS, ratio >= TARGET_SPEEDUP
     print(f"targets: median <= {TARGET_MEDIAN_MS:g} ms: {'met' if ok_median else 'missed'}; "
           f">= {TARGET_SPEEDUP:g}x: {'met' if ok_ratio else 'missed'}")
+    evidence_levels(frame, geometry, fe.config, args)
+
+
+def evidence_levels(frame, geometry, config, args) -> None:
+    """The per-antenna evidence levels (dsp.antennas) against their plain twin in the same run: the
+    NumPy mean removal and window, and the eager finiteness check over the whole frame."""
+    from scorelm.dsp import antennas as ant
+
+    def twin():
+        if not np.isfinite(frame).all():
+            raise ValueError("non-finite frame")
+        fused = ant.demean_window
+        ant.demean_window = ant.demean_window_ref
+        try:
+            return ant.antenna_levels(frame, geometry=geometry, config=config)
+        finally:
+            ant.demean_window = fused
+
+    with threadpool_limits(limits=1):
+        fast_lv = ant.antenna_levels(frame, geometry=geometry, config=config)
+        same = np.allclose(fast_lv, twin(), atol=1e-4)
+        fast = time_ms(lambda: ant.antenna_levels(frame, geometry=geometry, config=config), args.warmup, args.repeats)
+        ref = time_ms(twin, max(1, args.warmup // 10), args.ref_repeats)
+    print(f"evidence levels: fused {np.median(fast[0]):.2f} ms (CPU {np.median(fast[1]):.2f}), NumPy twin "
+          f"{np.median(ref[0]):.2f} ms (CPU {np.median(ref[1]):.2f}): {np.median(ref[1]) / np.median(fast[1]):.1f}x CPU; "
+          f"levels agree to 1e-4 dB: {same}")
 
 
 if __name__ == "__main__":

@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from scorelm.dsp import FrontEndConfig
-from scorelm.dsp.antennas import AntennaReference, antenna_levels, describe, scene_offset
+from scorelm.dsp.antennas import (AntennaReference, antenna_levels, demean_window, demean_window_ref, describe,
+                                  scene_offset)
 from scorelm.errors import DataError
 
 from .conftest import Scatterer, make_frame
@@ -118,6 +119,17 @@ def test_a_strong_radome_reflection_does_not_fill_in_the_loss_of_the_antennas_it
     ev = ref.window_evidence(frames(4, True))
     assert sorted(ev["attenuated_rx"]) == [3, 7] and ev["attenuated_tx"] == []
     assert ev["deficit_rx_db"][2] == pytest.approx(8.0, abs=1.0) and ev["deficit_rx_db"][6] == pytest.approx(8.0, abs=1.0)
+
+
+def test_the_fused_mean_removal_and_window_agree_with_their_numpy_twin():
+    rng = np.random.default_rng(3)
+    x = ((rng.standard_normal((5, 64, 24)) + 1j * rng.standard_normal((5, 64, 24))) * 300 + (40 - 7j)).astype(np.complex64)
+    w = np.hanning(64).astype(np.float32)
+    fast = demean_window(x, w)
+    assert fast.dtype == np.complex64 and fast.shape == x.shape
+    np.testing.assert_allclose(fast, demean_window_ref(x, w), rtol=0, atol=1e-4 * np.abs(x).max())
+    shifted = demean_window((x + np.complex64(900 + 300j)).astype(np.complex64), w)   # an ADC offset changes nothing
+    np.testing.assert_allclose(shifted, fast, rtol=0, atol=1e-3 * np.abs(x).max())
 
 
 def test_bad_frames_are_refused_with_the_place_named(small_profile, mmwcas):

@@ -62,6 +62,11 @@ from ..radar import DEFAULT_GEOMETRY, CascadeGeometry
 from .frontend import FrontEndConfig
 from .spectra import range_fft_kept
 
+try:
+    import numba as _nb
+except ImportError:  # pragma: no cover - numba is a dependency; the twin keeps the module usable without it
+    _nb = None
+
 #: Half-power criterion, dB (see the module docstring for the physical scale on both sides).
 DEFAULT_THRESHOLD_DB = 3.0
 #: Strongest range bins per frame that set an antenna's level.
@@ -88,10 +93,7 @@ def antenna_levels(frame: np.ndarray, n_bins: int = DEFAULT_BINS, geometry: Casc
     if frame.ndim != 3 or frame.shape[2] != geometry.n_channels or frame.shape[1] < hi:
         raise DataError(where or "frame", f"expected a complex (loops, samples >= {hi}, {geometry.n_channels}) "
                                           f"frame; got shape {frame.shape}")
-    if not np.isfinite(frame).all():
-        raise DataError(where or "frame", "frame holds NaN or infinite samples")
-    x = frame.astype(np.complex64, copy=False)
-    x = (x - x.mean(axis=1, keepdims=True)) * _hann(frame.shape[1])[None, :, None]
+    x = demean_window(frame.astype(np.complex64, copy=False), _hann(frame.shape[1]))
     spec = range_fft_kept(x, lo, hi)                                               # (L, R, C)
     power = (spec.real ** 2 + spec.imag ** 2).mean(axis=0)                         # (R, C)
     power = power.reshape(power.shape[0], geometry.n_tx, geometry.n_rx)            # (R, slot, rx)
@@ -99,8 +101,48 @@ def antenna_levels(frame: np.ndarray, n_bins: int = DEFAULT_BINS, geometry: Casc
     top = power[np.argsort(power.sum(axis=(1, 2)))[-k:]].mean(axis=0).astype(np.float64)   # (slot, rx)
     tx = np.empty(geometry.n_tx)
     tx[np.asarray(geometry.tx_order) - 1] = top.mean(axis=1)                       # slot -> physical TX
-    return 10.0 * np.log10(np.concatenate([top.mean(axis=0), tx]) + POWER_FLOOR)
+    levels = 10.0 * np.log10(np.concatenate([top.mean(axis=0), tx]) + POWER_FLOOR)
+    if not np.isfinite(levels).all():     # a NaN or infinite sample reaches every level of its chirp's channel
+        raise DataError(where or "frame", "frame holds NaN or infinite samples" if not np.isfinite(frame).all()
+                        else "frame overflows float32 in its range spectrum; expected ADC-scale samples")
+    return levels
 
+
+def demean_window_ref(x: np.ndarray, window: np.ndarray) -> np.ndarray:
+    """Plain NumPy twin of :func:`demean_window`: (x - mean over samples) * window, (L, S, C) complex64."""
+    return (x - x.mean(axis=1, keepdims=True)) * window[None, :, None]
+
+
+if _nb is not None:
+    @_nb.njit(cache=True, fastmath={"nsz", "arcp", "contract", "afn", "reassoc"}, nogil=True)
+    def _demean_window_kernel(x, w, out):  # pragma: no cover - compiled
+        n_l, n_s, n_c = x.shape
+        acc = np.empty(n_c, np.complex64)
+        inv = np.float32(1.0 / n_s)
+        for l in range(n_l):
+            acc[:] = 0
+            for s in range(n_s):                  # channels contiguous: vectorised sums per channel
+                for c in range(n_c):
+                    acc[c] += x[l, s, c]
+            for c in range(n_c):
+                acc[c] *= inv
+            for s in range(n_s):
+                ws = w[s]
+                for c in range(n_c):
+                    out[l, s, c] = (x[l, s, c] - acc[c]) * ws
+        return out
+
+
+def demean_window(x: np.ndarray, window: np.ndarray) -> np.ndarray:
+    """Step 1's time-domain part in one pass: ADC mean over samples removed, then the range window.
+
+    x: (L, S, C) complex64 ADC samples; window: (S,) float32. Returns a new (L, S, C) complex64
+    array. A fused numba kernel (two passes over x instead of four, no temporaries); the NumPy
+    twin is :func:`demean_window_ref`.
+    """
+    if _nb is None or x.dtype != np.complex64 or window.dtype != np.float32:
+        return demean_window_ref(x, window).astype(np.complex64, copy=False)
+    return _demean_window_kernel(np.ascontiguousarray(x), window, np.empty(x.shape, np.complex64))
 
 @lru_cache(maxsize=8)
 def _hann(n_samples: int) -> np.ndarray:
