@@ -91,32 +91,30 @@ def main() -> None:
     ok_median, ok_ratio = np.median(fast) <= TARGET_MEDIAN_MS, ratio >= TARGET_SPEEDUP
     print(f"targets: median <= {TARGET_MEDIAN_MS:g} ms: {'met' if ok_median else 'missed'}; "
           f">= {TARGET_SPEEDUP:g}x: {'met' if ok_ratio else 'missed'}")
-    evidence_levels(frame, geometry, fe.config, args)
+    evidence_levels(frame, fe, args)
 
 
-def evidence_levels(frame, geometry, config, args) -> None:
-    """The per-antenna evidence levels (dsp.antennas) against their plain twin in the same run: the
-    NumPy mean removal and window, and the eager finiteness check over the whole frame."""
-    from scorelm.dsp import antennas as ant
+def evidence_levels(frame, fe, args) -> None:
+    """The per-antenna evidence levels (dsp.antennas) in the same run: standalone (its own range FFT, the
+    window in the frequency domain) against the time-domain twin, and inside the front end's pass (its
+    range FFT reused) against the front end followed by the standalone levels."""
+    from scorelm.dsp.antennas import antenna_levels, antenna_levels_ref
 
-    def twin():
-        if not np.isfinite(frame).all():
-            raise ValueError("non-finite frame")
-        fused = ant.demean_window
-        ant.demean_window = ant.demean_window_ref
-        try:
-            return ant.antenna_levels(frame, geometry=geometry, config=config)
-        finally:
-            ant.demean_window = fused
-
+    geometry, config = fe.geometry, fe.config
     with threadpool_limits(limits=1):
-        fast_lv = ant.antenna_levels(frame, geometry=geometry, config=config)
-        same = np.allclose(fast_lv, twin(), atol=1e-4)
-        fast = time_ms(lambda: ant.antenna_levels(frame, geometry=geometry, config=config), args.warmup, args.repeats)
-        ref = time_ms(twin, max(1, args.warmup // 10), args.ref_repeats)
-    print(f"evidence levels: fused {np.median(fast[0]):.2f} ms (CPU {np.median(fast[1]):.2f}), NumPy twin "
+        fast_lv = antenna_levels(frame, geometry=geometry, config=config)
+        same = np.allclose(fast_lv, antenna_levels_ref(frame, geometry=geometry, config=config), atol=1e-3)
+        fast = time_ms(lambda: antenna_levels(frame, geometry=geometry, config=config), args.warmup, args.repeats)
+        ref = time_ms(lambda: antenna_levels_ref(frame, geometry=geometry, config=config),
+                      max(1, args.warmup // 10), args.ref_repeats)
+        shared = time_ms(lambda: fe.process(frame, 0.5, antenna_bins=16), args.warmup, args.repeats)
+        apart = time_ms(lambda: (fe.process(frame, 0.5), antenna_levels(frame, geometry=geometry, config=config)),
+                        args.warmup, args.repeats)
+    print(f"evidence levels: standalone {np.median(fast[0]):.2f} ms (CPU {np.median(fast[1]):.2f}), time-domain twin "
           f"{np.median(ref[0]):.2f} ms (CPU {np.median(ref[1]):.2f}): {np.median(ref[1]) / np.median(fast[1]):.1f}x CPU; "
-          f"levels agree to 1e-4 dB: {same}")
+          f"agree to 1e-3 dB: {same}")
+    print(f"front end + levels: one pass {np.median(shared[0]):.2f} ms (CPU {np.median(shared[1]):.2f}), two passes "
+          f"{np.median(apart[0]):.2f} ms (CPU {np.median(apart[1]):.2f}): {np.median(apart[1]) / np.median(shared[1]):.2f}x CPU")
 
 
 if __name__ == "__main__":

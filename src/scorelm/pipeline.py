@@ -174,17 +174,12 @@ def _front_end_chunk(args, with_levels: bool):
     infos = _WORKER["infos"]
     if rec not in infos:
         infos[rec] = src.frame_infos(rec)
-    if with_levels:
-        from .dsp.antennas import antenna_levels
-
-        n_bins, geometry, fe_config = _WORKER["levels_args"]
+    n_bins = _WORKER["levels_args"][0] if with_levels else None     # the front end's geometry and config
     res = []
     for p in positions:
         try:
-            frame = src.read(rec, p)
-            ft = fe.process(frame, infos[rec][p].ego_speed_m_s)
-            res.append((p, (ft, antenna_levels(frame, n_bins, geometry, fe_config, where=f"{rec} frame {p}"))
-                        if with_levels else ft))
+            ft = fe.process(src.read(rec, p), infos[rec][p].ego_speed_m_s, antenna_bins=n_bins)
+            res.append((p, (ft, ft.antenna_levels) if with_levels else ft))
         except DataError as exc:
             raise DataError(exc.where, f"{exc.problem} (recording {rec}, frame {p})") from None
     return res

@@ -3,8 +3,10 @@ import numpy as np
 import pytest
 
 from scorelm.dsp import FrontEndConfig
-from scorelm.dsp.antennas import (AntennaReference, antenna_levels, demean_window, demean_window_ref, describe,
-                                  scene_offset)
+from scorelm.dsp.antennas import (AntennaReference, antenna_levels, antenna_levels_ref, describe, hann_power,
+                                  hann_power_ref, scene_offset)
+from scorelm.dsp.frontend import FrontEnd
+from scorelm.dsp.spectra import range_fft
 from scorelm.errors import DataError
 
 from .conftest import Scatterer, make_frame
@@ -121,15 +123,32 @@ def test_a_strong_radome_reflection_does_not_fill_in_the_loss_of_the_antennas_it
     assert ev["deficit_rx_db"][2] == pytest.approx(8.0, abs=1.0) and ev["deficit_rx_db"][6] == pytest.approx(8.0, abs=1.0)
 
 
-def test_the_fused_mean_removal_and_window_agree_with_their_numpy_twin():
+def test_the_frequency_domain_window_equals_the_time_domain_definition(small_profile, mmwcas):
+    cfg = FrontEndConfig.for_radar(small_profile)
+    frame = (_frames(small_profile, mmwcas, 1)[0] + np.complex64(500 - 200j)).astype(np.complex64)   # an ADC offset
+    np.testing.assert_allclose(antenna_levels(frame, geometry=mmwcas, config=cfg),
+                               antenna_levels_ref(frame, geometry=mmwcas, config=cfg), rtol=0, atol=1e-3)
+
+
+@pytest.mark.parametrize("lo,hi", [(0, 9), (1, 12), (5, 64)])
+def test_the_fused_windowed_power_agrees_with_its_numpy_twin_at_every_bin_range(lo, hi):
     rng = np.random.default_rng(3)
     x = ((rng.standard_normal((5, 64, 24)) + 1j * rng.standard_normal((5, 64, 24))) * 300 + (40 - 7j)).astype(np.complex64)
-    w = np.hanning(64).astype(np.float32)
-    fast = demean_window(x, w)
-    assert fast.dtype == np.complex64 and fast.shape == x.shape
-    np.testing.assert_allclose(fast, demean_window_ref(x, w), rtol=0, atol=1e-4 * np.abs(x).max())
-    shifted = demean_window((x + np.complex64(900 + 300j)).astype(np.complex64), w)   # an ADC offset changes nothing
-    np.testing.assert_allclose(shifted, fast, rtol=0, atol=1e-3 * np.abs(x).max())
+    full = range_fft(x)
+    fast, ref = hann_power(full, lo, hi), hann_power_ref(full, lo, hi)
+    assert fast.shape == ref.shape == (hi - lo, 24) and fast.dtype == np.float32
+    np.testing.assert_allclose(fast, ref, rtol=1e-4)
+    windowed = (x - x.mean(axis=1, keepdims=True)) * (0.5 - 0.5 * np.cos(2 * np.pi * np.arange(64) / 64))[None, :, None]
+    direct = (np.abs(np.fft.fft(windowed, axis=1)[:, lo:hi]) ** 2).mean(axis=0)
+    np.testing.assert_allclose(fast, direct, rtol=1e-3, atol=1e-3 * direct.max())
+
+
+def test_the_front_end_gives_the_same_levels_from_its_own_range_fft(small_profile, mmwcas):
+    cfg = FrontEndConfig.for_radar(small_profile)
+    frame = _frames(small_profile, mmwcas, 1)[0]
+    ft = FrontEnd(small_profile, mmwcas, cfg).process(frame, antenna_bins=8)
+    np.testing.assert_allclose(ft.antenna_levels, antenna_levels(frame, 8, mmwcas, cfg), rtol=0, atol=1e-6)
+    assert FrontEnd(small_profile, mmwcas, cfg).process(frame).antenna_levels is None
 
 
 def test_bad_frames_are_refused_with_the_place_named(small_profile, mmwcas):
@@ -154,6 +173,9 @@ def test_the_reference_round_trips_and_a_damaged_one_is_named(reference):
     old = reference.to_dict()
     del old["range_window"]                                   # written before the levels had a range window
     with pytest.raises(DataError, match="rectangular range window.*fit the reference again"):
+        AntennaReference.from_dict(old, where="bundle/antennas.json")
+    old["range_window"] = "hann"                              # the symmetric Hann window of earlier levels
+    with pytest.raises(DataError, match="a hann range window.*hann-periodic"):
         AntennaReference.from_dict(old, where="bundle/antennas.json")
 
 

@@ -72,6 +72,21 @@ def test_a_cache_of_another_input_is_refused_by_name(result, ci_campaign):
         run_antenna_study(load_campaign(ci_campaign), "another", out, window=5, max_frames=FRAMES)
 
 
+def test_a_cache_of_an_earlier_level_definition_is_refused_with_its_version(result, ci_campaign, tmp_path):
+    import shutil
+
+    out, _ = result
+    stale = tmp_path / "stale"
+    shutil.copytree(out / "levels", stale / "levels")
+    path = stale / "levels" / "healthy.npz"
+    with np.load(path) as z:
+        kept = {k: z[k] for k in z.files if k != "levels_version"}     # as written before the version field
+    with open(path, "wb") as fh:
+        np.savez(fh, **kept)
+    with pytest.raises(DataError, match=r"healthy\.npz.*level definition \(version 2; this is 3"):
+        run_antenna_study(load_campaign(ci_campaign), "ci", stale, window=5, max_frames=FRAMES)
+
+
 def test_a_frame_with_an_all_zero_device_leaves_the_windows_like_in_the_protocol(ci_campaign, tmp_path):
     camp = load_campaign(ci_campaign)
 

@@ -6,8 +6,13 @@ deterministic evidence channel for such statements, computed from raw IQ only.
 
 Per frame (complex64 (L, S, C), C = n_tx x n_rx virtual channels, channel = slot x n_rx + rx):
 
-1. range FFT of every chirp, ADC mean removed and a Hann window over the samples, over the
-   front end's kept bins ``lo..hi-1``: X[l, r, c]. The window is there for the radome: a
+1. range FFT of every chirp, ADC mean removed and a periodic (DFT-even) Hann window
+   w[n] = 0.5 - 0.5 cos(2 pi n / S) over the S samples, over the front end's kept bins
+   ``lo..hi-1``: X[l, r, c]. The window is applied in the frequency domain, where it is exact:
+   with F the unwindowed range FFT and F[0] := 0 (the mean removal),
+   X[r] = 0.5 F[r] - 0.25 (F[r - 1] + F[r + 1])  (bins modulo S),
+   so the front end's own range FFT serves (:func:`levels_from_spectrum`), and
+   :func:`antenna_levels_ref` is the time-domain twin. The window is there for the radome: a
    blockage layer reflects at a few cm (range bin 0-1) at about -22 dB of the transmit power
    on a covered pair, some 20-40 dB above the scene's returns in the kept bins. Without a
    window its sidelobes (-13 dB, falling as 1/k) leak into every kept bin and fill in the very
@@ -60,7 +65,7 @@ import numpy as np
 from ..errors import DataError
 from ..radar import DEFAULT_GEOMETRY, CascadeGeometry
 from .frontend import FrontEndConfig
-from .spectra import range_fft_kept
+from .spectra import range_fft
 
 try:
     import numba as _nb
@@ -74,7 +79,7 @@ DEFAULT_BINS = 16
 #: Power floor before the logarithm, counts^2: keeps a dead antenna at a finite (very low) level.
 POWER_FLOOR = 1e-12
 #: Range window of the levels (see step 1 of the module docstring); references record it.
-RANGE_WINDOW = "hann"
+RANGE_WINDOW = "hann-periodic"
 SIDES = ("rx", "tx")
 
 
@@ -88,66 +93,99 @@ def antenna_levels(frame: np.ndarray, n_bins: int = DEFAULT_BINS, geometry: Casc
     shape or non-finite samples.
     """
     cfg = config or FrontEndConfig()
-    lo, hi = cfg.range_bin_lo, cfg.range_bin_hi
+    hi = cfg.range_bin_hi
     frame = np.asarray(frame)
     if frame.ndim != 3 or frame.shape[2] != geometry.n_channels or frame.shape[1] < hi:
         raise DataError(where or "frame", f"expected a complex (loops, samples >= {hi}, {geometry.n_channels}) "
                                           f"frame; got shape {frame.shape}")
-    x = demean_window(frame.astype(np.complex64, copy=False), _hann(frame.shape[1]))
-    spec = range_fft_kept(x, lo, hi)                                               # (L, R, C)
-    power = (spec.real ** 2 + spec.imag ** 2).mean(axis=0)                         # (R, C)
+    x = frame.astype(np.complex64, copy=False)
+    return levels_from_spectrum(range_fft(x), n_bins, geometry, cfg, where, frame=x)
+
+
+def levels_from_spectrum(range_full: np.ndarray, n_bins: int = DEFAULT_BINS, geometry: CascadeGeometry = DEFAULT_GEOMETRY,
+                         config: FrontEndConfig | None = None, where: str = "", frame: np.ndarray | None = None) -> np.ndarray:
+    """:func:`antenna_levels` from a frame's unwindowed range FFT (L, S, C) complex64 (``spectra.range_fft``;
+    the front end's ``Spectra.range_full``), the window applied as its three-bin frequency-domain form.
+
+    ``frame`` (optional) is only read to name the problem when the levels are not finite.
+    """
+    cfg = config or FrontEndConfig()
+    power = hann_power(range_full, cfg.range_bin_lo, cfg.range_bin_hi)                 # (R, C)
+    levels = _levels_of_power(power, n_bins, geometry)
+    if not np.isfinite(levels).all():     # a NaN or infinite sample reaches every level of its chirp's channel
+        bad = frame is None or not np.isfinite(frame).all()
+        raise DataError(where or "frame", "frame holds NaN or infinite samples" if bad
+                        else "frame overflows float32 in its range spectrum; expected ADC-scale samples")
+    return levels
+
+
+def _levels_of_power(power: np.ndarray, n_bins: int, geometry: CascadeGeometry) -> np.ndarray:
+    """Steps 2-3: (R, C) loop-mean power -> (n_rx + n_tx,) levels, dB."""
     power = power.reshape(power.shape[0], geometry.n_tx, geometry.n_rx)            # (R, slot, rx)
     k = min(int(n_bins), power.shape[0])
     top = power[np.argsort(power.sum(axis=(1, 2)))[-k:]].mean(axis=0).astype(np.float64)   # (slot, rx)
     tx = np.empty(geometry.n_tx)
     tx[np.asarray(geometry.tx_order) - 1] = top.mean(axis=1)                       # slot -> physical TX
-    levels = 10.0 * np.log10(np.concatenate([top.mean(axis=0), tx]) + POWER_FLOOR)
-    if not np.isfinite(levels).all():     # a NaN or infinite sample reaches every level of its chirp's channel
-        raise DataError(where or "frame", "frame holds NaN or infinite samples" if not np.isfinite(frame).all()
-                        else "frame overflows float32 in its range spectrum; expected ADC-scale samples")
-    return levels
+    return 10.0 * np.log10(np.concatenate([top.mean(axis=0), tx]) + POWER_FLOOR)
 
 
-def demean_window_ref(x: np.ndarray, window: np.ndarray) -> np.ndarray:
-    """Plain NumPy twin of :func:`demean_window`: (x - mean over samples) * window, (L, S, C) complex64."""
-    return (x - x.mean(axis=1, keepdims=True)) * window[None, :, None]
+def antenna_levels_ref(frame: np.ndarray, n_bins: int = DEFAULT_BINS, geometry: CascadeGeometry = DEFAULT_GEOMETRY,
+                       config: FrontEndConfig | None = None) -> np.ndarray:
+    """Plain twin of :func:`antenna_levels` by the definition: ADC mean removed and the periodic Hann
+    window applied in time, range FFT, kept bins, loop-mean power, then steps 2-3."""
+    cfg = config or FrontEndConfig()
+    x = np.asarray(frame).astype(np.complex64)
+    x = (x - x.mean(axis=1, keepdims=True)) * _hann(x.shape[1])[None, :, None]
+    spec = range_fft(x.astype(np.complex64))[:, cfg.range_bin_lo:cfg.range_bin_hi, :]
+    return _levels_of_power((np.abs(spec) ** 2).mean(axis=0), n_bins, geometry)
+
+
+def hann_power_ref(range_full: np.ndarray, lo: int, hi: int) -> np.ndarray:
+    """NumPy twin of :func:`hann_power`: (L, S, C) unwindowed range FFT -> (hi - lo, C) float32 loop-mean
+    power of the mean-removed, Hann-windowed spectrum at bins lo..hi-1."""
+    n_s = range_full.shape[1]
+    f = range_full.copy()
+    f[:, 0, :] = 0
+    k = np.arange(lo, hi)
+    x = 0.5 * f[:, k, :] - 0.25 * (f[:, (k - 1) % n_s, :] + f[:, (k + 1) % n_s, :])
+    return (x.real ** 2 + x.imag ** 2).mean(axis=0).astype(np.float32)
 
 
 if _nb is not None:
     @_nb.njit(cache=True, fastmath={"nsz", "arcp", "contract", "afn", "reassoc"}, nogil=True)
-    def _demean_window_kernel(x, w, out):  # pragma: no cover - compiled
-        n_l, n_s, n_c = x.shape
-        acc = np.empty(n_c, np.complex64)
-        inv = np.float32(1.0 / n_s)
+    def _hann_power_kernel(f, lo, hi, out):  # pragma: no cover - compiled
+        n_l, n_s, n_c = f.shape
+        out[:, :] = 0
         for l in range(n_l):
-            acc[:] = 0
-            for s in range(n_s):                  # channels contiguous: vectorised sums per channel
-                for c in range(n_c):
-                    acc[c] += x[l, s, c]
+            for r in range(lo, hi):
+                rm, rp = (r - 1) % n_s, (r + 1) % n_s
+                gm = np.float32(0.0) if rm == 0 else np.float32(0.25)       # F[0] := 0, the mean removal
+                gp = np.float32(0.0) if rp == 0 else np.float32(0.25)
+                g0 = np.float32(0.0) if r == 0 else np.float32(0.5)
+                o = out[r - lo]
+                for c in range(n_c):                  # channels contiguous: vectorised
+                    x = g0 * f[l, r, c] - gm * f[l, rm, c] - gp * f[l, rp, c]
+                    o[c] += x.real * x.real + x.imag * x.imag
+        inv = np.float32(1.0 / n_l)
+        for r in range(hi - lo):
             for c in range(n_c):
-                acc[c] *= inv
-            for s in range(n_s):
-                ws = w[s]
-                for c in range(n_c):
-                    out[l, s, c] = (x[l, s, c] - acc[c]) * ws
+                out[r, c] *= inv
         return out
 
 
-def demean_window(x: np.ndarray, window: np.ndarray) -> np.ndarray:
-    """Step 1's time-domain part in one pass: ADC mean over samples removed, then the range window.
+def hann_power(range_full: np.ndarray, lo: int, hi: int) -> np.ndarray:
+    """Loop-mean power (hi - lo, C) float32, counts^2, of the ADC-mean-removed, periodic-Hann-windowed
+    range spectrum at bins lo..hi-1, from the unwindowed range FFT (L, S, C) complex64 (step 1-2 of the
+    module docstring). One fused numba pass; the NumPy twin is :func:`hann_power_ref`."""
+    if _nb is None or range_full.dtype != np.complex64:
+        return hann_power_ref(range_full, lo, hi)
+    return _hann_power_kernel(range_full, int(lo), int(hi), np.empty((hi - lo, range_full.shape[2]), np.float32))
 
-    x: (L, S, C) complex64 ADC samples; window: (S,) float32. Returns a new (L, S, C) complex64
-    array. A fused numba kernel (two passes over x instead of four, no temporaries); the NumPy
-    twin is :func:`demean_window_ref`.
-    """
-    if _nb is None or x.dtype != np.complex64 or window.dtype != np.float32:
-        return demean_window_ref(x, window).astype(np.complex64, copy=False)
-    return _demean_window_kernel(np.ascontiguousarray(x), window, np.empty(x.shape, np.complex64))
 
 @lru_cache(maxsize=8)
 def _hann(n_samples: int) -> np.ndarray:
-    """(n_samples,) float32 Hann window (read-only)."""
-    w = np.hanning(n_samples).astype(np.float32)
+    """(n_samples,) float32 periodic Hann window, 0.5 - 0.5 cos(2 pi n / n_samples) (read-only)."""
+    w = (0.5 - 0.5 * np.cos(2 * np.pi * np.arange(n_samples) / n_samples)).astype(np.float32)
     w.flags.writeable = False
     return w
 

@@ -102,6 +102,8 @@ class FrameTokens:
     quality_ok:    bool               False when a receiving device is all zero
     fallback_used: bool               no local maximum passed the 12 dB threshold
     noise_floor_db: float             detection map's 5th-percentile level, dB
+    antenna_levels: (n_rx + n_tx,) float64 or None  per-antenna evidence levels, dB (``dsp.antennas``),
+                                      when :meth:`FrontEnd.process` was asked for them
     """
 
     tokens: np.ndarray
@@ -111,6 +113,7 @@ class FrameTokens:
     quality_ok: bool
     fallback_used: bool
     noise_floor_db: float = float("nan")
+    antenna_levels: np.ndarray | None = None
 
 
 @dataclass
@@ -166,12 +169,15 @@ class FrontEnd:
     def n_range_bins(self) -> int:
         return self.config.range_bin_hi - self.config.range_bin_lo
 
-    def process(self, frame: np.ndarray, ego_speed_m_s: float | None = float("nan"), where: str = "") -> FrameTokens:
+    def process(self, frame: np.ndarray, ego_speed_m_s: float | None = float("nan"), where: str = "",
+                antenna_bins: int | None = None) -> FrameTokens:
         """Tokens of one frame.
 
         frame:         (L, S, C) complex ADC samples (complex64 preferred; others are cast).
         ego_speed_m_s: the frame's ego speed, m/s; NaN (or None) when unavailable.
         where:         optional source name for error messages (file, recording).
+        antenna_bins:  when given, also the per-antenna evidence levels over that many strongest range
+                       bins (``dsp.antennas.levels_from_spectrum``), from this frame's range FFT.
         """
         check_shape(frame, self.frame_shape, "frame", where)
         if frame.dtype != np.complex64:
@@ -188,9 +194,14 @@ class FrontEnd:
         det = select_peaks(spec.detection_map, spec.detection_db, cfg.max_peaks, cfg.threshold_db,
                            cfg.noise_percentile, cfg.neighbourhood)
         tokens = build_tokens(spec, det, ego, self.profile, self.geometry, self.layout, cfg)
+        levels = None
+        if antenna_bins is not None:
+            from .antennas import levels_from_spectrum     # antennas imports this module
+
+            levels = levels_from_spectrum(spec.range_full, antenna_bins, self.geometry, cfg, where, frame=frame)
         return FrameTokens(tokens=tokens, mask=det.mask, peaks=det.peaks, rd_maps=spec.rd_maps_db,
                            quality_ok=screened_quality_ok(frame, self.geometry, spec.device_mag),
-                           fallback_used=det.fallback_used, noise_floor_db=det.noise_floor_db)
+                           fallback_used=det.fallback_used, noise_floor_db=det.noise_floor_db, antenna_levels=levels)
 
     def process_many(self, frames: Iterable[np.ndarray], ego_speeds_m_s: Iterable[float] | None = None,
                      where: str = "") -> BatchTokens:

@@ -63,6 +63,21 @@ def to_db(magnitude: np.ndarray, floor: float) -> np.ndarray:
     return out
 
 
+def range_fft(frame: np.ndarray) -> np.ndarray:
+    """Range FFT of every chirp over all samples: (L, S, C) complex64 -> (L, S, C) complex64, ADC units
+    (no window, no mean removal)."""
+    return sfft.fft(frame, axis=1, workers=1)
+
+
+def kept_bins(range_full: np.ndarray, lo: int, hi: int) -> np.ndarray:
+    """The kept range bins ``lo..hi-1`` of a full range spectrum (L, S, C): a (L, hi-lo, C) *view*. With
+    ``lo == 0`` bin 0 is zeroed in place (the ADC-mean subtraction's exact equivalent, see the module
+    docstring)."""
+    if lo == 0:
+        range_full[:, 0, :] = 0
+    return range_full[:, lo:hi, :]
+
+
 def range_fft_kept(frame: np.ndarray, lo: int, hi: int) -> np.ndarray:
     """Range FFT of every chirp, restricted to range bins ``lo..hi-1``.
 
@@ -70,10 +85,7 @@ def range_fft_kept(frame: np.ndarray, lo: int, hi: int) -> np.ndarray:
     into the full (L, S, C) range-FFT output (the ADC-mean subtraction is applied as
     its exact equivalent, zeroing bin 0, see the module docstring).
     """
-    spec = sfft.fft(frame, axis=1, workers=1)
-    if lo == 0:
-        spec[:, 0, :] = 0
-    return spec[:, lo:hi, :]
+    return kept_bins(range_fft(frame), lo, hi)
 
 
 def doppler_fft(range_cube: np.ndarray) -> np.ndarray:
@@ -131,7 +143,9 @@ def device_magnitude(doppler_cube: np.ndarray, geometry: CascadeGeometry) -> np.
 class Spectra:
     """Spectra of one frame.
 
-    range_cube:    (L, R, C) complex64  range-FFT output at the kept bins (before Doppler), ADC units
+    range_full:    (L, S, C) complex64  range-FFT output over all samples' bins, ADC units (bin 0 zeroed
+                                        when the kept bins start at 0)
+    range_cube:    (L, R, C) complex64  its kept bins (a view; before Doppler), ADC units
     doppler_cube:  (L, R, C) complex64  unshifted Doppler FFT of ``range_cube``
     device_mag:    (D, L, R) float32    per-device channel-averaged magnitude, shifted, linear
     detection_map: (L, R)    float32    channel-averaged magnitude over all channels, shifted, linear
@@ -139,6 +153,7 @@ class Spectra:
     rd_maps_db:    (D, L, R) float32    ``device_mag`` in dB
     """
 
+    range_full: np.ndarray
     range_cube: np.ndarray
     doppler_cube: np.ndarray
     device_mag: np.ndarray
@@ -150,11 +165,12 @@ class Spectra:
 def compute_spectra(frame: np.ndarray, geometry: CascadeGeometry, lo: int, hi: int,
                     magnitude_floor: float) -> Spectra:
     """All spectra of ``frame`` (L, S, C) complex64; see :class:`Spectra` for shapes and units."""
-    range_cube = range_fft_kept(frame, lo, hi)
+    range_full = range_fft(frame)
+    range_cube = kept_bins(range_full, lo, hi)
     doppler_cube = doppler_fft(range_cube)
     device_mag = device_magnitude(doppler_cube, geometry)
     # every device owns the same number of channels, so the all-channel mean is the device mean's mean
     detection_map = device_mag.mean(axis=0, dtype=np.float32)
-    return Spectra(range_cube=range_cube, doppler_cube=doppler_cube, device_mag=device_mag,
+    return Spectra(range_full=range_full, range_cube=range_cube, doppler_cube=doppler_cube, device_mag=device_mag,
                    detection_map=detection_map, detection_db=to_db(detection_map, magnitude_floor),
                    rd_maps_db=to_db(device_mag, magnitude_floor))

@@ -41,8 +41,8 @@ from ..radar import DEFAULT_GEOMETRY
 from ..recordings import RECORDING_NAMES, Fault, FrameSource
 from .windows import CENTRE_WINDOW, consecutive_runs, split_windows
 
-STUDY_VERSION = 3                # 2: levels through a Hann range window; 3: scene offset = median of the clear antennas
-LEVELS_VERSION = 2               # key of the level caches: 2 = Hann range window (levels unchanged by version 3)
+STUDY_VERSION = 4                # 2: Hann range window; 3: scene offset = median of the clear antennas; 4: periodic Hann
+LEVELS_VERSION = 3               # key of the level caches: 2 = Hann range window, 3 = periodic (DFT-even) Hann
 HEALTHY = "healthy"
 #: Faults whose second acquisition setting covers more antennas (blockage 30 -> 60 %, foil 6 -> 10 RX).
 EXTENT_FAULTS = ("blockage", "degradation")
@@ -107,8 +107,12 @@ def cached_levels(source: FrameSource, source_id: str, rec: str, cache: Path, n_
         try:
             with np.load(path, allow_pickle=False) as z:
                 stored, levels, index, quality = str(z["key"]), z["levels"], z["index"], z["quality"]
+                version = int(z["levels_version"]) if "levels_version" in z.files else 2
         except (OSError, KeyError, ValueError) as exc:
             raise DataError(path, f"not a readable antenna-level cache ({type(exc).__name__}); delete it") from exc
+        if version != LEVELS_VERSION:
+            raise DataError(path, f"antenna levels of another level definition (version {version}; this is "
+                                  f"{LEVELS_VERSION}, see dsp.antennas); delete the cache to measure them again")
         if stored != key:
             raise DataError(path, "antenna levels of another input or setting; use another --out")
         return levels, index, quality
@@ -119,7 +123,8 @@ def cached_levels(source: FrameSource, source_id: str, rec: str, cache: Path, n_
     quality = _quality(infos, ok)
     with atomic_path(path, ".npz.part") as tmp:
         with open(tmp, "wb") as fh:
-            np.savez(fh, key=np.array(key), levels=levels, index=index, quality=quality)
+            np.savez(fh, key=np.array(key), levels=levels, index=index, quality=quality,
+                     levels_version=np.array(LEVELS_VERSION))
     return levels, index, quality
 
 
