@@ -4,8 +4,9 @@ The paper's timing covers the radar path only ("Paired radar timing does not inc
 generation"; its Scope section leaves end-to-end latency and memory unestablished). This
 benchmark follows ``scorelm ask`` for one ten-frame window on one CPU thread:
 
-1. front end: ten raw frames (paper radar profile) -> RD maps, peaks, tokens (``FrontEnd``);
-2. evidence: per-antenna levels of the ten frames and the window's evidence (``dsp.antennas``);
+1. front end: ten raw frames (paper radar profile) -> RD maps, peaks, tokens and the per-antenna
+   levels from the same range FFT (``FrontEnd.process(antenna_bins=...)``, as ``ask`` runs it);
+2. evidence: the window's per-antenna evidence from those levels (``dsp.antennas``);
 3. SCORE: standardisation, encoder over the ten frames, peak and window means, directional
    readout, decision and margin;
 4. deterministic guidance: the renderer's answer and the evidence step (no language model);
@@ -61,7 +62,7 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
 
-    from scorelm.dsp.antennas import AntennaReference, antenna_levels
+    from scorelm.dsp.antennas import DEFAULT_BINS, AntennaReference, antenna_levels
     from scorelm.dsp.frontend import FrontEnd, FrontEndConfig
     from scorelm.language.guard import guard_answer
     from scorelm.language.renderer import evidence_step, render_answer
@@ -91,12 +92,14 @@ def main() -> None:
           f"one CPU thread; {args.warmups} warm-ups, {args.repeats} repeats per radar stage")
 
     def front():
-        return [fe.process(f, np.nan) for f in window]
-
-    def evidence():
-        return ref.window_evidence(np.array([antenna_levels(f, geometry=geom, config=cfg) for f in window]))
+        return [fe.process(f, np.nan, antenna_bins=DEFAULT_BINS) for f in window]
 
     ft = front()
+    levels = np.array([f.antenna_levels for f in ft])
+
+    def evidence():
+        return ref.window_evidence(levels)
+
     wt, wm = np.stack([f.tokens for f in ft]), np.stack([f.mask for f in ft])
 
     def score():
@@ -112,8 +115,8 @@ def main() -> None:
     def rendered():
         return render_answer(decision, "What should I inspect?"), evidence_step(decision, ev)
 
-    rows = [("1 front end (10 frames)", timed(front, args.warmups, args.repeats)),
-            ("2 evidence channel (10 frames)", timed(evidence, args.warmups, args.repeats)),
+    rows = [("1 front end + antenna levels (10 frames)", timed(front, args.warmups, args.repeats)),
+            ("2 evidence channel (window)", timed(evidence, args.warmups, args.repeats)),
             ("3 SCORE encoder + readout (window)", timed(score, args.warmups, args.repeats)),
             ("4 deterministic guidance", timed(rendered, args.warmups, args.repeats))]
     decision_ms = sum(float(np.median(t)) for _, t in rows)
