@@ -135,8 +135,8 @@ def antenna_levels_ref(frame: np.ndarray, n_bins: int = DEFAULT_BINS, geometry: 
     window applied in time, range FFT, kept bins, loop-mean power, then steps 2-3."""
     cfg = config or FrontEndConfig()
     x = np.asarray(frame).astype(np.complex64)
-    x = (x - x.mean(axis=1, keepdims=True)) * _hann(x.shape[1])[None, :, None]
-    spec = range_fft(x.astype(np.complex64))[:, cfg.range_bin_lo:cfg.range_bin_hi, :]
+    x = ((x - x.mean(axis=1, keepdims=True)) * _hann(x.shape[1])[None, :, None]).astype(np.complex64)
+    spec = range_fft(x)[:, cfg.range_bin_lo:cfg.range_bin_hi, :]
     return _levels_of_power((np.abs(spec) ** 2).mean(axis=0), n_bins, geometry)
 
 
