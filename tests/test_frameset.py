@@ -34,3 +34,22 @@ def test_iq_goes_through_the_reader_with_recording_and_store_index():
         fs.iq(0)
     fs.iq_reader = lambda rec, i: (rec, i)
     assert fs.subset([1]).iq(0) == ("vibration1", 6)
+
+
+def test_antenna_levels_follow_subsets_and_survive_concat_only_when_every_part_has_them_alike():
+    d = {"n_bins": 16, "n_rx": 2, "range_window": "hann-periodic", "levels_version": 3}
+
+    def with_levels(n, rec, start=0, definition=d):
+        fs = make(n, rec, start)
+        fs.antenna_levels = np.arange(n * 3, dtype=float).reshape(n, 3) + start
+        fs.meta = {"antenna_levels": definition}
+        return fs
+
+    both = FrameSet.concat([with_levels(3, "blockage1"), with_levels(2, "healthy", 10)])
+    assert both.antenna_levels.shape == (5, 3) and both.meta["antenna_levels"] == d
+    assert both.subset(both.recording == "healthy").antenna_levels.tolist() == [[10, 11, 12], [13, 14, 15]]
+    assert FrameSet.concat([with_levels(3, "blockage1"), make(2, "healthy")]).antenna_levels is None
+    other = FrameSet.concat([with_levels(3, "blockage1"), with_levels(2, "healthy", 10, {**d, "n_bins": 8})])
+    assert other.antenna_levels is None and "antenna_levels" not in other.meta
+    with pytest.raises(ValueError, match="antenna_levels must be"):
+        FrameSet(**{k: getattr(both, k) for k in FrameSet._ARRAY_FIELDS}, antenna_levels=np.zeros((4, 3)))

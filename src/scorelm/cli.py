@@ -526,7 +526,7 @@ def train(recordings: Path = typer.Option(..., "--recordings", help="token-store
     from .methods.base import FitData
     from .methods.score.bundle import save_bundle
     from .methods.score.method import ScoreMethod
-    from .pipeline import is_token_folder, open_frames, open_source
+    from .pipeline import open_frames
     from .protocol.windows import CENTRE_WINDOW, make_windows, window_labels
     from .recordings import FAULT_NAMES
 
@@ -548,18 +548,18 @@ def train(recordings: Path = typer.Option(..., "--recordings", help="token-store
     save_bundle(m, out)
     console.print(f"SCORE bundle ({m.n_inference_params():,} inference coefficients, {len(windows)} ten-frame "
                   f"windows from {len(frames.recordings())} recordings) written to [bold]{out}[/bold]")
-    if is_token_folder(recordings):
-        console.print("no antenna reference: token stores carry no per-antenna IQ (train on raw input for "
-                      "the evidence channel)")
-        return
-    from .methods.score.bundle import save_antenna_reference
-    from .protocol.antennas import healthy_reference
+    from .errors import DataError
+    from .methods.score.bundle import remove_antenna_reference, save_antenna_reference
+    from .protocol.antennas import reference_from_frames
 
-    with _progress() as p:
-        ref = healthy_reference(open_source(recordings), workers=_workers(workers),
-                                progress=_RecordingBars(p, "antenna levels"), where=str(recordings))
+    try:
+        ref = reference_from_frames(frames, where=str(recordings))
+        why = "the input has no healthy recording"
+    except DataError as exc:
+        ref, why = None, str(exc)
     if ref is None:
-        console.print("no antenna reference: the input has no healthy recording")
+        remove_antenna_reference(out)          # a reference of an earlier fit must not outlive it
+        console.print(f"no antenna reference: {why}")
         return
     save_antenna_reference(ref, out)
     console.print(f"antenna reference ({ref.n_frames} healthy frames, {ref.n_rx} receivers, {ref.n_tx} "
@@ -568,27 +568,27 @@ def train(recordings: Path = typer.Option(..., "--recordings", help="token-store
 
 def _diagnose_rows(bundle: Path, input: Path, window: int, workers: int, recording: Optional[str] = None,
                    quiet: bool = False, antennas: bool = True):
-    """Per-window rows; with ``antennas``, a bundle antenna reference and raw input, each row also
+    """Per-window rows; with ``antennas``, a bundle antenna reference and frames with levels, each row also
     carries the evidence channel's per-antenna deficits (``"antennas"``)."""
     import numpy as np
 
     from .methods.score.bundle import load_antenna_reference, load_bundle
     from .methods.score.readout import certified_radius, margins
-    from .pipeline import frames_and_levels_from_source, is_token_folder, open_frames, open_source
+    from .pipeline import open_frames
     from .protocol.windows import make_windows
     from .recordings import FAULT_NAMES
 
     m = load_bundle(bundle)
-    ref = load_antenna_reference(bundle) if antennas and not is_token_folder(input) else None
+    ref = load_antenna_reference(bundle) if antennas else None
     recs = [recording] if recording else None
-    levels: dict = {}
-    with _progress(to_stderr=quiet) as p:
-        bars = _RecordingBars(p, "front end")
-        if ref is None:
-            frames = open_frames(input, workers=_workers(workers), progress=bars, recordings=recs)
-        else:               # one read of each raw frame feeds both the front end and the antenna levels
-            frames, levels = frames_and_levels_from_source(open_source(input), ref.n_bins, recordings=recs,
-                                                           workers=_workers(workers), progress=bars)
+    with _progress(to_stderr=quiet) as p:   # raw input: one read of each frame feeds tokens and antenna levels
+        frames = open_frames(input, workers=_workers(workers), progress=_RecordingBars(p, "front end"),
+                             recordings=recs, n_bins=None if ref is None else ref.n_bins)
+    if ref is not None and frames.antenna_levels is None:
+        ref = None                          # token stores written before the stores held levels
+        if not quiet:
+            console.print("[yellow]no antenna evidence: these token stores carry no per-antenna levels of this "
+                          "definition; extract them again (or diagnose the raw input)[/yellow]")
     rows = []
     for rec in frames.recordings():
         sub = frames.subset(frames.of_recording(rec))
@@ -598,8 +598,7 @@ def _diagnose_rows(bundle: Path, input: Path, window: int, workers: int, recordi
                                                     f"({int(sub.quality.sum())}/{len(sub)} frames pass the quality check)"})
             continue
         s = m.scores(sub, wins)
-        # positions in ``sub`` are the recording's frame positions in the source, as in ``levels[rec]``
-        lv = levels.get(rec)
+        lv = sub.antenna_levels if ref is not None else None
         for w, sc, mg, rad in zip(wins, s, margins(s), certified_radius(s)):
             row = {"recording": rec, "first_frame": int(sub.index[w[0]]), "frames": len(w),
                    "scores": {FAULT_NAMES[c - 1]: float(v) for c, v in zip(m.classes, sc)},
@@ -617,11 +616,11 @@ def diagnose(input: Path = typer.Argument(..., help="TI capture folder, Rad-R ca
              window: int = typer.Option(10, help="frames per decision (1, 10, 50, 100)"),
              recording: Optional[str] = typer.Option(None, help="only this recording"),
              as_json: bool = typer.Option(False, "--json", help="print JSON instead of a table"),
-             antennas: bool = typer.Option(True, help="per-antenna evidence (needs raw input and a bundle "
-                                                      "trained on raw input)"),
+             antennas: bool = typer.Option(True, help="per-antenna evidence (needs a bundle with an antenna "
+                                                      "reference, and raw input or token stores with levels)"),
              workers: int = typer.Option(0, help="front-end processes")) -> None:
     """Per-window fault scores, the decision, the top-two margin and the perturbation radius it certifies;
-    with raw input, also the receivers and transmitters that read below the bundle's healthy reference."""
+    with per-antenna levels, also the receivers and transmitters that read below the bundle's healthy reference."""
     rows = _diagnose_rows(bundle, input, window, workers, recording, quiet=as_json, antennas=antennas)
     if as_json:
         typer.echo(json.dumps(rows, indent=2))

@@ -14,6 +14,8 @@ frame axis F. Shapes for the MMWCAS geometry (derived from ``TokenLayout``):
     time_s    (F,)       float64
     ego_speed (F,)       float64   m/s, NaN if unavailable
     quality   (F,)       bool      False for an all-zero receiving device
+    antenna_levels (F, n_rx + n_tx) float64 or None  per-antenna evidence levels, dB (``dsp.antennas``),
+                                   when the front end measured them (``meta["antenna_levels"]`` says how)
 """
 from __future__ import annotations
 
@@ -36,6 +38,7 @@ class FrameSet:
     time_s: np.ndarray
     ego_speed: np.ndarray
     quality: np.ndarray
+    antenna_levels: Optional[np.ndarray] = None
     # Optional raw-IQ access for methods that need it (RadrNet): (recording, index) -> (L, S, C) complex64.
     iq_reader: Optional[Callable[[str, int], np.ndarray]] = field(default=None, repr=False, compare=False)
     meta: dict = field(default_factory=dict, repr=False, compare=False)
@@ -49,6 +52,8 @@ class FrameSet:
             a = getattr(self, name)
             if len(a) != n:
                 raise ValueError(f"FrameSet.{name} has {len(a)} frames; expected {n}")
+        if self.antenna_levels is not None and (self.antenna_levels.ndim != 2 or len(self.antenna_levels) != n):
+            raise ValueError(f"FrameSet.antenna_levels must be ({n}, n_rx + n_tx); got {self.antenna_levels.shape}")
 
     def __len__(self) -> int:
         return len(self.labels)
@@ -57,7 +62,8 @@ class FrameSet:
         """Frames ``idx`` (int positions or a boolean mask), as a new FrameSet."""
         idx = np.asarray(idx)
         kw = {name: getattr(self, name)[idx] for name in self._ARRAY_FIELDS}
-        return FrameSet(**kw, iq_reader=self.iq_reader, meta=dict(self.meta))
+        levels = None if self.antenna_levels is None else self.antenna_levels[idx]
+        return FrameSet(**kw, antenna_levels=levels, iq_reader=self.iq_reader, meta=dict(self.meta))
 
     def recordings(self) -> list[str]:
         """Recording names in order of first appearance."""
@@ -80,4 +86,11 @@ class FrameSet:
         if not sets:
             raise ValueError("FrameSet.concat needs at least one FrameSet")
         kw = {name: np.concatenate([getattr(s, name) for s in sets]) for name in FrameSet._ARRAY_FIELDS}
-        return FrameSet(**kw, iq_reader=sets[0].iq_reader, meta=dict(sets[0].meta))
+        # levels only when every part has them, measured the same way
+        same = all(s.antenna_levels is not None and s.meta.get("antenna_levels") == sets[0].meta.get("antenna_levels")
+                   for s in sets)
+        levels = np.concatenate([s.antenna_levels for s in sets]) if same else None
+        meta = dict(sets[0].meta)
+        if not same:
+            meta.pop("antenna_levels", None)
+        return FrameSet(**kw, antenna_levels=levels, iq_reader=sets[0].iq_reader, meta=meta)

@@ -158,28 +158,18 @@ def _init_worker(source, fe_args, levels_args=None) -> None:
 
 
 def _extract_chunk(args):
-    """Front end over one chunk of a recording's frames, in a worker: [(position, FrameTokens)]."""
-    return _front_end_chunk(args, with_levels=False)
-
-
-def _extract_levels_chunk(args):
-    """Front end and per-antenna levels (:mod:`.dsp.antennas`) of one chunk, each frame read once, in a
-    worker: [(position, (FrameTokens, (n_rx + n_tx,) dB))]."""
-    return _front_end_chunk(args, with_levels=True)
-
-
-def _front_end_chunk(args, with_levels: bool):
+    """Front end and per-antenna levels (:mod:`.dsp.antennas`, from the front end's own range FFT) over one
+    chunk of a recording's frames, each frame read once, in a worker: [(position, FrameTokens)]."""
     rec, positions = args
     src, fe = _WORKER["source"], _WORKER["frontend"]
     infos = _WORKER["infos"]
     if rec not in infos:
         infos[rec] = src.frame_infos(rec)
-    n_bins = _WORKER["levels_args"][0] if with_levels else None     # the front end's geometry and config
+    n_bins = _WORKER["levels_args"][0]          # the front end's geometry and config
     res = []
     for p in positions:
         try:
-            ft = fe.process(src.read(rec, p), infos[rec][p].ego_speed_m_s, antenna_bins=n_bins)
-            res.append((p, (ft, ft.antenna_levels) if with_levels else ft))
+            res.append((p, fe.process(src.read(rec, p), infos[rec][p].ego_speed_m_s, antenna_bins=n_bins)))
         except DataError as exc:
             raise DataError(exc.where, f"{exc.problem} (recording {rec}, frame {p})") from None
     return res
@@ -254,7 +244,8 @@ def frontend_hash(fe_config, source: FrameSource) -> str:
 def extract_tokens(source: FrameSource, out_dir: str | Path, recordings: list[str] | None = None,
                    workers: int = 1, progress: ProgressFn | None = None, profile=None, geometry=None,
                    fe_config=None) -> list[Path]:
-    """Build one token store per recording under ``out_dir`` (resumable, atomic).
+    """Build one token store per recording under ``out_dir`` (resumable, atomic); every store also carries
+    each frame's per-antenna levels (:mod:`.dsp.antennas`, from the same range FFT).
 
     Args:
         source: any FrameSource.
@@ -263,6 +254,7 @@ def extract_tokens(source: FrameSource, out_dir: str | Path, recordings: list[st
     Returns:
         paths of the complete token stores, in recording order.
     """
+    from .dsp.antennas import DEFAULT_BINS, levels_definition
     from .dsp.frontend import FrontEndConfig
     from .io.stores import TokenStoreWriter, is_complete, token_store_path
     from .radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE, TokenLayout
@@ -287,41 +279,31 @@ def extract_tokens(source: FrameSource, out_dir: str | Path, recordings: list[st
         meta = {"config_hash": chash, "frontend": json.dumps(asdict(fe_config), default=str),
                 "source": source_identity(source), "geometry": json.dumps(geometry.to_dict())}
         with TokenStoreWriter(target, rec, len(infos), layout, geometry.n_devices, profile.n_loops, n_range,
-                              meta) as w:
+                              meta, levels=(geometry.n_rx + geometry.n_tx, levels_definition(DEFAULT_BINS, geometry.n_rx))) as w:
             for pos, ft in _parallel_map(_extract_chunk, source, rec, len(infos), workers,
-                                         (profile, geometry, fe_config)):
+                                         (profile, geometry, fe_config), (DEFAULT_BINS, geometry, fe_config)):
                 info = infos[pos]
                 if not ft.quality_ok and info.quality_ok:
                     from dataclasses import replace
 
                     info = replace(info, quality_ok=False)
-                w.write(pos, ft.tokens, ft.mask, ft.peaks, ft.rd_maps, info)
+                w.write(pos, ft.tokens, ft.mask, ft.peaks, ft.rd_maps, info, levels=ft.antenna_levels)
                 if progress:
                     progress(rec, pos + 1, len(infos))
     return paths
 
 
 def frames_from_source(source: FrameSource, recordings: list[str] | None = None, workers: int = 1,
-                       progress: ProgressFn | None = None, fe_config=None):
-    """Run the front end over ``source`` in memory and return a FrameSet (no stores written).
+                       progress: ProgressFn | None = None, fe_config=None, n_bins: int | None = None):
+    """Run the front end over ``source`` in memory and return a FrameSet (no stores written), with every
+    frame's per-antenna levels over ``n_bins`` strongest range bins (default ``dsp.antennas.DEFAULT_BINS``)
+    from the same read and range FFT of each frame.
 
     For diagnosing a capture on the spot; use :func:`extract_tokens` to build reusable stores.
     """
-    return _front_end_pass(source, recordings, workers, progress, fe_config, None)[0]
-
-
-def frames_and_levels_from_source(source: FrameSource, n_bins: int, recordings: list[str] | None = None,
-                                  workers: int = 1, progress: ProgressFn | None = None, fe_config=None):
-    """:func:`frames_from_source` plus every frame's per-antenna levels from the same read of each frame.
-
-    Returns (FrameSet, {recording: (n_frames, n_rx + n_tx) dB in the recording's frame positions}).
-    """
-    return _front_end_pass(source, recordings, workers, progress, fe_config, int(n_bins))
-
-
-def _front_end_pass(source, recordings, workers, progress, fe_config, n_bins):
     from dataclasses import replace
 
+    from .dsp.antennas import DEFAULT_BINS, levels_definition
     from .dsp.frontend import FrontEndConfig
     from .frameset import FrameSet
     from .radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE
@@ -329,25 +311,18 @@ def _front_end_pass(source, recordings, workers, progress, fe_config, n_bins):
     profile = getattr(source, "profile", DEFAULT_PROFILE)
     geometry = getattr(source, "geometry", DEFAULT_GEOMETRY)
     fe_config = fe_config or FrontEndConfig()
-    chunk_fn = _extract_chunk if n_bins is None else _extract_levels_chunk
-    levels_args = None if n_bins is None else (n_bins, geometry, fe_config)
-    parts, levels = [], {}
+    n_bins = DEFAULT_BINS if n_bins is None else int(n_bins)
+    parts = []
     for rec in recordings or source.recordings():
         infos = source.frame_infos(rec)
         if not infos:
             raise DataError(rec, "recording has no frames")
         outs = [None] * len(infos)
-        lv = np.empty((len(infos), geometry.n_rx + geometry.n_tx)) if n_bins is not None else None
-        for pos, res in _parallel_map(chunk_fn, source, rec, len(infos), workers, (profile, geometry, fe_config),
-                                      levels_args):
-            if lv is None:
-                outs[pos] = res
-            else:
-                outs[pos], lv[pos] = res
+        for pos, ft in _parallel_map(_extract_chunk, source, rec, len(infos), workers, (profile, geometry, fe_config),
+                                     (n_bins, geometry, fe_config)):
+            outs[pos] = ft
             if progress:
                 progress(rec, pos + 1, len(infos))
-        if lv is not None:
-            levels[rec] = lv
         infos = [replace(i, quality_ok=i.quality_ok and o.quality_ok) for i, o in zip(infos, outs)]
         n = len(infos)
         parts.append(FrameSet(
@@ -356,8 +331,10 @@ def _front_end_pass(source, recordings, workers, progress, fe_config, n_bins):
             labels=np.array([i.fault for i in infos], np.int64), severity=np.array([i.severity for i in infos], np.int64),
             recording=np.array([rec] * n, dtype=object), index=np.array([i.index for i in infos], np.int64),
             time_s=np.array([i.time_s for i in infos]), ego_speed=np.array([i.ego_speed_m_s for i in infos]),
-            quality=np.array([i.quality_ok for i in infos], bool)))
-    return FrameSet.concat(parts), (levels if n_bins is not None else None)
+            quality=np.array([i.quality_ok for i in infos], bool),
+            antenna_levels=np.stack([o.antenna_levels for o in outs]),
+            meta={"antenna_levels": levels_definition(n_bins, geometry.n_rx)}))
+    return FrameSet.concat(parts)
 
 
 def is_token_folder(path: str | Path) -> bool:
@@ -367,11 +344,20 @@ def is_token_folder(path: str | Path) -> bool:
 
 
 def open_frames(path: str | Path, workers: int = 1, progress: ProgressFn | None = None,
-                recordings: list[str] | None = None):
-    """A FrameSet from a token-store folder, or by running the front end over any raw input."""
+                recordings: list[str] | None = None, n_bins: int | None = None):
+    """A FrameSet from a token-store folder, or by running the front end over any raw input (with
+    per-antenna levels over ``n_bins`` strongest bins, default ``dsp.antennas.DEFAULT_BINS``). A token
+    store's levels are its own; with an ``n_bins`` they do not match, the FrameSet carries none."""
     path = Path(path)
     if is_token_folder(path):
         from .io.stores import load_frameset
 
-        return load_frameset(path, recordings=recordings)
-    return frames_from_source(open_source(path), recordings=recordings, workers=workers, progress=progress)
+        frames = load_frameset(path, recordings=recordings)
+        stored = frames.meta.get("antenna_levels")
+        if n_bins is not None and stored is not None and int(stored["n_bins"]) != int(n_bins):
+            frames.antenna_levels = None
+            frames.meta["antenna_levels_stale"] = stored
+            frames.meta.pop("antenna_levels")
+        return frames
+    return frames_from_source(open_source(path), recordings=recordings, workers=workers, progress=progress,
+                              n_bins=n_bins)

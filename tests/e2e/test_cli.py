@@ -36,6 +36,34 @@ def test_train_then_diagnose_a_ti_capture_as_json(ci_campaign, ci_tokens, tmp_pa
     assert np.isclose(r["margin"], top[-1] - top[-2]) and np.isclose(r["certified_radius"], r["margin"] / 2)
 
 
+def test_token_stores_carry_the_evidence_channel_through_train_and_diagnose(ci_campaign, ci_tokens, tmp_path):
+    import shutil
+
+    import h5py
+
+    bundle = tmp_path / "bundle"
+    res = runner.invoke(app, ["train", "--recordings", str(ci_tokens), "--out", str(bundle), "--profile", "ci"])
+    assert res.exit_code == 0, res.output
+    assert (bundle / "antennas.json").is_file() and "antenna reference" in res.output
+    res = runner.invoke(app, ["diagnose", str(ci_tokens), "--bundle", str(bundle), "--json", "--recording",
+                              "degradation1"])
+    assert res.exit_code == 0, res.output
+    rows = json.loads(res.stdout)
+    foil = sorted(r + 1 for r in load_campaign(ci_campaign).recording_summary("degradation1")["foil_rx"])
+    assert rows and all(sorted(r["antennas"]["attenuated_rx"]) == foil for r in rows)
+    old = tmp_path / "old_tokens"                   # stores written before they held levels
+    shutil.copytree(ci_tokens, old)
+    for p in old.glob("*.tokens.h5"):
+        with h5py.File(p, "a") as f:
+            del f["antenna_levels"]
+    res = runner.invoke(app, ["diagnose", str(old), "--bundle", str(bundle), "--json", "--recording", "degradation1"])
+    assert res.exit_code == 0, res.output
+    assert "antennas" not in json.loads(res.stdout)[0]
+    res = runner.invoke(app, ["train", "--recordings", str(old), "--out", str(bundle), "--profile", "ci"])
+    assert res.exit_code == 0 and "no antenna reference" in res.output and "extract the token stores again" in res.output
+    assert not (bundle / "antennas.json").exists()          # the earlier fit's reference does not outlive it
+
+
 @pytest.fixture(scope="module")
 def raw_bundle(ci_campaign, tmp_path_factory):
     """A ci SCORE bundle trained on the raw campaign, so it carries the antennas' healthy reference."""

@@ -56,20 +56,44 @@ def test_in_memory_front_end_matches_the_token_store(ci_campaign, ci_tokens):
 
 
 def test_one_read_per_frame_gives_the_same_tokens_and_antenna_levels_as_two_passes(ci_campaign):
-    from scorelm.pipeline import antenna_levels_of, frames_and_levels_from_source, frames_from_source
+    from scorelm.pipeline import antenna_levels_of, frames_from_source
 
     src = load_campaign(ci_campaign)
     reads = []
     orig = src.read
     src.read = lambda rec, p: reads.append((rec, p)) or orig(rec, p)
-    frames, levels = frames_and_levels_from_source(src, 16, recordings=["degradation1"])
+    frames = frames_from_source(src, recordings=["degradation1"])
     n = len(src.frame_infos("degradation1"))
     assert sorted(reads) == [("degradation1", p) for p in range(n)]              # each frame read once
-    alone = frames_from_source(load_campaign(ci_campaign), recordings=["degradation1"])
-    np.testing.assert_array_equal(frames.tokens, alone.tokens)
     ref, _ = antenna_levels_of(load_campaign(ci_campaign), "degradation1", 16)
-    assert set(levels) == {"degradation1"}
-    np.testing.assert_array_equal(levels["degradation1"], ref)
+    np.testing.assert_allclose(frames.antenna_levels, ref, rtol=0, atol=1e-9)
+    assert frames.meta["antenna_levels"]["n_bins"] == 16 and frames.meta["antenna_levels"]["n_rx"] == 16
+
+
+def test_token_stores_carry_the_antenna_levels_and_stores_without_them_read_as_none(ci_campaign, ci_tokens, tmp_path):
+    import shutil
+
+    import h5py
+
+    mem = open_frames(ci_campaign, recordings=["blockage2"])
+    stored = load_frameset(ci_tokens, recordings=["blockage2"])
+    np.testing.assert_allclose(stored.antenna_levels, mem.antenna_levels, rtol=0, atol=1e-9)
+    assert stored.meta["antenna_levels"] == mem.meta["antenna_levels"]
+    both = load_frameset(ci_tokens, recordings=["healthy", "blockage2"])
+    assert both.antenna_levels.shape == (len(both), 28)
+    old = tmp_path / "old"
+    old.mkdir()
+    for name in ("healthy", "blockage2"):
+        shutil.copy(ci_tokens / f"{name}.tokens.h5", old)
+    with h5py.File(old / "blockage2.tokens.h5", "a") as f:      # as written before the stores held levels
+        del f["antenna_levels"]
+        del f.attrs["antenna_levels_json"]
+    mixed = load_frameset(old)
+    assert mixed.antenna_levels is None and "antenna_levels" not in mixed.meta
+    with h5py.File(old / "healthy.tokens.h5", "a") as f:        # levels of another definition
+        f.attrs["antenna_levels_json"] = '{"n_bins": 16, "n_rx": 16, "range_window": "hann", "levels_version": 2}'
+    stale = load_frameset(old, recordings=["healthy"])
+    assert stale.antenna_levels is None and stale.meta["antenna_levels_stale"]["levels_version"] == 2
 
 
 def test_a_frame_source_without_a_content_identity_is_refused_before_any_store_is_written(ci_campaign, tmp_path):

@@ -128,6 +128,29 @@ def test_token_writer_validates_shapes_against_layout(tmp_path):
     assert is_complete(tmp_path / "a.tokens.h5")
 
 
+def test_a_token_store_with_antenna_levels_needs_finite_levels_of_its_width_on_every_frame(tmp_path):
+    from scorelm.dsp.antennas import levels_definition
+
+    t, m, p, r = token_payload(2)
+    definition = levels_definition(16, 3)
+    with TokenStoreWriter(tmp_path / "a.tokens.h5", "healthy", 2, LAYOUT, *RD, meta={}, levels=(5, definition)) as w:
+        with pytest.raises(DataError, match="frame 0: this store needs antenna levels"):
+            w.write(0, t[0], m[0], p[0], r[0], info("healthy", 0))
+        with pytest.raises(DataError, match=r"`antenna levels` of frame 0 must have shape \(5,\)"):
+            w.write(0, t[0], m[0], p[0], r[0], info("healthy", 0), levels=np.zeros(4))
+        with pytest.raises(DataError, match="`antenna levels` of frame 1 holds 1 NaN"):
+            w.write(1, t[1], m[1], p[1], r[1], info("healthy", 1), levels=np.array([1, 2, np.nan, 4, 5.0]))
+        for i in range(2):
+            w.write(i, t[i], m[i], p[i], r[i], info("healthy", i), levels=np.arange(5.0) + i)
+    fs = read_token_store(tmp_path / "a.tokens.h5")
+    assert fs.antenna_levels.tolist() == [[0, 1, 2, 3, 4], [1, 2, 3, 4, 5]] and fs.meta["antenna_levels"] == definition
+    with TokenStoreWriter(tmp_path / "b.tokens.h5", "healthy", 1, LAYOUT, *RD, meta={}) as w:
+        with pytest.raises(DataError, match="this store has no antenna levels"):
+            w.write(0, t[0], m[0], p[0], r[0], info("healthy", 0), levels=np.zeros(5))
+        w.write(0, t[0], m[0], p[0], r[0], info("healthy", 0))
+    assert read_token_store(tmp_path / "b.tokens.h5").antenna_levels is None
+
+
 def test_token_store_round_trips_into_a_frameset(tmp_path):
     t, m, p, r = write_tokens(tmp_path, "blockage2", n=4, quality=[True, False, False, True])
     fs = read_token_store(token_store_path(tmp_path, "blockage2"))

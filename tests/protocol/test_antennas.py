@@ -4,10 +4,10 @@ import json
 import numpy as np
 import pytest
 
-import scorelm.pipeline as pipeline
 from scorelm.errors import DataError
 from scorelm.pipeline import load_campaign
-from scorelm.protocol.antennas import extent_ordering, headline, healthy_reference, quality_windows, run_antenna_study
+from scorelm.protocol.antennas import (extent_ordering, headline, quality_windows, reference_from_frames,
+                                      run_antenna_study)
 
 FRAMES = 12          # first frames per recording: the healthy half is 6 frames, windows of 5
 
@@ -135,16 +135,19 @@ def test_quality_windows_never_cross_an_excluded_frame_or_an_index_gap():
     assert [list(idx[w]) for w in wins] == [[0, 1], [3, 4], [8, 9], [10, 11]]
 
 
-def test_the_bundle_reference_uses_only_healthy_recordings(ci_campaign, monkeypatch):
-    seen = []
-    orig = pipeline.antenna_levels_of
+def test_the_bundle_reference_uses_only_the_healthy_quality_frames_and_names_frames_without_levels(ci_tokens):
+    from scorelm.io.stores import load_frameset
 
-    def spy(source, rec, *a, **k):
-        seen.append(rec)
-        return orig(source, rec, *a, **k)
-    monkeypatch.setattr(pipeline, "antenna_levels_of", spy)
-    ref = healthy_reference(load_campaign(ci_campaign))
-    assert seen == ["healthy"] and (ref.n_rx, ref.n_tx, ref.n_frames) == (16, 12, 24)
+    frames = load_frameset(ci_tokens)
+    ref = reference_from_frames(frames)
+    healthy = (frames.labels == 0) & frames.quality
+    assert (ref.n_rx, ref.n_tx, ref.n_frames) == (16, 12, int(healthy.sum()))
+    frames.antenna_levels[~healthy] = np.nan                 # nothing but healthy quality frames may enter
+    assert reference_from_frames(frames) == ref
+    assert reference_from_frames(frames.subset(frames.labels != 0)) is None
+    frames.antenna_levels = None
+    with pytest.raises(DataError, match="tokens/: the frames carry no per-antenna levels.*extract"):
+        reference_from_frames(frames, where="tokens/")
 
 
 def test_the_headline_states_recall_per_side_and_the_false_flags_of_clean_recordings(result):

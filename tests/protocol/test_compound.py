@@ -6,6 +6,7 @@ import pytest
 from scorelm.protocol.compound import (CompoundConfig, entry_measures, guidance_markdown, guidance_names_both,
                                        headline, pair_rises, run_compound, run_fold, section_markdown, summarise)
 from scorelm.protocol.sweep import Job, SweepContext, run_job
+from scorelm.errors import DataError
 
 PAIR = ("blockage1", "degradation1")
 
@@ -119,12 +120,18 @@ def test_a_fold_scores_the_counterfactual_session_without_fitting_on_it_or_the_h
     assert not computed and again == json.loads(json.dumps(rec))
 
 
-def test_the_evidence_channel_names_the_covered_antennas_of_both_faults(tmp_path):
-    from scorelm.protocol.compound import evidence_markdown, session_evidence, session_source
+def test_the_evidence_channel_names_the_covered_antennas_of_both_faults(ci_tokens, tmp_path, monkeypatch):
+    from scorelm.io.stores import load_frameset
+    from scorelm.protocol.compound import build_session_frames, evidence_markdown, session_evidence, session_source
 
     config = CompoundConfig("ci", pairs=(PAIR,), commission_windows=1)
     source = session_source(config)
-    ev = session_evidence(source, tmp_path, config)
+    session = build_session_frames(load_frameset(ci_tokens), config, tmp_path, source=source)
+
+    def boom(*a, **k):
+        raise AssertionError("raw frames read again for the levels")
+    monkeypatch.setattr("scorelm.pipeline.antenna_levels_of", boom)     # the stores' levels serve
+    ev = session_evidence(source, session, config)
     truth = {n: source.recording_summary(n) for n in ("blockage1", "degradation1", "blockage1+degradation1")}
     both = truth["blockage1+degradation1"]
     assert set(both["covered_rx"]) == set(truth["blockage1"]["covered_rx"]) | set(truth["degradation1"]["covered_rx"])
@@ -142,8 +149,9 @@ def test_the_evidence_channel_names_the_covered_antennas_of_both_faults(tmp_path
     # together the transmitter deficits still name the layer (foil covers receivers only)
     assert row["tx"]["recall"] == 1.0 and row["tx"]["precision"] == 1.0 and row["tx_flagged_windows"] == [10]
     assert "| blockage1+degradation1 |" in evidence_markdown(ev)
-    assert len(list((tmp_path / "levels").glob("*.npz"))) == 4
-    assert session_evidence(source, tmp_path, config) == ev           # cached levels, same result
+    session.antenna_levels = None                                      # stores written before they held levels
+    with pytest.raises(DataError, match="no per-antenna levels"):
+        session_evidence(source, session, config)
 
 
 def data_id(frames):

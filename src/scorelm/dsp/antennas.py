@@ -80,7 +80,16 @@ DEFAULT_BINS = 16
 POWER_FLOOR = 1e-12
 #: Range window of the levels (see step 1 of the module docstring); references record it.
 RANGE_WINDOW = "hann-periodic"
+#: Version of the level definition (steps 1-3): 2 = symmetric Hann window, 3 = periodic Hann. Level caches and
+#: token stores record it, so levels of another definition are never compared with these.
+LEVELS_VERSION = 3
 SIDES = ("rx", "tx")
+
+
+def levels_definition(n_bins: int = DEFAULT_BINS, n_rx: int = DEFAULT_GEOMETRY.n_rx) -> dict:
+    """What a stored (frames, n_rx + n_tx) level array means: {"n_bins", "n_rx", "range_window",
+    "levels_version"}; readers compare the last two with this module's."""
+    return {"n_bins": int(n_bins), "n_rx": int(n_rx), "range_window": RANGE_WINDOW, "levels_version": LEVELS_VERSION}
 
 
 def antenna_levels(frame: np.ndarray, n_bins: int = DEFAULT_BINS, geometry: CascadeGeometry = DEFAULT_GEOMETRY,

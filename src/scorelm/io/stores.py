@@ -17,6 +17,9 @@ Token store (``<recording>.tokens.h5``)::
     peaks    (F, P, 2) int16          (doppler bin, range bin), -1 where empty
     rd_maps  (F, D, L, R) float32     per-device range-Doppler maps, dB
     frames   (F,)  FRAME_TABLE_DTYPE  per-frame FrameInfo, quality_ok included
+    antenna_levels (F, n_rx + n_tx) float64  optional: per-antenna evidence levels, dB (``dsp.antennas``),
+             with attribute antenna_levels_json (``dsp.antennas.levels_definition``); stores written
+             before the levels have neither and read with ``FrameSet.antenna_levels = None``
     attrs    kind, format_version, recording, n_frames, layout_json, geometry_json, profile_json,
              frontend_json, meta_json, config_hash, complete
 """
@@ -382,16 +385,21 @@ class TokenStoreWriter(_StoreWriter):
         n_devices, n_loops, n_range_bins: rd_maps shape (D, L, R) per frame.
         meta: ``frontend`` (front-end config), ``geometry``, ``profile``, optional ``config_hash``
             (default: hash of the rest of ``meta`` and the layout) and anything else JSON-able.
+        levels: optional ``(n_levels, definition)``: every frame then carries n_levels per-antenna
+            levels (dB), measured as ``definition`` says (``dsp.antennas.levels_definition``).
 
-    ``write(position, tokens, mask, peaks, rd_maps, info)``: tokens float (P, W), mask bool (P,),
-    peaks int (P, 2), rd_maps float (D, L, R) in dB; tokens and rd_maps must be finite.
+    ``write(position, tokens, mask, peaks, rd_maps, info, levels=None)``: tokens float (P, W), mask
+    bool (P,), peaks int (P, 2), rd_maps float (D, L, R) in dB, levels float (n_levels,) dB when the
+    store has levels; tokens, rd_maps and levels must be finite.
     """
 
     kind = TOKEN_KIND
 
     def __init__(self, path: str | Path, recording: str, n_frames: int, layout: TokenLayout,
-                 n_devices: int, n_loops: int, n_range_bins: int, meta: Mapping[str, Any] | None = None):
+                 n_devices: int, n_loops: int, n_range_bins: int, meta: Mapping[str, Any] | None = None,
+                 levels: tuple[int, Mapping[str, Any]] | None = None):
         super().__init__(path, recording, n_frames)
+        self.levels = None if levels is None else (int(levels[0]), dict(levels[1]))
         if n_devices != layout.n_devices:
             raise ValueError(f"n_devices={n_devices} disagrees with layout.n_devices={layout.n_devices}")
         self.layout = layout
@@ -414,16 +422,24 @@ class TokenStoreWriter(_StoreWriter):
         f.attrs["frontend_json"] = to_json(self.meta.get("frontend"))
         f.attrs["meta_json"] = to_json(self.meta)
         f.attrs["config_hash"] = self.config_hash
+        if self.levels is not None:
+            f.create_dataset("antenna_levels", shape=(F, self.levels[0]), dtype=np.float64)
+            f.attrs["antenna_levels_json"] = to_json(self.levels[1])
 
     def write(self, position: int, tokens: np.ndarray, mask: np.ndarray, peaks: np.ndarray,
-              rd_maps: np.ndarray, info: FrameInfo) -> None:
+              rd_maps: np.ndarray, info: FrameInfo, levels: np.ndarray | None = None) -> None:
         self._check_position(position, info)
         P, W = self.layout.max_peaks, self.layout.token_width
         tokens = self._check_array(tokens, (P, W), "tokens", position)
         mask = self._check_array(mask, (P,), "mask", position)
         peaks = self._check_array(peaks, (P, 2), "peaks", position)
         rd_maps = self._check_array(rd_maps, self.rd_shape, "rd_maps", position)
+        if (levels is None) != (self.levels is None):
+            raise DataError(self.path, f"frame {position}: this store {'needs' if self.levels else 'has no'} "
+                                       "antenna levels")
         f = self._h5
+        if levels is not None:
+            f["antenna_levels"][position] = self._check_array(levels, (self.levels[0],), "antenna levels", position)
         f["tokens"][position] = tokens.astype(np.float32, copy=False)
         f["mask"][position] = mask.astype(bool, copy=False)
         f["peaks"][position] = peaks.astype(np.int16, copy=False)
@@ -477,6 +493,7 @@ def read_token_store(path: str | Path) -> FrameSet:
                 "geometry": _attr_json(f, "geometry_json"), "profile": _attr_json(f, "profile_json"),
                 "frontend": _attr_json(f, "frontend_json"),
                 "config_hash": str(f.attrs.get("config_hash", ""))}
+        levels = _stored_levels(f, path, n, meta)
     return FrameSet(tokens=arrays["tokens"].astype(np.float32, copy=False),
                     mask=arrays["mask"].astype(bool, copy=False),
                     peaks=arrays["peaks"].astype(np.int16, copy=False),
@@ -484,7 +501,26 @@ def read_token_store(path: str | Path) -> FrameSet:
                     labels=table["fault"].astype(np.int64), severity=table["severity"].astype(np.int64),
                     recording=np.array([rec] * n, dtype=object), index=table["index"].astype(np.int64),
                     time_s=table["time_s"].astype(np.float64), ego_speed=table["ego_speed_m_s"].astype(np.float64),
-                    quality=table["quality_ok"].astype(bool), meta=meta)
+                    quality=table["quality_ok"].astype(bool), antenna_levels=levels, meta=meta)
+
+
+def _stored_levels(f, path: Path, n: int, meta: dict) -> np.ndarray | None:
+    """A token store's antenna levels (n, n_levels) dB, or None when it has none or they were measured
+    by another level definition than ``dsp.antennas``'s (then ``meta["antenna_levels_stale"]`` says which)."""
+    from ..dsp.antennas import levels_definition
+
+    if "antenna_levels" not in f:
+        return None
+    definition = _attr_json(f, "antenna_levels_json") or {}
+    current = levels_definition(definition.get("n_bins", 0), definition.get("n_rx", 0))
+    if definition != current:
+        meta["antenna_levels_stale"] = definition
+        return None
+    levels = f["antenna_levels"][()]
+    if levels.shape[0] != n or levels.ndim != 2:
+        raise DataError(path, f"dataset 'antenna_levels' must have {n} frames like 'frames'; found shape {levels.shape}")
+    meta["antenna_levels"] = definition
+    return levels.astype(np.float64, copy=False)
 
 
 def _iq_reader(source: FrameSource):
@@ -542,7 +578,14 @@ def load_frameset(token_dir: str | Path, recordings: Iterable[str] | None = None
                                             f"{first.rd_maps.shape[1:]}; found {s.tokens.shape[1:]} / "
                                             f"{s.rd_maps.shape[1:]}")
     out = FrameSet.concat([sets[r] for r in order])
-    out.meta = {k: v for k, v in first.meta.items() if k not in ("recording", "path")}
+    levels_meta = out.meta.get("antenna_levels")        # FrameSet.concat keeps it only when every store has levels
+    out.meta = {k: v for k, v in first.meta.items()
+                if k not in ("recording", "path", "antenna_levels", "antenna_levels_stale")}
+    if out.antenna_levels is not None:
+        out.meta["antenna_levels"] = levels_meta
+    stale = [sets[r].meta["antenna_levels_stale"] for r in order if "antenna_levels_stale" in sets[r].meta]
+    if stale:
+        out.meta["antenna_levels_stale"] = stale[0]
     out.meta["recordings"] = order
     out.meta["paths"] = {r: sets[r].meta["path"] for r in order}
     if iq_source is not None:

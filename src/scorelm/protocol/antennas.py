@@ -35,14 +35,13 @@ from typing import Callable
 import numpy as np
 
 from ..atomic import atomic_path, write_json
-from ..dsp.antennas import DEFAULT_BINS, DEFAULT_THRESHOLD_DB, SIDES, AntennaReference
+from ..dsp.antennas import DEFAULT_BINS, DEFAULT_THRESHOLD_DB, LEVELS_VERSION, SIDES, AntennaReference
 from ..errors import DataError
 from ..radar import DEFAULT_GEOMETRY
 from ..recordings import RECORDING_NAMES, Fault, FrameSource
 from .windows import CENTRE_WINDOW, consecutive_runs, split_windows
 
 STUDY_VERSION = 4                # 2: Hann range window; 3: scene offset = median of the clear antennas; 4: periodic Hann
-LEVELS_VERSION = 3               # key of the level caches: 2 = Hann range window, 3 = periodic (DFT-even) Hann
 HEALTHY = "healthy"
 #: Faults whose second acquisition setting covers more antennas (blockage 30 -> 60 %, foil 6 -> 10 RX).
 EXTENT_FAULTS = ("blockage", "degradation")
@@ -128,24 +127,24 @@ def cached_levels(source: FrameSource, source_id: str, rec: str, cache: Path, n_
     return levels, index, quality
 
 
-def healthy_reference(source: FrameSource, threshold_db: float = DEFAULT_THRESHOLD_DB, n_bins: int = DEFAULT_BINS,
-                      workers: int = 1, progress: ProgressFn | None = None,
-                      where: str = "input") -> AntennaReference | None:
-    """The evidence channel's reference from every quality frame of the source's healthy recordings
-    (fault id 0); None when the source has no healthy recording."""
-    from .. import pipeline
-
-    parts = []
-    for rec in source.recordings():
-        infos = source.frame_infos(rec)
-        if not infos or infos[0].fault != Fault.HEALTHY:
-            continue
-        levels, ok = pipeline.antenna_levels_of(source, rec, n_bins, workers, progress)
-        parts.append(levels[_quality(infos, ok)])
-    if not parts:
+def reference_from_frames(frames, threshold_db: float = DEFAULT_THRESHOLD_DB,
+                          where: str = "input") -> AntennaReference | None:
+    """The evidence channel's reference from the levels of every quality frame of the healthy recordings
+    (fault id 0) of a FrameSet (``FrameSet.antenna_levels``, from the front end or a token store); None
+    when it has no healthy frame. Raises DataError naming ``where`` when the frames carry no levels of
+    this level definition (token stores written before the stores held levels: extract them again)."""
+    levels = frames.antenna_levels
+    if levels is None:
+        stale = frames.meta.get("antenna_levels_stale")
+        raise DataError(where, "the frames carry no per-antenna levels" + (
+            f" of this level definition (stored: {stale})" if stale else "") +
+            "; extract the token stores again into a fresh folder (`scorelm extract`) or give raw input")
+    keep = (frames.labels == int(Fault.HEALTHY)) & frames.quality
+    if not keep.any():
         return None
-    n_rx = getattr(source, "geometry", DEFAULT_GEOMETRY).n_rx
-    return AntennaReference.fit(np.concatenate(parts), n_rx, threshold_db, n_bins, where=f"{where} (healthy frames)")
+    d = frames.meta["antenna_levels"]
+    return AntennaReference.fit(levels[keep], int(d["n_rx"]), threshold_db, int(d["n_bins"]),
+                                where=f"{where} (healthy frames)")
 
 
 def _side_scores(flagged: list[list[int]], deficit: np.ndarray, truth: list[int]) -> dict:

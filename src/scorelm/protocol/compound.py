@@ -25,8 +25,8 @@ can (a transmitter deficit is a blockage layer's, since foil covers receivers on
 
 Layout under the output folder (atomic files; reruns reuse what is complete):
 
-    tokens/*.tokens.h5                       counterfactual session stores (resumable)
-    levels/*.npz                             per-antenna levels of the session (evidence channel)
+    tokens/*.tokens.h5                       counterfactual session stores (resumable; they carry the
+                                             per-antenna levels the evidence channel reads)
     folds/<target>__<method label>__s<seed>.json     one record per (fold, variant, seed)
     compound.json, compound.section.md       summary
 """
@@ -132,31 +132,38 @@ def commissioning_windows(windows: list[np.ndarray], config: CompoundConfig) -> 
     return windows[:k]
 
 
-def session_evidence(source, out: Path, config: CompoundConfig, workers: int = 1,
-                     progress: Callable[[str, int, int], None] | None = None) -> dict:
+def session_evidence(source, session: FrameSet, config: CompoundConfig) -> dict:
     """The per-antenna evidence channel (:mod:`scorelm.dsp.antennas`) on the counterfactual session.
 
-    The healthy reference is fitted on the frames of the session's first ``commission_windows``
-    healthy windows (the commissioning frames; no fault frame enters), and every fault set's
-    windows that share no frame position with them are scored against the simulator's ground
-    truth of the covered antennas (``protocol.antennas.score_recording``). No SCORE model and no
-    seed enter. Levels are cached under ``out/levels``.
+    The levels are the session stores' own (measured by the front end from the same range FFT as the
+    tokens, :func:`build_session_frames`). The healthy reference is fitted on the frames of the
+    session's first ``commission_windows`` healthy windows (the commissioning frames; no fault frame
+    enters), and every fault set's windows that share no frame position with them are scored against
+    the simulator's ground truth of the covered antennas (``protocol.antennas.score_recording``, truth
+    from ``source``). No SCORE model and no seed enter.
     """
-    from ..dsp.antennas import DEFAULT_BINS, AntennaReference
-    from .antennas import cached_levels, quality_windows, score_recording, source_truth
+    from ..dsp.antennas import AntennaReference
+    from .antennas import quality_windows, score_recording, source_truth
 
-    cache = Path(out) / "levels"
-    cache.mkdir(parents=True, exist_ok=True)
-    sid = source.identity()
-    levels, index, quality = cached_levels(source, sid, BASE, cache, DEFAULT_BINS, None, workers, progress)
+    if session.antenna_levels is None:
+        raise DataError(str(session.meta.get("path", "session stores")),
+                        "the session's token stores carry no per-antenna levels of this definition; delete the "
+                        "study's tokens/ folder so the session is extracted again")
+    n_rx = int(session.meta["antenna_levels"]["n_rx"])
+
+    def of(name):
+        pos = session.of_recording(name)
+        return session.antenna_levels[pos], session.index[pos], session.quality[pos]
+
+    levels, index, quality = of(BASE)
     ref_pos = np.concatenate(commissioning_windows(quality_windows(index, quality, config.window), config))
-    ref = AntennaReference.fit(levels[ref_pos], source.geometry.n_rx, where=f"{BASE} of the compound session")
+    ref = AntennaReference.fit(levels[ref_pos], n_rx, where=f"{BASE} of the compound session")
     used = {int(i) for i in index[ref_pos]}
     rows = {}
-    for name in source.recordings():
+    for name in session.recordings():
         if name == BASE:
             continue
-        lv, idx, q = cached_levels(source, sid, name, cache, DEFAULT_BINS, None, workers, progress)
+        lv, idx, q = of(name)
         wins = [w for w in quality_windows(idx, q, config.window) if not {int(i) for i in idx[w]} & used]
         rows[name] = score_recording(ref, lv, wins, source_truth(source, name))
         rows[name]["tx_flagged_windows"] = [int(idx[w[0]]) for w in wins if ref.window_evidence(lv[w])["attenuated_tx"]]
@@ -444,7 +451,7 @@ def run_compound(frames: FrameSet, configs: list[CompoundConfig], seeds: list[in
     source = session_source(configs[0])
     session = build_session_frames(frames, configs[0], out, workers, store_progress, source=source)
     session_ident = data_identity(session)
-    evidence = session_evidence(source, out, configs[0], workers, store_progress)
+    evidence = session_evidence(source, session, configs[0])
 
     def one(frames_, target, seed, config, out_, cache_):
         return run_fold(frames_, session, target, seed, config, out_, cache_, session_identity=session_ident)

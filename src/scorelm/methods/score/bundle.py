@@ -92,6 +92,11 @@ def save_antenna_reference(reference: "AntennaReference", folder: str | Path) ->
     return path
 
 
+def remove_antenna_reference(folder: str | Path) -> None:
+    """Remove a bundle folder's antenna reference, if any (the bundle was fitted again without one)."""
+    (Path(folder) / ANTENNAS).unlink(missing_ok=True)
+
+
 def load_antenna_reference(folder: str | Path) -> "AntennaReference | None":
     """The bundle's healthy per-antenna reference, or None when the bundle has none."""
     from ...dsp.antennas import AntennaReference
