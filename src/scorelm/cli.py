@@ -785,11 +785,11 @@ def demo(profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | pa
         extract_tokens(src, out / "tokens", workers=_workers(workers), progress=_RecordingBars(p, "simulate+extract"))
     console.print(f"front end done in {time.perf_counter() - t0:.0f} s")
     _print_summary(out / "tokens", out / "figures")
+    from .io.stores import load_frameset
     from .protocol.antennas import run_antenna_study
 
-    with _progress() as p:
-        ant = run_antenna_study(src, src.identity(), out / "eval" / "antennas", workers=_workers(workers),
-                                progress=_RecordingBars(p, "antenna levels"))
+    tokens = load_frameset(out / "tokens")     # its stores carry the levels: no second read of the raw frames
+    ant = run_antenna_study(src, src.identity(), out / "eval" / "antennas", frames=tokens)
     from .protocol.antennas import headline
 
     console.print(headline(ant))
@@ -802,10 +802,8 @@ def demo(profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | pa
         return
     run_evaluation(["score"], out / "tokens", out / "eval", profile, [seed], ["primary"],
                    executor="process" if _workers(workers) > 1 else "local", workers=_workers(workers))
-    from .io.stores import load_frameset
     from .protocol.geometry import GeometryConfig, headline as geometry_headline, run_geometry
 
-    tokens = load_frameset(out / "tokens")
     console.print(geometry_headline(run_geometry(tokens, [GeometryConfig(profile)], [seed],
                                                  out / "eval" / "geometry", out / "eval" / "encoder_cache")))
     _demo_compound(tokens, out, profile, seed, workers)

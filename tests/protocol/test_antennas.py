@@ -154,3 +154,22 @@ def test_the_headline_states_recall_per_side_and_the_false_flags_of_clean_record
     line = headline(result[1])
     assert "covered receivers found in 100.0 %" in line and "covered transmitters found in 100.0 %" in line
     assert "0.00 false flags per window on 4 recordings" in line
+
+
+def test_the_study_reads_the_token_stores_levels_when_given_and_agrees_with_the_raw_frames(result, ci_campaign,
+                                                                                            ci_tokens, tmp_path,
+                                                                                            monkeypatch):
+    from scorelm.io.stores import load_frameset
+
+    _, res = result
+
+    def boom(*a, **k):
+        raise AssertionError("raw frames read for the levels")
+    monkeypatch.setattr("scorelm.pipeline.antenna_levels_of", boom)
+    frames = load_frameset(ci_tokens)
+    again = run_antenna_study(load_campaign(ci_campaign), "ci", tmp_path / "st", window=5, max_frames=FRAMES,
+                              frames=frames)
+    assert again["recordings"] == res["recordings"] and not (tmp_path / "st" / "levels").exists()
+    with pytest.raises(DataError, match="not this source's frames"):
+        run_antenna_study(load_campaign(ci_campaign), "ci", tmp_path / "st2", window=5, max_frames=FRAMES,
+                          frames=frames.subset(frames.index != 2))

@@ -193,16 +193,38 @@ def extent_ordering(rows: dict[str, dict]) -> dict[str, dict]:
     return out
 
 
+def frames_levels(frames, rec: str, max_frames: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(levels (n, n_rx + n_tx) dB, frame indices (n,), quality (n,)) of ``rec`` from a FrameSet's own levels
+    (the token stores' or the front end's), its first ``max_frames`` frames when given."""
+    pos = frames.of_recording(rec)[:max_frames]
+    return frames.antenna_levels[pos], frames.index[pos], frames.quality[pos]
+
+
 def run_antenna_study(source: FrameSource, source_id: str, out: Path, window: int = CENTRE_WINDOW,
                       threshold_db: float = DEFAULT_THRESHOLD_DB, n_bins: int = DEFAULT_BINS,
-                      max_frames: int | None = None, workers: int = 1, progress: ProgressFn | None = None) -> dict:
-    """Fit the healthy reference, score every recording, write ``antennas.json`` and the report section."""
+                      max_frames: int | None = None, workers: int = 1, progress: ProgressFn | None = None,
+                      frames=None) -> dict:
+    """Fit the healthy reference, score every recording, write ``antennas.json`` and the report section.
+
+    ``frames`` (optional): the source's FrameSet (its token stores) whose per-antenna levels are used
+    instead of reading the raw frames again, when it has levels over ``n_bins`` bins of every recording;
+    otherwise the levels are measured from ``source`` into ``out/levels`` caches. ``source`` gives the
+    truth either way.
+    """
     out = Path(out)
     recs = source.recordings()
     if HEALTHY not in recs:
         raise DataError(source_id, f"the antenna study needs a '{HEALTHY}' recording for its reference; "
                                    f"found {', '.join(recs)}")
-    data = {r: cached_levels(source, source_id, r, out / "levels", n_bins, max_frames, workers, progress) for r in recs}
+    stored = None if frames is None or frames.antenna_levels is None else frames.meta.get("antenna_levels", {})
+    if stored is not None and int(stored.get("n_bins", -1)) == n_bins and set(recs) <= set(frames.recordings()):
+        data = {r: frames_levels(frames, r, max_frames) for r in recs}
+        for r, (_, idx, _) in data.items():
+            if idx.tolist() != [i.index for i in source.frame_infos(r)][:max_frames]:
+                raise DataError(source_id, f"the frames given for recording {r} are not this source's frames")
+    else:
+        data = {r: cached_levels(source, source_id, r, out / "levels", n_bins, max_frames, workers, progress)
+                for r in recs}
     lv, idx, q = data[HEALTHY]
     half = len(idx) // 2
     fit_rows = np.flatnonzero(q[:half])
