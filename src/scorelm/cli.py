@@ -497,18 +497,23 @@ def antennas(input: Path = typer.Option(..., "--input", help="raw input with a '
              threshold_db: float = typer.Option(3.0, help="deficit (dB below the healthy reference) that flags "
                                                           "an antenna"),
              max_frames: Optional[int] = typer.Option(None, help="only the first N frames of each recording"),
+             tokens: Optional[Path] = typer.Option(None, help="token stores extracted from INPUT: their antenna "
+                                                              "levels are used instead of reading the raw frames"),
              workers: int = typer.Option(0, help="reading processes")) -> None:
     """Per-antenna evidence beyond the paper: which receivers and transmitters read below the healthy
     reference, scored against the known covered antennas."""
     from .errors import DataError
+    from .io.stores import load_frameset
     from .pipeline import open_source, source_identity
     from .protocol.antennas import run_antenna_study, section_markdown
 
     try:
         source = open_source(input)
+        frames = load_frameset(tokens) if tokens is not None else None
         with _progress(to_stderr=True) as p:
             result = run_antenna_study(source, source_identity(source), out, window, threshold_db, max_frames=max_frames,
-                                       workers=_workers(workers), progress=_RecordingBars(p, "antenna levels"))
+                                       workers=_workers(workers), progress=_RecordingBars(p, "antenna levels"),
+                                       frames=frames)
     except DataError as exc:
         raise typer.BadParameter(str(exc))
     _emit_section(section_markdown(result), None, "antennas.section.md")

@@ -132,11 +132,17 @@ def test_ask_answers_a_ti_capture_guarded_from_a_saved_backbone_and_interface(ci
     assert res.exit_code != 0                                  # a question naming a fault label is refused
 
 
-def test_the_antennas_command_prints_the_validation_table_and_names_a_missing_input(ci_campaign, tmp_path):
+def test_the_antennas_command_prints_the_validation_table_and_names_a_missing_input(ci_campaign, ci_tokens, tmp_path):
     res = runner.invoke(app, ["antennas", "--input", str(ci_campaign), "--out", str(tmp_path / "rx"),
                               "--window", "5", "--max-frames", "12", "--workers", "1"])
     assert res.exit_code == 0, res.output
     assert "| degradation1 |" in res.stdout and (tmp_path / "rx" / "antennas.json").is_file()
+    res = runner.invoke(app, ["antennas", "--input", str(ci_campaign), "--tokens", str(ci_tokens), "--out",
+                              str(tmp_path / "st"), "--window", "5", "--max-frames", "12"])
+    assert res.exit_code == 0, res.output
+    assert not (tmp_path / "st" / "levels").exists()            # the stores' levels, no raw frame read
+    same = [json.loads((tmp_path / d / "antennas.json").read_text())["recordings"] for d in ("rx", "st")]
+    assert same[0] == same[1]
     res = runner.invoke(app, ["antennas", "--input", str(tmp_path / "absent"), "--out", str(tmp_path / "rx2")])
     assert res.exit_code != 0 and "absent" in res.output + (res.stderr if hasattr(res, "stderr") else "")
 
