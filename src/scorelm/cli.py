@@ -527,7 +527,8 @@ def train(recordings: Path = typer.Option(..., "--recordings", help="token-store
           profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | paper"),
           seed: int = typer.Option(0, help="training seed"),
           workers: int = typer.Option(0, help="front-end processes when RECORDINGS is raw input")) -> None:
-    """Fit SCORE on every given recording and save encoder, standardiser and centres (safetensors + JSON)."""
+    """Fit SCORE on every given recording and save encoder, standardiser and centres (safetensors + JSON), and the
+    evidence channel's antenna reference from the healthy frames' levels."""
     from .methods.base import FitData
     from .methods.score.bundle import save_bundle
     from .methods.score.method import ScoreMethod
