@@ -144,6 +144,12 @@ def test_a_token_store_with_antenna_levels_needs_finite_levels_of_its_width_on_e
             w.write(i, t[i], m[i], p[i], r[i], info("healthy", i), levels=np.arange(5.0) + i)
     fs = read_token_store(tmp_path / "a.tokens.h5")
     assert fs.antenna_levels.tolist() == [[0, 1, 2, 3, 4], [1, 2, 3, 4, 5]] and fs.meta["antenna_levels"] == definition
+    import h5py
+
+    with h5py.File(tmp_path / "a.tokens.h5", "a") as f:       # damaged after writing
+        f["antenna_levels"][1, 2] = np.nan
+    with pytest.raises(DataError, match=r"a\.tokens\.h5.*'antenna_levels' holds 1 NaN"):
+        read_token_store(tmp_path / "a.tokens.h5")
     with TokenStoreWriter(tmp_path / "b.tokens.h5", "healthy", 1, LAYOUT, *RD, meta={}) as w:
         with pytest.raises(DataError, match="this store has no antenna levels"):
             w.write(0, t[0], m[0], p[0], r[0], info("healthy", 0), levels=np.zeros(5))

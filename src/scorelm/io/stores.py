@@ -519,6 +519,9 @@ def _stored_levels(f, path: Path, n: int, meta: dict) -> np.ndarray | None:
     levels = f["antenna_levels"][()]
     if levels.shape[0] != n or levels.ndim != 2:
         raise DataError(path, f"dataset 'antenna_levels' must have {n} frames like 'frames'; found shape {levels.shape}")
+    if not np.isfinite(levels).all():
+        raise DataError(path, f"dataset 'antenna_levels' holds {int((~np.isfinite(levels)).sum())} NaN/Inf values; "
+                              "expected finite levels (dB)")
     meta["antenna_levels"] = definition
     return levels.astype(np.float64, copy=False)
 
