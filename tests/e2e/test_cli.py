@@ -36,7 +36,8 @@ def test_train_then_diagnose_a_ti_capture_as_json(ci_campaign, ci_tokens, tmp_pa
     assert np.isclose(r["margin"], top[-1] - top[-2]) and np.isclose(r["certified_radius"], r["margin"] / 2)
 
 
-def test_token_stores_carry_the_evidence_channel_through_train_and_diagnose(ci_campaign, ci_tokens, tmp_path):
+def test_token_stores_carry_the_evidence_channel_through_train_and_diagnose(ci_campaign, ci_tokens, raw_bundle,
+                                                                            tmp_path):
     import shutil
 
     import h5py
@@ -45,6 +46,9 @@ def test_token_stores_carry_the_evidence_channel_through_train_and_diagnose(ci_c
     res = runner.invoke(app, ["train", "--recordings", str(ci_tokens), "--out", str(bundle), "--profile", "ci"])
     assert res.exit_code == 0, res.output
     assert (bundle / "antennas.json").is_file() and "antenna reference" in res.output
+    from_stores, from_raw = (json.loads((b / "antennas.json").read_text()) for b in (bundle, raw_bundle))
+    np.testing.assert_allclose(from_stores["level_db"], from_raw["level_db"], rtol=0, atol=1e-9)
+    assert from_stores["n_frames"] == from_raw["n_frames"]
     res = runner.invoke(app, ["diagnose", str(ci_tokens), "--bundle", str(bundle), "--json", "--recording",
                               "degradation1"])
     assert res.exit_code == 0, res.output
