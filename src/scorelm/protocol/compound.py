@@ -143,19 +143,14 @@ def session_evidence(source, session: FrameSet, config: CompoundConfig) -> dict:
     from ``source``). No SCORE model and no seed enter.
     """
     from ..dsp.antennas import AntennaReference
-    from .antennas import quality_windows, score_recording, source_truth
+    from .antennas import frames_levels, quality_windows, score_recording, source_truth
 
     if session.antenna_levels is None:
         raise DataError(str(session.meta.get("path", "session stores")),
                         "the session's token stores carry no per-antenna levels of this definition; delete the "
                         "study's tokens/ folder so the session is extracted again")
     n_rx = int(session.meta["antenna_levels"]["n_rx"])
-
-    def of(name):
-        pos = session.of_recording(name)
-        return session.antenna_levels[pos], session.index[pos], session.quality[pos]
-
-    levels, index, quality = of(BASE)
+    levels, index, quality = frames_levels(session, BASE)
     ref_pos = np.concatenate(commissioning_windows(quality_windows(index, quality, config.window), config))
     ref = AntennaReference.fit(levels[ref_pos], n_rx, where=f"{BASE} of the compound session")
     used = {int(i) for i in index[ref_pos]}
@@ -163,7 +158,7 @@ def session_evidence(source, session: FrameSet, config: CompoundConfig) -> dict:
     for name in session.recordings():
         if name == BASE:
             continue
-        lv, idx, q = of(name)
+        lv, idx, q = frames_levels(session, name)
         wins = [w for w in quality_windows(idx, q, config.window) if not {int(i) for i in idx[w]} & used]
         rows[name] = score_recording(ref, lv, wins, source_truth(source, name))
         rows[name]["tx_flagged_windows"] = [int(idx[w[0]]) for w in wins if ref.window_evidence(lv[w])["attenuated_tx"]]
