@@ -696,12 +696,17 @@ def lm_evaluate(run: Path = typer.Option(Path("runs/eval"), help="radar run fold
                                                                 "questions, the separately trained projector-only "
                                                                 "comparison of the paper's Discussion"),
                 maintenance: bool = typer.Option(True, help="run the maintenance evaluation (off: only the "
-                                                            "projector study)")) -> None:
+                                                            "projector study and/or the confirmation set)"),
+                confirmation: bool = typer.Option(False, help="beyond the paper: also answer the untouched "
+                                                              "confirmation set (75 questions on 24 further windows, "
+                                                              "wordings used nowhere else) with the same fold "
+                                                              "interfaces")) -> None:
     """Train each fold's interface and answer the 75 maintenance questions (adapted, LoRA removed,
-    renderer, guarded); optionally the projector study. Resumes from saved fold checkpoints."""
+    renderer, guarded); optionally the projector study and the confirmation set. Resumes from saved
+    fold checkpoints and answers."""
     from .language.backbone import load_backbone
-    from .language.evaluate import (PROJECTOR_ONLY, VARIANTS, LanguageEvalConfig, run_maintenance_evaluation,
-                                    run_projector_study)
+    from .language.evaluate import (PROJECTOR_ONLY, VARIANTS, LanguageEvalConfig, run_confirmation_evaluation,
+                                    run_maintenance_evaluation, run_projector_study)
     from .language.radar_link import fold_windows_from_run
     from .language.train import LMTrainConfig
 
@@ -710,15 +715,17 @@ def lm_evaluate(run: Path = typer.Option(Path("runs/eval"), help="radar run fold
     fw = fold_windows_from_run(run, seed)
     ecfg = LanguageEvalConfig.for_profile(profile)
     tcfg = LMTrainConfig.for_profile(profile)
+    if not (maintenance or projector_study or confirmation):
+        raise typer.BadParameter("nothing to run: give --maintenance, --projector-study and/or --confirmation")
     bb = load_backbone(backbone)
     say = lambda msg: console.print(msg)
-    if not (maintenance or projector_study):
-        raise typer.BadParameter("nothing to run: give --maintenance and/or --projector-study")
     variants = VARIANTS + ((PROJECTOR_ONLY,) if projector_only else ())
     summary = run_maintenance_evaluation(bb, fw, out, tcfg, ecfg, variants=variants, progress=say) \
         if maintenance else None
     if projector_study:
         run_projector_study(bb, fw, out, tcfg, ecfg, progress=say)
+    if confirmation:
+        run_confirmation_evaluation(bb, fw, out, tcfg, ecfg, progress=say)
     console.print((Path(out) / "language_tables.md").read_text())
     for v, s in (summary["variants"] if summary else {}).items():
         if v == "guarded":

@@ -76,3 +76,33 @@ def test_answered_folds_are_reused_on_resume_and_a_changed_cap_answers_again(tin
     with pytest.raises(AssertionError, match="generated again"):
         run_maintenance_evaluation(tiny, fw, tmp_path, tcfg, replace(ecfg, max_new_tokens=ecfg.max_new_tokens + 1),
                                    variants=("adapted", "renderer"))
+
+
+def test_confirmation_set_is_answered_by_the_maintenance_interfaces_without_retraining(tiny, tmp_path, monkeypatch):
+    import scorelm.language.evaluate as ev
+    from scorelm.language.evaluate import CONFIRMATION_TITLE, run_confirmation_evaluation
+
+    tcfg = LMTrainConfig.for_profile("ci")
+    ecfg = LanguageEvalConfig.for_profile("ci")
+    fw = synthetic_fold_windows(seed=0, windows_per_recording=6)
+    dev = run_maintenance_evaluation(tiny, fw, tmp_path, tcfg, ecfg, variants=("adapted", "renderer"))
+
+    def no_training(*a, **k):
+        raise AssertionError("a fold interface was trained again")
+
+    monkeypatch.setattr(ev, "train_interface", no_training)
+    s = run_confirmation_evaluation(tiny, fw, tmp_path, tcfg, ecfg)
+    recs = [json.loads(l) for l in (tmp_path / "confirmation_answers.jsonl").read_text().splitlines()]
+    assert {r["variant"] for r in recs} == {"adapted", "renderer", "guarded"}
+    assert len(recs) == 3 * ecfg.n_questions and all(r["qid"].startswith("C") for r in recs)
+    dev_windows = {r["window"] for r in (json.loads(l) for l in
+                                          (tmp_path / "maintenance_answers.jsonl").read_text().splitlines())}
+    assert not dev_windows & {r["window"] for r in recs}
+    for f in ecfg.folds:                          # the same checkpoints answered both sets
+        assert s["folds"][f]["identity"] == dev["folds"][f]["identity"]
+    assert s["variants"]["renderer"]["agree"] == ecfg.n_questions
+    assert s["variants"]["guarded"]["agree"] == ecfg.n_questions
+    table = (tmp_path / "language_tables.md").read_text()
+    assert CONFIRMATION_TITLE in table and "LoRA vs removed" in table   # the development tables are kept
+    with pytest.raises(ValueError, match="variants must be among"):
+        run_confirmation_evaluation(tiny, fw, tmp_path, tcfg, ecfg, variants=("projector_only",))

@@ -81,3 +81,45 @@ def test_scored_window_rejects_bad_scores_and_fault_ids():
         ScoredWindow(0, "vibration1", 0, 1, 1, np.array([2.0, 0, 0, 0]), (0,))
     with pytest.raises(DataError, match="decision"):
         ScoredWindow(0, "vibration1", 0, 1, 0, np.zeros(4), (0,))
+
+
+def test_confirmation_set_has_75_questions_on_24_further_windows_in_its_own_wordings():
+    from scorelm.language.prompts import check_prompt_clean
+    from scorelm.language.qa_data import CONFIRMATION_QUESTIONS
+
+    p = prepare(synthetic_fold_windows(seed=0), LanguageEvalConfig(), confirmation=True)
+    conf = p.confirmation
+    assert len(conf) == 75 and [q.qid for q in conf] == [f"C{i:03d}" for i in range(1, 76)]
+    assert len({q.window.key for q in conf}) == 24
+    dev_frames = eval_frame_keys(w for ws in p.eval_windows.values() for w in ws)
+    assert not any(q.window.frame_keys() & dev_frames for q in conf)
+    for f, ws in p.eval_windows.items():     # three per held-out recording, scored by its own fold
+        mine = {q.window.key for q in conf if q.window.fold == f}
+        assert len(mine) == 3 and {k[0] for k in mine} == {ws[0].recording}
+    assert {q.text for q in conf} == set(CONFIRMATION_QUESTIONS)
+    for used in (TRAIN_QUESTIONS, EVAL_QUESTIONS, DIAGNOSIS_QUESTIONS):
+        assert not set(CONFIRMATION_QUESTIONS) & set(used)
+    for q in CONFIRMATION_QUESTIONS:
+        check_prompt_clean(q)
+    # drawing the confirmation set leaves the development protocol exactly as it was
+    plain = prepare(synthetic_fold_windows(seed=0), LanguageEvalConfig())
+    assert [(q.qid, q.window.key) for q in plain.questions] == [(q.qid, q.window.key) for q in p.questions]
+    assert all([w.key for w in plain.train_windows[f]] == [w.key for w in p.train_windows[f]] for f in p.train_windows)
+    assert plain.confirmation == []
+
+
+def test_confirmation_draw_takes_only_windows_sharing_no_frame_with_the_development_set():
+    from scorelm.language.qa_data import select_confirmation_windows
+
+    def win(i, frames):
+        return ScoredWindow(i, "vibration1", 0, 1, 1, np.array([0.9, 0.1, 0.1, 0.1]), frames)
+
+    dev = [win(i, (i,)) for i in range(3)]
+    with pytest.raises(DataError, match="outside the 3 development windows"):
+        select_confirmation_windows(dev, dev, seed=1, n=3)
+    # window 9 overlaps development frame 0, so only two candidates remain
+    with pytest.raises(DataError, match="need 3 windows; got 2"):
+        select_confirmation_windows(dev + [win(9, (0, 9)), win(7, (7,)), win(8, (8,))], dev, seed=1, n=3)
+    got = select_confirmation_windows(dev + [win(9, (0, 9)), win(7, (7,)), win(8, (8,)), win(6, (6,))], dev,
+                                      seed=1, n=3)
+    assert sorted(w.window_id for w in got) == [6, 7, 8]

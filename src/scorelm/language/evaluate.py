@@ -10,13 +10,16 @@ scored by that fold's model). Everything is written under ``out_dir`` atomically
 - ``maintenance_answers.jsonl`` / ``projector_answers.jsonl``: every raw answer with its judgment,
   unsupported-observation hits, guard outcome and checkpoint identity;
 - ``maintenance_summary.json`` / ``projector_summary.json`` and ``language_tables.md``.
+
+Beyond the paper, :func:`run_confirmation_evaluation` answers an untouched confirmation set with the
+same fold interfaces (``confirmation_answers.jsonl``, ``confirmation_summary.json``, its own table).
 """
 from __future__ import annotations
 
 import hashlib
 import json
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -29,9 +32,10 @@ from scorelm.language.generate import MAX_NEW_TOKENS, Answer, generate_answer
 from scorelm.language.guard import guard_answer, unsupported_observations
 from scorelm.language.judge import judge_fault, summarize
 from scorelm.language.projector import ProjectorConfig
-from scorelm.language.qa_data import (Question, ScoredWindow, assign_eval_questions, build_training_pairs,
-                                      canonical_qids, diagnosis_questions, eval_frame_keys, select_eval_windows,
-                                      select_training_windows)
+from scorelm.language.qa_data import (CONFIRMATION_QUESTIONS, CONFIRMATION_SEED_OFFSET, Question, ScoredWindow,
+                                      assign_eval_questions, build_training_pairs, canonical_qids,
+                                      diagnosis_questions, eval_frame_keys, select_confirmation_windows,
+                                      select_eval_windows, select_training_windows)
 from scorelm.language.renderer import render_answer
 from scorelm.language.train import LanguageInterface, LMTrainConfig, load_interface, train_interface
 from scorelm.profiles import check_profile
@@ -44,6 +48,9 @@ VARIANTS = ("adapted", "lora_removed", "renderer", "guarded")
 PROJECTOR_ONLY = "projector_only"
 TABLE_VARIANTS = VARIANTS + (PROJECTOR_ONLY,)
 # Table "projector": (score transform, projector kind), in the paper's row order.
+# The confirmation set answers the variants a user meets (the LoRA-removed control is a development
+# ablation and is left out; at the paper's 384-token cap it runs to the cap and costs most of the time).
+CONFIRMATION_VARIANTS = ("adapted", "renderer", "guarded")
 PROJECTOR_VARIANTS = (("softmax", "linear"), ("sigmoid", "linear"), ("raw", "linear"), ("sigmoid", "mlp"),
                       ("raw", "mlp"))
 
@@ -87,11 +94,20 @@ class Prepared:
     questions: list[Question]
     diagnosis: list[Question]
     canonical: set[str]
+    confirmation: list[Question] = field(default_factory=list)   # empty unless prepare(confirmation=True)
 
 
-def prepare(fold_windows: FoldWindows, cfg: LanguageEvalConfig) -> Prepared:
+def prepare(fold_windows: FoldWindows, cfg: LanguageEvalConfig, confirmation: bool = False) -> Prepared:
     """Select evaluation windows, assign questions, and select training windows with the evaluation
-    frames excluded (every fold's training set excludes the frames of all evaluation windows)."""
+    frames excluded (every fold's training set excludes the frames of all evaluation windows).
+
+    ``confirmation`` also draws the confirmation set: per fold ``n_windows_per_recording`` further
+    windows of the held-out recording, outside its development windows, and ``n_questions`` questions
+    in the confirmation wordings. It leaves the training windows as they are, so the development
+    interfaces answer it. A fold's interface never trains on its own held-out recording (checked
+    below); another fold's interface may train on a confirmation window as a source window, but it
+    never answers that window.
+    """
     raw: dict[int, tuple] = {f: fold_windows(f) for f in cfg.folds}
     ev: dict[int, list[ScoredWindow]] = {}
     for f, (_, cands) in raw.items():
@@ -112,7 +128,14 @@ def prepare(fold_windows: FoldWindows, cfg: LanguageEvalConfig) -> Prepared:
         tr[f] = select_training_windows(train, cfg.seed, excluded, cfg.n_train_per_fault)
     qs = assign_eval_questions(all_eval, cfg.seed, cfg.n_questions)
     ds = diagnosis_questions(all_eval, cfg.seed, cfg.n_diagnosis)
-    return Prepared(ev, tr, qs, ds, canonical_qids(qs))
+    conf: list[Question] = []
+    if confirmation:
+        windows = [w for f, (_, cands) in raw.items()
+                   for w in select_confirmation_windows(cands, ev[f], cfg.seed + CONFIRMATION_SEED_OFFSET + f,
+                                                        cfg.n_windows_per_recording)]
+        conf = assign_eval_questions(windows, cfg.seed + CONFIRMATION_SEED_OFFSET, cfg.n_questions,
+                                     wordings=CONFIRMATION_QUESTIONS, prefix="C")
+    return Prepared(ev, tr, qs, ds, canonical_qids(qs), conf)
 
 
 def _config_hash(backbone: Backbone, pcfg: ProjectorConfig, tcfg: LMTrainConfig, windows) -> str:
@@ -269,6 +292,55 @@ def run_maintenance_evaluation(backbone: Backbone, fold_windows: FoldWindows, ou
     return summary
 
 
+def run_confirmation_evaluation(backbone: Backbone, fold_windows: FoldWindows, out_dir: str | Path,
+                                train_config: LMTrainConfig, eval_config: LanguageEvalConfig,
+                                proj_config: ProjectorConfig | None = None,
+                                variants: Sequence[str] = CONFIRMATION_VARIANTS,
+                                progress: Callable[[str], None] | None = None) -> dict:
+    """Beyond the paper: answer the untouched confirmation set with each fold's maintenance interface.
+
+    The interfaces are those of :func:`run_maintenance_evaluation` (same windows and recipe, so the
+    saved checkpoints are reused; a missing one is trained). The confirmation windows, their
+    questions and wordings enter no fit and no design decision; the judge and guard rules are the
+    development ones, applied unchanged.
+    """
+    bad = [v for v in variants if v not in VARIANTS]
+    if not variants or bad:
+        raise ValueError(f"run_confirmation_evaluation: variants must be among {VARIANTS}; got {list(variants)}")
+    out = Path(out_dir)
+    prep = prepare(fold_windows, eval_config, confirmation=True)
+    dev_windows = {w.key for ws in prep.eval_windows.values() for w in ws}
+    overlap = [q.qid for q in prep.confirmation if q.window.key in dev_windows]
+    if overlap:                                        # a guard on the selection, never expected to fire
+        raise DataError("confirmation set", f"questions {overlap[:3]} fall on development windows")
+    canonical = canonical_qids(prep.confirmation)
+    pcfg = proj_config or ProjectorConfig(backbone.d_model)
+    records: list[dict] = []
+    folds_meta = {}
+    for f in eval_config.folds:
+        iface = fit_or_load(backbone, prep.train_windows[f], pcfg, train_config,
+                            out / "checkpoints" / "maintenance" / f"fold{f}", f"fold{f}",
+                            _fold_progress(progress, f"maintenance fold {f}"))
+        qs = [q for q in prep.confirmation if q.window.fold == f]
+        try:
+            records += answers_of_fold(out / "answers" / f"confirmation_fold{f}.jsonl", iface, qs, variants,
+                                       eval_config.max_new_tokens)
+            folds_meta[f] = {"identity": iface.identity}
+        finally:
+            iface.release()
+        _write_jsonl(out / "confirmation_answers.jsonl", records)
+        if progress:
+            progress(f"confirmation fold {f}: {len(qs)} questions answered")
+    summary = {"backbone": backbone.spec.key, "variants": _summaries(records, canonical, variants),
+               "canonical_qids": sorted(canonical), "folds": folds_meta, "wordings": list(CONFIRMATION_QUESTIONS),
+               "windows": sorted({r["window"] for r in records}),
+               "train_config": train_config.to_dict(), "eval_config": asdict(eval_config),
+               "projector_config": pcfg.to_dict()}
+    write_json(out / "confirmation_summary.json", summary)
+    _write_tables(out, None, None, confirmation=summary)
+    return summary
+
+
 def run_projector_study(backbone: Backbone, fold_windows: FoldWindows, out_dir: str | Path,
                         train_config: LMTrainConfig, eval_config: LanguageEvalConfig,
                         variants: Sequence[tuple[str, str]] = PROJECTOR_VARIANTS,
@@ -361,11 +433,13 @@ def backbone_row(summary: dict, variant: str = "adapted") -> str:
             f"{s['seconds_per_answer']:.2f} |")
 
 
+CONFIRMATION_TITLE = "Confirmation set (untouched windows and wordings)"
 BACKBONE_TABLE_HEAD = ("| Backbone | Correct fault / {n} | Agreement / {n} | Unsupported / {n} | Capped / {n} | "
                        "Time / answer (s) |\n|---|---:|---:|---:|---:|---:|")
 
 
-def _write_tables(out: Path, maintenance: dict | None, projector: dict | None) -> None:
+def _write_tables(out: Path, maintenance: dict | None, projector: dict | None,
+                  confirmation: dict | None = None) -> None:
     path = out / "language_tables.md"
     parts = {}
     if path.is_file():
@@ -380,6 +454,10 @@ def _write_tables(out: Path, maintenance: dict | None, projector: dict | None) -
             parts["Backbone row"] = "\n" + BACKBONE_TABLE_HEAD.format(n=n) + "\n" + backbone_row(maintenance) + "\n"
     if projector is not None:
         parts["Projector study"] = "\n" + projector_table(projector)
+    if confirmation is not None:
+        parts[CONFIRMATION_TITLE] = ("\nBeyond the paper: 75 questions on 24 further windows, in four wordings "
+                                     "used nowhere else; the development interfaces, judge and guard, unchanged.\n\n"
+                                     + lora_table(confirmation))
     with atomic_path(path, ".md.part") as tmp:
         tmp.write_text("# Language results\n" + "".join(f"\n## {k}\n{v}" for k, v in parts.items()))
 

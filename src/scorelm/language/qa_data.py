@@ -15,6 +15,9 @@ Paper Sec. "Training questions and targets" and "Language evaluation and units o
   first one.
 - Projector study: 25 short diagnosis questions, one per window plus one repeat on a window
   drawn from the seed (ids D001..D025).
+- Confirmation set (beyond the paper): 24 further windows (three more per held-out recording,
+  sharing no frame with the development windows) and 75 questions (ids C001..C075) in four
+  wordings of their own, assigned by the same rule as the development questions.
 
 The guidance templates were written for this project: a fault statement plus the paper's three
 steps (inspect the installation or sensing path; a conditional correction under the equipment
@@ -126,6 +129,17 @@ DIAGNOSIS_QUESTIONS: tuple[str, ...] = (
     "Which fault does the radar have?",
     "What is the radar fault?",
 )
+# Beyond the paper: the confirmation set's wordings. The paper's Discussion notes that its 75 questions
+# were reused during design and that "there is no untouched paper-scale confirmation set". These four
+# wordings were written once, for the confirmation set only: no training pair, development question,
+# judge rule or guard rule was written or revised against them.
+CONFIRMATION_QUESTIONS: tuple[str, ...] = (
+    "Based on these radar scores, what is the problem and how should it be fixed?",
+    "What service does this radar unit require, and what is the likely cause?",
+    "Summarise the likely hardware issue and the steps a technician should follow.",
+    "Which part of the radar installation needs attention, and what should be done?",
+)
+CONFIRMATION_SEED_OFFSET = 1_000      # the confirmation draw's seed: the development seed + this + fold
 N_EVAL_WINDOWS_PER_RECORDING = 3      # three windows per held-out fault recording (24 in all)
 N_EVAL_QUESTIONS = 75                 # Sec. "Language evaluation": 75 questions on 24 windows
 N_DIAGNOSIS_QUESTIONS = 25            # Sec. "Projector and score representation"
@@ -168,6 +182,22 @@ def select_eval_windows(candidates: Sequence[ScoredWindow], seed: int,
         raise DataError(f"eval candidates ({pool[0].recording})", f"need {n} windows; got {len(pool)}")
     idx = np.sort(np.random.default_rng(seed).choice(len(pool), size=n, replace=False))
     return [pool[i] for i in idx]
+
+
+def select_confirmation_windows(candidates: Sequence[ScoredWindow], development: Sequence[ScoredWindow],
+                                seed: int, n: int = N_EVAL_WINDOWS_PER_RECORDING) -> list[ScoredWindow]:
+    """Draw ``n`` windows of one held-out recording that share no frame with its ``development`` windows.
+
+    Beyond the paper: the untouched confirmation set. Its windows are drawn after the development
+    windows, from the rest of the same recording, with a seed of their own (``seed`` should differ
+    from the development draw's; the evaluation uses development seed + CONFIRMATION_SEED_OFFSET).
+    """
+    taken = eval_frame_keys(development)
+    rest = [w for w in candidates if not (w.frame_keys() & taken)]
+    if candidates and not rest:
+        raise DataError(f"confirmation candidates ({candidates[0].recording})",
+                        f"need {n} windows outside the {len(development)} development windows; none are left")
+    return select_eval_windows(rest, seed, n)
 
 
 def _recording_order(w: ScoredWindow) -> tuple:
@@ -275,4 +305,5 @@ def corpus_texts() -> list[str]:
     """All text the interface can emit or read (for building the tiny test tokenizer)."""
     from scorelm.language.prompts import USER_TEMPLATE
 
-    return [*GUIDANCE.values(), *TRAIN_QUESTIONS, *EVAL_QUESTIONS, *DIAGNOSIS_QUESTIONS, USER_TEMPLATE]
+    return [*GUIDANCE.values(), *TRAIN_QUESTIONS, *EVAL_QUESTIONS, *DIAGNOSIS_QUESTIONS, *CONFIRMATION_QUESTIONS,
+            USER_TEMPLATE]
