@@ -691,6 +691,11 @@ def lm_evaluate(run: Path = typer.Option(Path("runs/eval"), help="radar run fold
                 profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | paper"),
                 seed: int = typer.Option(0, help="SCORE seed whose fold models are frozen"),
                 projector_study: bool = typer.Option(False, help="also run the five-variant projector study"),
+                projector_variants: str = typer.Option("paper", help="the projector study's variants: 'paper' (its "
+                                                                     "five) or comma-separated TRANSFORM-KIND, e.g. "
+                                                                     "standardised-mlp,raw-mlp (transforms raw, "
+                                                                     "softmax, sigmoid, and standardised beyond the "
+                                                                     "paper; kinds mlp, linear)"),
                 projector_only: bool = typer.Option(False, help="beyond the paper: also train each fold's projector "
                                                                 "alone (adapter untrained) and answer the same "
                                                                 "questions, the separately trained projector-only "
@@ -705,8 +710,9 @@ def lm_evaluate(run: Path = typer.Option(Path("runs/eval"), help="radar run fold
     renderer, guarded); optionally the projector study and the confirmation set. Resumes from saved
     fold checkpoints and answers."""
     from .language.backbone import load_backbone
-    from .language.evaluate import (PROJECTOR_ONLY, VARIANTS, LanguageEvalConfig, run_confirmation_evaluation,
-                                    run_maintenance_evaluation, run_projector_study)
+    from .language.evaluate import (PROJECTOR_ONLY, PROJECTOR_VARIANTS, VARIANTS, LanguageEvalConfig,
+                                    run_confirmation_evaluation, run_maintenance_evaluation, run_projector_study)
+    from .language.projector import KINDS, TRANSFORMS
     from .language.radar_link import fold_windows_from_run
     from .language.train import LMTrainConfig
 
@@ -717,13 +723,18 @@ def lm_evaluate(run: Path = typer.Option(Path("runs/eval"), help="radar run fold
     tcfg = LMTrainConfig.for_profile(profile)
     if not (maintenance or projector_study or confirmation):
         raise typer.BadParameter("nothing to run: give --maintenance, --projector-study and/or --confirmation")
+    study = PROJECTOR_VARIANTS if projector_variants == "paper" else \
+        tuple(tuple(v.strip().rsplit("-", 1)) for v in projector_variants.split(","))
+    if any(len(v) != 2 or v[0] not in TRANSFORMS or v[1] not in KINDS for v in study):
+        raise typer.BadParameter(f"--projector-variants must be 'paper' or TRANSFORM-KIND pairs with transforms "
+                                 f"{TRANSFORMS} and kinds {KINDS}; got {projector_variants!r}")
     bb = load_backbone(backbone)
     say = lambda msg: console.print(msg)
     variants = VARIANTS + ((PROJECTOR_ONLY,) if projector_only else ())
     summary = run_maintenance_evaluation(bb, fw, out, tcfg, ecfg, variants=variants, progress=say) \
         if maintenance else None
     if projector_study:
-        run_projector_study(bb, fw, out, tcfg, ecfg, progress=say)
+        run_projector_study(bb, fw, out, tcfg, ecfg, variants=study, progress=say)
     if confirmation:
         run_confirmation_evaluation(bb, fw, out, tcfg, ecfg, progress=say)
     console.print((Path(out) / "language_tables.md").read_text())

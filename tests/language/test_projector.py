@@ -30,3 +30,13 @@ def test_bad_config_and_input_shape_are_rejected():
         ProjectorConfig(8, transform="tanh")
     with pytest.raises(ValueError, match=r"\(B, 4\)"):
         ScoreProjector(ProjectorConfig(8))(torch.zeros(2, 5))
+
+
+def test_standardised_transform_drops_the_common_level_and_keeps_each_windows_order():
+    r = torch.tensor([[0.94, 0.86, 0.73, 0.63], [0.44, 0.36, 0.23, 0.13], [0.5, 0.5, 0.5, 0.5]])
+    z = transform_scores(r, "standardised")
+    assert torch.allclose(z[0], z[1], atol=1e-5)               # a common shift of all four scores is removed
+    assert torch.equal(z[0].argsort(), r[0].argsort())         # monotone within the window
+    assert torch.allclose(z.mean(-1), torch.zeros(3), atol=1e-6)
+    assert torch.allclose(z[2], torch.zeros(4))                # tied scores stay at zero, not blown up
+    assert 0.9 < float(z[0].pow(2).mean().sqrt()) < 1.0        # near unit spread (spread 0.12 against the 0.01 floor)

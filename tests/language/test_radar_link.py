@@ -68,3 +68,22 @@ def test_lm_evaluate_runs_the_projector_only_comparison_from_run_records(run_dir
     table = (run_dir / "language" / "language_tables.md").read_text()
     assert "| Measure | adapted | lora_removed | renderer | guarded | projector_only |" in table
     assert (run_dir / "language" / "checkpoints" / "projector_only" / "fold1" / "interface.json").is_file()
+
+
+def test_lm_evaluate_runs_the_confirmation_set_and_a_chosen_projector_variant(run_dir, tiny_backbone_dir):
+    from typer.testing import CliRunner
+
+    from scorelm.cli import app
+    from scorelm.language.evaluate import CONFIRMATION_TITLE
+
+    res = CliRunner().invoke(app, ["lm", "evaluate", "--run", str(run_dir), "--backbone", str(tiny_backbone_dir),
+                                   "--profile", "ci", "--no-maintenance", "--confirmation", "--projector-study",
+                                   "--projector-variants", "standardised-mlp"])
+    assert res.exit_code == 0, res.output
+    out = run_dir / "language"
+    table = (out / "language_tables.md").read_text()
+    assert CONFIRMATION_TITLE in table and "| standardised | Full MLP |" in table
+    assert (out / "confirmation_summary.json").is_file() and not (out / "maintenance_summary.json").exists()
+    bad = CliRunner().invoke(app, ["lm", "evaluate", "--run", str(run_dir), "--backbone", str(tiny_backbone_dir),
+                                   "--profile", "ci", "--projector-study", "--projector-variants", "tanh-mlp"])
+    assert bad.exit_code != 0 and "--projector-variants" in bad.output

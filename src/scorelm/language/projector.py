@@ -5,6 +5,14 @@ Paper Sec. "Interface and trainable modules":
 reshaped into five d_model soft tokens; for Qwen3.5-4B (d_model 2560) this has 13,384,448 parameters.
 The projector study (Table "projector") also compares score transforms (raw, softmax, sigmoid)
 and a linear projector 4 -> 5*d_model.
+
+Beyond the paper, the ``standardised`` transform removes each window's common score level and
+scales by its spread, ``(r - mean(r)) / (std(r) + 0.01)``. SCORE's four cosines share a large common
+part (a fault window points partly along every fault direction, so all four are often 0.6-0.95) and
+differ by a few hundredths at the decision; a freshly initialised MLP fed raw scores then sees
+almost the same input for every class. The transform keeps the order and relative gaps of the
+scores (it is monotone per window) and drops only the common level and scale. The 0.01 floor
+(cosine units) keeps a window whose scores tie from being blown up to unit spread.
 """
 from __future__ import annotations
 
@@ -15,7 +23,8 @@ from torch import nn
 
 from scorelm.recordings import FAULT_NAMES
 
-TRANSFORMS = ("raw", "softmax", "sigmoid")
+TRANSFORMS = ("raw", "softmax", "sigmoid", "standardised")   # the paper's three, then one beyond it
+STANDARDISE_FLOOR = 0.01     # cosine units added to the per-window spread of the standardised transform
 KINDS = ("mlp", "linear")
 
 
@@ -59,6 +68,9 @@ def transform_scores(r: torch.Tensor, transform: str) -> torch.Tensor:
         return torch.softmax(r, dim=-1)
     if transform == "sigmoid":
         return torch.sigmoid(r)
+    if transform == "standardised":
+        centred = r - r.mean(dim=-1, keepdim=True)
+        return centred / (centred.pow(2).mean(dim=-1, keepdim=True).sqrt() + STANDARDISE_FLOOR)
     raise ValueError(f"unknown score transform {transform!r}; choose one of {TRANSFORMS}")
 
 
