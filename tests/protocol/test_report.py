@@ -79,6 +79,26 @@ def test_the_report_appends_the_language_tables_of_the_run(tmp_path):
     assert "## Language results" in text and "### Projector study" in text and "| raw |" in text
 
 
+def test_the_report_appends_every_language_folder_with_its_recipe(tmp_path):
+    import json
+
+    from scorelm.protocol.report import write_report
+
+    run = tmp_path / "run"
+    (run / "jobs").mkdir(parents=True)
+    for folder, updates, lr, cap in (("language", 30, 3e-4, 96), ("language_paper", 120, 5e-5, 384)):
+        (run / folder).mkdir()
+        (run / folder / "language_tables.md").write_text(f"# Language results\n\n## Backbone row\n\n| {folder} |\n")
+        (run / folder / "maintenance_summary.json").write_text(json.dumps({
+            "backbone": "smollm2", "train_config": {"lr": lr, "max_updates": None, "epochs": 2},
+            "eval_config": {"max_new_tokens": cap}, "folds": {"0": {"checks": {"n_updates": updates}}}}))
+    text = write_report(run).read_text()
+    first, second = text.index("| language |"), text.index("| language_paper |")
+    assert first < second
+    assert "recipe: 30 updates per fold at lr 0.0003, 96-token answer cap" in text[:first]
+    assert "recipe: 120 updates per fold at lr 5e-05, 384-token answer cap" in text[first:second]
+
+
 def test_study_sections_kept_inside_the_run_are_appended_once_and_old_reports_are_not_studies(tmp_path):
     from scorelm.protocol.report import write_report
 

@@ -6,6 +6,7 @@ records; nothing is copied from elsewhere.
 from __future__ import annotations
 
 import csv
+import json
 from collections import defaultdict
 from pathlib import Path
 
@@ -178,6 +179,20 @@ def recipe_deviations(records: list[dict]) -> dict[str, list[str]]:
         diffs = [f"{k}: {a[k]!r} (paper {b.get(k)!r})" for k in sorted(a) if a[k] != b.get(k)]
         out[f"{label} ({profile})"] = diffs
     return out
+
+
+def _language_recipe(folder: Path) -> str:
+    """One line naming the training recipe and answer cap of a language folder's runs (from its summaries)."""
+    for name in ("maintenance_summary.json", "confirmation_summary.json", "projector_summary.json"):
+        path = folder / name
+        if path.is_file():
+            s = json.loads(path.read_text())
+            t, e = s.get("train_config", {}), s.get("eval_config", {})
+            counts = sorted({f["checks"]["n_updates"] for f in s.get("folds", {}).values() if "checks" in f})
+            updates = "/".join(map(str, counts)) or t.get("max_updates") or f"{t.get('epochs')} epochs of"
+            return (f"\nBackbone {s.get('backbone')}; recipe: {updates} updates per fold at lr {t.get('lr')}, "
+                    f"{e.get('max_new_tokens')}-token answer cap.\n")
+    return ""
 
 
 def label_rows(records: list[dict]) -> list[dict]:
@@ -368,10 +383,9 @@ def write_report(run_dir: Path, out: Path | None = None, extra_sections: list[st
         sections.append(f"t-SNE figure: `tsne.png` (fold {emb[0]['job']['target']}-excluded, seed {emb[0]['job']['seed']}).\n")
     for s in extra_sections or []:
         sections.append(s)
-    lang = run_dir / "language" / "language_tables.md"
-    if lang.is_file():                                     # written by `scorelm lm evaluate --run RUN`
+    for lang in sorted(run_dir.glob("language*/language_tables.md")):   # `scorelm lm evaluate --out RUN/language*`
         body = lang.read_text().replace("# Language results", "", 1).replace("\n## ", "\n### ")
-        sections.append(f"## Language results (`{lang}`)\n{body}")
+        sections.append(f"## Language results (`{lang}`)\n{_language_recipe(lang.parent)}{body}")
     # study sections: copied into the report folder (--report-dir), or kept in a study folder inside
     # the run or archive (e.g. results/paper/severity/severity.section.md; other report folders, which
     # hold a report.md, are not study folders); each name appended once, the report folder's copy first
