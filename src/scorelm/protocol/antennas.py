@@ -163,9 +163,15 @@ def _side_scores(flagged: list[list[int]], deficit: np.ndarray, truth: list[int]
 
 
 def score_recording(ref: AntennaReference, levels: np.ndarray, windows: list[np.ndarray],
-                    truth: dict[str, list[int]] | None) -> dict:
-    """Window evidence of one recording against its truth (1-based antennas per side, or None = unknown)."""
-    evidence = [ref.window_evidence(levels[w]) for w in windows]
+                    truth: dict[str, list[int]] | None, evidence: list[dict] | None = None) -> dict:
+    """Window evidence of one recording against its truth (1-based antennas per side, or None = unknown).
+
+    ``evidence``: the windows' ``ref.window_evidence`` when the caller has computed them already.
+    """
+    if evidence is None:
+        evidence = [ref.window_evidence(levels[w]) for w in windows]
+    elif len(evidence) != len(windows):
+        raise ValueError(f"score_recording: {len(evidence)} evidence entries for {len(windows)} windows")
     row: dict = {"windows": len(windows), "truth": truth,
                  "mean_flagged": float(np.mean([len(e["attenuated_rx"]) + len(e["attenuated_tx"]) for e in evidence]))
                  if evidence else None}

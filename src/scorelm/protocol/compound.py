@@ -160,8 +160,9 @@ def session_evidence(source, session: FrameSet, config: CompoundConfig) -> dict:
             continue
         lv, idx, q = frames_levels(session, name)
         wins = [w for w in quality_windows(idx, q, config.window) if not {int(i) for i in idx[w]} & used]
-        rows[name] = score_recording(ref, lv, wins, source_truth(source, name))
-        rows[name]["tx_flagged_windows"] = [int(idx[w[0]]) for w in wins if ref.window_evidence(lv[w])["attenuated_tx"]]
+        evidence = [ref.window_evidence(lv[w]) for w in wins]
+        rows[name] = score_recording(ref, lv, wins, source_truth(source, name), evidence)
+        rows[name]["tx_flagged_windows"] = [int(idx[w[0]]) for w, e in zip(wins, evidence) if e["attenuated_tx"]]
     return {"reference_frames": int(len(ref_pos)), "threshold_db": ref.threshold_db, "rows": rows}
 
 
