@@ -130,17 +130,13 @@ def simulate(profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick 
                                                               "configuration, repeatable, e.g. scene.stop_prob=1.0 "
                                                               "(sensitivity studies; recorded in the manifest)")) -> None:
     """Simulate the nine-recording Rad-R-like campaign."""
+    from .overrides import apply_overrides, parse_assignments
     from .pipeline import write_campaign
-    from .simulate.campaign import CampaignConfig, apply_overrides
+    from .simulate.campaign import CampaignConfig
 
     check_profile(profile)
-    overrides = {}
-    for item in set_:
-        key, eq, value = item.partition("=")
-        if not eq or not key:
-            raise typer.BadParameter(f"--set takes KEY=VALUE; got {item!r}")
-        overrides[key.strip()] = value.strip()
     try:
+        overrides = parse_assignments(set_, "--set")
         apply_overrides(CampaignConfig.for_profile(profile), overrides)
     except ValueError as exc:
         raise typer.BadParameter(str(exc))
@@ -153,14 +149,27 @@ def simulate(profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick 
 @app.command()
 def extract(input: Path = typer.Option(..., "--input", help="campaign folder, IQ store, Rad-R cache or TI capture"),
             out: Path = typer.Option(Path("runs/tokens"), help="token-store folder"),
-            workers: int = typer.Option(0, help="processes (0 = all cores)")) -> None:
+            workers: int = typer.Option(0, help="processes (0 = all cores)"),
+            frontend: list[str] = typer.Option([], "--frontend", help="beyond the paper: a detector setting "
+                                               "KEY=VALUE of the front end, repeatable, e.g. threshold_db=15 or "
+                                               "neighbourhood=5 (sensitivity studies; recorded in the stores, "
+                                               "and the tokens' data identity changes with them)")) -> None:
     """Run SCORE's fixed front end once and write one token store per recording (resumable)."""
+    from .dsp.frontend import FrontEndConfig
+    from .overrides import apply_overrides, parse_assignments
     from .pipeline import extract_tokens, open_source
 
+    try:
+        fe_config = apply_overrides(FrontEndConfig(), parse_assignments(frontend, "--frontend"))
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc))
+    if fe_config != FrontEndConfig():
+        console.print(f"front end: {', '.join(frontend)} (the paper's fixed settings otherwise)")
     src = open_source(input)
     t0 = time.perf_counter()
     with _progress() as p:
-        paths = extract_tokens(src, out, workers=_workers(workers), progress=_RecordingBars(p, "extract"))
+        paths = extract_tokens(src, out, workers=_workers(workers), progress=_RecordingBars(p, "extract"),
+                               fe_config=fe_config)
     console.print(f"{len(paths)} token stores in [bold]{out}[/bold] ({time.perf_counter() - t0:.1f} s)")
 
 

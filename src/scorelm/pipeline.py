@@ -86,9 +86,10 @@ def write_campaign(out_dir: str | Path, profile: str, seed: int, store_iq: bool 
     """Write a campaign manifest (and optionally its IQ stores) to ``out_dir``.
 
     The manifest alone is enough to regenerate every frame deterministically. ``overrides`` are
-    dotted-path physics settings (``simulate.campaign.apply_overrides``), recorded in the manifest.
+    dotted-path physics settings (``overrides.apply_overrides``), recorded in the manifest.
     """
-    from .simulate.campaign import CampaignConfig, SimulatedCampaign, apply_overrides
+    from .overrides import apply_overrides
+    from .simulate.campaign import CampaignConfig, SimulatedCampaign
 
     out_dir = Path(out_dir)
     from dataclasses import replace
@@ -121,7 +122,8 @@ def write_campaign(out_dir: str | Path, profile: str, seed: int, store_iq: bool 
 
 
 def load_campaign(folder: str | Path):
-    from .simulate.campaign import CampaignConfig, SimulatedCampaign, apply_overrides
+    from .overrides import apply_overrides
+    from .simulate.campaign import CampaignConfig, SimulatedCampaign
 
     from dataclasses import replace
 

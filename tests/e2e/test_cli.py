@@ -169,3 +169,30 @@ def test_demo_runs_simulate_to_report_on_the_ci_profile(tmp_path):
         in " ".join(res.output.split())
     assert "Simultaneous faults" in report and "simultaneous faults: source readout" in " ".join(res.output.split())
     assert "blockage1+degradation1: both faults named by the scores alone" in " ".join(res.output.split())
+
+
+def test_extract_with_a_detector_setting_records_it_and_gives_other_tokens(tmp_path):
+    import json
+
+    from scorelm.io.stores import load_frameset
+    from scorelm.pipeline import write_campaign
+    from scorelm.protocol.sweep import data_identity
+
+    camp = write_campaign(tmp_path / "campaign", "ci", seed=0, recordings=["healthy"])
+    for name, extra in (("paper", []), ("strict", ["--frontend", "threshold_db=30", "--frontend", "neighbourhood=5"])):
+        res = runner.invoke(app, ["extract", "--input", str(camp), "--out", str(tmp_path / name), "--workers", "1",
+                                  *extra])
+        assert res.exit_code == 0, res.output
+    paper, strict = load_frameset(tmp_path / "paper"), load_frameset(tmp_path / "strict")
+    assert json.loads(strict.meta["frontend"])["threshold_db"] == 30.0
+    assert json.loads(strict.meta["frontend"])["neighbourhood"] == 5
+    assert json.loads(paper.meta["frontend"])["threshold_db"] == 12.0
+    assert strict.mask.sum() < paper.mask.sum()                 # a stricter detector keeps fewer peaks
+    assert data_identity(strict) != data_identity(paper)
+    bad = runner.invoke(app, ["extract", "--input", str(camp), "--out", str(tmp_path / "bad"),
+                              "--frontend", "threshold=30"])
+    flat = lambda out: " ".join(out.replace("│", " ").split())          # the error box wraps long lines
+    assert bad.exit_code != 0 and "no field 'threshold'" in flat(bad.output) and not (tmp_path / "bad").exists()
+    bad = runner.invoke(app, ["extract", "--input", str(camp), "--out", str(tmp_path / "bad"),
+                              "--frontend", "neighbourhood=4"])
+    assert bad.exit_code != 0 and "neighbourhood must be odd" in flat(bad.output)

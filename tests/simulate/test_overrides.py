@@ -5,7 +5,8 @@ import pytest
 
 from scorelm.errors import DataError
 from scorelm.pipeline import load_campaign, write_campaign
-from scorelm.simulate.campaign import CampaignConfig, SimulatedCampaign, apply_overrides
+from scorelm.overrides import apply_overrides
+from scorelm.simulate.campaign import CampaignConfig, SimulatedCampaign
 
 
 def test_dotted_overrides_replace_nested_fields_and_parse_text_values():

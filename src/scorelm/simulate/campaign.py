@@ -34,56 +34,6 @@ def stable_seed(*parts) -> int:
     return int.from_bytes(h, "little") >> 1
 
 
-def _parse_value(text: str):
-    """'1.0' -> 1.0, '3' -> 3, 'true' -> True, '[1, 2]' -> (1, 2); anything else stays a string."""
-    import json
-
-    try:
-        v = json.loads(text)
-    except json.JSONDecodeError:
-        return text
-    return tuple(v) if isinstance(v, list) else v
-
-
-def apply_overrides(config, overrides: dict[str, object]):
-    """``config`` with dotted-path fields replaced, e.g. {"scene.stop_prob": 1.0, "faults.zero_device_frames": 0}.
-
-    Values may be strings (parsed as JSON numbers, booleans or lists). Nested frozen dataclasses are
-    rebuilt with ``dataclasses.replace`` so their ``__post_init__`` validation runs. Unknown fields
-    raise ValueError naming the field and the valid ones. For physics sensitivity studies: which
-    nuisance breaks cross-capture transfer (the settings are recorded in the campaign manifest).
-    """
-    from dataclasses import fields, is_dataclass, replace
-
-    for key, value in overrides.items():
-        parts = key.split(".")
-        chain = [config]
-        for name in parts[:-1]:
-            node = chain[-1]
-            names = {f.name for f in fields(node)}
-            if name not in names or not is_dataclass(getattr(node, name)):
-                raise ValueError(f"override {key!r}: {type(node).__name__} has no section {name!r}; "
-                                 f"sections: {sorted(n for n in names if is_dataclass(getattr(node, n)))}")
-            chain.append(getattr(node, name))
-        leaf = chain[-1]
-        names = {f.name for f in fields(leaf)}
-        if parts[-1] not in names:
-            raise ValueError(f"override {key!r}: {type(leaf).__name__} has no field {parts[-1]!r}; "
-                             f"fields: {sorted(names)}")
-        old = getattr(leaf, parts[-1])
-        new = _parse_value(value) if isinstance(value, str) else value
-        if isinstance(old, float) and isinstance(new, int) and not isinstance(new, bool):
-            new = float(new)
-        if is_dataclass(old) or (old is not None and type(new) is not type(old)
-                                 and not (isinstance(old, tuple) and isinstance(new, tuple))):
-            raise ValueError(f"override {key!r}: expected a {type(old).__name__} like {old!r}; got {value!r}")
-        updated = replace(leaf, **{parts[-1]: new})
-        for node, name in zip(reversed(chain[:-1]), reversed(parts[:-1])):
-            updated = replace(node, **{name: updated})
-        config = updated
-    return config
-
-
 @dataclass(frozen=True)
 class CampaignConfig:
     """Size and physics of a simulated campaign."""
