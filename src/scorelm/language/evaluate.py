@@ -47,10 +47,10 @@ VARIANTS = ("adapted", "lora_removed", "renderer", "guarded")
 # Discussion lists this comparison as future work, its LoRA-removed row being a removal control)
 PROJECTOR_ONLY = "projector_only"
 TABLE_VARIANTS = VARIANTS + (PROJECTOR_ONLY,)
-# Table "projector": (score transform, projector kind), in the paper's row order.
 # The confirmation set answers the variants a user meets (the LoRA-removed control is a development
 # ablation and is left out; at the paper's 384-token cap it runs to the cap and costs most of the time).
 CONFIRMATION_VARIANTS = ("adapted", "renderer", "guarded")
+# Table "projector": (score transform, projector kind), in the paper's row order.
 PROJECTOR_VARIANTS = (("softmax", "linear"), ("sigmoid", "linear"), ("raw", "linear"), ("sigmoid", "mlp"),
                       ("raw", "mlp"))
 
