@@ -498,6 +498,33 @@ def compound(tokens: Path = typer.Option(Path("runs/tokens"), help="token-store 
                     store_progress=_RecordingBars(p, "session"))
 
 
+@app.command(name="detector-study")
+def detector_study(entry: list[str] = typer.Option(..., "--entry", help="NAME=RUN_DIR,TOKEN_DIR, repeatable; the "
+                                                    "first is the reference (the paper's detector settings)"),
+                   method: str = typer.Option("score[variant=physical_only]", help="method label of the rows"),
+                   seeds: str = typer.Option("0,1,2", help="comma-separated seeds that every entry ran"),
+                   out: Path = typer.Option(Path("runs/detector"), help="folder for detector.json and "
+                                                                      "detector.section.md"),
+                   report_dir: Optional[Path] = typer.Option(None, help="also copy detector.section.md here")) -> None:
+    """Detector settings beyond the paper: the protocol on tokens extracted with other detector settings
+    (`extract --frontend`), against the paper's settings, over the same seeds."""
+    from .errors import DataError
+    from .protocol.detector_study import run_detector_study, section_markdown
+
+    entries = []
+    for item in entry:
+        name, eq, paths = item.partition("=")
+        run_dir, comma, token_dir = paths.partition(",")
+        if not (eq and comma and name.strip() and run_dir and token_dir):
+            raise typer.BadParameter(f"--entry takes NAME=RUN_DIR,TOKEN_DIR; got {item!r}")
+        entries.append((name.strip(), Path(run_dir), Path(token_dir)))
+    try:
+        summary = run_detector_study(entries, method, [int(x) for x in seeds.split(",")], out)
+    except DataError as exc:
+        raise typer.BadParameter(str(exc))
+    _emit_section(section_markdown(summary["rows"], method), report_dir, "detector.section.md")
+
+
 @app.command()
 def antennas(input: Path = typer.Option(..., "--input", help="raw input with a 'healthy' recording: campaign "
                                                               "folder, IQ store, TI capture folder"),
