@@ -72,7 +72,7 @@ def study_row(name: str, run_dir: Path, token_dir: Path, method_label: str, seed
 
 def section_markdown(rows: list[dict], method_label: str) -> str:
     """The study's report section: one line per detector setting, the paper's settings first."""
-    head = ("| detector | mean peaks | frames with 16 peaks % | seeds | 1 fr | 10 fr | 50 fr | 100 fr | BA 10 | "
+    head = ("| detector | mean peaks | frames filling every peak slot % | seeds | 1 fr | 10 fr | 50 fr | 100 fr | BA 10 | "
             "per-class 10 fr (vib/mis/blk/deg) |\n|---|---|---|---|---|---|---|---|---|---|\n")
     lines = []
     for r in rows:
