@@ -741,14 +741,17 @@ def lm_evaluate(run: Path = typer.Option(Path("runs/eval"), help="radar run fold
                 confirmation: bool = typer.Option(False, help="beyond the paper: also answer the untouched "
                                                               "confirmation set (75 questions on 24 further windows, "
                                                               "wordings used nowhere else) with the same fold "
-                                                              "interfaces")) -> None:
+                                                              "interfaces"),
+                transform: str = typer.Option("raw", help="score transform of the maintenance interface: raw (the "
+                                                          "paper's), softmax, sigmoid, or standardised (beyond the "
+                                                          "paper); give each transform its own --out")) -> None:
     """Train each fold's interface and answer the 75 maintenance questions (adapted, LoRA removed,
     renderer, guarded); optionally the projector study and the confirmation set. Resumes from saved
     fold checkpoints and answers."""
     from .language.backbone import load_backbone
     from .language.evaluate import (PROJECTOR_ONLY, PROJECTOR_VARIANTS, VARIANTS, LanguageEvalConfig,
                                     run_confirmation_evaluation, run_maintenance_evaluation, run_projector_study)
-    from .language.projector import KINDS, TRANSFORMS
+    from .language.projector import KINDS, TRANSFORMS, ProjectorConfig
     from .language.radar_link import fold_windows_from_run
     from .language.train import LMTrainConfig
 
@@ -764,15 +767,18 @@ def lm_evaluate(run: Path = typer.Option(Path("runs/eval"), help="radar run fold
     if any(len(v) != 2 or v[0] not in TRANSFORMS or v[1] not in KINDS for v in study):
         raise typer.BadParameter(f"--projector-variants must be 'paper' or TRANSFORM-KIND pairs with transforms "
                                  f"{TRANSFORMS} and kinds {KINDS}; got {projector_variants!r}")
+    if transform not in TRANSFORMS:
+        raise typer.BadParameter(f"--transform must be one of {TRANSFORMS}; got {transform!r}")
     bb = load_backbone(backbone)
+    pcfg = ProjectorConfig(bb.d_model, transform=transform)
     say = lambda msg: console.print(msg)
     variants = VARIANTS + ((PROJECTOR_ONLY,) if projector_only else ())
-    summary = run_maintenance_evaluation(bb, fw, out, tcfg, ecfg, variants=variants, progress=say) \
+    summary = run_maintenance_evaluation(bb, fw, out, tcfg, ecfg, pcfg, variants=variants, progress=say) \
         if maintenance else None
     if projector_study:
-        run_projector_study(bb, fw, out, tcfg, ecfg, variants=study, progress=say)
+        run_projector_study(bb, fw, out, tcfg, ecfg, variants=study, progress=say, maintenance_config=pcfg)
     if confirmation:
-        run_confirmation_evaluation(bb, fw, out, tcfg, ecfg, progress=say)
+        run_confirmation_evaluation(bb, fw, out, tcfg, ecfg, pcfg, progress=say)
     console.print((Path(out) / "language_tables.md").read_text())
     for v, s in (summary["variants"] if summary else {}).items():
         if v == "guarded":

@@ -1,4 +1,6 @@
 """Language folds built from SCORE sweep records."""
+import json
+
 import numpy as np
 import pytest
 
@@ -78,12 +80,20 @@ def test_lm_evaluate_runs_the_confirmation_set_and_a_chosen_projector_variant(ru
 
     res = CliRunner().invoke(app, ["lm", "evaluate", "--run", str(run_dir), "--backbone", str(tiny_backbone_dir),
                                    "--profile", "ci", "--no-maintenance", "--confirmation", "--projector-study",
-                                   "--projector-variants", "standardised-mlp"])
+                                   "--projector-variants", "standardised-mlp", "--transform", "standardised"])
     assert res.exit_code == 0, res.output
     out = run_dir / "language"
     table = (out / "language_tables.md").read_text()
     assert CONFIRMATION_TITLE in table and "| standardised | Full MLP |" in table
     assert (out / "confirmation_summary.json").is_file() and not (out / "maintenance_summary.json").exists()
+    conf = json.loads((out / "confirmation_summary.json").read_text())
+    assert conf["projector_config"]["transform"] == "standardised"
+    # the study's standardised-MLP row is the maintenance interface itself: its checkpoints are reused
+    assert (out / "checkpoints" / "maintenance" / "fold0" / "interface.json").is_file()
+    assert not (out / "checkpoints" / "projector").exists()
     bad = CliRunner().invoke(app, ["lm", "evaluate", "--run", str(run_dir), "--backbone", str(tiny_backbone_dir),
                                    "--profile", "ci", "--projector-study", "--projector-variants", "tanh-mlp"])
     assert bad.exit_code != 0 and "--projector-variants" in bad.output
+    bad = CliRunner().invoke(app, ["lm", "evaluate", "--run", str(run_dir), "--backbone", str(tiny_backbone_dir),
+                                   "--profile", "ci", "--transform", "tanh"])
+    assert bad.exit_code != 0 and "--transform" in bad.output

@@ -344,19 +344,20 @@ def run_confirmation_evaluation(backbone: Backbone, fold_windows: FoldWindows, o
 def run_projector_study(backbone: Backbone, fold_windows: FoldWindows, out_dir: str | Path,
                         train_config: LMTrainConfig, eval_config: LanguageEvalConfig,
                         variants: Sequence[tuple[str, str]] = PROJECTOR_VARIANTS,
-                        progress: Callable[[str], None] | None = None) -> dict:
+                        progress: Callable[[str], None] | None = None,
+                        maintenance_config: ProjectorConfig | None = None) -> dict:
     """Every (transform, kind) variant trained per fold with the same recipe, on the 25 diagnosis questions.
 
-    The maintenance interface (raw scores, full MLP) is the same configuration trained on the same
-    windows, so its row reuses the maintenance checkpoints when they exist (``fit_or_load`` checks the
-    configuration hash and retrains on any mismatch).
+    The maintenance interface (``maintenance_config``, default raw scores and the full MLP) is the same
+    configuration trained on the same windows, so its row reuses the maintenance checkpoints when they
+    exist (``fit_or_load`` checks the configuration hash and retrains on any mismatch).
     """
     out = Path(out_dir)
     prep = prepare(fold_windows, eval_config)
     canonical = canonical_qids(prep.diagnosis)
     records: list[dict] = []
     rows = []
-    maintenance_cfg = ProjectorConfig(backbone.d_model)
+    maintenance_cfg = maintenance_config or ProjectorConfig(backbone.d_model)
     for transform, kind in variants:
         pcfg = ProjectorConfig(backbone.d_model, kind=kind, transform=transform)
         tag = f"{transform}-{kind}"
