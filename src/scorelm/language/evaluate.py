@@ -164,6 +164,14 @@ def fit_or_load(backbone: Backbone, windows: Sequence[ScoredWindow], pcfg: Proje
     return iface
 
 
+def maintenance_interface(backbone: Backbone, prep: Prepared, fold: int, pcfg: ProjectorConfig,
+                          train_config: LMTrainConfig, out: Path, progress=None) -> LanguageInterface:
+    """Fold ``fold``'s maintenance interface under ``out``/checkpoints/maintenance (trained or reloaded)."""
+    return fit_or_load(backbone, prep.train_windows[fold], pcfg, train_config,
+                       out / "checkpoints" / "maintenance" / f"fold{fold}", f"fold{fold}",
+                       _fold_progress(progress, f"maintenance fold {fold}"))
+
+
 def _record(variant: str, q: Question, text: str, ans: Answer | None, identity: dict, extra: dict | None = None):
     j = judge_fault(text)
     u = unsupported_observations(text)
@@ -259,9 +267,7 @@ def run_maintenance_evaluation(backbone: Backbone, fold_windows: FoldWindows, ou
     records: list[dict] = []
     folds_meta = {}
     for f in eval_config.folds:
-        iface = fit_or_load(backbone, prep.train_windows[f], pcfg, train_config,
-                            out / "checkpoints" / "maintenance" / f"fold{f}", f"fold{f}",
-                            _fold_progress(progress, f"maintenance fold {f}"))
+        iface = maintenance_interface(backbone, prep, f, pcfg, train_config, out, progress)
         qs = [q for q in prep.questions if q.window.fold == f]
         try:
             records += answers_of_fold(out / "answers" / f"maintenance_fold{f}.jsonl", iface, qs,
@@ -318,9 +324,7 @@ def run_confirmation_evaluation(backbone: Backbone, fold_windows: FoldWindows, o
     records: list[dict] = []
     folds_meta = {}
     for f in eval_config.folds:
-        iface = fit_or_load(backbone, prep.train_windows[f], pcfg, train_config,
-                            out / "checkpoints" / "maintenance" / f"fold{f}", f"fold{f}",
-                            _fold_progress(progress, f"maintenance fold {f}"))
+        iface = maintenance_interface(backbone, prep, f, pcfg, train_config, out, progress)
         qs = [q for q in prep.confirmation if q.window.fold == f]
         try:
             records += answers_of_fold(out / "answers" / f"confirmation_fold{f}.jsonl", iface, qs, variants,
