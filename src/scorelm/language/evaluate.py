@@ -267,25 +267,19 @@ def run_maintenance_evaluation(backbone: Backbone, fold_windows: FoldWindows, ou
     records: list[dict] = []
     folds_meta = {}
     for f in eval_config.folds:
-        iface = maintenance_interface(backbone, prep, f, pcfg, train_config, out, progress)
         qs = [q for q in prep.questions if q.window.fold == f]
-        try:
+        with maintenance_interface(backbone, prep, f, pcfg, train_config, out, progress) as iface:
             records += answers_of_fold(out / "answers" / f"maintenance_fold{f}.jsonl", iface, qs,
                                        [v for v in variants if v != PROJECTOR_ONLY], eval_config.max_new_tokens)
             folds_meta[f] = _fold_meta(iface)
-        finally:
-            iface.release()
         if PROJECTOR_ONLY in variants:
-            alone = fit_or_load(backbone, prep.train_windows[f], pcfg, replace(train_config, train_adapters=False),
-                                out / "checkpoints" / PROJECTOR_ONLY / f"fold{f}", f"{PROJECTOR_ONLY}-fold{f}",
-                                _fold_progress(progress, f"projector-only fold {f}"))
-            try:
+            with fit_or_load(backbone, prep.train_windows[f], pcfg, replace(train_config, train_adapters=False),
+                             out / "checkpoints" / PROJECTOR_ONLY / f"fold{f}", f"{PROJECTOR_ONLY}-fold{f}",
+                             _fold_progress(progress, f"projector-only fold {f}")) as alone:
                 for r in answers_of_fold(out / "answers" / f"{PROJECTOR_ONLY}_fold{f}.jsonl", alone, qs, ("adapted",),
                                          eval_config.max_new_tokens):
                     records.append({**r, "variant": PROJECTOR_ONLY})
                 folds_meta[f][PROJECTOR_ONLY] = _fold_meta(alone)
-            finally:
-                alone.release()
         _write_jsonl(out / "maintenance_answers.jsonl", records)
         if progress:
             progress(f"maintenance fold {f}: {len(qs)} questions answered")
@@ -324,14 +318,11 @@ def run_confirmation_evaluation(backbone: Backbone, fold_windows: FoldWindows, o
     records: list[dict] = []
     folds_meta = {}
     for f in eval_config.folds:
-        iface = maintenance_interface(backbone, prep, f, pcfg, train_config, out, progress)
         qs = [q for q in prep.confirmation if q.window.fold == f]
-        try:
+        with maintenance_interface(backbone, prep, f, pcfg, train_config, out, progress) as iface:
             records += answers_of_fold(out / "answers" / f"confirmation_fold{f}.jsonl", iface, qs, variants,
                                        eval_config.max_new_tokens)
             folds_meta[f] = {"identity": iface.identity}
-        finally:
-            iface.release()
         _write_jsonl(out / "confirmation_answers.jsonl", records)
         if progress:
             progress(f"confirmation fold {f}: {len(qs)} questions answered")
@@ -371,16 +362,13 @@ def run_projector_study(backbone: Backbone, fold_windows: FoldWindows, out_dir: 
                 folder, name = out / "checkpoints" / "maintenance" / f"fold{f}", f"fold{f}"
             else:
                 folder, name = out / "checkpoints" / "projector" / tag / f"fold{f}", f"{tag}-fold{f}"
-            iface = fit_or_load(backbone, prep.train_windows[f], pcfg, train_config, folder, name,
-                                _fold_progress(progress, f"projector {tag} fold {f}"))
-            try:
-                qs = [q for q in prep.diagnosis if q.window.fold == f]
+            qs = [q for q in prep.diagnosis if q.window.fold == f]
+            with fit_or_load(backbone, prep.train_windows[f], pcfg, train_config, folder, name,
+                             _fold_progress(progress, f"projector {tag} fold {f}")) as iface:
                 for r in answers_of_fold(out / "answers" / f"projector_{tag}_fold{f}.jsonl", iface, qs, ("adapted",),
                                          eval_config.max_new_tokens):
                     r["projector"] = tag
                     recs.append(r)
-            finally:
-                iface.release()
         records += recs
         _write_jsonl(out / "projector_answers.jsonl", records)
         s = summarize(recs, canonical)

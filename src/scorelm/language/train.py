@@ -128,6 +128,13 @@ class LanguageInterface:
         """Remove this interface's adapter from the backbone (the base weights are untouched)."""
         release_adapter(self.backbone, self.adapter)
 
+    def __enter__(self) -> "LanguageInterface":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        """``with`` an interface: its adapter is released however the block ends."""
+        self.release()
+
 
 # ---------------------------------------------------------------------------------------------
 # Adapters on a shared frozen backbone
