@@ -189,10 +189,11 @@ def _language_recipe(folder: Path) -> str:
             s = json.loads(path.read_text())
             t, e = s.get("train_config", {}), s.get("eval_config", {})
             counts = sorted({f["checks"]["n_updates"] for f in s.get("folds", {}).values() if "checks" in f})
-            updates = "/".join(map(str, counts)) or t.get("max_updates") or f"{t.get('epochs')} epochs of"
+            n = "/".join(map(str, counts)) or t.get("max_updates")          # the projector study keeps no fold checks
+            updates = f"{n} updates" if n else f"{t.get('epochs')} epochs"
             p = s.get("projector_config", {})
             projector = f" Projector: {p.get('kind', 'mlp')} on {p.get('transform', 'raw')} scores." if p else ""
-            return (f"\nBackbone {s.get('backbone')}; recipe: {updates} updates per fold at lr {t.get('lr')}, "
+            return (f"\nBackbone {s.get('backbone')}; recipe: {updates} per fold at lr {t.get('lr')}, "
                     f"{e.get('max_new_tokens')}-token answer cap.{projector}\n")
     return ""
 
