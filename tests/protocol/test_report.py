@@ -202,6 +202,7 @@ def test_label_curve_means_leave_out_a_seed_that_misses_folds():
                rec(1, "vibration1", [2, 2])]                             # seed 1: one fold only
     (row,) = label_rows(records)
     assert row["recall_10"] == (50.0, 0.0) and row["folds"] == 2
+    assert row["seeds"] == [0]                                           # the incomplete seed is not counted
 
 
 def test_a_resample_that_ran_only_some_folds_stays_out_of_the_label_curve_but_a_budget_skip_does_not():

@@ -199,7 +199,10 @@ def _language_recipe(folder: Path) -> str:
 
 
 def label_rows(records: list[dict]) -> list[dict]:
-    """Label efficiency: per method and budget, mean and SD across resample means (10-frame recall)."""
+    """Label efficiency: per method and budget, mean and SD across resample means (10-frame recall).
+
+    Each resample's mean is over the seeds that cover every expected fold; ``seeds`` lists the seeds
+    that entered any resample's mean, so rows of methods run at different seed counts say so."""
     groups: dict[tuple[str, str], dict[int, list[dict]]] = defaultdict(lambda: defaultdict(list))
     for r in records:
         if r["job"]["experiment"] != "labels":
@@ -220,7 +223,7 @@ def label_rows(records: list[dict]) -> list[dict]:
     rows = []
     run_folds = primary_targets(records) | {r["job"]["target"] for r in records if r["job"]["experiment"] == "labels"}
     for (label, b), by_res in groups.items():
-        means, folds, skipped = [], set(), set()
+        means, folds, skipped, seeds = [], set(), set(), set()
         for recs in by_res.values():
             skipped |= {r["job"]["target"] for r in recs if "skipped" in r}
         for res, recs in by_res.items():
@@ -228,13 +231,14 @@ def label_rows(records: list[dict]) -> list[dict]:
             folds |= {r["job"]["target"] for r in done}
             # every fold of the run except the budget's skipped ones, so a partly run resample stays out
             expected = run_folds - skipped
-            per_seed = [capture_mean_recall(*_pooled(rs, "10")) * PCT
-                        for rs in complete_seeds(done, expected)[0].values()]
+            complete = complete_seeds(done, expected)[0]
+            per_seed = [capture_mean_recall(*_pooled(rs, "10")) * PCT for rs in complete.values()]
+            seeds |= set(complete)
             if per_seed:
                 means.append(float(np.mean(per_seed)))
         m, sd = summarise(means)
         rows.append({"method": label, "budget": b, "recall_10": (m, sd), "resamples": len(means),
-                     "folds": len(folds), "skipped_folds": sorted(skipped)})
+                     "seeds": sorted(seeds), "folds": len(folds), "skipped_folds": sorted(skipped)})
     order = {"1": 0, "2": 1, "5": 2, "10": 3, "20": 4, "all": 5, "all (primary)": 5}
     return sorted(rows, key=lambda r: (method_order(r["method"]), order.get(r["budget"], 9)))
 
@@ -362,9 +366,10 @@ def write_report(run_dir: Path, out: Path | None = None, extra_sections: list[st
             sections.append("")
     lab = label_rows(records)
     if lab:
-        sections.append(_write_table(out, "labels", ["Method", "windows/class", "10-frame recall", "resamples", "folds",
-                                                      "skipped folds"],
-                                     [[r["method"], r["budget"], r["recall_10"], r["resamples"], r["folds"],
+        sections.append(_write_table(out, "labels", ["Method", "windows/class", "10-frame recall", "resamples", "seeds",
+                                                      "folds", "skipped folds"],
+                                     [[r["method"], r["budget"], r["recall_10"], r["resamples"],
+                                       " ".join(map(str, r["seeds"])) or "-", r["folds"],
                                        " ".join(r["skipped_folds"]) or "-"] for r in lab],
                                      "Label efficiency: mean (SD across resample means)"))
         _label_figure(lab, out / "labels.png")
@@ -467,8 +472,9 @@ def _label_figure(rows: list[dict], path: Path) -> None:
     for method in sorted({r["method"] for r in rows}, key=method_order):
         rs = {("all" if r["budget"] == "all (primary)" else r["budget"]): r for r in rows if r["method"] == method}
         xs = [i for i, b in enumerate(order) if b in rs]
+        n_seeds = len(set().union(*(r["seeds"] for r in rs.values())))
         ax.errorbar(xs, [rs[order[i]]["recall_10"][0] for i in xs], yerr=[rs[order[i]]["recall_10"][1] for i in xs],
-                    marker="o", capsize=3, label=method)
+                    marker="o", capsize=3, label=f"{method} ({n_seeds} seed{'s' if n_seeds != 1 else ''})")
     ax.set_xticks(range(len(order)), order)
     ax.set_xlabel("labelled source windows per class")
     ax.set_ylabel("10-frame recall (%)")
