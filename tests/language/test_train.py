@@ -1,3 +1,4 @@
+import pytest
 import torch
 
 from scorelm.language.projector import ProjectorConfig
@@ -66,8 +67,6 @@ def test_projector_only_training_leaves_the_adapter_an_exact_no_op(tiny, pairs):
 
 
 def test_an_interface_used_in_a_with_block_releases_its_adapter_even_when_the_block_fails(tiny, pairs):
-    import pytest
-
     iface = train_interface(tiny, pairs, ProjectorConfig(tiny.d_model, hidden=(16, 32)), _cfg(max_updates=1), "ctx")
     assert tiny.peft is not None and "ctx" in tiny.peft.peft_config
     with pytest.raises(RuntimeError, match="inside"):

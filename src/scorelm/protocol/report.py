@@ -226,7 +226,7 @@ def label_rows(records: list[dict]) -> list[dict]:
         means, folds, skipped, seeds = [], set(), set(), set()
         for recs in by_res.values():
             skipped |= {r["job"]["target"] for r in recs if "skipped" in r}
-        for res, recs in by_res.items():
+        for recs in by_res.values():
             done = [r for r in recs if "horizons" in r]
             folds |= {r["job"]["target"] for r in done}
             # every fold of the run except the budget's skipped ones, so a partly run resample stays out
