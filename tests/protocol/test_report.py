@@ -224,3 +224,43 @@ def test_a_resample_that_ran_only_some_folds_stays_out_of_the_label_curve_but_a_
     rows = {r["budget"]: r for r in label_rows(records)}
     assert rows["1"]["recall_10"] == (50.0, 0.0) and rows["1"]["resamples"] == 1
     assert rows["20"]["recall_10"] == (100.0, 0.0) and rows["20"]["skipped_folds"] == ["yaw1"]
+
+
+def _variant_rec(label, seed, target, pred, profile="paper"):
+    over = [["variant", label.split("=")[1].rstrip("]")]] if "[" in label else []
+    return {"method_label": label, "job": {"experiment": "primary", "budget": None, "resample": 0, "seed": seed,
+                                           "target": target, "method": "score", "profile": profile,
+                                           "overrides": over},
+            "horizons": _h([1, 1, 1, 1], pred, target)}
+
+
+def test_a_variant_is_paired_with_full_score_only_on_the_folds_and_seeds_both_ran():
+    from scorelm.protocol.report import paired_variant_rows
+
+    full = [_variant_rec("score", 0, "vibration1", [1, 1, 1, 1]), _variant_rec("score", 0, "yaw1", [1, 1, 2, 2]),
+            _variant_rec("score", 1, "vibration1", [2, 2, 2, 2])]
+    gru = [_variant_rec("score[variant=gru]", 0, "vibration1", [1, 1, 2, 2]),      # 50 vs 100: a loss
+           _variant_rec("score[variant=gru]", 0, "yaw1", [1, 1, 2, 2]),            # 50 vs 50: a tie
+           _variant_rec("score[variant=gru]", 1, "vibration1", [1, 2, 2, 2]),      # 25 vs 0: a win
+           _variant_rec("score[variant=gru]", 2, "vibration1", [1, 1, 1, 1]),      # no full seed 2: unpaired
+           _variant_rec("score[variant=gru]", 1, "yaw1", [1, 1, 1, 1], "quick")]    # other profile: unpaired
+    (row,) = paired_variant_rows(full + gru)
+    assert (row["method"], row["pairs"], row["seeds"], row["folds"]) == ("score[variant=gru]", 3, [0, 1], 2)
+    assert (row["wins"], row["ties"], row["losses"]) == (1, 1, 1)
+    assert row["variant"] == 125 / 3 and row["full"] == 50.0
+    assert row["difference"][0] == (-50 + 0 + 25) / 3
+
+
+def test_over_complete_seeds_the_paired_difference_equals_the_difference_of_the_primary_rows():
+    from scorelm.protocol.report import paired_variant_rows, primary_rows
+
+    preds = {("score", "vibration1"): [1, 1, 1, 2], ("score", "yaw1"): [2, 2, 2, 1],
+             ("score[variant=no_legacy]", "vibration1"): [1, 2, 2, 2],
+             ("score[variant=no_legacy]", "yaw1"): [1, 1, 1, 2]}
+    flip = {1: 2, 2: 1}                                     # seed 1 gets the other decision on every window
+    records = [_variant_rec(label, s, t, p if s == 0 else [flip[x] for x in p]) for (label, t), p in preds.items()
+               for s in (0, 1)]
+    rows = {r["method"]: r for r in primary_rows(records)}
+    (paired,) = paired_variant_rows(records)
+    expected = rows["score[variant=no_legacy]"]["recall_10"][0] - rows["score"]["recall_10"][0]
+    assert abs(paired["difference"][0] - expected) < 1e-9 and paired["pairs"] == 4

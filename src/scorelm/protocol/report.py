@@ -141,6 +141,45 @@ def variant_notes(labels: list[str]) -> list[str]:
     return out
 
 
+def paired_variant_rows(records: list[dict], horizon: str = "10", base: str = "score") -> list[dict]:
+    """Each variant of ``base`` against ``base`` itself on the (held-out capture, seed) jobs both ran.
+
+    A pair is one fold at one seed with the same profile, scored by the recall (%) of the held-out
+    capture at ``horizon`` frames. Pairs need no complete seed, so a variant that is still running
+    (or ran some seeds only) is compared on what it has, against the full model's same folds and
+    seeds. Over complete seeds the mean difference equals the difference of the two primary rows,
+    because capture-mean recall is the mean of the per-fold recalls. Descriptive only: the folds of
+    one seed share most of their source data, so pairs are not independent trials.
+
+    Returns one dict per variant label: method, profile, pairs, seeds, folds, variant / full
+    (mean recall over the pairs), difference ((mean, population SD) of variant minus full), wins,
+    ties, losses (pairs where the variant's recall is above, equal to, below the full model's).
+    """
+    groups = primary_groups(records)
+    full = {(r["job"]["target"], int(r["job"]["seed"]), r["job"]["profile"]): r for r in groups.get(base, [])}
+
+    def recall(r: dict) -> float:
+        return capture_mean_recall(*_pooled([r], horizon)) * PCT
+
+    rows = []
+    for label, recs in groups.items():
+        if not label.startswith(base + "["):
+            continue
+        keyed = [((r["job"]["target"], int(r["job"]["seed"]), r["job"]["profile"]), r) for r in recs]
+        pairs = [(k, recall(r), recall(full[k])) for k, r in keyed if k in full and horizon in r["horizons"]
+                 and horizon in full[k]["horizons"]]
+        if not pairs:
+            continue
+        v = np.array([p[1] for p in pairs])
+        f = np.array([p[2] for p in pairs])
+        d = v - f
+        rows.append({"method": label, "profile": ", ".join(sorted({k[2] for k, _, _ in pairs})), "pairs": len(pairs),
+                     "seeds": sorted({k[1] for k, _, _ in pairs}), "folds": len({k[0] for k, _, _ in pairs}),
+                     "variant": float(v.mean()), "full": float(f.mean()), "difference": summarise(list(d)),
+                     "wins": int((d > 0).sum()), "ties": int((d == 0).sum()), "losses": int((d < 0).sum())})
+    return sorted(rows, key=lambda r: method_order(r["method"]))
+
+
 def _flat(d: dict, prefix: str = "") -> dict:
     out = {}
     for k, v in d.items():
@@ -346,6 +385,18 @@ def write_report(run_dir: Path, out: Path | None = None, extra_sections: list[st
         notes = variant_notes([r["method"] for r in prim])
         if notes:
             sections += ["SCORE variants:", *notes, ""]
+        paired = paired_variant_rows(records)
+        if paired:
+            sections.append(_write_table(
+                out, "variants_paired", ["Variant", "profile", "pairs", "seeds", "folds", "variant recall",
+                                         "full recall", "difference", "wins / ties / losses"],
+                [[r["method"], r["profile"], r["pairs"], " ".join(map(str, r["seeds"])), r["folds"],
+                  f"{r['variant']:.2f}", f"{r['full']:.2f}", r["difference"], f"{r['wins']} / {r['ties']} / {r['losses']}"]
+                 for r in paired],
+                "SCORE variants against full SCORE, paired by held-out capture and seed (10-frame recall, %)"))
+            sections.append("Each pair is one fold at one seed that both ran (incomplete seeds included); the "
+                            "difference is variant minus full, mean (population SD) over pairs. Folds of one seed "
+                            "share most source data, so the pairs are descriptive, not independent trials.\n")
         partial = [f"{r['method']} (seeds {', '.join(map(str, r['incomplete_seeds']))})" for r in prim if r["incomplete_seeds"]]
         if partial:
             sections.append("Seeds that do not cover every fold are left out of the means: " + "; ".join(partial) + ".\n")
