@@ -86,6 +86,13 @@ def info() -> None:
     for label, count in _model_counts():
         t.add_row(label, f"{count:,}" if isinstance(count, int) else str(count))
     console.print(t)
+    from .numerics import numerics
+
+    t = Table(title="Numerics of this machine (set the last bits of simulated and extracted data)")
+    t.add_column("item"), t.add_column("value")
+    for k, v in numerics().items():
+        t.add_row(k, " ".join(v) if isinstance(v, list) else str(v))
+    console.print(t)
 
 
 def _model_counts() -> list[tuple[str, object]]:

@@ -259,6 +259,7 @@ def extract_tokens(source: FrameSource, out_dir: str | Path, recordings: list[st
     from .dsp.antennas import DEFAULT_BINS, levels_definition
     from .dsp.frontend import FrontEndConfig
     from .io.stores import TokenStoreWriter, is_complete, token_store_path
+    from .numerics import numerics
     from .radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE, TokenLayout
 
     profile = profile or getattr(source, "profile", DEFAULT_PROFILE)
@@ -279,7 +280,8 @@ def extract_tokens(source: FrameSource, out_dir: str | Path, recordings: list[st
             continue
         infos = source.frame_infos(rec)
         meta = {"config_hash": chash, "frontend": json.dumps(asdict(fe_config), default=str),
-                "source": source_identity(source), "geometry": json.dumps(geometry.to_dict())}
+                "source": source_identity(source), "geometry": json.dumps(geometry.to_dict()),
+                "numerics": json.dumps(numerics())}           # the machine's rounding make-up (provenance only)
         with TokenStoreWriter(target, rec, len(infos), layout, geometry.n_devices, profile.n_loops, n_range,
                               meta, levels=(geometry.n_rx + geometry.n_tx, levels_definition(DEFAULT_BINS, geometry.n_rx))) as w:
             for pos, ft in _parallel_map(_extract_chunk, source, rec, len(infos), workers,

@@ -16,6 +16,7 @@ def test_info_prints_the_paper_parameter_counts():
     res = runner.invoke(app, ["info"])
     assert res.exit_code == 0, res.output
     assert "38,880" in res.output and "39,520" in res.output and "16,256" in res.output
+    assert "numpy_simd" in res.output and "blas" in res.output       # the machine's rounding make-up
 
 
 def test_train_then_diagnose_a_ti_capture_as_json(ci_campaign, ci_tokens, tmp_path):

@@ -18,6 +18,18 @@ def test_extract_writes_one_complete_store_per_recording(ci_tokens, ci_subset):
     assert (~frames.quality[b2]).sum() == 3 and frames.quality[frames.of_recording("healthy")].all()
 
 
+def test_each_token_store_records_the_numerics_of_the_machine_that_extracted_it(ci_tokens):
+    import json
+
+    import h5py
+
+    from scorelm.numerics import numerics
+
+    with h5py.File(token_store_path(ci_tokens, "healthy"), "r") as f:
+        meta = json.loads(f.attrs["meta_json"])
+    assert json.loads(meta["numerics"]) == numerics()
+
+
 def test_extract_resumes_by_skipping_complete_stores(ci_campaign, ci_tokens):
     path = token_store_path(ci_tokens, "healthy")
     before = path.stat().st_mtime_ns

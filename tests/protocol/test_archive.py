@@ -74,9 +74,10 @@ def test_records_of_another_campaign_are_refused(run, tmp_path, make_frameset):
     other = SweepContext(token_dir=tmp_path / "tokens2", out_dir=tmp_path / "run2", horizons=(1, 10))
     sweep._FRAMES_CACHE[str(other.token_dir.resolve())] = make_frameset(seed=1)
     run_sweep([Job("toy_centroid", "vibration1", 5, "ci")], other)
-    with pytest.raises(ValueError, match="one campaign"):
+    with pytest.raises(ValueError, match="one campaign") as err:
         archive_run(other.out_dir, tmp_path / "archive")
     assert len(list((tmp_path / "archive" / "jobs").iterdir())) == 2
+    assert "numpy" in str(err.value) and "another SIMD level" in str(err.value)   # the machine of each identity
 
 
 def test_label_selections_travel_with_the_archive_and_a_different_draw_is_refused(run, tmp_path):

@@ -65,6 +65,7 @@ def test_records_hold_raw_scores_and_a_done_marker(ctx):
     h = rec["horizons"]["10"]
     assert len(h["scores"]) == len(h["pred"]) == 4 and all(t == 2 for t in h["true"])
     assert rec["config_hash"] and rec["data_identity"]
+    assert rec["numerics"]["numpy"] == np.__version__ and "blas" in rec["numerics"]   # the machine's rounding make-up
     lines = (ctx.out_dir / "results.jsonl").read_text().splitlines()
     assert json.loads(lines[0])["key"] == rec["key"]
 
@@ -93,7 +94,7 @@ def test_a_done_record_of_other_token_stores_is_refused_not_reused(ctx, make_fra
     other = make_frameset()
     other.tokens[0, 0, 0] += 1.0                     # re-extracted from another campaign: other data identity
     sweep._FRAMES_CACHE[str(ctx.token_dir.resolve())] = other
-    with pytest.raises(ValueError, match="ran on other token stores"):
+    with pytest.raises(ValueError, match="ran on other token stores.*same numerics.*inputs themselves differ"):
         run_sweep([Job("toy_centroid", "vibration1", 0, "ci")], ctx)
     with pytest.raises(ValueError, match="ran on other token stores"):
         sweep.run_job(Job("toy_centroid", "vibration1", 0, "ci"), ctx)

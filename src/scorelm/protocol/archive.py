@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..atomic import atomic_path
+from ..numerics import describe
 from .sweep import ARCHIVED_SUFFIX, _safe, collect
 
 GZIP_LEVEL = 9
@@ -71,6 +72,19 @@ def _encoder_plan(run_dir: Path, archive_dir: Path) -> list[tuple[Path, Path, st
     return plan
 
 
+def _one_campaign(archive_dir: Path, records: list[dict]) -> None:
+    """Refuse ``records`` of more than one data identity, naming the numerics each was made with."""
+    made = {}
+    for r in records:
+        made.setdefault(r.get("data_identity"), r.get("numerics"))
+    if len(made) > 1:
+        what = "; ".join(f"{i}: {describe(n)}" for i, n in sorted(made.items(), key=lambda kv: str(kv[0])))
+        raise ValueError(f"{archive_dir}: records from {len(made)} different token stores (data identities {what}); "
+                         "an archive holds one campaign. The same campaign regenerated on a CPU of another SIMD "
+                         "level or BLAS kernel family differs in rounding and gets another identity "
+                         "(see scorelm.numerics); archive such runs in a folder of their own")
+
+
 def archive_run(run_dir: Path, archive_dir: Path, replace: bool = False, encoders: bool = False) -> ArchiveSummary:
     """Copy every done record of ``run_dir`` into ``archive_dir/jobs`` as ``<key>.json.gz``.
 
@@ -91,10 +105,7 @@ def archive_run(run_dir: Path, archive_dir: Path, replace: bool = False, encoder
     summary = ArchiveSummary()
     records = collect(run_dir)
     held = {r["key"]: r for r in collect(archive_dir)} if jobs.is_dir() else {}
-    identities = {r.get("data_identity") for r in records + list(held.values())}
-    if len(identities) > 1:
-        raise ValueError(f"{archive_dir}: records from {len(identities)} different token stores (data identities "
-                         f"{sorted(map(str, identities))}); an archive holds one campaign")
+    _one_campaign(archive_dir, records + list(held.values()))
     for rec in records:
         key = _safe(rec["key"])
         if rec["key"] not in held:
@@ -149,10 +160,7 @@ def compact_archive(archive_dir: Path, replace: bool = False) -> ArchiveSummary:
         raise FileNotFoundError(f"{archive_dir}: no jobs/ folder; expected an archive or a run")
     summary = ArchiveSummary()
     records = collect(archive_dir)              # reads both forms; raises on a damaged file
-    identities = {r.get("data_identity") for r in records}
-    if len(identities) > 1:
-        raise ValueError(f"{archive_dir}: records from {len(identities)} different token stores (data identities "
-                         f"{sorted(map(str, identities))}); an archive holds one campaign")
+    _one_campaign(archive_dir, records)
     plan: list[tuple[Path, Path, dict, str]] = []
     for plain in sorted(jobs.glob("*.json")):
         rec = read_record(plain)

@@ -26,6 +26,7 @@ from ..atomic import write_json
 from ..frameset import FrameSet
 from ..methods import registry
 from ..methods.base import ENCODER_CACHE_ENV, FitData
+from ..numerics import numerics, numerics_note
 from .budgets import load_or_draw, select
 from .folds import Fold, get_fold, make_folds
 from .windows import CENTRE_WINDOW, HORIZONS, make_windows, remove_central_gap, window_labels
@@ -229,8 +230,8 @@ def done_record(job: Job, ctx: SweepContext, identity: str | None = None) -> dic
                          f"{job.profile!r}; use another run folder (--out), or delete the record to rerun it")
     if identity is not None and record.get("data_identity") != identity:
         raise ValueError(f"{found}: this done record of {job.key} ran on other token stores (data identity "
-                         f"{record.get('data_identity')}, these are {identity}); use another run folder (--out), "
-                         "or delete the record to rerun it")
+                         f"{record.get('data_identity')}, these are {identity}; {numerics_note(record.get('numerics'))}); "
+                         "use another run folder (--out), or delete the record to rerun it")
     return record
 
 
@@ -262,7 +263,7 @@ def encoder_cache(folder: Path):
 def _run_fitted(job: Job, ctx: SweepContext, path: Path, frames: FrameSet, fold: Fold, built, ident: str,
                 method) -> dict:
     record: dict = {"job": job.to_dict(), "key": job.key, "method_label": job.method_label,
-                    "data_identity": ident, "classes": list(method.classes)}
+                    "data_identity": ident, "classes": list(method.classes), "numerics": numerics()}
     if built is None:
         record.update(done=True, skipped=f"fold {fold.target} has fewer than {job.budget} source windows in a class")
         write_json(path, record)
