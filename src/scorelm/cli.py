@@ -370,6 +370,21 @@ def archive(run: Path = typer.Option(Path("runs/eval"), help="run folder written
                       f"{len(e['replaced'])} replaced")
 
 
+@app.command()
+def replay(run: Path = typer.Option(..., help="run folder (or archive) holding the fresh jobs"),
+           reference: Path = typer.Option(..., help="run folder or archive holding the same jobs from before"),
+           out: Optional[Path] = typer.Option(None, help="write replay.json and replay.section.md here"),
+           horizon: str = typer.Option("10", help="decision horizon in frames (1, 10, 50 or 100)")) -> None:
+    """Fresh replay check: compare the jobs two runs share, decision by decision (recall difference, agreement)."""
+    from .protocol.replay import run_replay
+
+    try:
+        result = run_replay(run, reference, out, horizon)
+    except (FileNotFoundError, ValueError) as exc:
+        raise typer.BadParameter(str(exc))
+    typer.echo(result["markdown"])
+
+
 def _emit_section(section: str, report_dir: Optional[Path], name: str) -> None:
     """Print a study's Markdown section (plain, unwrapped) and, when asked, copy it into ``report_dir``."""
     if report_dir is not None:

@@ -1,0 +1,121 @@
+"""Fresh replay against stored results: the same jobs run again, compared decision by decision.
+
+The paper's reproducibility section separates checks of stored results from fresh neural replay.
+:func:`replay_rows` is the replay check: for every job key that a new run and a reference run (or
+archive) both hold, it compares the held-out capture's window decisions at one horizon. A rerun on
+the same machine, code and token stores repeats the decisions exactly (``tests/e2e`` checks that);
+a rerun on a campaign regenerated on another CPU (another data identity, :mod:`scorelm.numerics`)
+measures how far results move under rounding-level changes of the input, which is the spread a
+reader on other hardware should expect.
+"""
+from __future__ import annotations
+
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from ..atomic import atomic_path, write_json
+from ..numerics import describe
+from .metrics import capture_mean_recall
+from .sweep import _safe, collect, read_record, record_file
+
+PCT = 100.0
+
+
+def paired_records(new_dir: Path, reference_dir: Path) -> list[tuple[dict, dict]]:
+    """(new, reference) records of every done job key the two runs share, in key order.
+
+    Only the reference files of the new run's keys are read, so an archive of thousands of
+    records costs what the new run holds.
+    """
+    pairs = []
+    for rec in collect(new_dir):
+        found = record_file(Path(reference_dir) / "jobs" / f"{_safe(rec['key'])}.json")
+        if found is None:
+            continue
+        ref = read_record(found)
+        if ref.get("done"):
+            pairs.append((rec, ref))
+    return pairs
+
+
+def _decisions(rec: dict, horizon: str):
+    h = rec["horizons"][horizon]
+    return np.asarray(h["pred"]), np.asarray(h["true"]), np.asarray(h["recording"], dtype=object), \
+        np.asarray(h.get("start_index", []))
+
+
+def compare_job(new: dict, ref: dict, horizon: str = "10") -> dict:
+    """One job's replay: recall (%) of the held-out capture in each run, their difference and the share
+    of windows (%) with the same decision (NaN when the two runs scored different windows)."""
+    pn, tn, gn, sn = _decisions(new, horizon)
+    pr, tr, gr, sr = _decisions(ref, horizon)
+    same_windows = len(pn) == len(pr) and np.array_equal(sn, sr) and np.array_equal(tn, tr)
+    rn, rr = capture_mean_recall(tn, pn, gn) * PCT, capture_mean_recall(tr, pr, gr) * PCT
+    return {"key": new["key"], "method": new["method_label"], "profile": new["job"]["profile"],
+            "seed": int(new["job"]["seed"]), "target": new["job"]["target"], "recall_new": rn, "recall_reference": rr,
+            "difference": rn - rr, "windows": int(len(pn)),
+            "agreement": float(np.mean(pn == pr) * PCT) if same_windows and len(pn) else float("nan"),
+            "same_data": new.get("data_identity") == ref.get("data_identity")}
+
+
+def replay_rows(pairs: list[tuple[dict, dict]], horizon: str = "10") -> tuple[list[dict], list[dict]]:
+    """(per-job comparisons, one summary row per method label and profile).
+
+    A summary row gives the jobs compared, the mean and largest absolute recall difference
+    (percentage points), the mean window agreement (%), how many jobs repeat every decision, and
+    whether the two sides ran on the same token stores.
+    """
+    jobs = [compare_job(n, r, horizon) for n, r in pairs if horizon in n["horizons"] and horizon in r["horizons"]]
+    groups: dict[tuple, list[dict]] = defaultdict(list)
+    for j in jobs:
+        groups[(j["method"], j["profile"])].append(j)
+    rows = []
+    for (method, profile), js in sorted(groups.items()):
+        d = np.abs([j["difference"] for j in js])
+        agree = [j["agreement"] for j in js if j["agreement"] == j["agreement"]]
+        rows.append({"method": method, "profile": profile, "jobs": len(js),
+                     "seeds": sorted({j["seed"] for j in js}), "mean_abs_difference": float(d.mean()),
+                     "max_abs_difference": float(d.max()),
+                     "agreement": float(np.mean(agree)) if agree else float("nan"),
+                     "identical": sum(j["agreement"] == 100.0 for j in js),
+                     "same_data": all(j["same_data"] for j in js)})
+    return jobs, rows
+
+
+def replay_markdown(rows: list[dict], pairs: list[tuple[dict, dict]], horizon: str = "10") -> str:
+    """The summary as a Markdown section, with the data identities and numerics of both sides."""
+    idents = {}
+    for n, r in pairs:
+        idents.setdefault(("new", n.get("data_identity")), n.get("numerics"))
+        idents.setdefault(("reference", r.get("data_identity")), r.get("numerics"))
+    md = [f"### Fresh replay against the reference ({horizon}-frame decisions of the held-out capture)", "",
+          "| Method | profile | jobs | seeds | mean abs recall difference (pp) | max (pp) | window agreement % | "
+          "jobs with every decision repeated | same token stores |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        md.append(f"| {r['method']} | {r['profile']} | {r['jobs']} | {' '.join(map(str, r['seeds']))} | "
+                  f"{r['mean_abs_difference']:.2f} | {r['max_abs_difference']:.2f} | {r['agreement']:.2f} | "
+                  f"{r['identical']} / {r['jobs']} | {'yes' if r['same_data'] else 'no'} |")
+    md.append("")
+    md += [f"- {side} data identity {ident}: {describe(num)}" for (side, ident), num in sorted(
+        idents.items(), key=lambda kv: (kv[0][0], str(kv[0][1])))]
+    return "\n".join(md) + "\n"
+
+
+def run_replay(new_dir: Path, reference_dir: Path, out: Path | None = None, horizon: str = "10") -> dict:
+    """Compare ``new_dir``'s jobs with ``reference_dir``'s; write ``replay.json`` and ``replay.section.md``
+    under ``out`` when given. Returns {"jobs", "rows", "markdown"}."""
+    pairs = paired_records(new_dir, reference_dir)
+    if not pairs:
+        raise ValueError(f"{new_dir}: none of its done jobs is in {reference_dir}; nothing to compare")
+    jobs, rows = replay_rows(pairs, horizon)
+    md = replay_markdown(rows, pairs, horizon)
+    result = {"new": str(new_dir), "reference": str(reference_dir), "horizon": horizon, "rows": rows, "jobs": jobs}
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        write_json(out / "replay.json", result)
+        with atomic_path(out / "replay.section.md", ".md.part") as tmp:
+            tmp.write_text(md)
+    return {**result, "markdown": md}

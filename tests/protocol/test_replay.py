@@ -1,0 +1,50 @@
+"""Fresh replay: the same jobs run again are compared decision by decision with the stored ones."""
+import numpy as np
+import pytest
+
+from scorelm.protocol import sweep
+from scorelm.protocol.archive import archive_run
+from scorelm.protocol.replay import run_replay
+from scorelm.protocol.sweep import Job, SweepContext, run_sweep
+
+from .test_sweep import FITS   # registers the toy_centroid method
+
+TARGETS = ("vibration1", "blockage2")
+
+
+def _run(tmp_path, name, frames):
+    ctx = SweepContext(token_dir=tmp_path / f"tokens_{name}", out_dir=tmp_path / name, horizons=(1, 10))
+    sweep._FRAMES_CACHE[str(ctx.token_dir.resolve())] = frames
+    FITS.clear()
+    run_sweep([Job("toy_centroid", t, 0, "ci") for t in TARGETS], ctx)
+    assert len(FITS) == len(TARGETS)               # a fresh run: every job fitted, none reused
+    return ctx.out_dir
+
+
+def test_a_rerun_on_the_same_tokens_repeats_every_decision_of_the_archive(tmp_path, make_frameset):
+    archive_run(_run(tmp_path, "first", make_frameset()), tmp_path / "archive")
+    result = run_replay(_run(tmp_path, "again", make_frameset()), tmp_path / "archive", tmp_path / "out")
+    (row,) = result["rows"]
+    assert (row["method"], row["jobs"], row["identical"], row["same_data"]) == ("toy_centroid", 2, 2, True)
+    assert row["agreement"] == 100.0 and row["max_abs_difference"] == 0.0
+    assert (tmp_path / "out" / "replay.json").is_file()
+    assert "| toy_centroid | ci | 2 | 0 |" in (tmp_path / "out" / "replay.section.md").read_text()
+
+
+def test_a_rerun_on_perturbed_tokens_reports_its_disagreements_and_other_data(tmp_path, make_frameset):
+    ref = _run(tmp_path, "first", make_frameset())
+    noisy = make_frameset()
+    noisy.tokens += np.random.default_rng(5).normal(scale=30.0, size=noisy.tokens.shape).astype(np.float32)
+    result = run_replay(_run(tmp_path, "noisy", noisy), ref)
+    (row,) = result["rows"]
+    assert row["same_data"] is False and row["agreement"] < 100.0 and row["identical"] < 2
+    for job in result["jobs"]:                     # the per-job numbers are the recalls of each side's decisions
+        assert job["difference"] == pytest.approx(job["recall_new"] - job["recall_reference"])
+    assert "new data identity" in result["markdown"] and "reference data identity" in result["markdown"]
+
+
+def test_a_reference_without_any_of_the_jobs_is_refused_by_name(tmp_path, make_frameset):
+    new = _run(tmp_path, "first", make_frameset())
+    (tmp_path / "empty" / "jobs").mkdir(parents=True)
+    with pytest.raises(ValueError, match="none of its done jobs"):
+        run_replay(new, tmp_path / "empty")
