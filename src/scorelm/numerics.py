@@ -12,11 +12,11 @@ on different CPUs:
 The simulator quantises to ADC counts, so a rounding difference changes an IQ sample only where
 the value lies within rounding of a half count: regenerating the paper campaign's first frames
 of ``vibration1`` with numpy held to ``X86_V2`` instead of ``X86_V3`` changed 1.9e-5 of the IQ
-values by one count (measured on one AMD EPYC machine). That is far below the simulated receiver
-noise (8 counts RMS per I and Q component) but changes the token checksum, so the campaign gets another data identity
-and runs on it are kept apart from archives of the other one (``protocol.sweep``,
-``protocol.archive``). :func:`numerics` is recorded with token stores and job records so that such
-a mismatch can be traced to the machine.
+values by one count (measured on one AMD EPYC machine). That is far below the simulated
+receiver noise (8 counts RMS per I and Q component) but changes the token checksum, so the
+campaign gets another data identity and runs on it are kept apart from archives of the other one
+(``protocol.sweep``, ``protocol.archive``). :func:`numerics` is recorded with token stores and job
+records so that such a mismatch can be traced to the machine.
 """
 from __future__ import annotations
 

@@ -3,7 +3,8 @@
 The paper's reproducibility section separates checks of stored results from fresh neural replay.
 :func:`replay_rows` is the replay check: for every job key that a new run and a reference run (or
 archive) both hold, it compares the held-out capture's window decisions at one horizon. A rerun on
-the same machine, code and token stores repeats the decisions exactly (``tests/e2e`` checks that);
+the same machine, code and token stores repeats the decisions exactly
+(``tests/e2e/test_score_protocol.py`` checks that for SCORE);
 a rerun on a campaign regenerated on another CPU (another data identity, :mod:`scorelm.numerics`)
 measures how far results move under rounding-level changes of the input, which is the spread a
 reader on other hardware should expect.
