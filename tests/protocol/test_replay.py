@@ -26,7 +26,7 @@ def test_a_rerun_on_the_same_tokens_repeats_every_decision_of_the_archive(tmp_pa
     result = run_replay(_run(tmp_path, "again", make_frameset()), tmp_path / "archive", tmp_path / "out")
     (row,) = result["rows"]
     assert (row["method"], row["jobs"], row["identical"], row["same_data"]) == ("toy_centroid", 2, 2, True)
-    assert row["agreement"] == 100.0 and row["max_abs_difference"] == 0.0
+    assert row["agreement"] == 100.0 and row["max_abs_difference"] == 0.0 and row["max_score_difference"] == 0.0
     assert (tmp_path / "out" / "replay.json").is_file()
     assert "| toy_centroid | ci | 2 | 0 |" in (tmp_path / "out" / "replay.section.md").read_text()
 
@@ -38,6 +38,7 @@ def test_a_rerun_on_perturbed_tokens_reports_its_disagreements_and_other_data(tm
     result = run_replay(_run(tmp_path, "noisy", noisy), ref)
     (row,) = result["rows"]
     assert row["same_data"] is False and row["agreement"] < 100.0 and row["identical"] < 2
+    assert row["max_score_difference"] > 0.0
     for job in result["jobs"]:                     # the per-job numbers are the recalls of each side's decisions
         assert job["difference"] == pytest.approx(job["recall_new"] - job["recall_reference"])
     assert "new data identity" in result["markdown"] and "reference data identity" in result["markdown"]

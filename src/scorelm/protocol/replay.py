@@ -49,15 +49,20 @@ def _decisions(rec: dict, horizon: str):
 
 def compare_job(new: dict, ref: dict, horizon: str = "10") -> dict:
     """One job's replay: recall (%) of the held-out capture in each run, their difference and the share
-    of windows (%) with the same decision (NaN when the two runs scored different windows)."""
+    of windows (%) with the same decision and the largest absolute change of a window score (in the
+    method's own score units: cosines for SCORE, logits or probabilities for the competitors; both NaN
+    when the two runs scored different windows)."""
     pn, tn, gn, sn = _decisions(new, horizon)
     pr, tr, gr, sr = _decisions(ref, horizon)
     same_windows = len(pn) == len(pr) and np.array_equal(sn, sr) and np.array_equal(tn, tr)
     rn, rr = capture_mean_recall(tn, pn, gn) * PCT, capture_mean_recall(tr, pr, gr) * PCT
+    sn_, sr_ = (np.asarray(rec["horizons"][horizon].get("scores", []), float) for rec in (new, ref))
+    score_diff = float(np.abs(sn_ - sr_).max()) if same_windows and sn_.shape == sr_.shape and sn_.size else float("nan")
     return {"key": new["key"], "method": new["method_label"], "profile": new["job"]["profile"],
             "seed": int(new["job"]["seed"]), "target": new["job"]["target"], "recall_new": rn, "recall_reference": rr,
             "difference": rn - rr, "windows": int(len(pn)),
             "agreement": float(np.mean(pn == pr) * PCT) if same_windows and len(pn) else float("nan"),
+            "max_score_difference": score_diff,
             "same_data": new.get("data_identity") == ref.get("data_identity")}
 
 
@@ -65,8 +70,8 @@ def replay_rows(pairs: list[tuple[dict, dict]], horizon: str = "10") -> tuple[li
     """(per-job comparisons, one summary row per method label and profile).
 
     A summary row gives the jobs compared, the mean and largest absolute recall difference
-    (percentage points), the mean window agreement (%), how many jobs repeat every decision, and
-    whether the two sides ran on the same token stores.
+    (percentage points), the mean window agreement (%), how many jobs repeat every decision, the
+    largest window-score change, and whether the two sides ran on the same token stores.
     """
     jobs = [compare_job(n, r, horizon) for n, r in pairs if horizon in n["horizons"] and horizon in r["horizons"]]
     groups: dict[tuple, list[dict]] = defaultdict(list)
@@ -81,6 +86,8 @@ def replay_rows(pairs: list[tuple[dict, dict]], horizon: str = "10") -> tuple[li
                      "max_abs_difference": float(d.max()),
                      "agreement": float(np.mean(agree)) if agree else float("nan"),
                      "identical": sum(j["agreement"] == 100.0 for j in js),
+                     "max_score_difference": float(np.nanmax([j["max_score_difference"] for j in js]))
+                     if any(j["max_score_difference"] == j["max_score_difference"] for j in js) else float("nan"),
                      "same_data": all(j["same_data"] for j in js)})
     return jobs, rows
 
@@ -93,11 +100,12 @@ def replay_markdown(rows: list[dict], pairs: list[tuple[dict, dict]], horizon: s
         idents.setdefault(("reference", r.get("data_identity")), r.get("numerics"))
     md = [f"### Fresh replay against the reference ({horizon}-frame decisions of the held-out capture)", "",
           "| Method | profile | jobs | seeds | mean abs recall difference (pp) | max (pp) | window agreement % | "
-          "jobs with every decision repeated | same token stores |", "|---|---|---|---|---|---|---|---|---|"]
+          "jobs with every decision repeated | max window-score change | same token stores |",
+          "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         md.append(f"| {r['method']} | {r['profile']} | {r['jobs']} | {' '.join(map(str, r['seeds']))} | "
                   f"{r['mean_abs_difference']:.2f} | {r['max_abs_difference']:.2f} | {r['agreement']:.2f} | "
-                  f"{r['identical']} / {r['jobs']} | {'yes' if r['same_data'] else 'no'} |")
+                  f"{r['identical']} / {r['jobs']} | {r['max_score_difference']:.4g} | {'yes' if r['same_data'] else 'no'} |")
     md.append("")
     md += [f"- {side} data identity {ident}: {describe(num)}" for (side, ident), num in sorted(
         idents.items(), key=lambda kv: (kv[0][0], str(kv[0][1])))]
