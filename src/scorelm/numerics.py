@@ -78,9 +78,7 @@ def numerics_note(recorded: dict | None) -> str:
         return (f"the other data carries no record of the machine that made it; this machine is {describe(here)}. "
                 "The same campaign regenerated on a CPU of another SIMD level or BLAS kernel family differs "
                 "in rounding and gets another data identity (see scorelm.numerics)")
-    keys = ("numpy_simd", "blas", "numba_cpu")
-    diff = [k for k in keys if recorded.get(k) != here.get(k)]
-    if not diff:
+    if all(recorded.get(k) == here.get(k) for k in ("numpy_simd", "blas", "numba_cpu")):
         return f"both were made with the same numerics ({describe(here)}), so the inputs themselves differ"
     return (f"they were made with other numerics ({describe(recorded)}; this machine: {describe(here)}), which alone "
             "changes the last bits of a regenerated campaign (see scorelm.numerics)")
