@@ -158,8 +158,8 @@ def extract(input: Path = typer.Option(..., "--input", help="campaign folder, IQ
             out: Path = typer.Option(Path("runs/tokens"), help="token-store folder"),
             workers: int = typer.Option(0, help="processes (0 = all cores)"),
             frontend: list[str] = typer.Option([], "--frontend", help="beyond the paper: a detector setting "
-                                               "KEY=VALUE of the front end, repeatable, e.g. threshold_db=15 or "
-                                               "neighbourhood=5 (sensitivity studies; recorded in the stores, "
+                                               "KEY=VALUE of the front end, repeatable, e.g. threshold_db=15, "
+                                               "neighbourhood=5 or device_order=fixed (sensitivity studies; recorded in the stores, "
                                                "and the tokens' data identity changes with them)")) -> None:
     """Run SCORE's fixed front end once and write one token store per recording (resumable)."""
     from .dsp.frontend import FrontEndConfig

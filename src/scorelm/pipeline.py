@@ -10,7 +10,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from dataclasses import asdict
 from pathlib import Path
 from typing import Callable
 
@@ -238,7 +237,7 @@ def _parallel_map(fn, source, rec: str, n: int, workers: int, fe_args=None, leve
 
 
 def frontend_hash(fe_config, source: FrameSource) -> str:
-    payload = json.dumps({"frontend": asdict(fe_config), "source": source_identity(source)}, sort_keys=True,
+    payload = json.dumps({"frontend": fe_config.to_dict(), "source": source_identity(source)}, sort_keys=True,
                          default=str)
     return hashlib.sha256(payload.encode()).hexdigest()[:16]
 
@@ -279,7 +278,7 @@ def extract_tokens(source: FrameSource, out_dir: str | Path, recordings: list[st
                 progress(rec, n, n)
             continue
         infos = source.frame_infos(rec)
-        meta = {"config_hash": chash, "frontend": json.dumps(asdict(fe_config), default=str),
+        meta = {"config_hash": chash, "frontend": json.dumps(fe_config.to_dict(), default=str),
                 "source": source_identity(source), "geometry": json.dumps(geometry.to_dict()),
                 "numerics": json.dumps(numerics())}           # the machine's rounding make-up (provenance only)
         with TokenStoreWriter(target, rec, len(infos), layout, geometry.n_devices, profile.n_loops, n_range,

@@ -41,10 +41,10 @@ def test_fast_front_end_matches_the_reference_on_an_mmwcas_frame():
     np.testing.assert_allclose(fast.tokens[:4], ref.tokens[:4], rtol=1e-3, atol=2e-3)   # strong peaks
 
 
-@pytest.mark.parametrize("case", ["fallback", "zero_device", "single_chip", "nan_speed"])
+@pytest.mark.parametrize("case", ["fallback", "zero_device", "single_chip", "nan_speed", "fixed_device_order"])
 def test_fast_front_end_matches_the_reference_on_small_frames(small_profile, mmwcas, case):
     geo = CascadeGeometry.single_chip(3) if case == "single_chip" else mmwcas
-    cfg = FrontEndConfig.for_radar(small_profile)
+    cfg = FrontEndConfig.for_radar(small_profile, **({"device_order": "fixed"} if case == "fixed_device_order" else {}))
     rng = np.random.default_rng(11)
     scene = [] if case == "fallback" else [Scatterer(rng.uniform(3, 31), rng.uniform(-7, 7), rng.uniform(1, 5),
                                                       rng.uniform(-0.5, 0.5)) for _ in range(5)]
@@ -78,6 +78,12 @@ def test_config_defaults_hash_and_validation():
     assert FrontEndConfig.for_profile("ci") == cfg and FrontEndConfig.for_radar(ChirpProfile()) == cfg
     assert cfg.config_hash() == FrontEndConfig().config_hash() and len(cfg.config_hash()) == 12
     assert cfg.config_hash() != FrontEndConfig(threshold_db=10.0).config_hash()
+    # a setting added later is left out at the paper's value, so earlier stores keep their settings and hash
+    assert "device_order" not in cfg.to_dict() and cfg.config_hash() == "7e4a2e2f9c42"
+    assert FrontEndConfig(device_order="fixed").to_dict()["device_order"] == "fixed"
+    assert FrontEndConfig(device_order="fixed").config_hash() != cfg.config_hash()
+    with pytest.raises(ValueError, match="device_order"):
+        FrontEndConfig(device_order="descending")
     with pytest.raises(ValueError):
         FrontEndConfig(range_bin_lo=130, range_bin_hi=128)
     with pytest.raises(ValueError):

@@ -85,6 +85,23 @@ def test_device_amplitudes_and_snrs_are_sorted_and_relative(small_frontend, smal
     assert np.isfinite(contrast) and contrast > small_frontend.config.threshold_db
 
 
+def test_fixed_device_order_keeps_the_weak_device_in_its_place_with_the_same_values(small_profile, mmwcas):
+    frame = make_frame(small_profile, mmwcas, [Scatterer(12, 0, 10.0)], 0.01)
+    frame[:, :, mmwcas.device_channels(1)] *= 0.5
+    sorted_fe = FrontEnd(small_profile, mmwcas, FrontEndConfig.for_radar(small_profile))
+    fixed_fe = FrontEnd(small_profile, mmwcas, FrontEndConfig.for_radar(small_profile, device_order="fixed"))
+    a, b = sorted_fe.process(frame), fixed_fe.process(frame)
+    amp = _desc(fixed_fe, b.tokens, 0, "device_amplitudes")
+    np.testing.assert_allclose(amp, [1, 0.5, 1, 1], atol=1e-3)                   # device 1 is the weak one
+    snr_fixed, snr_sorted = _desc(fixed_fe, b.tokens, 0, "device_snr"), _desc(sorted_fe, a.tokens, 0, "device_snr")
+    np.testing.assert_allclose(np.sort(snr_fixed)[::-1], snr_sorted, atol=1e-5)  # a permutation (SNR is scale-free)
+    others = [s for name, s in fixed_fe.layout.descriptor_slices.items() if name not in ("device_amplitudes", "device_snr")]
+    w = fixed_fe.layout.temporal_width
+    for s in others:
+        np.testing.assert_array_equal(a.tokens[:, w:][:, s], b.tokens[:, w:][:, s])
+    np.testing.assert_array_equal(a.tokens[:, :w], b.tokens[:, :w])
+
+
 def test_range_and_doppler_responses_are_relative_to_the_peak(small_frontend, small_profile, mmwcas):
     lo = small_frontend.config.range_bin_lo
     n_l = small_profile.n_loops

@@ -137,3 +137,19 @@ def test_a_sweep_hashes_its_token_stores_once_and_again_only_when_they_are_reloa
     sweep._FRAMES_CACHE[str(ctx.token_dir.resolve())] = make_frameset()           # stores loaded anew
     sweep.frames_identity(ctx)
     assert len(calls) == 2
+
+
+def test_data_identity_sees_a_reordering_front_end_setting_but_keeps_the_papers_identity(make_frameset):
+    import dataclasses
+
+    from scorelm.dsp.frontend import FrontEndConfig
+
+    frames = make_frameset()
+    bare = sweep.data_identity(frames)
+    paper = dataclasses.replace(frames, meta={**frames.meta, "frontend": json.dumps(FrontEndConfig().to_dict())})
+    fixed = dataclasses.replace(frames, meta={**frames.meta,
+                                              "frontend": json.dumps(FrontEndConfig(device_order="fixed").to_dict())})
+    assert sweep.data_identity(paper) == bare                      # the paper's settings: identity as before
+    assert sweep.data_identity(fixed) != bare                      # same token sum, other coordinates
+    assert sweep.reordering_settings(fixed.meta) == {"device_order": "fixed"}
+    assert sweep.reordering_settings({"frontend": "not json"}) == {}

@@ -32,6 +32,14 @@ from .tokens import build_tokens
 #: Bumped whenever the front end's numerical definition changes (part of ``config_hash``).
 FRONTEND_VERSION = 1
 
+#: Orders of the per-device descriptors (``FrontEndConfig.device_order``); the first is the paper's.
+DEVICE_ORDERS: tuple[str, ...] = ("sorted", "fixed")
+#: Settings added after FRONTEND_VERSION 1, with the paper's value (left out of ``to_dict`` at that value).
+LATER_SETTINGS: dict[str, object] = {"device_order": "sorted"}
+#: Settings that only move coordinates within a token (invisible to a sum of the token values), with
+#: the paper's value; ``protocol.sweep.data_identity`` adds them to the hash when they differ.
+REORDERING_SETTINGS: dict[str, object] = {"device_order": "sorted"}
+
 
 @dataclass(frozen=True)
 class FrontEndConfig:
@@ -47,6 +55,11 @@ class FrontEndConfig:
     response_floor_db: float = -60.0    # not in the paper: clip of the relative responses, dB
     self_ref_eps: float = 1e-6          # eq. (1) epsilon, ADC units (not given in the paper)
     magnitude_floor: float = 1e-12      # not in the paper: magnitude floor before 20 log10, ADC units
+    # Beyond the paper: the order of the device-amplitude and device-SNR descriptors. "sorted" is the
+    # paper's ("four sorted relative device amplitudes", "four sorted device SNR descriptors"): invariant
+    # to which device is strong. "fixed" keeps the cascade's device order, so a fault tied to particular
+    # receivers (foil over some RX) keeps where it is; a sensitivity study, like the detector settings.
+    device_order: str = "sorted"
 
     def __post_init__(self) -> None:
         if not 0 <= self.range_bin_lo < self.range_bin_hi:
@@ -63,6 +76,8 @@ class FrontEndConfig:
             raise ValueError(f"FrontEndConfig.response_floor_db must be negative; got {self.response_floor_db}")
         if not (self.self_ref_eps > 0 and self.magnitude_floor > 0):
             raise ValueError("FrontEndConfig: self_ref_eps and magnitude_floor must be positive")
+        if self.device_order not in DEVICE_ORDERS:
+            raise ValueError(f"FrontEndConfig.device_order must be one of {DEVICE_ORDERS}; got {self.device_order!r}")
 
     @classmethod
     def for_profile(cls, name: str) -> "FrontEndConfig":
@@ -83,7 +98,14 @@ class FrontEndConfig:
         return cls(**kw)
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """The settings as a dict. Settings added after the first version (:data:`LATER_SETTINGS`) appear
+        only when they differ from the paper's, so stores extracted with the paper's settings keep
+        their recorded settings and ``config_hash``."""
+        d = asdict(self)
+        for name, paper_value in LATER_SETTINGS.items():
+            if d[name] == paper_value:
+                del d[name]
+        return d
 
     def config_hash(self) -> str:
         """12-hex-digit digest of the settings and ``FRONTEND_VERSION`` (names token stores)."""

@@ -131,9 +131,10 @@ def reference_process(frame: np.ndarray, ego_speed_m_s: float, profile: ChirpPro
         p[sl["rx_phasors"]] = phasors
         amps = device_mag[:, b, r]
         rel = amps / amps.max() if amps.max() > 0 else np.zeros(n_dev)
-        p[sl["device_amplitudes"]] = sorted(rel, reverse=True)
+        keep = (lambda v: list(v)) if config.device_order == "fixed" else (lambda v: sorted(v, reverse=True))
+        p[sl["device_amplitudes"]] = keep(rel)
         p[sl["peak_contrast"]] = peak_db - noise_db
-        p[sl["device_snr"]] = sorted([rd_db[d, b, r] - np.median(rd_db[d]) for d in range(n_dev)], reverse=True)
+        p[sl["device_snr"]] = keep([rd_db[d, b, r] - np.median(rd_db[d]) for d in range(n_dev)])
         g1 = abs(kd - np.median(kd_all)) / (n_l / 2)
         g2 = np.angle(unit_sum) / np.pi
         g3 = abs(g1 - abs(g2)) if gate else 0.0

@@ -17,7 +17,8 @@ shifted Doppler row b (signed bin ``kd = b - L//2``) and kept range bin r:
    per device), and ``vec(Q)`` is row-major: loop by loop, ``Q.reshape(-1)``.
 
 **Descriptors p** in the paper's order (``TokenLayout.descriptor_slices``). The paper
-names them only; the definitions below are this implementation's, with units:
+names them (and says the device amplitudes and SNRs are sorted); the definitions below are
+this implementation's, with units:
 
 * ``range_response`` (2h+1, h=4): detection-map dB at the peak's Doppler row over range
   bins r-h..r+h, minus the peak's dB (dB relative to the peak; 0 at the centre).
@@ -32,7 +33,9 @@ names them only; the definitions below are this implementation's, with units:
   common TX phase. Stored (re, im) pair by pair, device by device. Dimensionless;
   0 when ``c`` is exactly 0.
 * ``device_amplitudes`` (D): per-device channel-averaged magnitude at the peak cell,
-  divided by the largest device's, sorted descending (first is 1; all 0 if all are 0).
+  divided by the largest device's, sorted descending (first is 1; all 0 if all are 0), as the
+  paper's "sorted relative device amplitudes". ``FrontEndConfig.device_order="fixed"`` (beyond
+  the paper) keeps the cascade's device order here and in ``device_snr``.
 * ``peak_contrast`` (1): peak detection-map dB minus the map's 5th-percentile dB (the
   detector's own noise level), dB.
 * ``device_snr`` (D): per-device RD-map dB at the peak cell minus the median of that
@@ -159,11 +162,12 @@ def peak_descriptors(spectra: Spectra, detection: Detection, ego_speed_m_s: floa
     amp = spectra.device_mag[:, rows, cols].T.astype(np.float64)                  # (n, D)
     top = amp.max(axis=1, keepdims=True)
     rel = np.divide(amp, top, out=np.zeros_like(amp), where=top > 0)
-    p[:, sl["device_amplitudes"]] = -np.sort(-rel, axis=1)
+    fixed = config.device_order == "fixed"                                        # beyond the paper (frontend.py)
+    p[:, sl["device_amplitudes"]] = rel if fixed else -np.sort(-rel, axis=1)
     p[:, sl["peak_contrast"]] = (spectra.detection_db[rows, cols].astype(np.float64) - detection.noise_floor_db)[:, None]
     noise = np.median(spectra.rd_maps_db.reshape(geometry.n_devices, -1), axis=1).astype(np.float64)
     snr = spectra.rd_maps_db[:, rows, cols].T.astype(np.float64) - noise[None, :]
-    p[:, sl["device_snr"]] = -np.sort(-snr, axis=1)
+    p[:, sl["device_snr"]] = snr if fixed else -np.sort(-snr, axis=1)
     p[:, sl["legacy_geometry"]] = legacy_geometry(rows, unit, n_l, ego_speed_m_s, profile, geometry)
     return p
 

@@ -112,7 +112,13 @@ def frames_identity(ctx: SweepContext) -> str:
 
 
 def data_identity(frames: FrameSet) -> str:
-    """Hash of what the frames are: recordings, frame indices, labels and a token checksum."""
+    """Hash of what the frames are: recordings, frame indices, labels and a token checksum.
+
+    The checksum (a sum of every token value) cannot see coordinates moved within a token, so the
+    front-end settings that only reorder coordinates (``dsp.frontend.REORDERING_SETTINGS``) enter the
+    hash by value when the stores record one other than the paper's. Stores of the paper's settings
+    keep the identity they always had.
+    """
     h = hashlib.sha256()
     for rec in frames.recordings():
         p = frames.of_recording(rec)
@@ -121,7 +127,25 @@ def data_identity(frames: FrameSet) -> str:
         h.update(np.ascontiguousarray(frames.labels[p]).tobytes())
         h.update(np.ascontiguousarray(frames.quality[p]).tobytes())
         h.update(np.float64(np.sum(frames.tokens[p], dtype=np.float64)).tobytes())
+    reordering = reordering_settings(frames.meta)
+    if reordering:
+        h.update(json.dumps(reordering, sort_keys=True).encode())
     return h.hexdigest()[:16]
+
+
+def reordering_settings(meta: dict) -> dict:
+    """The stores' front-end settings among ``REORDERING_SETTINGS`` that differ from the paper's ({} if none)."""
+    from ..dsp.frontend import REORDERING_SETTINGS
+
+    recorded = meta.get("frontend")
+    if isinstance(recorded, str):
+        try:
+            recorded = json.loads(recorded)
+        except ValueError:
+            recorded = None
+    if not isinstance(recorded, dict):
+        return {}
+    return {k: recorded[k] for k, paper in REORDERING_SETTINGS.items() if k in recorded and recorded[k] != paper}
 
 
 def guarded(frames: FrameSet, allowed: Iterable[str]) -> FrameSet:
