@@ -6,7 +6,10 @@ possible sources of dataset dependence." The front end is fixed processing (3x3 
 response trajectory follows from the peaks it selects. This study compares the capture-excluded
 protocol run on token stores of the same campaign extracted with other detector settings
 (``scorelm extract --frontend KEY=VALUE``), one run folder per setting, against the paper's
-settings, over the same seeds.
+settings, over the same seeds. The same study reads the order of the per-device descriptors
+(``device_order=fixed``: the cascade's device order instead of the paper's sorted profiles), which
+asks whether knowing *which* device is weak separates foil over some receivers from a blocked
+aperture.
 
 Each entry is (name, run folder, token folder). The token folder gives the detector settings (the
 stores record their front-end configuration) and the data identity that every record of the run
@@ -28,7 +31,7 @@ from ..io.stores import load_frameset
 from .report import format_cell, primary_rows
 from .sweep import collect, data_identity
 
-STUDY_TITLE = "Detector settings (beyond the paper)"
+STUDY_TITLE = "Front-end settings: detector and device-descriptor order (beyond the paper)"
 
 
 def detector_settings(frames) -> dict[str, object]:
@@ -87,7 +90,7 @@ def section_markdown(rows: list[dict], method_label: str) -> str:
               for r in rows[1:] if np.isfinite(base)]
     return (f"## {STUDY_TITLE}\n\n`{method_label}`, capture-mean recall (%) under the capture-excluded protocol, mean "
             "(population SD) over the seeds that cover every fold; each row is a full extraction of the same campaign "
-            "with one detector setting changed.\n\n" + head + "\n".join(lines) + "\n\n"
+            "with one front-end setting changed.\n\n" + head + "\n".join(lines) + "\n\n"
             + (f"10-frame recall against the paper's settings: {'; '.join(deltas)}.\n" if deltas else ""))
 
 
