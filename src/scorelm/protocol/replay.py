@@ -19,7 +19,7 @@ import numpy as np
 from ..atomic import atomic_path, write_json
 from ..numerics import describe
 from .metrics import capture_mean_recall
-from .sweep import _safe, collect, read_record, record_file
+from .sweep import _safe, collect, horizon_decisions, read_record, record_file
 
 PCT = 100.0
 
@@ -41,19 +41,13 @@ def paired_records(new_dir: Path, reference_dir: Path) -> list[tuple[dict, dict]
     return pairs
 
 
-def _decisions(rec: dict, horizon: str):
-    h = rec["horizons"][horizon]
-    return np.asarray(h["pred"]), np.asarray(h["true"]), np.asarray(h["recording"], dtype=object), \
-        np.asarray(h.get("start_index", []))
-
-
 def compare_job(new: dict, ref: dict, horizon: str = "10") -> dict:
     """One job's replay: recall (%) of the held-out capture in each run, their difference and the share
     of windows (%) with the same decision and the largest absolute change of a window score (in the
     method's own score units: cosines for SCORE, logits or probabilities for the competitors; both NaN
     when the two runs scored different windows)."""
-    pn, tn, gn, sn = _decisions(new, horizon)
-    pr, tr, gr, sr = _decisions(ref, horizon)
+    tn, pn, gn, sn = horizon_decisions(new["horizons"][horizon])
+    tr, pr, gr, sr = horizon_decisions(ref["horizons"][horizon])
     same_windows = len(pn) == len(pr) and np.array_equal(sn, sr) and np.array_equal(tn, tr)
     rn, rr = capture_mean_recall(tn, pn, gn) * PCT, capture_mean_recall(tr, pr, gr) * PCT
     sn_, sr_ = (np.asarray(rec["horizons"][horizon].get("scores", []), float) for rec in (new, ref))

@@ -17,20 +17,16 @@ from ..recordings import FAULT_NAMES, CLASS_NAMES
 from .metrics import (balanced_accuracy_4, capture_mean_recall, fault_confusion, macro_f1_4,
                       per_class_recall, summarise)
 from .paper_reference import PAPER_PRIMARY, comparison_markdown
-from .sweep import collect
+from .sweep import collect, horizon_decisions
 
 PCT = 100.0
-
-
-def _arrays(h: dict):
-    return np.asarray(h["true"]), np.asarray(h["pred"]), np.asarray(h["recording"], dtype=object)
 
 
 def _pooled(records: list[dict], horizon: str, key: str = "horizons") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(true, pred, recording) of every record's ``record[key][horizon]`` decisions, concatenated."""
     ts, ps, rs = [], [], []
     for r in records:
-        t, p, g = _arrays(r[key][horizon])
+        t, p, g, _ = horizon_decisions(r[key][horizon])
         ts.append(t), ps.append(p), rs.append(g)
     if not ts:
         return np.array([]), np.array([]), np.array([])

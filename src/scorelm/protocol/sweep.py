@@ -212,6 +212,13 @@ def _score_windows(method, frames: FrameSet, windows: list[np.ndarray]) -> dict:
             "start_index": [int(frames.index[w[0]]) for w in windows]}
 
 
+def horizon_decisions(h: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(true, pred, recording, start_index) of one stored horizon ``record["horizons"][H]`` (as written by
+    :func:`_score_windows`), one entry per window; start_index is empty in records that predate it."""
+    return (np.asarray(h["true"]), np.asarray(h["pred"]), np.asarray(h["recording"], dtype=object),
+            np.asarray(h.get("start_index", [])))
+
+
 def run_job(job: Job, ctx: SweepContext, force: bool = False) -> dict:
     """Fit one method on one fold's source data and score its target windows; write the record."""
     path = ctx.record_path(job)
