@@ -58,3 +58,15 @@ def test_the_command_writes_the_section_and_rejects_a_malformed_entry(study):
     assert STUDY_TITLE in res.output and (root / "cli" / "detector.json").is_file()
     bad = runner.invoke(app, ["detector-study", "--entry", f"paper={root / 'paper'}", "--out", str(root / "x")])
     assert bad.exit_code != 0 and "NAME=RUN_DIR,TOKEN_DIR" in bad.output
+
+
+def test_the_device_order_setting_is_read_from_the_stores_and_a_paper_store_reads_as_paper(ci_tokens):
+    from dataclasses import replace
+
+    from scorelm.io.stores import load_frameset
+    from scorelm.protocol.detector_study import detector_settings
+
+    frames = load_frameset(ci_tokens)
+    assert detector_settings(frames) == {}
+    fixed = replace(frames, meta={**frames.meta, "frontend": json.dumps(FrontEndConfig(device_order="fixed").to_dict())})
+    assert detector_settings(fixed) == {"device_order": "fixed"}
