@@ -587,6 +587,7 @@ def train(recordings: Path = typer.Option(..., "--recordings", help="token-store
           workers: int = typer.Option(0, help="front-end processes when RECORDINGS is raw input")) -> None:
     """Fit SCORE on every given recording and save encoder, standardiser and centres (safetensors + JSON), and the
     evidence channel's antenna reference from the healthy frames' levels."""
+    from .dsp.frontend import recorded_config
     from .methods.base import FitData
     from .methods.score.bundle import save_bundle
     from .methods.score.method import ScoreMethod
@@ -609,7 +610,7 @@ def train(recordings: Path = typer.Option(..., "--recordings", help="token-store
         m.progress = lambda epoch, n_epochs, stats: p.update(task, completed=epoch,
                                                              description=f"pretraining (loss {stats.get('loss', float('nan')):.3f})")
         m.fit(FitData(frames, windows, labels), seed)
-    save_bundle(m, out)
+    save_bundle(m, out, frontend=recorded_config(frames.meta))
     console.print(f"SCORE bundle ({m.n_inference_params():,} inference coefficients, {len(windows)} ten-frame "
                   f"windows from {len(frames.recordings())} recordings) written to [bold]{out}[/bold]")
     from .errors import DataError
@@ -636,18 +637,19 @@ def _diagnose_rows(bundle: Path, input: Path, window: int, workers: int, recordi
     carries the evidence channel's per-antenna deficits (``"antennas"``)."""
     import numpy as np
 
-    from .methods.score.bundle import load_antenna_reference, load_bundle
+    from .methods.score.bundle import bundle_frontend, load_antenna_reference, load_bundle
     from .methods.score.readout import certified_radius, margins
     from .pipeline import open_frames
     from .protocol.windows import make_windows
     from .recordings import FAULT_NAMES
 
     m = load_bundle(bundle)
+    fe_config = bundle_frontend(bundle)             # raw input runs through the front end the bundle was fitted on
     ref = load_antenna_reference(bundle) if antennas else None
     recs = [recording] if recording else None
     with _progress(to_stderr=quiet) as p:   # raw input: one read of each frame feeds tokens and antenna levels
         frames = open_frames(input, workers=_workers(workers), progress=_RecordingBars(p, "front end"),
-                             recordings=recs, n_bins=None if ref is None else ref.n_bins)
+                             recordings=recs, n_bins=None if ref is None else ref.n_bins, fe_config=fe_config)
     if ref is not None and frames.antenna_levels is None:
         ref = None                          # token stores written before the stores held levels
         if not quiet:
@@ -685,7 +687,12 @@ def diagnose(input: Path = typer.Argument(..., help="TI capture folder, Rad-R ca
              workers: int = typer.Option(0, help="front-end processes")) -> None:
     """Per-window fault scores, the decision, the top-two margin and the perturbation radius it certifies;
     with per-antenna levels, also the receivers and transmitters that read below the bundle's healthy reference."""
-    rows = _diagnose_rows(bundle, input, window, workers, recording, quiet=as_json, antennas=antennas)
+    from .errors import DataError
+
+    try:
+        rows = _diagnose_rows(bundle, input, window, workers, recording, quiet=as_json, antennas=antennas)
+    except DataError as exc:
+        raise typer.BadParameter(str(exc))
     if as_json:
         typer.echo(json.dumps(rows, indent=2))
         return

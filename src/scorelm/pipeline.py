@@ -336,7 +336,8 @@ def frames_from_source(source: FrameSource, recordings: list[str] | None = None,
             time_s=np.array([i.time_s for i in infos]), ego_speed=np.array([i.ego_speed_m_s for i in infos]),
             quality=np.array([i.quality_ok for i in infos], bool),
             antenna_levels=np.stack([o.antenna_levels for o in outs]),
-            meta={"antenna_levels": levels_definition(n_bins, geometry.n_rx)}))
+            meta={"antenna_levels": levels_definition(n_bins, geometry.n_rx),
+                  "frontend": json.dumps(fe_config.to_dict(), default=str)}))
     return FrameSet.concat(parts)
 
 
@@ -347,15 +348,26 @@ def is_token_folder(path: str | Path) -> bool:
 
 
 def open_frames(path: str | Path, workers: int = 1, progress: ProgressFn | None = None,
-                recordings: list[str] | None = None, n_bins: int | None = None):
+                recordings: list[str] | None = None, n_bins: int | None = None, fe_config=None):
     """A FrameSet from a token-store folder, or by running the front end over any raw input (with
     per-antenna levels over ``n_bins`` strongest bins, default ``dsp.antennas.DEFAULT_BINS``). A token
-    store's levels are its own; with an ``n_bins`` they do not match, the FrameSet carries none."""
+    store's levels are its own; with an ``n_bins`` they do not match, the FrameSet carries none.
+
+    ``fe_config`` (default: the paper's settings) is the front end that raw input runs through; token
+    stores must have been extracted with it, else DataError names the folder and both settings."""
     path = Path(path)
     if is_token_folder(path):
+        from .dsp.frontend import recorded_config
         from .io.stores import load_frameset
 
         frames = load_frameset(path, recordings=recordings)
+        if fe_config is not None and recorded_config(frames.meta) != fe_config:
+            from dataclasses import asdict
+
+            stored, wanted = asdict(recorded_config(frames.meta)), asdict(fe_config)
+            show = lambda d: ", ".join(f"{k}={d[k]}" for k in sorted(d) if stored[k] != wanted[k])  # noqa: E731
+            raise DataError(path, f"token stores extracted with front-end settings {show(stored)}; expected "
+                                  f"{show(wanted)} (extract again with those settings, or give the raw input)")
         stored = frames.meta.get("antenna_levels")
         if n_bins is not None and stored is not None and int(stored["n_bins"]) != int(n_bins):
             frames.antenna_levels = None
@@ -363,4 +375,4 @@ def open_frames(path: str | Path, workers: int = 1, progress: ProgressFn | None 
             frames.meta.pop("antenna_levels")
         return frames
     return frames_from_source(open_source(path), recordings=recordings, workers=workers, progress=progress,
-                              n_bins=n_bins)
+                              n_bins=n_bins, fe_config=fe_config)

@@ -197,3 +197,31 @@ def test_extract_with_a_detector_setting_records_it_and_gives_other_tokens(tmp_p
     bad = runner.invoke(app, ["extract", "--input", str(camp), "--out", str(tmp_path / "bad"),
                               "--frontend", "neighbourhood=4"])
     assert bad.exit_code != 0 and "neighbourhood must be odd" in flat(bad.output)
+
+
+def test_a_bundle_keeps_its_front_end_settings_and_diagnose_refuses_stores_of_other_settings(ci_campaign, ci_tokens,
+                                                                                             tmp_path):
+    from scorelm.methods.score.bundle import bundle_frontend
+
+    fixed = tmp_path / "fixed_tokens"
+    res = runner.invoke(app, ["extract", "--input", str(ci_campaign), "--out", str(fixed), "--workers", "1",
+                              "--frontend", "device_order=fixed"])
+    assert res.exit_code == 0, res.output
+    bundle = tmp_path / "bundle"
+    res = runner.invoke(app, ["train", "--recordings", str(fixed), "--out", str(bundle), "--profile", "ci"])
+    assert res.exit_code == 0, res.output
+    assert bundle_frontend(bundle).device_order == "fixed"
+    flat = lambda out: " ".join(out.replace("│", " ").split())          # the error box wraps long lines
+    res = runner.invoke(app, ["diagnose", str(ci_tokens), "--bundle", str(bundle), "--json", "--recording", "blockage1"])
+    out = flat(res.output + (res.stderr if hasattr(res, "stderr") else ""))
+    assert res.exit_code != 0 and "device_order=sorted" in out and "device_order=fixed" in out
+    # raw input runs through the bundle's own front end: the same scores as its stores
+    by_stores, by_raw = (runner.invoke(app, ["diagnose", str(src), "--bundle", str(bundle), "--json", "--recording",
+                                             "blockage1", "--workers", "1", "--no-antennas"])
+                         for src in (fixed, ci_campaign))
+    assert by_stores.exit_code == 0 and by_raw.exit_code == 0, by_stores.output + by_raw.output
+    a, b = json.loads(by_stores.stdout), json.loads(by_raw.stdout)
+    assert len(a) == len(b) > 0
+    for x, y in zip(a, b):
+        assert x["decision"] == y["decision"]
+        np.testing.assert_allclose(list(x["scores"].values()), list(y["scores"].values()), atol=1e-5)

@@ -113,6 +113,25 @@ class FrontEndConfig:
         return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 
+def recorded_settings(meta: dict) -> dict | None:
+    """The front-end settings a FrameSet's stores (or a bundle) record: ``meta["frontend"]``, JSON text or a
+    dict. None when nothing readable is recorded."""
+    raw = meta.get("frontend") if isinstance(meta, dict) else None
+    if isinstance(raw, str):
+        try:
+            raw = json.loads(raw)
+        except ValueError:
+            return None
+    return dict(raw) if isinstance(raw, dict) else None
+
+
+def recorded_config(meta: dict) -> FrontEndConfig:
+    """The :class:`FrontEndConfig` recorded in ``meta`` (the paper's settings when none is recorded;
+    settings a later version dropped are ignored, settings added later take their paper value)."""
+    rec = recorded_settings(meta) or {}
+    return FrontEndConfig(**{k: v for k, v in rec.items() if k in FrontEndConfig.__dataclass_fields__})
+
+
 @dataclass
 class FrameTokens:
     """Front-end output of one frame (P = max peaks, W = token width, D devices, L loops, R kept bins).

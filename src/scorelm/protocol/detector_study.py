@@ -18,14 +18,13 @@ must carry, so a run cannot be paired with the wrong tokens. Rows come from the 
 """
 from __future__ import annotations
 
-import json
 from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
 from ..atomic import atomic_path, write_json
-from ..dsp.frontend import FrontEndConfig
+from ..dsp.frontend import FrontEndConfig, recorded_settings
 from ..errors import DataError
 from ..io.stores import load_frameset
 from .report import format_cell, primary_rows
@@ -36,10 +35,9 @@ STUDY_TITLE = "Front-end settings: detector and device-descriptor order (beyond 
 
 def detector_settings(frames) -> dict[str, object]:
     """The front-end settings of a FrameSet's stores that differ from the paper's fixed ones."""
-    raw = frames.meta.get("frontend")
-    if raw is None:
+    cfg = recorded_settings(frames.meta)
+    if cfg is None:
         raise DataError("token stores", "the stores record no front-end configuration (`frontend` meta)")
-    cfg = json.loads(raw) if isinstance(raw, str) else dict(raw)
     paper = asdict(FrontEndConfig())
     return {k: v for k, v in cfg.items() if k in paper and v != paper[k]}
 

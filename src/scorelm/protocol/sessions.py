@@ -114,17 +114,9 @@ class SessionPaths:
 # --------------------------------------------------------------------------- session stores
 def _frontend_of(frames: FrameSet):
     """The front-end configuration the main token stores were built with (default if not stored)."""
-    from ..dsp.frontend import FrontEndConfig
+    from ..dsp.frontend import recorded_config
 
-    fe = frames.meta.get("frontend") if isinstance(frames.meta, dict) else None
-    if isinstance(fe, str):
-        try:
-            fe = json.loads(fe)
-        except json.JSONDecodeError:
-            fe = None
-    if isinstance(fe, dict):
-        return FrontEndConfig(**{k: v for k, v in fe.items() if k in FrontEndConfig.__dataclass_fields__})
-    return FrontEndConfig()
+    return recorded_config(frames.meta)
 
 
 def build_session_stores(paths: SessionPaths, config: SessionsConfig, recordings: list[str], main: FrameSet,

@@ -135,16 +135,9 @@ def data_identity(frames: FrameSet) -> str:
 
 def reordering_settings(meta: dict) -> dict:
     """The stores' front-end settings among ``REORDERING_SETTINGS`` that differ from the paper's ({} if none)."""
-    from ..dsp.frontend import REORDERING_SETTINGS
+    from ..dsp.frontend import REORDERING_SETTINGS, recorded_settings
 
-    recorded = meta.get("frontend")
-    if isinstance(recorded, str):
-        try:
-            recorded = json.loads(recorded)
-        except ValueError:
-            recorded = None
-    if not isinstance(recorded, dict):
-        return {}
+    recorded = recorded_settings(meta) or {}
     return {k: recorded[k] for k, paper in REORDERING_SETTINGS.items() if k in recorded and recorded[k] != paper}
 
 

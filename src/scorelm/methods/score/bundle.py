@@ -4,7 +4,9 @@ A bundle is a folder with two files, never a pickle:
 
     weights.safetensors   encoder.<name> (its state dict), standardiser.mean / .scale (W,),
                           readout.mu0 (128,), readout.directions (4, 128)
-    config.json           ScoreConfig, EncoderConfig, readout classes, seed, profile, format version
+    config.json           ScoreConfig, EncoderConfig, readout classes, seed, profile, format version,
+                          and the front-end settings of the tokens it was fitted on (``frontend``;
+                          bundles written before that field read as the paper's settings)
     antennas.json         optional: the healthy per-antenna reference of the evidence channel
                           (:class:`scorelm.dsp.antennas.AntennaReference`), present when the
                           bundle was trained on raw input with IQ
@@ -30,6 +32,7 @@ from .readout import DirectionalReadout
 
 if TYPE_CHECKING:
     from ...dsp.antennas import AntennaReference
+    from ...dsp.frontend import FrontEndConfig
 
 FORMAT = "scorelm.score.bundle/1"
 WEIGHTS = "weights.safetensors"
@@ -37,8 +40,11 @@ CONFIG = "config.json"
 ANTENNAS = "antennas.json"
 
 
-def save_bundle(method: ScoreMethod, folder: str | Path) -> Path:
-    """Write ``method``'s fitted parts to ``folder``; returns the folder."""
+def save_bundle(method: ScoreMethod, folder: str | Path, frontend: "FrontEndConfig | None" = None) -> Path:
+    """Write ``method``'s fitted parts to ``folder``, with the front-end settings of the tokens it was
+    fitted on (default: the paper's); returns the folder."""
+    from ...dsp.frontend import FrontEndConfig
+
     method._check_fitted()
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -52,8 +58,26 @@ def save_bundle(method: ScoreMethod, folder: str | Path) -> Path:
     write_json(folder / CONFIG, {"format": FORMAT, "profile": method.profile, "seed": method.seed,
                                  "score_config": method.config.to_dict(),
                                  "encoder_config": method.encoder.cfg.to_dict(),
-                                 "classes": list(method.readout.classes)})
+                                 "classes": list(method.readout.classes),
+                                 "frontend": (frontend or FrontEndConfig()).to_dict()})
     return folder
+
+
+def bundle_frontend(folder: str | Path) -> "FrontEndConfig":
+    """The front-end settings a bundle was fitted on: what its input must be extracted with."""
+    from ...dsp.frontend import recorded_config
+
+    path = Path(folder) / CONFIG
+    if not path.is_file():
+        raise DataError(path, "missing; expected a SCORE bundle folder written by save_bundle")
+    try:
+        meta = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DataError(path, f"not readable JSON ({type(exc).__name__}); expected a bundle config") from None
+    try:
+        return recorded_config(meta)
+    except (TypeError, ValueError) as exc:
+        raise DataError(path, f"front-end settings are not valid: {exc}") from None
 
 
 def load_bundle(folder: str | Path) -> ScoreMethod:
