@@ -361,10 +361,11 @@ def open_frames(path: str | Path, workers: int = 1, progress: ProgressFn | None 
         from .io.stores import load_frameset
 
         frames = load_frameset(path, recordings=recordings)
-        if fe_config is not None and recorded_config(frames.meta) != fe_config:
+        recorded = recorded_config(frames.meta) if fe_config is not None else None
+        if recorded is not None and recorded != fe_config:
             from dataclasses import asdict
 
-            stored, wanted = asdict(recorded_config(frames.meta)), asdict(fe_config)
+            stored, wanted = asdict(recorded), asdict(fe_config)
             show = lambda d: ", ".join(f"{k}={d[k]}" for k in sorted(d) if stored[k] != wanted[k])  # noqa: E731
             raise DataError(path, f"token stores extracted with front-end settings {show(stored)}; expected "
                                   f"{show(wanted)} (extract again with those settings, or give the raw input)")
