@@ -80,6 +80,19 @@ def test_interrupted_sweep_resumes_without_refitting_done_jobs(ctx):
     assert len(FITS) == 4 and FITS[-1][1] == 1
 
 
+def test_a_record_says_when_its_fit_resumed_an_interrupted_pretraining(ctx, monkeypatch):
+    rec = run_sweep([Job("toy_centroid", "misalignment1", 4, "ci")], ctx)[0]
+    assert "fit_resumed_from_epoch" not in rec                  # an uninterrupted fit keeps the record's shape
+    real_fit = ToyCentroid.fit
+
+    def resumed_fit(self, data, seed):
+        self.pretrain_resumed_from = 7
+        return real_fit(self, data, seed)
+    monkeypatch.setattr(ToyCentroid, "fit", resumed_fit)
+    rec = run_sweep([Job("toy_centroid", "misalignment2", 4, "ci")], ctx)[0]
+    assert rec["fit_resumed_from_epoch"] == 7                   # fit_seconds then covers only the later epochs
+
+
 def test_a_done_record_of_another_profile_is_refused_not_reused(ctx):
     FITS.clear()
     run_sweep([Job("toy_centroid", "vibration1", 0, "ci")], ctx)

@@ -296,6 +296,8 @@ def _run_fitted(job: Job, ctx: SweepContext, path: Path, frames: FrameSet, fold:
     t0 = time.perf_counter()
     method.fit(data, job.seed)
     record["fit_seconds"] = time.perf_counter() - t0
+    if getattr(method, "pretrain_resumed_from", 0):       # fit_seconds then covers only the resumed epochs
+        record["fit_resumed_from_epoch"] = int(method.pretrain_resumed_from)
     record["config"] = method.config_dict()
     record["config_hash"] = hashlib.sha256(json.dumps([job.to_dict(), record["config"], ident],
                                                       sort_keys=True, default=str).encode()).hexdigest()[:16]

@@ -90,3 +90,27 @@ def test_the_embedding_memo_stays_within_its_byte_bound(monkeypatch):
     for i in range(5):
         score_method._memo_put(("w", str(i)), np.zeros(1000, np.float32))
     assert list(score_method._EMBED_MEMO) == [("w", "2"), ("w", "3"), ("w", "4")]
+
+
+def test_an_interrupted_fit_resumes_its_pretraining_from_the_cache_folder(fit_split, tmp_path, monkeypatch):
+    from scorelm.methods.base import ENCODER_CACHE_ENV
+
+    cache = tmp_path / "cache"
+    monkeypatch.setenv(ENCODER_CACHE_ENV, str(cache))
+    whole, tgt, tw, _ = fit_tiny(fit_split, seed=1, epochs=3)
+    for f in cache.iterdir():
+        f.unlink()                                              # forget the finished encoder
+    data, _, _, _ = fit_split()
+    m = registry.create("score", profile="ci", epochs=3, batch_frames=16)
+
+    def stop_after_two(epoch, n_epochs, stats):
+        if epoch == 2:
+            raise KeyboardInterrupt
+    m.progress = stop_after_two
+    with pytest.raises(KeyboardInterrupt):
+        m.fit(data, seed=1)
+    assert [p.suffixes[-2:] for p in cache.iterdir()] == [[".resume", ".pt"]]
+    resumed, _, _, _ = fit_tiny(fit_split, seed=1, epochs=3)
+    assert resumed.pretrain_resumed_from == 2 and not resumed.encoder_from_cache
+    assert np.array_equal(resumed.scores(tgt, tw), whole.scores(tgt, tw))
+    assert [p.suffix for p in cache.iterdir()] == [".safetensors"]

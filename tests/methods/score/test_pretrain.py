@@ -155,3 +155,47 @@ def test_pretraining_reduces_the_loss():
     pretrain(tok, mask, cfg, PretrainConfig(epochs=6, batch_frames=8), seed=0,
              progress=lambda e, n, s: seen.append(s["loss"]))
     assert len(seen) == 6 and seen[-1] < seen[0]
+
+
+class _Interrupt(Exception):
+    pass
+
+
+def _interrupt_after(epochs):
+    def progress(epoch, n_epochs, stats):
+        if epoch == epochs:
+            raise _Interrupt
+    return progress
+
+
+def test_an_interrupted_pretraining_resumes_to_exactly_the_uninterrupted_weights(tmp_path):
+    tok, mask = _tiny_tokens()
+    cfg = EncoderConfig.from_layout(TINY)
+    pcfg = PretrainConfig(epochs=4, batch_frames=5)
+    whole, hw = pretrain(tok, mask, cfg, pcfg, seed=3)
+    state = tmp_path / "fit.resume.pt"
+    with pytest.raises(_Interrupt):
+        pretrain(tok, mask, cfg, pcfg, seed=3, progress=_interrupt_after(2), resume=state)
+    assert state.is_file() and not list(tmp_path.glob("*.part"))
+    torch.manual_seed(123)                                      # the resumed fit must not depend on global RNG state
+    resumed, hr = pretrain(tok, mask, cfg, pcfg, seed=3, resume=state)
+    assert hr["resumed_from"] == 2 and hw["resumed_from"] == 0
+    assert hr["history"] == hw["history"] and not state.exists()
+    for (k, a), b in zip(whole.state_dict().items(), resumed.state_dict().values()):
+        assert torch.equal(a, b), k
+
+
+def test_a_resume_state_of_another_run_or_a_damaged_one_is_refused_by_file_name(tmp_path):
+    from scorelm.errors import DataError
+
+    tok, mask = _tiny_tokens()
+    cfg = EncoderConfig.from_layout(TINY)
+    pcfg = PretrainConfig(epochs=3, batch_frames=5)
+    state = tmp_path / "fit.resume.pt"
+    with pytest.raises(_Interrupt):
+        pretrain(tok, mask, cfg, pcfg, seed=3, progress=_interrupt_after(1), resume=state)
+    with pytest.raises(DataError, match="fit.resume.pt.*another run.*delete it"):
+        pretrain(tok, mask, cfg, pcfg, seed=4, resume=state)
+    state.write_bytes(b"not a checkpoint")
+    with pytest.raises(DataError, match="fit.resume.pt.*cannot read"):
+        pretrain(tok, mask, cfg, pcfg, seed=3, resume=state)

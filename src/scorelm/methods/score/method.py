@@ -22,6 +22,7 @@ from __future__ import annotations
 import hashlib
 from collections import OrderedDict
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any, Optional
 
 import numpy as np
@@ -133,6 +134,14 @@ def _cache_load(method: "ScoreMethod", frames: FrameSet, enc_cfg: EncoderConfig)
     return True
 
 
+def _resume_path(method: "ScoreMethod", frames: FrameSet) -> Optional[Path]:
+    """Where an interrupted pretraining of this key keeps its state (None when no cache folder is set)."""
+    import os
+
+    root = os.environ.get(ENCODER_CACHE_ENV)
+    return Path(root) / f"{_cache_key(method, frames)}.resume.pt" if root else None
+
+
 def _cache_store(method: "ScoreMethod", frames: FrameSet) -> bool:
     """Store the fitted standardiser and encoder under their key; False when no cache folder is set."""
     import os
@@ -198,6 +207,7 @@ class ScoreMethod(Method):
         self.seed: Optional[int] = None
         self.progress: Optional[ProgressFn] = None
         self.encoder_from_cache = False   # True when the last fit loaded its pretrained encoder from the cache
+        self.pretrain_resumed_from = 0    # epochs an interrupted pretraining of the last fit had already run
         self._weights_key: Optional[str] = None   # encoder-cache key of the fitted weights (embedding memo)
         self._weights_of: tuple[int, int] = (0, 0)  # ids of the encoder and standardiser that key names
 
@@ -217,11 +227,14 @@ class ScoreMethod(Method):
         self._weights_key = None
         cached = _cache_load(self, frames, enc_cfg)
         self.encoder_from_cache = cached is not None
+        self.pretrain_resumed_from = 0
         if cached is None:
             self.standardiser = Standardiser.fit(frames.tokens, frames.mask, self.config.std_floor)
             x = self.standardiser.transform(frames.tokens)
-            self.encoder, info = pretrain(x, frames.mask, enc_cfg, self.config.pretrain, seed, self.progress)
+            self.encoder, info = pretrain(x, frames.mask, enc_cfg, self.config.pretrain, seed, self.progress,
+                                          resume=_resume_path(self, frames))
             self.history = info["history"]
+            self.pretrain_resumed_from = info["resumed_from"]
             if _cache_store(self, frames):
                 self._weights_key = _cache_key(self, frames)
         else:

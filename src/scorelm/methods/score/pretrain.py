@@ -18,6 +18,13 @@ checkpoint is kept. Deterministic for a seed on CPU: the initialisation draws fr
 ``torch.manual_seed(seed)`` and every shuffle, corruption and split from one
 ``torch.Generator`` seeded from ``seed``.
 
+Resumable: given a ``resume`` path, the whole training state (encoder, head, optimiser,
+schedule, the generator and torch's global RNG state, the history so far) is written there
+atomically after every epoch (about 1 MB; milliseconds against an epoch's seconds), and a
+later call with the same path continues from the last finished epoch. Every source of
+randomness is in that state, so an interrupted and resumed fit ends with exactly the weights
+of an uninterrupted one. The file is removed when the fit completes.
+
 Measured alternative (64 frames x 16 peaks per step, 2 threads, this project's 2-core AMX-capable
 Xeon): bfloat16 autocast over the encoder and head projections ran the GEMMs ~3x faster (121 -> 42
 ms per step in a profile), but the casts to and from the float32 scan kernels cost ~110 ms per step,
@@ -26,7 +33,9 @@ and the whole step gained 1.19x (497 -> 416 ms median); not adopted, the recipe 
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Callable, Optional
 
 import numpy as np
@@ -291,12 +300,59 @@ def make_optimizer(encoder: ScoreEncoder, head: nn.Module, pcfg: PretrainConfig)
 ProgressFn = Callable[[int, int, dict], None]
 
 
+RESUME_FORMAT = 1   # version of the resume-state layout written by ``_save_resume``
+
+
+def _resume_fingerprint(tokens: np.ndarray, enc_cfg: EncoderConfig, pcfg: PretrainConfig, seed: int) -> dict:
+    """What a resume state must match: the run it continues (shapes, recipe, seed)."""
+    return _json_safe({"format": RESUME_FORMAT, "tokens_shape": list(tokens.shape), "encoder": asdict(enc_cfg),
+                       "pretrain": asdict(pcfg), "seed": int(seed)})
+
+
+def _save_resume(path: Path, fingerprint: dict, epoch: int, encoder: nn.Module, head: nn.Module,
+                 opt: torch.optim.Optimizer, sched, gen: torch.Generator, history: list[dict]) -> None:
+    """Atomically write the training state after ``epoch`` finished epochs."""
+    from ...atomic import atomic_path
+
+    state = {"fingerprint": fingerprint, "epoch": int(epoch), "encoder": encoder.state_dict(), "head": head.state_dict(),
+             "optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "generator": gen.get_state(),
+             "torch_rng": torch.get_rng_state(), "history": history}
+    with atomic_path(path, ".part") as tmp:
+        torch.save(state, tmp)
+
+
+def _load_resume(path: Path, fingerprint: dict) -> dict:
+    """The saved state at ``path``; DataError naming the file when it is unreadable or from another run."""
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:   # torch raises several types for damaged files
+        raise DataError(path, f"cannot read this pretraining resume state ({exc}); delete it to start the fit over") from None
+    if not isinstance(state, dict) or state.get("fingerprint") != fingerprint:
+        found = state.get("fingerprint") if isinstance(state, dict) else type(state).__name__
+        raise DataError(path, f"pretraining resume state of another run: expected {fingerprint}, found {found}; "
+                              "delete it to start the fit over")
+    return state
+
+
+def _json_safe(obj):
+    """Tuples as lists, so a fingerprint compares equal to itself read back."""
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_safe(v) for v in obj]
+    return obj
+
+
 def pretrain(tokens: np.ndarray, mask: np.ndarray, enc_cfg: EncoderConfig, pcfg: PretrainConfig, seed: int,
-             progress: Optional[ProgressFn] = None) -> tuple[ScoreEncoder, dict]:
+             progress: Optional[ProgressFn] = None, resume: Optional[Path] = None) -> tuple[ScoreEncoder, dict]:
     """Train a fresh encoder on standardised source tokens; returns (encoder in eval mode, history).
 
     tokens (F, P, W) float32 standardised, mask (F, P) bool. ``progress(epoch, n_epochs,
     mean_stats)`` is called after each epoch. The final checkpoint is returned (no selection).
+    ``resume``: a file for the training state after each epoch; when it exists, the fit
+    continues from it (same final weights as an uninterrupted fit), and it is removed at the end.
+    ``history`` then also holds the epochs run before the interruption; ``resumed_from`` says
+    how many epochs the file held (0 for a fresh fit).
     """
     if tokens.ndim != 3 or tokens.shape[2] != enc_cfg.token_width or mask.shape != tokens.shape[:2]:
         raise DataError("tokens", f"need standardised tokens (F, P, {enc_cfg.token_width}) and mask (F, P); "
@@ -313,9 +369,23 @@ def pretrain(tokens: np.ndarray, mask: np.ndarray, enc_cfg: EncoderConfig, pcfg:
     tok = torch.from_numpy(np.ascontiguousarray(tokens, np.float32))
     msk = torch.from_numpy(np.ascontiguousarray(mask, bool))
     history: list[dict] = []
+    start = 0
+    fingerprint = _resume_fingerprint(tokens, enc_cfg, pcfg, seed)
+    if resume is not None:
+        resume = Path(resume)
+        if resume.is_file():
+            state = _load_resume(resume, fingerprint)
+            encoder.load_state_dict(state["encoder"])
+            head.load_state_dict(state["head"])
+            opt.load_state_dict(state["optimizer"])
+            sched.load_state_dict(state["scheduler"])
+            gen.set_state(state["generator"])
+            torch.set_rng_state(state["torch_rng"])
+            history = list(state["history"])
+            start = int(state["epoch"])
     encoder.train()
     head.train()
-    for epoch in range(pcfg.epochs):
+    for epoch in range(start, pcfg.epochs):
         perm = torch.randperm(n_frames, generator=gen)
         sums: dict[str, float] = {}
         n_steps = 0
@@ -336,7 +406,11 @@ def pretrain(tokens: np.ndarray, mask: np.ndarray, enc_cfg: EncoderConfig, pcfg:
         mean_stats = {k: v / max(1, n_steps) for k, v in sums.items()}
         mean_stats["epoch"] = epoch + 1
         history.append(mean_stats)
+        if resume is not None and epoch + 1 < pcfg.epochs:
+            _save_resume(resume, fingerprint, epoch + 1, encoder, head, opt, sched, gen, history)
         if progress is not None:
             progress(epoch + 1, pcfg.epochs, mean_stats)
     encoder.eval()
-    return encoder, {"history": history, "steps": total}
+    if resume is not None and resume.is_file():
+        os.remove(resume)
+    return encoder, {"history": history, "steps": total, "resumed_from": start}
