@@ -66,6 +66,17 @@ def _workers(workers: int) -> int:
     return workers if workers > 0 else max(1, os.cpu_count() or 1)
 
 
+def _int_list(text: str, option: str) -> list[int]:
+    """'0,1,2' -> [0, 1, 2]; a BadParameter naming the option otherwise."""
+    try:
+        values = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        values = []
+    if not values:
+        raise typer.BadParameter(f"{option} takes comma-separated integers such as 0,1,2; got {text!r}")
+    return values
+
+
 # --------------------------------------------------------------------------- info
 @app.command()
 def info() -> None:
@@ -281,7 +292,7 @@ def evaluate(methods: str = typer.Option("score", help="comma-separated register
     ablations = tuple(v.strip() for v in variants.split(","))
     if not ablations or any(v not in ABLATIONS + MIXER_ABLATIONS for v in ablations):
         raise typer.BadParameter(f"--variants must be among {ABLATIONS + MIXER_ABLATIONS}; got {variants!r}")
-    run_evaluation(names, tokens, out, profile, [int(s) for s in seeds.split(",")], exps,
+    run_evaluation(names, tokens, out, profile, _int_list(seeds, "--seeds"), exps,
                    None if folds == "all" else folds.split(","), executor=executor, workers=workers,
                    address=address, campaign=campaign, budgets=grid, resamples=resamples,
                    variants=ablations)
@@ -401,7 +412,10 @@ def sessions(tokens: Path = typer.Option(Path("runs/tokens"), help="main-session
                                                            "fold encoders (default: OUT/encoder_cache)"),
              out: Path = typer.Option(Path("runs/sessions"), help="study folder (session stores, fold records)"),
              profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | paper (campaign and SCORE)"),
-             seed: int = typer.Option(0, help="SCORE seed"),
+             seeds: str = typer.Option("0", "--seeds", "--seed", help="comma-separated SCORE seeds whose fold models "
+                                                                      "are studied (the session stores are shared)"),
+             variant: str = typer.Option("full", help="SCORE variant of the fold models (e.g. physical_only; its "
+                                                      "encoders are reused from that variant's evaluation run)"),
              n_sessions: int = typer.Option(2, "--sessions", help="independent sessions K (campaign seeds 1..K)"),
              folds: str = typer.Option("all", help="comma-separated target recordings, or 'all'"),
              quantile: float = typer.Option(0.95, help="gate threshold quantile q (false-alarm budget 1 - q)"),
@@ -416,14 +430,15 @@ def sessions(tokens: Path = typer.Option(Path("runs/tokens"), help="main-session
     from .protocol.sessions_summary import section_markdown
 
     check_profile(profile)
-    cfg = SessionsConfig(profile=profile, seed=seed, sessions=n_sessions,
+    seed_list = _int_list(seeds, "--seeds")
+    cfg = SessionsConfig(profile=profile, seed=seed_list[0], variant=variant, sessions=n_sessions,
                          folds=None if folds == "all" else tuple(f.strip() for f in folds.split(",")),
                          gate=GateConfig(quantile), workers=_workers(workers), commission_windows=commission)
     paths = SessionPaths(tokens=tokens, out=out, run=run)
     err_console.print(f"encoder cache: {paths.encoder_cache}")
     with _progress(to_stderr=True) as p:
         bars = _RecordingBars(p, "session")
-        summary = run_sessions(cfg, paths, store_progress=bars,
+        summary = run_sessions(cfg, paths, store_progress=bars, seeds=seed_list if len(seed_list) > 1 else None,
                                fold_progress=lambda t, what: p.console.print(f"fold {t}-excluded: {what}"))
     _emit_section(section_markdown(summary), report_dir, "sessions.section.md")
     console.print(f"records in [bold]{out / 'folds'}[/bold]; summary [bold]{out / 'sessions.json'}[/bold]")
@@ -462,7 +477,7 @@ def _fold_study(run_study, name: str, tokens: Path, run: Path, out: Path, profil
         configs = [config_cls(profile=profile, variant=None if v.strip() == "full" else v.strip(), **(config_kw or {}))
                    for v in variants.split(",")]
         frames = load_frameset(tokens)
-        run_study(frames, configs, [int(x) for x in seeds.split(",")], out, Path(run) / "encoder_cache",
+        run_study(frames, configs, _int_list(seeds, "--seeds"), out, Path(run) / "encoder_cache",
                   None if folds == "all" else [f.strip() for f in folds.split(",")],
                   progress=lambda label, t, seed, new: err_console.print(
                       f"{label} seed {seed} {t}-excluded: {'computed' if new else 'reused'}", markup=False),
@@ -541,7 +556,7 @@ def detector_study(entry: list[str] = typer.Option(..., "--entry", help="NAME=RU
             raise typer.BadParameter(f"--entry takes NAME=RUN_DIR,TOKEN_DIR; got {item!r}")
         entries.append((name.strip(), Path(run_dir), Path(token_dir)))
     try:
-        summary = run_detector_study(entries, method, [int(x) for x in seeds.split(",")], out)
+        summary = run_detector_study(entries, method, _int_list(seeds, "--seeds"), out)
     except DataError as exc:
         raise typer.BadParameter(str(exc))
     _emit_section(section_markdown(summary["rows"], method), report_dir, "detector.section.md")

@@ -207,3 +207,34 @@ def test_commissioning_leaves_out_the_reference_windows_and_rescores_the_rest_fr
     assert np.median(comm["gate_statistic"]) < np.median(plain["gate_statistic"][1:])
     f = study["first"]["folds"][0]
     assert np.isfinite(f["fa_commissioned"]) and np.isfinite(f["recall_commissioned"])
+
+
+def test_a_variant_study_over_several_seeds_keeps_its_own_records_beside_the_full_ones(study):
+    paths, full_path = study["paths"], study["paths"].record_path(TARGET, 0)
+    before = full_path.read_bytes()
+    cfg = SessionsConfig(profile="ci", seed=0, variant="physical_only", sessions=1, folds=(TARGET,),
+                         commission_windows=1)
+    assert "variant" not in study["cfg"].to_dict() and cfg.to_dict()["variant"] == "physical_only"
+    summary = run_sessions(cfg, paths, seeds=[0, 1])
+    assert full_path.read_bytes() == before                          # the full study's record is not touched
+    for seed in (0, 1):
+        rec = json.loads(paths.record_path(TARGET, seed, "physical_only").read_text())
+        assert rec["done"] and rec["config"]["seed"] == seed and rec["score_config"]["variant"] == "physical_only"
+        assert rec["key"] == f"sessions__score[variant=physical_only]__{TARGET}__s{seed}"
+    assert [(f["target"], f["seed"]) for f in summary["folds"]] == [(TARGET, 0), (TARGET, 1)]
+    assert summary["config"]["seeds"] == [0, 1]
+    rates = [f["recall_sessions"] for f in summary["folds"]]
+    assert summary["by_target"][TARGET]["recall_sessions"] == pytest.approx(np.mean(rates))
+    section = (paths.out / "sessions.section.md").read_text()
+    assert "physical-only variant" in section and f"| {TARGET} s1 |" in section and "averaged over the 2" in section
+    with pytest.raises(ValueError, match="variant"):
+        SessionsConfig(profile="ci", variant="no_such_variant")
+
+
+def test_cli_sessions_names_a_malformed_seed_list():
+    from typer.testing import CliRunner
+
+    from scorelm.cli import app
+
+    res = CliRunner().invoke(app, ["sessions", "--seeds", "0,x"])
+    assert res.exit_code == 2 and "--seeds" in res.output

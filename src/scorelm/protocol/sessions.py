@@ -31,9 +31,9 @@ from __future__ import annotations
 import hashlib
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -42,6 +42,7 @@ from ..errors import DataError
 from ..frameset import FrameSet
 from ..io.stores import load_frameset
 from ..methods import registry
+from ..methods.score.encoder import VARIANTS
 from ..methods.score.healthy_gate import GateConfig, HealthyGate
 from ..methods.score.readout import DirectionalReadout, window_means
 from ..profiles import check_profile
@@ -60,6 +61,7 @@ class SessionsConfig:
 
     profile: str = "quick"                   # campaign size and SCORE settings (ci | quick | paper)
     seed: int = 0                            # SCORE seed: the primary protocol's first seed
+    variant: str = "full"                    # SCORE variant whose fold models are studied (VARIANTS of encoder.py)
     sessions: int = 2                        # K independent sessions, campaign seeds 1..K; two give a spread
                                              # across sessions at the cost of 2 x 9 simulated recordings
     folds: tuple[str, ...] | None = None     # target recordings; None = all eight folds
@@ -78,6 +80,8 @@ class SessionsConfig:
             raise ValueError("SessionsConfig: window and workers must be >= 1")
         if self.commission_windows < 0:
             raise ValueError(f"SessionsConfig.commission_windows must be >= 0; got {self.commission_windows}")
+        if self.variant not in VARIANTS:
+            raise ValueError(f"SessionsConfig.variant must be one of {VARIANTS}; got {self.variant!r}")
 
     @property
     def session_seeds(self) -> tuple[int, ...]:
@@ -85,8 +89,15 @@ class SessionsConfig:
         return tuple(range(1, self.sessions + 1))
 
     def to_dict(self) -> dict:
-        return {"profile": self.profile, "seed": self.seed, "session_seeds": list(self.session_seeds),
-                "quantile": self.gate.quantile, "window": self.window, "commission_windows": self.commission_windows}
+        d = {"profile": self.profile, "seed": self.seed, "session_seeds": list(self.session_seeds),
+             "quantile": self.gate.quantile, "window": self.window, "commission_windows": self.commission_windows}
+        if self.variant != "full":          # added later: full-SCORE studies keep their configuration hashes
+            d["variant"] = self.variant
+        return d
+
+    def method_overrides(self) -> dict:
+        """Keyword overrides of the fold models' SCORE configuration."""
+        return {} if self.variant == "full" else {"variant": self.variant}
 
 
 @dataclass(frozen=True)
@@ -107,8 +118,9 @@ class SessionPaths:
     def session_tokens(self, campaign_seed: int) -> Path:
         return self.campaign_dir(campaign_seed) / "tokens"
 
-    def record_path(self, target: str, seed: int) -> Path:
-        return Path(self.out) / "folds" / f"{target}__s{seed}.json"
+    def record_path(self, target: str, seed: int, variant: str = "full") -> Path:
+        tail = "" if variant == "full" else f"__{variant}"
+        return Path(self.out) / "folds" / f"{target}__s{seed}{tail}.json"
 
 
 # --------------------------------------------------------------------------- session stores
@@ -193,8 +205,8 @@ def run_fold(fold: Fold, main: FrameSet, sessions: dict[int, FrameSet], config: 
     Returns (record, whether this call computed it); a complete record with the same configuration
     hash is returned as it is unless ``force``.
     """
-    path = paths.record_path(fold.target, config.seed)
-    method = registry.create("score", profile=config.profile)
+    path = paths.record_path(fold.target, config.seed, config.variant)
+    method = registry.create("score", profile=config.profile, **config.method_overrides())
     main_ident = data_identity(main)
     # identities of just the recordings this fold scores, so adding folds to a study keeps done records current
     session_idents = {str(s): {"data_identity": data_identity(_recordings(f, ["healthy", fold.target])),
@@ -218,7 +230,8 @@ def run_fold(fold: Fold, main: FrameSet, sessions: dict[int, FrameSet], config: 
                _entry(method, gate, _recording(main, fold.target), "main", "target", config.window)]
     for s, frames in sessions.items():
         entries += _session_entries(method, gate, frames, fold.target, f"seed{s}", config)
-    record = {"key": f"sessions__score__{fold.target}__s{config.seed}", "target": fold.target,
+    label = "score" if config.variant == "full" else f"score[variant={config.variant}]"
+    record = {"key": f"sessions__{label}__{fold.target}__s{config.seed}", "target": fold.target,
               "source": list(fold.source), "config": config.to_dict(), "config_hash": chash,
               "score_config": method.config_dict(), "classes": list(method.classes),
               "main_identity": main_ident, "main_config_hash": str(main.meta.get("config_hash", "")),
@@ -273,8 +286,13 @@ def study_folds(main: FrameSet, config: SessionsConfig) -> list[Fold]:
 
 
 def run_sessions(config: SessionsConfig, paths: SessionPaths, store_progress: StoreProgress | None = None,
-                 fold_progress: FoldProgress | None = None, force: bool = False) -> dict:
-    """Build the session stores, run every fold not yet done, write the summary; returns it."""
+                 fold_progress: FoldProgress | None = None, force: bool = False,
+                 seeds: Sequence[int] | None = None) -> dict:
+    """Build the session stores, run every (fold, SCORE seed) not yet done, write the summary; returns it.
+
+    ``seeds`` (default: ``config.seed`` alone) are the SCORE seeds whose fold models are studied;
+    the session stores are built once and shared by all of them.
+    """
     from .sessions_summary import write_summary
 
     main = load_frameset(paths.tokens)
@@ -283,12 +301,15 @@ def run_sessions(config: SessionsConfig, paths: SessionPaths, store_progress: St
     stores = build_session_stores(paths, config, needed, main, store_progress)
     sessions = {s: load_frameset(d, recordings=needed) for s, d in stores.items()}
     records = []
-    for fold in folds:
-        if fold_progress:
-            fold_progress(fold.target, "fitting")
-        rec, ran = run_fold(fold, main, sessions, config, paths, force=force)
-        records.append(rec)
-        if fold_progress:
-            how = "encoder from cache" if rec["encoder_cache"]["hit"] else "encoder pretrained"
-            fold_progress(fold.target, f"done ({how})" if ran else "already done")
+    for seed in (config.seed,) if seeds is None else tuple(seeds):
+        seed_config = replace(config, seed=int(seed))
+        for fold in folds:
+            name = fold.target if seeds is None else f"{fold.target} (seed {seed})"
+            if fold_progress:
+                fold_progress(name, "fitting")
+            rec, ran = run_fold(fold, main, sessions, seed_config, paths, force=force)
+            records.append(rec)
+            if fold_progress:
+                how = "encoder from cache" if rec["encoder_cache"]["hit"] else "encoder pretrained"
+                fold_progress(name, f"done ({how})" if ran else "already done")
     return write_summary(paths.out, records)

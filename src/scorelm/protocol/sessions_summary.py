@@ -16,7 +16,8 @@ All rates are fractions of ten-frame windows, reported in percent:
 
 Per fold, session rates pool the windows of all K sessions; ``by_session`` keeps them apart.
 Fold means are unweighted means over folds (capture-mean, as the primary table), NaN-skipping
-where a recording has no valid window.
+where a recording has no valid window. A study over several SCORE seeds has one row per
+(fold, seed); its means weight every row alike, and ``by_target`` averages each fold over seeds.
 """
 from __future__ import annotations
 
@@ -32,6 +33,7 @@ RATES = ("nominal_false_alarm", "fa_source_in_sample", "fa_source_loo", "fa_sess
          "gated_recall_sessions", "fa_commissioned", "det_commissioned", "auc_commissioned", "recall_commissioned",
          "gated_recall_commissioned")
 ROLES = ("source_healthy", "target", "session_healthy", "session_fault")
+BY_TARGET = ("recall_target", "recall_sessions", "recall_commissioned", "det_sessions", "fa_sessions")
 
 
 def _rate(values) -> float:
@@ -79,7 +81,8 @@ def fold_summary(record: dict) -> dict:
     sh, sf = by_role.get("session_healthy", []), by_role.get("session_fault", [])
     gate = record["gate"]
     loo = np.asarray(gate["loo_statistics"], float)
-    out = {"target": record["target"], "gate_threshold": float(gate["threshold"]), "gate_rank": gate["rank"],
+    out = {"target": record["target"], "seed": record.get("config", {}).get("seed"),
+           "gate_threshold": float(gate["threshold"]), "gate_rank": gate["rank"],
            "n_source_healthy": len(loo), "nominal_false_alarm": 100.0 * gate["nominal_false_alarm"],
            "encoder_cache_hit": bool(record["encoder_cache"]["hit"]),
            "fa_source_in_sample": _rate(_pool(src, "gate_fault_present")),
@@ -115,8 +118,14 @@ def summarise(records: list[dict]) -> dict:
     sessions = sorted({s for f in folds for s in f["by_session"]}, key=lambda s: int(s.removeprefix("seed")))
     by_session = {s: {k: _nanmean([f["by_session"].get(s, {}).get(k, np.nan) for f in folds])
                       for k in ("fa", "det", "auc", "recall")} for s in sessions}
-    cfg = records[0]["config"] if records else {}
+    cfg = dict(records[0]["config"]) if records else {}
+    seeds = sorted({f["seed"] for f in folds if f["seed"] is not None})
+    cfg["seeds"] = seeds
+    targets = list(dict.fromkeys(f["target"] for f in folds))
+    by_target = {t: {k: _nanmean([f[k] for f in folds if f["target"] == t]) for k in BY_TARGET}
+                 for t in targets}
     return {"config": cfg, "folds": folds, "mean": {k: _nanmean([f[k] for f in folds]) for k in RATES},
+            "by_target": by_target,
             "mean_median_statistic": {r: _nanmean([f["median_statistic"].get(r, np.nan) for f in folds])
                                       for r in ROLES},
             "by_session": by_session,
@@ -131,9 +140,14 @@ def section_markdown(summary: dict) -> str:
     """The report section (``*.section.md`` files are appended to ``report.md`` by ``write_report``)."""
     cfg = summary["config"]
     seeds = ", ".join(str(s) for s in cfg.get("session_seeds", []))
+    score_seeds = cfg.get("seeds") or [cfg.get("seed")]
+    several = len(score_seeds) > 1
+    variant = cfg.get("variant", "full")
+    what = "SCORE" if variant == "full" else f"SCORE ({variant.replace('_', '-')} variant)"
     lines = [
         "### Independent sessions: fault-present gate and cross-session transfer", "",
-        f"SCORE seed {cfg.get('seed')}, profile {cfg.get('profile')}, {cfg.get('window')}-frame windows; fold models "
+        f"{what} seed{'s' if several else ''} {', '.join(str(s) for s in score_seeds)}, profile {cfg.get('profile')}, "
+        f"{cfg.get('window')}-frame windows; fold models "
         f"fitted on the main session's source recordings ({summary['encoder_cache_hits']}/{summary['n_folds']} "
         f"fold encoders reused from the run's encoder cache). Independent sessions: campaign seeds {seeds} (own "
         "board calibration, site and scenes, ego tracks, mounting micro-offsets). Gate: Euclidean distance of "
@@ -149,7 +163,7 @@ def section_markdown(summary: dict) -> str:
     cols = ("nominal_false_alarm", "fa_source_in_sample", "fa_sessions", "det_target", "det_sessions",
             "auc_in_session", "auc_sessions", "recall_target", "recall_sessions", "gated_recall_sessions")
     for f in summary["folds"]:
-        lines.append(f"| {f['target']} | {f['n_source_healthy']} | {f['gate_threshold']:.2f} | "
+        lines.append(f"| {_fold_label(f, several)} | {f['n_source_healthy']} | {f['gate_threshold']:.2f} | "
                      + " | ".join(_p(f[k]) for k in cols) + " |")
     m = summary["mean"]
     lines.append("| **mean** | | | " + " | ".join(_p(m[k]) for k in cols) + " |")
@@ -162,6 +176,13 @@ def section_markdown(summary: dict) -> str:
     for s, d in summary["by_session"].items():
         lines.append(f"| {s} | {_p(d['fa'])} | {_p(d['det'])} | {_p(d['auc'])} | {_p(d['recall'])} |")
     lines += ["", "Fold means over the folds listed; session columns pool the windows of every session.", ""]
+    if several:
+        lines += [f"Each fold averaged over the {len(score_seeds)} SCORE seeds (%):", "",
+                  "| Fold | Recall target | Recall sessions | Recall sessions, commissioned | Det sessions | FA sessions |",
+                  "|" + "---|" * 6]
+        for t, d in summary["by_target"].items():
+            lines.append(f"| {t} | " + " | ".join(_p(d[k]) for k in BY_TARGET) + " |")
+        lines.append("")
     k = cfg.get("commission_windows", 0)
     if k and any(np.isfinite(f["fa_commissioned"]) for f in summary["folds"]):
         lines += [f"#### With a commissioning reference: the first {k} healthy windows of each session", "",
@@ -174,9 +195,13 @@ def section_markdown(summary: dict) -> str:
         ccols = ("fa_commissioned", "det_commissioned", "auc_commissioned", "recall_commissioned",
                  "gated_recall_commissioned")
         for f in summary["folds"]:
-            lines.append(f"| {f['target']} | " + " | ".join(_p(f[c]) for c in ccols) + " |")
+            lines.append(f"| {_fold_label(f, several)} | " + " | ".join(_p(f[c]) for c in ccols) + " |")
         lines += ["| **mean** | " + " | ".join(_p(m[c]) for c in ccols) + " |", ""]
     return "\n".join(lines)
+
+
+def _fold_label(fold: dict, with_seed: bool) -> str:
+    return f"{fold['target']} s{fold['seed']}" if with_seed else fold["target"]
 
 
 def _finite_or_none(obj):
