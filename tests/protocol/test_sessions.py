@@ -238,3 +238,29 @@ def test_cli_sessions_names_a_malformed_seed_list():
 
     res = CliRunner().invoke(app, ["sessions", "--seeds", "0,x"])
     assert res.exit_code == 2 and "--seeds" in res.output
+
+
+def test_summary_keeps_each_folds_recall_per_session_and_averages_it_over_seeds():
+    from scorelm.protocol.sessions_summary import section_markdown, summarise
+
+    def entry(session, role, true, pred):
+        n = len(true)
+        return {"session": session, "role": role, "recording": "blockage1", "n_windows": n, "true": true,
+                "pred": pred, "scores": [[0.0] * 4] * n, "start_index": list(range(n)),
+                "gate_statistic": [3.0] * n, "gate_fault_present": [True] * n}
+
+    def record(seed, hits_seed1, hits_seed2):
+        return {"target": "blockage1", "classes": [1, 2, 3, 4], "encoder_cache": {"hit": True},
+                "config": {"seed": seed, "session_seeds": [1, 2], "window": 10, "profile": "ci"},
+                "gate": {"threshold": 2.0, "rank": 2, "nominal_false_alarm": 0.3, "loo_statistics": [1.0, 1.5]},
+                "entries": [entry("main", "source_healthy", [0, 0], [1, 1]), entry("main", "target", [3], [3]),
+                            entry("seed1", "session_healthy", [0], [1]), entry("seed2", "session_healthy", [0], [1]),
+                            entry("seed1", "session_fault", [3] * 4, [3] * hits_seed1 + [4] * (4 - hits_seed1)),
+                            entry("seed2", "session_fault", [3] * 4, [3] * hits_seed2 + [4] * (4 - hits_seed2))]}
+
+    summary = summarise([record(0, 1, 4), record(1, 3, 2)])
+    assert summary["recall_by_target_session"] == {"blockage1": {"seed1": 50.0, "seed2": 75.0}}
+    assert summary["by_target"]["blockage1"]["recall_sessions"] == 62.5
+    md = section_markdown(summary)
+    assert "| Fold | seed1 | seed2 |" in md and "| blockage1 | 50.0 | 75.0 |" in md
+    assert "mean over the 2 SCORE seeds" in md and "| blockage1 s1 |" in md

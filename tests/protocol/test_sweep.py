@@ -2,6 +2,7 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
 from scorelm.methods.base import Method
 from scorelm.methods.registry import register
@@ -80,17 +81,53 @@ def test_interrupted_sweep_resumes_without_refitting_done_jobs(ctx):
     assert len(FITS) == 4 and FITS[-1][1] == 1
 
 
-def test_a_record_says_when_its_fit_resumed_an_interrupted_pretraining(ctx, monkeypatch):
-    rec = run_sweep([Job("toy_centroid", "misalignment1", 4, "ci")], ctx)[0]
-    assert "fit_resumed_from_epoch" not in rec                  # an uninterrupted fit keeps the record's shape
-    real_fit = ToyCentroid.fit
+@register("toy_epochs")
+class ToyEpochs(ToyCentroid):
+    """ToyCentroid whose centres move over three resumable epochs of random draws."""
 
-    def resumed_fit(self, data, seed):
-        self.pretrain_resumed_from = 7
-        return real_fit(self, data, seed)
-    monkeypatch.setattr(ToyCentroid, "fit", resumed_fit)
-    rec = run_sweep([Job("toy_centroid", "misalignment2", 4, "ci")], ctx)[0]
-    assert rec["fit_resumed_from_epoch"] == 7                   # fit_seconds then covers only the later epochs
+    def fit(self, data, seed):
+        from scorelm.methods.resume import TrainingState
+
+        super().fit(data, seed)
+        shift = torch.nn.Parameter(torch.zeros(self.centres.shape, dtype=torch.float64))
+        rng = np.random.default_rng(seed)
+        state = TrainingState(self.resume, modules={"shift": torch.nn.ParameterList([shift])},
+                              generators={"rng": rng})
+        start, history = state.restore()
+        for epoch in range(start, 3):
+            with torch.no_grad():
+                shift += torch.from_numpy(rng.normal(size=self.centres.shape))
+            history.append(epoch)
+            if epoch + 1 < 3:
+                state.save(epoch + 1, history)
+        state.finish()
+        self.resumed_from_epoch = state.resumed_from
+        self.centres = self.centres + shift.detach().numpy()
+        return self
+
+
+def test_an_interrupted_job_resumes_its_fit_from_the_run_folder(ctx, tmp_path, monkeypatch):
+    from scorelm.methods.resume import TrainingState
+
+    job = Job("toy_epochs", "blockage1", 0, "ci")
+    whole_ctx = SweepContext(token_dir=ctx.token_dir, out_dir=tmp_path / "whole", horizons=ctx.horizons)
+    whole = run_sweep([job], whole_ctx)[0]
+    real_save = TrainingState.save
+
+    def save_then_stop(self, epochs_done, history):
+        real_save(self, epochs_done, history)
+        if epochs_done == 2:
+            raise KeyboardInterrupt
+    with monkeypatch.context() as mp:
+        mp.setattr(TrainingState, "save", save_then_stop)
+        with pytest.raises(KeyboardInterrupt):
+            run_sweep([job], ctx)
+    assert ctx.resume_path(job).is_file() and not ctx.record_path(job).exists()
+    rec = run_sweep([job], ctx)[0]
+    assert rec["fit_resumed_from_epoch"] == 2 and not ctx.resume_path(job).exists()
+    assert "fit_resumed_from_epoch" not in whole
+    for h in ("1", "10"):
+        assert rec["horizons"][h]["scores"] == whole["horizons"][h]["scores"]
 
 
 def test_a_done_record_of_another_profile_is_refused_not_reused(ctx):

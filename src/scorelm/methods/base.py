@@ -8,12 +8,13 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Optional
 
 import numpy as np
 
 from ..frameset import FrameSet
 from ..recordings import Fault
+from .resume import ResumeFile
 
 # Environment variable naming a folder where methods may keep label-free fits (SCORE's pretrained
 # encoder) keyed by source data, seed and configuration; the sweep points it at each run's folder.
@@ -59,6 +60,11 @@ class Method(ABC):
     def __init__(self, profile: str = "quick", **overrides: Any):
         self.profile = profile
         self.overrides = overrides
+        # Per-epoch resume (``resume.py``): the sweep sets ``resume`` before ``fit``; a fit whose loop
+        # keeps a TrainingState there continues an interrupted fit and sets ``resumed_from_epoch``.
+        # SCORE keeps its pretraining state beside its encoder cache instead (it is shared by studies).
+        self.resume: Optional[ResumeFile] = None
+        self.resumed_from_epoch = 0
 
     @abstractmethod
     def fit(self, data: FitData, seed: int) -> "Method":

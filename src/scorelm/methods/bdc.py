@@ -274,7 +274,9 @@ class BDC(RDSequenceMethod):
 
         training = AdversarialWindowTraining(nets, nets.perturbation, cfg.lr, cfg.weight_decay, "BDC")
         self.history = training.run(tw, get, rng, cfg, main_loss=main_loss, perturbation_gap=stage1_coral,
-                                    gap_weight=cfg.coral_weight, gap_name="coral")
+                                    gap_weight=cfg.coral_weight, gap_name="coral",
+                                    resume=self.resume)
+        self.resumed_from_epoch = training.state.resumed_from
         nets.eval()
         self.nets = nets
         self.fit_seconds = time.perf_counter() - t0

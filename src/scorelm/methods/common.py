@@ -29,7 +29,7 @@ API summary::
     balanced_order(labels, rng, n=None) -> np.ndarray
     minibatches(order, batch_size, drop_last_single=True) -> iterator of index arrays
     seed_everything(seed) -> torch.Generator
-    train_epochs(model, optimizer, epochs, order_fn, batch_size, step_fn, before_step=None) -> list[float]
+    train_epochs(model, optimizer, epochs, order_fn, batch_size, step_fn, before_step=None, state=None) -> list[float]
     frame_logits(logit_fn, x, batch_size) -> torch.Tensor (F, C)
     window_mean_logits(logit_fn, inputs, windows, batch_size) -> np.ndarray (n_windows, C)
     standardised_rd(frames, scaler) -> positions -> standardised maps (an ``inputs`` for the above)
@@ -49,6 +49,7 @@ from ..errors import DataError, check_finite
 from ..frameset import FrameSet
 from ..recordings import Fault
 from .base import FitData
+from .resume import TrainingState
 
 N_CLASSES: int = len(Fault)          # native five-class outputs (healthy + four faults)
 
@@ -199,16 +200,20 @@ def seed_everything(seed: int) -> torch.Generator:
 def train_epochs(model: nn.Module, optimizer: torch.optim.Optimizer, epochs: int,
                  order_fn: Callable[[int], np.ndarray], batch_size: int,
                  step_fn: Callable[[np.ndarray], torch.Tensor],
-                 before_step: Optional[Callable[[], None]] = None) -> list[float]:
+                 before_step: Optional[Callable[[], None]] = None,
+                 state: Optional[TrainingState] = None) -> list[float]:
     """Plain fixed-length training loop, final checkpoint only.
 
     order_fn(epoch) -> (n,) example indices for that epoch (e.g. :func:`balanced_order`).
     step_fn(batch_indices) -> scalar loss tensor (the model is in train mode).
     before_step: optional hook run after backward, before ``optimizer.step()`` (e.g. clipping).
+    state: the fit's resumable state (``resume.py``; it must hold ``model``, ``optimizer`` and the
+    generators ``order_fn`` draws from): restored first, saved after every epoch, removed at the end.
     Returns the mean loss of every epoch.
     """
-    history: list[float] = []
-    for epoch in range(epochs):
+    state = state if state is not None else TrainingState(None)
+    start, history = state.restore()
+    for epoch in range(start, epochs):
         model.train()
         total, count = 0.0, 0
         for batch in minibatches(order_fn(epoch), batch_size):
@@ -223,7 +228,10 @@ def train_epochs(model: nn.Module, optimizer: torch.optim.Optimizer, epochs: int
             total += float(loss.detach()) * len(batch)
             count += len(batch)
         history.append(total / max(count, 1))
+        if epoch + 1 < epochs:
+            state.save(epoch + 1, history)
     model.eval()
+    state.finish()
     return history
 
 

@@ -58,6 +58,7 @@ from ..radar import CascadeGeometry
 from .base import FitData, Method
 from .common import (N_CLASSES, RDStandardizer, TrainingExamples, count_params, minibatches, seed_everything,
                      standardised_rd, standardised_training_frames, window_mean_logits)
+from .resume import TrainingState
 from .rdcnn import ConvBlock
 from .registry import register
 
@@ -294,8 +295,13 @@ class DDDG(Method):
         opt_main = adam(nets.backbone, nets.projector, nets.masked, nets.fault)
         opt_full = adam(nets.full)
         opt_mask = adam(nets.masker, nets.masked)
-        self.loss_history = []
-        for epoch in range(cfg.epochs):
+        state = TrainingState(self.resume, modules={"nets": nets},
+                              optimizers={"main": opt_main, "full": opt_full, "mask": opt_mask},
+                              generators={"order": rng})
+        start, history = state.restore()
+        self.loss_history = [tuple(h) for h in history]
+        self.resumed_from_epoch = state.resumed_from
+        for epoch in range(start, cfg.epochs):
             nets.train()
             use_masks = epoch >= cfg.warmup_epochs
             sums = np.zeros(3)
@@ -309,6 +315,9 @@ class DDDG(Method):
                 sums += (l1, l2, l3)
                 n_steps += 1
             self.loss_history.append(tuple(float(v) for v in sums / max(n_steps, 1)))
+            if epoch + 1 < cfg.epochs:
+                state.save(epoch + 1, self.loss_history)
+        state.finish()
         nets.eval()
         self.fit_seconds = time.perf_counter() - t0
         return self

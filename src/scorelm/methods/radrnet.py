@@ -55,6 +55,7 @@ from ..profiles import check_profile
 from ..radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE
 from .base import FitData, Method
 from .common import N_CLASSES, balanced_order, count_params, seed_everything, training_examples
+from .resume import TrainingState
 from .registry import register
 
 try:  # the shared fast scan (numba CPU kernel; CUDA mamba-ssm kernel on a GPU)
@@ -357,8 +358,11 @@ class RadrNetDSCI(Method):
         per_epoch = cfg.frames_per_epoch or len(ex)
         steps_per_epoch = max(1, sum(1 for s in range(0, per_epoch, cfg.batch_size) if per_epoch - s >= 2))
         sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.epochs * steps_per_epoch)
-        self.history = []
-        for epoch in range(cfg.epochs):
+        state = TrainingState(self.resume, modules={"model": model}, optimizers={"adamw": opt},
+                              schedulers={"cosine": sched}, generators={"order": rng})
+        start, self.history = state.restore()
+        self.resumed_from_epoch = state.resumed_from
+        for epoch in range(start, cfg.epochs):
             model.train()
             if cfg.balanced:
                 order = balanced_order(ex.labels, rng, per_epoch)
@@ -383,6 +387,9 @@ class RadrNetDSCI(Method):
                 total += float(loss.detach()) * len(b)
                 count += len(b)
             self.history.append(total / max(count, 1))
+            if epoch + 1 < cfg.epochs:
+                state.save(epoch + 1, self.history)
+        state.finish()
         model.eval()
         self.model = model
         self.fit_seconds = time.perf_counter() - t0

@@ -47,6 +47,7 @@ from ..radar import CascadeGeometry
 from .base import FitData, Method
 from .common import (N_CLASSES, RDStandardizer, TrainingExamples, balanced_order, count_params, seed_everything,
                      standardised_rd, standardised_training_frames, train_epochs, window_mean_logits)
+from .resume import TrainingState
 from .registry import register
 
 # Width choices: 16/32/48/48 channels, 2 x 3 pooled cells and a 119-wide embedding
@@ -177,8 +178,11 @@ class RDMapMethod(Method):
             b = torch.from_numpy(batch)
             return self.loss(model, x_all[b], y_all[b], d_all[b])
 
+        state = TrainingState(self.resume, modules={"model": model}, optimizers={"optimizer": opt},
+                              generators={"order": rng})
         self.loss_history = train_epochs(model, opt, self.config.epochs, lambda _e: balanced_order(ex.labels, rng),
-                                         self.config.batch_size, step)
+                                         self.config.batch_size, step, state=state)
+        self.resumed_from_epoch = state.resumed_from
         model.eval()
         self.fit_seconds = time.perf_counter() - t0
         return self

@@ -27,6 +27,7 @@ from ..errors import DataError
 from ..frameset import FrameSet
 from .base import FitData, Method
 from .common import N_CLASSES, RDStandardizer, balanced_order
+from .resume import ResumeFile, TrainingState
 
 
 @dataclass(frozen=True)
@@ -151,9 +152,15 @@ class AdversarialWindowTraining:
 
     def run(self, tw: TrainingWindows, get: Callable[[np.ndarray], np.ndarray], rng: np.random.Generator,
             cfg, *, main_loss: MainLoss, perturbation_gap: PerturbationGap, gap_weight: float,
-            gap_name: str) -> list[dict]:
-        history = []
-        for epoch in range(cfg.epochs):
+            gap_name: str, resume: Optional[ResumeFile] = None,
+            generators: Optional[dict] = None) -> list[dict]:
+        """``resume``: keep the loop's state after every epoch there and continue from it (``resume.py``);
+        ``generators``: further random generators the losses draw from (``rng`` is always kept)."""
+        self.state = TrainingState(resume, modules={"nets": self.nets},
+                                   optimizers={"main": self.opt_main, "perturbation": self.opt_pert},
+                                   generators={"windows": rng, **(generators or {})})
+        start, history = self.state.restore()
+        for epoch in range(start, cfg.epochs):
             self.nets.train()
             order = balanced_order(tw.labels, rng) if cfg.balanced else rng.permutation(len(tw))
             sums, steps = np.zeros(3), 0
@@ -176,6 +183,9 @@ class AdversarialWindowTraining:
                 sums += [float(loss.detach()), float(ce.detach()), float(gap.detach())]
                 steps += 1
             history.append(dict(zip(("loss", "ce", gap_name), (sums / max(steps, 1)).tolist())))
+            if epoch + 1 < cfg.epochs:
+                self.state.save(epoch + 1, history)
+        self.state.finish()
         return history
 
 

@@ -124,8 +124,10 @@ def summarise(records: list[dict]) -> dict:
     targets = list(dict.fromkeys(f["target"] for f in folds))
     by_target = {t: {k: _nanmean([f[k] for f in folds if f["target"] == t]) for k in BY_TARGET}
                  for t in targets}
+    recall_by_session = {t: {s: _nanmean([f["by_session"].get(s, {}).get("recall", np.nan) for f in folds
+                                           if f["target"] == t]) for s in sessions} for t in targets}
     return {"config": cfg, "folds": folds, "mean": {k: _nanmean([f[k] for f in folds]) for k in RATES},
-            "by_target": by_target,
+            "by_target": by_target, "recall_by_target_session": recall_by_session,
             "mean_median_statistic": {r: _nanmean([f["median_statistic"].get(r, np.nan) for f in folds])
                                       for r in ROLES},
             "by_session": by_session,
@@ -176,6 +178,15 @@ def section_markdown(summary: dict) -> str:
     for s, d in summary["by_session"].items():
         lines.append(f"| {s} | {_p(d['fa'])} | {_p(d['det'])} | {_p(d['auc'])} | {_p(d['recall'])} |")
     lines += ["", "Fold means over the folds listed; session columns pool the windows of every session.", ""]
+    by_ts = summary.get("recall_by_target_session", {})
+    names = list(summary["by_session"])
+    if len(names) > 1 and by_ts:
+        lines += ["Recall of each fold's fault recording in each independent session (%"
+                  + (f", mean over the {len(score_seeds)} SCORE seeds" if several else "") + "):", "",
+                  "| Fold | " + " | ".join(names) + " |", "|" + "---|" * (len(names) + 1)]
+        for t, d in by_ts.items():
+            lines.append(f"| {t} | " + " | ".join(_p(d.get(n, float('nan'))) for n in names) + " |")
+        lines.append("")
     if several:
         lines += [f"Each fold averaged over the {len(score_seeds)} SCORE seeds (%):", "",
                   "| Fold | Recall target | Recall sessions | Recall sessions, commissioned | Det sessions | FA sessions |",

@@ -26,6 +26,7 @@ from ..atomic import write_json
 from ..frameset import FrameSet
 from ..methods import registry
 from ..methods.base import ENCODER_CACHE_ENV, FitData
+from ..methods.resume import ResumeFile
 from ..numerics import numerics, numerics_note
 from .budgets import load_or_draw, select
 from .folds import Fold, get_fold, make_folds
@@ -82,6 +83,10 @@ class SweepContext:
 
     def record_path(self, job: Job) -> Path:
         return self.jobs_dir / f"{_safe(job.key)}.json"
+
+    def resume_path(self, job: Job) -> Path:
+        """Where the job's fit keeps its per-epoch training state until it finishes (``methods/resume.py``)."""
+        return Path(self.out_dir) / "resume" / f"{_safe(job.key)}.pt"
 
 
 # --------------------------------------------------------------------------- data per process
@@ -293,11 +298,13 @@ def _run_fitted(job: Job, ctx: SweepContext, path: Path, frames: FrameSet, fold:
         write_json(path, record)
         return record
     data, src_windows, src_labels = built
+    method.resume = ResumeFile(ctx.resume_path(job), {"job": job.to_dict(), "config": method.config_dict(),
+                                                      "data_identity": ident})
     t0 = time.perf_counter()
     method.fit(data, job.seed)
     record["fit_seconds"] = time.perf_counter() - t0
-    if getattr(method, "pretrain_resumed_from", 0):       # fit_seconds then covers only the resumed epochs
-        record["fit_resumed_from_epoch"] = int(method.pretrain_resumed_from)
+    if getattr(method, "resumed_from_epoch", 0):       # fit_seconds then covers only the resumed epochs
+        record["fit_resumed_from_epoch"] = int(method.resumed_from_epoch)
     record["config"] = method.config_dict()
     record["config_hash"] = hashlib.sha256(json.dumps([job.to_dict(), record["config"], ident],
                                                       sort_keys=True, default=str).encode()).hexdigest()[:16]

@@ -111,6 +111,6 @@ def test_an_interrupted_fit_resumes_its_pretraining_from_the_cache_folder(fit_sp
         m.fit(data, seed=1)
     assert [p.suffixes[-2:] for p in cache.iterdir()] == [[".resume", ".pt"]]
     resumed, _, _, _ = fit_tiny(fit_split, seed=1, epochs=3)
-    assert resumed.pretrain_resumed_from == 2 and not resumed.encoder_from_cache
+    assert resumed.resumed_from_epoch == 2 and not resumed.encoder_from_cache
     assert np.array_equal(resumed.scores(tgt, tw), whole.scores(tgt, tw))
     assert [p.suffix for p in cache.iterdir()] == [".safetensors"]

@@ -194,7 +194,7 @@ def test_a_resume_state_of_another_run_or_a_damaged_one_is_refused_by_file_name(
     state = tmp_path / "fit.resume.pt"
     with pytest.raises(_Interrupt):
         pretrain(tok, mask, cfg, pcfg, seed=3, progress=_interrupt_after(1), resume=state)
-    with pytest.raises(DataError, match="fit.resume.pt.*another run.*delete it"):
+    with pytest.raises(DataError, match="fit.resume.pt.*another fit.*delete it"):
         pretrain(tok, mask, cfg, pcfg, seed=4, resume=state)
     state.write_bytes(b"not a checkpoint")
     with pytest.raises(DataError, match="fit.resume.pt.*cannot read"):

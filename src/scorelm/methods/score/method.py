@@ -207,7 +207,6 @@ class ScoreMethod(Method):
         self.seed: Optional[int] = None
         self.progress: Optional[ProgressFn] = None
         self.encoder_from_cache = False   # True when the last fit loaded its pretrained encoder from the cache
-        self.pretrain_resumed_from = 0    # epochs an interrupted pretraining of the last fit had already run
         self._weights_key: Optional[str] = None   # encoder-cache key of the fitted weights (embedding memo)
         self._weights_of: tuple[int, int] = (0, 0)  # ids of the encoder and standardiser that key names
 
@@ -227,14 +226,14 @@ class ScoreMethod(Method):
         self._weights_key = None
         cached = _cache_load(self, frames, enc_cfg)
         self.encoder_from_cache = cached is not None
-        self.pretrain_resumed_from = 0
+        self.resumed_from_epoch = 0
         if cached is None:
             self.standardiser = Standardiser.fit(frames.tokens, frames.mask, self.config.std_floor)
             x = self.standardiser.transform(frames.tokens)
             self.encoder, info = pretrain(x, frames.mask, enc_cfg, self.config.pretrain, seed, self.progress,
                                           resume=_resume_path(self, frames))
             self.history = info["history"]
-            self.pretrain_resumed_from = info["resumed_from"]
+            self.resumed_from_epoch = info["resumed_from"]
             if _cache_store(self, frames):
                 self._weights_key = _cache_key(self, frames)
         else:

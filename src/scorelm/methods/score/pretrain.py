@@ -19,11 +19,10 @@ checkpoint is kept. Deterministic for a seed on CPU: the initialisation draws fr
 ``torch.Generator`` seeded from ``seed``.
 
 Resumable: given a ``resume`` path, the whole training state (encoder, head, optimiser,
-schedule, the generator and torch's global RNG state, the history so far) is written there
-atomically after every epoch (about 1 MB; milliseconds against an epoch's seconds), and a
-later call with the same path continues from the last finished epoch. Every source of
-randomness is in that state, so an interrupted and resumed fit ends with exactly the weights
-of an uninterrupted one. The file is removed when the fit completes.
+schedule, the generator and the global RNG states, the history so far; ``methods/resume.py``)
+is written there atomically after every epoch (about 1 MB; milliseconds against an epoch's
+seconds), and a later call with the same path continues from the last finished epoch, with
+exactly the final weights of an uninterrupted fit. The file is removed when the fit completes.
 
 Measured alternative (64 frames x 16 peaks per step, 2 threads, this project's 2-core AMX-capable
 Xeon): bfloat16 autocast over the encoder and head projections ran the GEMMs ~3x faster (121 -> 42
@@ -33,7 +32,6 @@ and the whole step gained 1.19x (497 -> 416 ms median); not adopted, the recipe 
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable, Optional
@@ -45,6 +43,7 @@ from torch import nn
 
 from ...errors import DataError
 from ...profiles import check_profile
+from ..resume import ResumeFile, TrainingState
 from .encoder import EncoderConfig, ScoreEncoder, set_mean
 
 
@@ -300,47 +299,10 @@ def make_optimizer(encoder: ScoreEncoder, head: nn.Module, pcfg: PretrainConfig)
 ProgressFn = Callable[[int, int, dict], None]
 
 
-RESUME_FORMAT = 1   # version of the resume-state layout written by ``_save_resume``
-
-
 def _resume_fingerprint(tokens: np.ndarray, enc_cfg: EncoderConfig, pcfg: PretrainConfig, seed: int) -> dict:
-    """What a resume state must match: the run it continues (shapes, recipe, seed)."""
-    return _json_safe({"format": RESUME_FORMAT, "tokens_shape": list(tokens.shape), "encoder": asdict(enc_cfg),
-                       "pretrain": asdict(pcfg), "seed": int(seed)})
-
-
-def _save_resume(path: Path, fingerprint: dict, epoch: int, encoder: nn.Module, head: nn.Module,
-                 opt: torch.optim.Optimizer, sched, gen: torch.Generator, history: list[dict]) -> None:
-    """Atomically write the training state after ``epoch`` finished epochs."""
-    from ...atomic import atomic_path
-
-    state = {"fingerprint": fingerprint, "epoch": int(epoch), "encoder": encoder.state_dict(), "head": head.state_dict(),
-             "optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "generator": gen.get_state(),
-             "torch_rng": torch.get_rng_state(), "history": history}
-    with atomic_path(path, ".part") as tmp:
-        torch.save(state, tmp)
-
-
-def _load_resume(path: Path, fingerprint: dict) -> dict:
-    """The saved state at ``path``; DataError naming the file when it is unreadable or from another run."""
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:   # torch raises several types for damaged files
-        raise DataError(path, f"cannot read this pretraining resume state ({exc}); delete it to start the fit over") from None
-    if not isinstance(state, dict) or state.get("fingerprint") != fingerprint:
-        found = state.get("fingerprint") if isinstance(state, dict) else type(state).__name__
-        raise DataError(path, f"pretraining resume state of another run: expected {fingerprint}, found {found}; "
-                              "delete it to start the fit over")
-    return state
-
-
-def _json_safe(obj):
-    """Tuples as lists, so a fingerprint compares equal to itself read back."""
-    if isinstance(obj, dict):
-        return {k: _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json_safe(v) for v in obj]
-    return obj
+    """What a resume state must match: the fit it continues (token shape, recipe, seed)."""
+    return {"fit": "score-pretraining", "tokens_shape": list(tokens.shape), "encoder": asdict(enc_cfg),
+            "pretrain": asdict(pcfg), "seed": int(seed)}
 
 
 def pretrain(tokens: np.ndarray, mask: np.ndarray, enc_cfg: EncoderConfig, pcfg: PretrainConfig, seed: int,
@@ -368,21 +330,10 @@ def pretrain(tokens: np.ndarray, mask: np.ndarray, enc_cfg: EncoderConfig, pcfg:
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda step: 0.5 * (1.0 + math.cos(math.pi * min(step, total) / total)))
     tok = torch.from_numpy(np.ascontiguousarray(tokens, np.float32))
     msk = torch.from_numpy(np.ascontiguousarray(mask, bool))
-    history: list[dict] = []
-    start = 0
-    fingerprint = _resume_fingerprint(tokens, enc_cfg, pcfg, seed)
-    if resume is not None:
-        resume = Path(resume)
-        if resume.is_file():
-            state = _load_resume(resume, fingerprint)
-            encoder.load_state_dict(state["encoder"])
-            head.load_state_dict(state["head"])
-            opt.load_state_dict(state["optimizer"])
-            sched.load_state_dict(state["scheduler"])
-            gen.set_state(state["generator"])
-            torch.set_rng_state(state["torch_rng"])
-            history = list(state["history"])
-            start = int(state["epoch"])
+    state = TrainingState(None if resume is None else ResumeFile(resume, _resume_fingerprint(tokens, enc_cfg, pcfg, seed)),
+                          modules={"encoder": encoder, "head": head}, optimizers={"adamw": opt},
+                          schedulers={"cosine": sched}, generators={"pretraining": gen})
+    start, history = state.restore()
     encoder.train()
     head.train()
     for epoch in range(start, pcfg.epochs):
@@ -406,11 +357,10 @@ def pretrain(tokens: np.ndarray, mask: np.ndarray, enc_cfg: EncoderConfig, pcfg:
         mean_stats = {k: v / max(1, n_steps) for k, v in sums.items()}
         mean_stats["epoch"] = epoch + 1
         history.append(mean_stats)
-        if resume is not None and epoch + 1 < pcfg.epochs:
-            _save_resume(resume, fingerprint, epoch + 1, encoder, head, opt, sched, gen, history)
+        if epoch + 1 < pcfg.epochs:
+            state.save(epoch + 1, history)
         if progress is not None:
             progress(epoch + 1, pcfg.epochs, mean_stats)
     encoder.eval()
-    if resume is not None and resume.is_file():
-        os.remove(resume)
+    state.finish()
     return encoder, {"history": history, "steps": total, "resumed_from": start}

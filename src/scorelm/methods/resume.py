@@ -1,0 +1,162 @@
+"""Per-epoch training state, so that an interrupted fit continues where it stopped.
+
+A fit names what its training loop changes: modules (weights and buffers), optimisers,
+learning-rate schedules and its own random generators (``numpy.random.Generator`` or
+``torch.Generator``). Torch's, numpy's legacy and Python's global random states are always
+kept as well, so dropout, augmentation draws or ``torch.randperm`` calls resume exactly.
+After every finished epoch :meth:`TrainingState.save` writes all of it, and the loop's history,
+to one file (atomically: a crash mid-write leaves the previous state). A later fit with the same
+file calls :meth:`TrainingState.restore` and continues from the last finished epoch, so an
+interrupted and resumed fit ends with exactly the weights of an uninterrupted one (CPU; the
+kernels are deterministic). :meth:`TrainingState.finish` removes the file at the end.
+
+The file carries a fingerprint of the fit it belongs to (JSON-ready: job, configuration, data
+identity, input shapes); a file of another fit, or one that cannot be read, is refused with an
+error naming it. Without a :class:`ResumeFile` every call is a no-op.
+
+    state = TrainingState(method.resume, modules={"model": model}, optimizers={"opt": opt},
+                          generators={"rng": rng})
+    start, history = state.restore()
+    for epoch in range(start, epochs):
+        ...
+        history.append(...)
+        state.save(epoch + 1, history)
+    state.finish()
+"""
+from __future__ import annotations
+
+import json
+import os
+import random
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Optional
+
+import numpy as np
+import torch
+
+from ..errors import DataError
+
+FORMAT = 1   # layout version of the saved state
+
+
+def json_safe(obj: Any) -> Any:
+    """Tuples as lists (recursively), so a fingerprint compares equal to itself read back."""
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    return obj
+
+
+@dataclass(frozen=True)
+class ResumeFile:
+    """Where one fit keeps its training state, and the fingerprint that state must carry."""
+
+    path: Path
+    fingerprint: dict
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "path", Path(self.path))
+        object.__setattr__(self, "fingerprint", json_safe({"format": FORMAT, **self.fingerprint}))
+
+
+def _global_rng_state() -> dict:
+    name, keys, pos, has_gauss, cached = np.random.get_state()
+    return {"torch": torch.get_rng_state(), "python": random.getstate(),
+            "numpy": {"name": name, "keys": torch.from_numpy(keys.astype(np.int64)), "pos": int(pos),
+                      "has_gauss": int(has_gauss), "cached": float(cached)}}
+
+
+def _set_global_rng_state(state: dict) -> None:
+    torch.set_rng_state(state["torch"])
+    version, internal, gauss = state["python"]
+    random.setstate((version, tuple(internal), gauss))
+    n = state["numpy"]
+    np.random.set_state((n["name"], n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"], n["cached"]))
+
+
+def _generator_state(g) -> Any:
+    if isinstance(g, torch.Generator):
+        return g.get_state()
+    if isinstance(g, np.random.Generator):
+        return json.dumps(g.bit_generator.state)       # PCG64's 128-bit integers survive as JSON text
+    raise TypeError(f"TrainingState: cannot keep the state of a {type(g).__name__}")
+
+
+def _set_generator_state(g, state) -> None:
+    if isinstance(g, torch.Generator):
+        g.set_state(state)
+    else:
+        g.bit_generator.state = json.loads(state)
+
+
+class TrainingState:
+    """The resumable state of one training loop (see the module docstring)."""
+
+    def __init__(self, resume: Optional[ResumeFile], *, modules: dict | None = None, optimizers: dict | None = None,
+                 schedulers: dict | None = None, generators: dict | None = None):
+        self.resume = resume
+        self.modules = dict(modules or {})
+        self.optimizers = dict(optimizers or {})
+        self.schedulers = dict(schedulers or {})
+        self.generators = dict(generators or {})
+        for g in self.generators.values():
+            _generator_state(g)                            # unsupported generator types fail here, not at epoch 1
+        self.resumed_from = 0                              # epochs the restored file held (0: a fresh fit)
+
+    @property
+    def path(self) -> Optional[Path]:
+        return None if self.resume is None else self.resume.path
+
+    def restore(self) -> tuple[int, list]:
+        """(epochs already done, history so far); (0, []) when there is nothing to resume."""
+        if self.resume is None or not self.resume.path.is_file():
+            return 0, []
+        path = self.resume.path
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as exc:      # torch raises several types for damaged files
+            raise DataError(path, f"cannot read this training resume state ({exc}); delete it to start the fit over") from None
+        expected = self.resume.fingerprint
+        if not isinstance(state, dict) or state.get("fingerprint") != expected:
+            found = state.get("fingerprint") if isinstance(state, dict) else type(state).__name__
+            raise DataError(path, f"training resume state of another fit: expected {expected}, found {found}; "
+                                  "delete it to start the fit over")
+        missing = [f"{kind} {name!r}" for kind, names in (("module", self.modules), ("optimizer", self.optimizers),
+                                                           ("scheduler", self.schedulers),
+                                                           ("generator", self.generators))
+                   for name in names if name not in state[kind + "s"]]
+        if missing:
+            raise DataError(path, f"training resume state lacks {', '.join(missing)}; delete it to start the fit over")
+        for name, m in self.modules.items():
+            m.load_state_dict(state["modules"][name])
+        for name, o in self.optimizers.items():
+            o.load_state_dict(state["optimizers"][name])
+        for name, s in self.schedulers.items():
+            s.load_state_dict(state["schedulers"][name])
+        for name, g in self.generators.items():
+            _set_generator_state(g, state["generators"][name])
+        _set_global_rng_state(state["global_rng"])
+        self.resumed_from = int(state["epoch"])
+        return self.resumed_from, list(state["history"])
+
+    def save(self, epochs_done: int, history: list) -> None:
+        """Write the state after ``epochs_done`` finished epochs (atomic)."""
+        if self.resume is None:
+            return
+        from ..atomic import atomic_path
+
+        state = {"fingerprint": self.resume.fingerprint, "epoch": int(epochs_done), "history": list(history),
+                 "modules": {k: m.state_dict() for k, m in self.modules.items()},
+                 "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
+                 "schedulers": {k: s.state_dict() for k, s in self.schedulers.items()},
+                 "generators": {k: _generator_state(g) for k, g in self.generators.items()},
+                 "global_rng": _global_rng_state()}
+        with atomic_path(self.resume.path, ".part") as tmp:
+            torch.save(state, tmp)
+
+    def finish(self) -> None:
+        """Remove the state file: the fit is complete."""
+        if self.resume is not None and self.resume.path.is_file():
+            os.remove(self.resume.path)

@@ -1,0 +1,167 @@
+"""Per-epoch training state: an interrupted fit resumes to exactly the uninterrupted result."""
+import random
+
+import numpy as np
+import pytest
+import torch
+
+from methods_synth import make_fitdata, make_frameset
+from scorelm.errors import DataError
+from scorelm.methods import registry
+from scorelm.methods import resume as resume_mod
+from scorelm.methods.resume import ResumeFile, TrainingState
+
+
+class _Stop(Exception):
+    pass
+
+
+def _toy(seed=0):
+    torch.manual_seed(seed), np.random.seed(seed), random.seed(seed)
+    model = torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.BatchNorm1d(4), torch.nn.Dropout(0.3),
+                                torch.nn.Linear(4, 1))
+    opt = torch.optim.Adam(model.parameters(), lr=1e-2)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=12)
+    return model, opt, sched, np.random.default_rng(seed), torch.Generator().manual_seed(seed)
+
+
+def _train(resume, epochs=4, stop_after=None):
+    """A loop drawing from every kind of randomness a fit may use; returns (model, history)."""
+    model, opt, sched, rng, gen = _toy()
+    state = TrainingState(resume, modules={"model": model}, optimizers={"opt": opt}, schedulers={"sched": sched},
+                          generators={"rng": rng, "gen": gen})
+    start, history = state.restore()
+    for epoch in range(start, epochs):
+        model.train()
+        for _ in range(3):
+            x = torch.from_numpy(rng.normal(size=(8, 3)).astype(np.float32)) + torch.randn(8, 3, generator=gen)
+            x = x * (1 + 0.1 * random.random()) + float(np.random.rand())        # python and numpy globals
+            loss = model(x).pow(2).mean()                                          # dropout: torch global RNG
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            sched.step()
+        history.append(float(loss.detach()))
+        if epoch + 1 < epochs:
+            state.save(epoch + 1, history)
+        if stop_after == epoch + 1:
+            raise _Stop
+    state.finish()
+    return model, history, state
+
+
+def _globals():
+    return torch.get_rng_state(), np.random.get_state()[1].copy(), random.getstate()
+
+
+def test_a_resumed_loop_ends_with_the_uninterrupted_weights_history_and_rng_streams(tmp_path):
+    whole, h_whole, _ = _train(None)
+    g_whole = _globals()
+    res = ResumeFile(tmp_path / "job.pt", {"job": "toy"})
+    with pytest.raises(_Stop):
+        _train(res, stop_after=2)
+    assert res.path.is_file() and not list(tmp_path.glob(".*"))
+    resumed, h_resumed, state = _train(res)
+    assert state.resumed_from == 2 and not res.path.exists()
+    assert h_resumed == h_whole
+    for (k, a), b in zip(whole.state_dict().items(), resumed.state_dict().values()):
+        assert torch.equal(a, b), k                                            # BatchNorm buffers included
+    g_resumed = _globals()                                                     # the global streams end alike
+    assert torch.equal(g_whole[0], g_resumed[0]) and np.array_equal(g_whole[1], g_resumed[1])
+    assert g_whole[2] == g_resumed[2]
+
+
+def test_a_resume_restores_the_global_streams_whatever_the_process_drew_before(tmp_path):
+    res = ResumeFile(tmp_path / "job.pt", {"job": "toy"})
+    with pytest.raises(_Stop):
+        _train(res, stop_after=1)
+    saved = _globals()
+    model, opt, sched, rng, gen = _toy(seed=5)                                  # other globals, other weights
+    torch.rand(7), np.random.rand(7), random.random()
+    TrainingState(res, modules={"model": model}, optimizers={"opt": opt}, schedulers={"sched": sched},
+                  generators={"rng": rng, "gen": gen}).restore()
+    now = _globals()
+    assert torch.equal(now[0], saved[0]) and np.array_equal(now[1], saved[1]) and now[2] == saved[2]
+
+
+def test_without_a_resume_file_the_state_does_nothing(tmp_path):
+    model, _, state = _train(None)
+    assert state.path is None and state.resumed_from == 0 and not list(tmp_path.iterdir())
+
+
+def test_a_state_of_another_fit_a_damaged_one_or_one_missing_a_part_is_refused_by_file_name(tmp_path):
+    res = ResumeFile(tmp_path / "job.pt", {"job": "toy", "seed": 1})
+    with pytest.raises(_Stop):
+        _train(res, stop_after=1)
+    with pytest.raises(DataError, match=r"job\.pt.*another fit.*'seed': 2.*delete it"):
+        _train(ResumeFile(res.path, {"job": "toy", "seed": 2}))
+    model, opt, sched, rng, gen = _toy()
+    with pytest.raises(DataError, match=r"job\.pt.*lacks module 'other'"):
+        TrainingState(res, modules={"model": model, "other": model}).restore()
+    res.path.write_bytes(b"\x00 truncated")
+    with pytest.raises(DataError, match=r"job\.pt.*cannot read"):
+        _train(res)
+    with pytest.raises(TypeError, match="cannot keep the state"):
+        TrainingState(res, generators={"bad": random.Random(0)})
+
+
+def test_fingerprints_compare_equal_after_the_round_trip_through_the_file(tmp_path):
+    res = ResumeFile(tmp_path / "job.pt", {"shape": (2, 3), "nested": {"t": (1, [2, (3,)])}})
+    assert res.fingerprint == {"format": resume_mod.FORMAT, "shape": [2, 3], "nested": {"t": [1, [2, [3]]]}}
+    with pytest.raises(_Stop):
+        _train(res, stop_after=1)
+    _train(res)                                                                # accepted: no error
+
+
+def _interrupt_after_first_save(monkeypatch):
+    real = TrainingState.save
+
+    def save_then_stop(self, epochs_done, history):
+        real(self, epochs_done, history)
+        raise _Stop
+    monkeypatch.setattr(TrainingState, "save", save_then_stop)
+
+
+COMPETITORS = ["rdcnn", "coral", "mixstyle", "darm", "dddg", "bdc", "dwcn"]
+
+
+@pytest.mark.parametrize("name", COMPETITORS)
+def test_an_interrupted_competitor_fit_resumes_to_the_uninterrupted_scores(name, tmp_path, monkeypatch):
+    frames = make_frameset(map_shape=(4, 16, 64) if name == "bdc" else (4, 16, 24))   # BDC's five stages need length
+    data = make_fitdata(frames)
+    overrides = {"epochs": 3, **({"warmup_fraction": 0.34} if name == "dddg" else {})}   # DDDG: masks from epoch 2
+    whole = registry.create(name, profile="ci", **overrides).fit(data, seed=2)
+    res = ResumeFile(tmp_path / f"{name}.pt", {"job": name})
+    m = registry.create(name, profile="ci", **overrides)
+    m.resume = res
+    with monkeypatch.context() as mp:
+        _interrupt_after_first_save(mp)
+        with pytest.raises(_Stop):
+            m.fit(data, seed=2)
+    assert res.path.is_file()
+    resumed = registry.create(name, profile="ci", **overrides)
+    resumed.resume = res
+    resumed.fit(data, seed=2)
+    assert resumed.resumed_from_epoch == 1 and whole.resumed_from_epoch == 0 and not res.path.exists()
+    np.testing.assert_array_equal(resumed.scores(frames, data.windows), whole.scores(frames, data.windows))
+
+
+def test_an_interrupted_radrnet_fit_resumes_to_the_uninterrupted_scores(tmp_path, monkeypatch):
+    from test_radrnet import iq_frameset
+
+    fs, _ = iq_frameset()
+    data = make_fitdata(fs)
+    kw = {"epochs": 3, "frames_per_epoch": 16, "batch_size": 8}
+    whole = registry.create("radrnet", profile="ci", **kw).fit(data, seed=1)
+    res = ResumeFile(tmp_path / "radrnet.pt", {"job": "radrnet"})
+    m = registry.create("radrnet", profile="ci", **kw)
+    m.resume = res
+    with monkeypatch.context() as mp:
+        _interrupt_after_first_save(mp)
+        with pytest.raises(_Stop):
+            m.fit(data, seed=1)
+    resumed = registry.create("radrnet", profile="ci", **kw)
+    resumed.resume = res
+    resumed.fit(data, seed=1)
+    assert resumed.resumed_from_epoch == 1
+    np.testing.assert_array_equal(resumed.scores(fs, data.windows), whole.scores(fs, data.windows))
