@@ -264,3 +264,22 @@ def test_summary_keeps_each_folds_recall_per_session_and_averages_it_over_seeds(
     md = section_markdown(summary)
     assert "| Fold | seed1 | seed2 |" in md and "| blockage1 | 50.0 | 75.0 |" in md
     assert "mean over the 2 SCORE seeds" in md and "| blockage1 s1 |" in md
+
+
+def test_the_summary_lists_where_each_sessions_faults_lie_from_the_simulators_ground_truth(study):
+    from scorelm.pipeline import load_campaign
+    from scorelm.protocol.sessions import session_placements
+    from scorelm.protocol.sessions_summary import _placement_lines
+
+    paths = study["paths"]
+    placements = session_placements(paths, study["cfg"], ["healthy", "vibration1", "blockage1", "degradation1"])
+    truth = load_campaign(paths.campaign_dir(1))
+    got = placements["seed1"]
+    assert set(got) == {"blockage1", "degradation1"}                    # faults that cover no antenna are left out
+    for rec, p in got.items():
+        summary = truth.recording_summary(rec)
+        assert p["covered_rx"] == summary["covered_rx"] and p["covered_tx"] == summary["covered_tx"]
+        assert p["devices"] == sorted({r // 4 for r in summary["covered_rx"]})
+    lines = _placement_lines({"seed1": {"blockage2": {"covered_rx": [4, 5, 6, 7, 8, 9, 10, 11], "covered_tx": [4, 5, 6],
+                                                      "foil_rx": [], "devices": [1, 2]}}, "seed2": {}})
+    assert "| blockage2 | RX 4-11 (devices 1-2); TX 4-6 | - |" in lines

@@ -158,6 +158,28 @@ def build_session_stores(paths: SessionPaths, config: SessionsConfig, recordings
     return out
 
 
+def session_placements(paths: SessionPaths, config: SessionsConfig, recordings: list[str]) -> dict:
+    """Simulator ground truth of where each session's faults lie (beyond the records' scores):
+    {"seed<k>": {recording: {"covered_rx": [...], "covered_tx": [...], "foil_rx": [...], "devices": [...]}}}
+    for the fault recordings whose fault covers antennas (blockage, degradation); 0-based receivers,
+    1-based transmitters as ``SimulatedCampaign.recording_summary`` gives them; ``devices`` are the
+    receiving devices owning a covered receiver."""
+    from ..pipeline import load_campaign
+
+    out: dict = {}
+    for s in config.session_seeds:
+        source = load_campaign(paths.campaign_dir(s))
+        per_device = source.geometry.rx_per_device
+        entry = {}
+        for rec in recordings:
+            summary = source.recording_summary(rec)
+            if summary["covered_rx"] or summary["covered_tx"]:
+                entry[rec] = {k: summary[k] for k in ("covered_rx", "covered_tx", "foil_rx")}
+                entry[rec]["devices"] = sorted({r // per_device for r in summary["covered_rx"]})
+        out[f"seed{s}"] = entry
+    return out
+
+
 # --------------------------------------------------------------------------- one fold
 def _entry(method, gate: HealthyGate, frames: FrameSet, session: str, role: str, window: int,
            windows: list[np.ndarray] | None = None, frame_z: np.ndarray | None = None,
@@ -312,4 +334,4 @@ def run_sessions(config: SessionsConfig, paths: SessionPaths, store_progress: St
             if fold_progress:
                 how = "encoder from cache" if rec["encoder_cache"]["hit"] else "encoder pretrained"
                 fold_progress(name, f"done ({how})" if ran else "already done")
-    return write_summary(paths.out, records)
+    return write_summary(paths.out, records, placements=session_placements(paths, config, needed))

@@ -194,6 +194,7 @@ def section_markdown(summary: dict) -> str:
         for t, d in summary["by_target"].items():
             lines.append(f"| {t} | " + " | ".join(_p(d[k]) for k in BY_TARGET) + " |")
         lines.append("")
+    lines += _placement_lines(summary.get("fault_placements") or {})
     k = cfg.get("commission_windows", 0)
     if k and any(np.isfinite(f["fa_commissioned"]) for f in summary["folds"]):
         lines += [f"#### With a commissioning reference: the first {k} healthy windows of each session", "",
@@ -211,6 +212,39 @@ def section_markdown(summary: dict) -> str:
     return "\n".join(lines)
 
 
+def _runs(values: list[int]) -> str:
+    """[0, 1, 2, 3, 8, 9] -> '0-3, 8-9'."""
+    out, values = [], sorted(values)
+    for v in values:
+        if out and v == out[-1][1] + 1:
+            out[-1][1] = v
+        else:
+            out.append([v, v])
+    return ", ".join(f"{a}" if a == b else f"{a}-{b}" for a, b in out)
+
+
+def _placement_lines(placements: dict) -> list[str]:
+    """Table of the sessions' covered antennas (simulator ground truth)."""
+    recs = list(dict.fromkeys(r for per in placements.values() for r in per))
+    if not recs:
+        return []
+    names = list(placements)
+    lines = ["Where the faults lie in the independent sessions (simulator ground truth; receivers 0-15 are "
+             "0-based, four per receiving device 0-3; transmitters 1-based):", "",
+             "| Recording | " + " | ".join(names) + " |", "|" + "---|" * (len(names) + 1)]
+    for r in recs:
+        cells = []
+        for n in names:
+            p = placements[n].get(r)
+            if p is None:
+                cells.append("-")
+                continue
+            cell = f"RX {_runs(p['covered_rx'])} (devices {_runs(p['devices'])})"
+            cells.append(cell + (f"; TX {_runs(p['covered_tx'])}" if p["covered_tx"] else ""))
+        lines.append(f"| {r} | " + " | ".join(cells) + " |")
+    return lines + [""]
+
+
 def _fold_label(fold: dict, with_seed: bool) -> str:
     return f"{fold['target']} s{fold['seed']}" if with_seed else fold["target"]
 
@@ -226,9 +260,14 @@ def _finite_or_none(obj):
     return obj
 
 
-def write_summary(out: Path, records: list[dict]) -> dict:
-    """Write ``sessions.json`` and ``sessions.section.md`` under ``out`` (atomically); returns the summary."""
+def write_summary(out: Path, records: list[dict], placements: dict | None = None) -> dict:
+    """Write ``sessions.json`` and ``sessions.section.md`` under ``out`` (atomically); returns the summary.
+
+    ``placements``: the sessions' fault ground truth (``sessions.session_placements``), kept in the
+    summary and listed in the section."""
     summary = summarise(records)
+    if placements:
+        summary["fault_placements"] = placements
     out = Path(out)
     write_json(out / "sessions.json", _finite_or_none(summary))
     with atomic_path(out / "sessions.section.md", ".md.part") as tmp:
