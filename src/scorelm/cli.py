@@ -314,9 +314,33 @@ def run_evaluation(methods: list[str], tokens: Path, out: Path, profile: str, se
     with _progress() as p:
         task = p.add_task(f"{len(jobs)} jobs", total=len(jobs),
                           completed=sum(1 for j in jobs if is_done(ctx.record_path(j))))
-        run_sweep(jobs, ctx, executor=executor, workers=workers, address=address,
-                  progress=lambda j, r: p.update(task, advance=1, description=f"{j.method_label} {j.target} s{j.seed}"))
+        epochs = _EpochTasks(p)
+
+        def job_done(j, r) -> None:
+            epochs.close(j)
+            p.update(task, advance=1, description=f"{j.method_label} {j.target} s{j.seed}")
+        run_sweep(jobs, ctx, executor=executor, workers=workers, address=address, progress=job_done,
+                  epoch_progress=epochs)
     _print_primary(out)
+
+
+class _EpochTasks:
+    """One progress task per fitting job, advanced after each training epoch (a resumed fit's first
+    report counts the epochs it restored as done before the task started, so the ETA is the rate's)."""
+
+    def __init__(self, progress):
+        self.p, self.tasks = progress, {}
+
+    def __call__(self, job, done: int, total: int) -> None:
+        if job not in self.tasks:
+            self.tasks[job] = self.p.add_task(f"fit {job.method_label} {job.target} s{job.seed}: epoch", total=total,
+                                              completed=done - 1)
+        self.p.update(self.tasks[job], completed=done)
+
+    def close(self, job) -> None:
+        task = self.tasks.pop(job, None)
+        if task is not None and hasattr(self.p, "remove_task"):
+            self.p.remove_task(task)                 # a live bar leaves the terminal; log lines stay
 
 
 class _IQFactory:

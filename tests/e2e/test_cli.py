@@ -225,3 +225,20 @@ def test_a_bundle_keeps_its_front_end_settings_and_diagnose_refuses_stores_of_ot
     for x, y in zip(a, b):
         assert x["decision"] == y["decision"]
         np.testing.assert_allclose(list(x["scores"].values()), list(y["scores"].values()), atol=1e-5)
+
+
+def test_evaluate_shows_a_fitting_jobs_epochs_and_counts_restored_epochs_as_done():
+    from scorelm.cli import _EpochTasks
+    from scorelm.console_progress import LineProgress
+    from scorelm.protocol.sweep import Job
+
+    lines, clock = [], iter(range(0, 10_000, 60))
+    progress = LineProgress(lines.append, min_interval_s=0.0, clock=lambda: float(next(clock)))
+    tasks = _EpochTasks(progress)
+    job = Job("rdcnn", "blockage1", 3, "paper")
+    for done in (36, 37, 38):                       # a fit resumed after 35 of 60 epochs
+        tasks(job, done, 60)
+    assert progress.tasks[0]["start_completed"] == 35
+    assert any("38/60" in ln and "fit rdcnn blockage1 s3: epoch" in ln for ln in lines)
+    tasks.close(job)
+    assert job not in tasks.tasks

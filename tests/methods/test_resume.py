@@ -84,6 +84,15 @@ def test_a_resume_restores_the_global_streams_whatever_the_process_drew_before(t
     assert torch.equal(now[0], saved[0]) and np.array_equal(now[1], saved[1]) and now[2] == saved[2]
 
 
+def test_epoch_done_reports_progress_and_saves_all_but_the_last_epoch(tmp_path, monkeypatch):
+    saved, seen = [], []
+    monkeypatch.setattr(TrainingState, "save", lambda self, done, history: saved.append(done))
+    state = TrainingState(ResumeFile(tmp_path / "p.pt", {}), epochs=3, progress=lambda d, t: seen.append((d, t)))
+    for k in (1, 2, 3):
+        state.epoch_done(k, [])
+    assert saved == [1, 2] and seen == [(1, 3), (2, 3), (3, 3)]
+
+
 def test_without_a_resume_file_the_state_does_nothing(tmp_path):
     model, _, state = _train(None)
     assert state.path is None and state.resumed_from == 0 and not list(tmp_path.iterdir())
@@ -141,8 +150,11 @@ def test_an_interrupted_competitor_fit_resumes_to_the_uninterrupted_scores(name,
     assert res.path.is_file()
     resumed = registry.create(name, profile="ci", **overrides)
     resumed.resume = res
+    seen = []
+    resumed.epoch_progress = lambda done, total: seen.append((done, total))
     resumed.fit(data, seed=2)
     assert resumed.resumed_from_epoch == 1 and whole.resumed_from_epoch == 0 and not res.path.exists()
+    assert seen == [(2, 3), (3, 3)]                                            # progress after each resumed epoch
     np.testing.assert_array_equal(resumed.scores(frames, data.windows), whole.scores(frames, data.windows))
 
 

@@ -92,14 +92,13 @@ class ToyEpochs(ToyCentroid):
         shift = torch.nn.Parameter(torch.zeros(self.centres.shape, dtype=torch.float64))
         rng = np.random.default_rng(seed)
         state = TrainingState(self.resume, modules={"shift": torch.nn.ParameterList([shift])},
-                              generators={"rng": rng})
+                              generators={"rng": rng}, epochs=3, progress=self.epoch_progress)
         start, history = state.restore()
         for epoch in range(start, 3):
             with torch.no_grad():
                 shift += torch.from_numpy(rng.normal(size=self.centres.shape))
             history.append(epoch)
-            if epoch + 1 < 3:
-                state.save(epoch + 1, history)
+            state.epoch_done(epoch + 1, history)
         state.finish()
         self.resumed_from_epoch = state.resumed_from
         self.centres = self.centres + shift.detach().numpy()
@@ -123,7 +122,9 @@ def test_an_interrupted_job_resumes_its_fit_from_the_run_folder(ctx, tmp_path, m
         with pytest.raises(KeyboardInterrupt):
             run_sweep([job], ctx)
     assert ctx.resume_path(job).is_file() and not ctx.record_path(job).exists()
-    rec = run_sweep([job], ctx)[0]
+    seen = []
+    rec = run_sweep([job], ctx, epoch_progress=lambda j, done, total: seen.append((j.key, done, total)))[0]
+    assert seen == [(job.key, 3, 3)]                                           # only the epoch left to run
     assert rec["fit_resumed_from_epoch"] == 2 and not ctx.resume_path(job).exists()
     assert "fit_resumed_from_epoch" not in whole
     for h in ("1", "10"):

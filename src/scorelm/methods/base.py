@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import Any, Optional
+from typing import Any, Callable, Optional
 
 import numpy as np
 
@@ -65,6 +65,9 @@ class Method(ABC):
         # SCORE keeps its pretraining state beside its encoder cache instead (it is shared by studies).
         self.resume: Optional[ResumeFile] = None
         self.resumed_from_epoch = 0
+        # progress(epochs done, epochs) after each training epoch, when the caller wants it (the sweep's
+        # local executor shows it); fits without epochs never call it.
+        self.epoch_progress: Optional[Callable[[int, int], None]] = None
 
     @abstractmethod
     def fit(self, data: FitData, seed: int) -> "Method":

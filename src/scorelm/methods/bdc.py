@@ -275,7 +275,7 @@ class BDC(RDSequenceMethod):
         training = AdversarialWindowTraining(nets, nets.perturbation, cfg.lr, cfg.weight_decay, "BDC")
         self.history = training.run(tw, get, rng, cfg, main_loss=main_loss, perturbation_gap=stage1_coral,
                                     gap_weight=cfg.coral_weight, gap_name="coral",
-                                    resume=self.resume)
+                                    resume=self.resume, progress=self.epoch_progress)
         self.resumed_from_epoch = training.state.resumed_from
         nets.eval()
         self.nets = nets

@@ -208,10 +208,11 @@ def train_epochs(model: nn.Module, optimizer: torch.optim.Optimizer, epochs: int
     step_fn(batch_indices) -> scalar loss tensor (the model is in train mode).
     before_step: optional hook run after backward, before ``optimizer.step()`` (e.g. clipping).
     state: the fit's resumable state (``resume.py``; it must hold ``model``, ``optimizer`` and the
-    generators ``order_fn`` draws from): restored first, saved after every epoch, removed at the end.
+    generators ``order_fn`` draws from, and ``epochs``): restored first, saved after every epoch,
+    removed at the end.
     Returns the mean loss of every epoch.
     """
-    state = state if state is not None else TrainingState(None)
+    state = state if state is not None else TrainingState(None, epochs=epochs)
     start, history = state.restore()
     for epoch in range(start, epochs):
         model.train()
@@ -228,8 +229,7 @@ def train_epochs(model: nn.Module, optimizer: torch.optim.Optimizer, epochs: int
             total += float(loss.detach()) * len(batch)
             count += len(batch)
         history.append(total / max(count, 1))
-        if epoch + 1 < epochs:
-            state.save(epoch + 1, history)
+        state.epoch_done(epoch + 1, history)
     model.eval()
     state.finish()
     return history

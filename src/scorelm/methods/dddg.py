@@ -297,7 +297,7 @@ class DDDG(Method):
         opt_mask = adam(nets.masker, nets.masked)
         state = TrainingState(self.resume, modules={"nets": nets},
                               optimizers={"main": opt_main, "full": opt_full, "mask": opt_mask},
-                              generators={"order": rng})
+                              generators={"order": rng}, epochs=cfg.epochs, progress=self.epoch_progress)
         start, history = state.restore()
         self.loss_history = [tuple(h) for h in history]
         self.resumed_from_epoch = state.resumed_from
@@ -315,8 +315,7 @@ class DDDG(Method):
                 sums += (l1, l2, l3)
                 n_steps += 1
             self.loss_history.append(tuple(float(v) for v in sums / max(n_steps, 1)))
-            if epoch + 1 < cfg.epochs:
-                state.save(epoch + 1, self.loss_history)
+            state.epoch_done(epoch + 1, self.loss_history)
         state.finish()
         nets.eval()
         self.fit_seconds = time.perf_counter() - t0

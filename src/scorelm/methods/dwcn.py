@@ -269,7 +269,8 @@ class DWCN(RDSequenceMethod):
         training = AdversarialWindowTraining(nets, nets.perturbation, cfg.lr, cfg.weight_decay, "DWCN")
         self.history = training.run(tw, get, rng, cfg, main_loss=main_loss, perturbation_gap=stage1_gram_gap,
                                     gap_weight=cfg.gram_weight, gap_name="gram_gap",
-                                    resume=self.resume, generators={"perturbation": gen})
+                                    resume=self.resume, generators={"perturbation": gen},
+                                    progress=self.epoch_progress)
         self.resumed_from_epoch = training.state.resumed_from
         nets.eval()
         self.nets = nets

@@ -359,7 +359,8 @@ class RadrNetDSCI(Method):
         steps_per_epoch = max(1, sum(1 for s in range(0, per_epoch, cfg.batch_size) if per_epoch - s >= 2))
         sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.epochs * steps_per_epoch)
         state = TrainingState(self.resume, modules={"model": model}, optimizers={"adamw": opt},
-                              schedulers={"cosine": sched}, generators={"order": rng})
+                              schedulers={"cosine": sched}, generators={"order": rng}, epochs=cfg.epochs,
+                              progress=self.epoch_progress)
         start, self.history = state.restore()
         self.resumed_from_epoch = state.resumed_from
         for epoch in range(start, cfg.epochs):
@@ -387,8 +388,7 @@ class RadrNetDSCI(Method):
                 total += float(loss.detach()) * len(b)
                 count += len(b)
             self.history.append(total / max(count, 1))
-            if epoch + 1 < cfg.epochs:
-                state.save(epoch + 1, self.history)
+            state.epoch_done(epoch + 1, self.history)
         state.finish()
         model.eval()
         self.model = model

@@ -179,7 +179,7 @@ class RDMapMethod(Method):
             return self.loss(model, x_all[b], y_all[b], d_all[b])
 
         state = TrainingState(self.resume, modules={"model": model}, optimizers={"optimizer": opt},
-                              generators={"order": rng})
+                              generators={"order": rng}, epochs=self.config.epochs, progress=self.epoch_progress)
         self.loss_history = train_epochs(model, opt, self.config.epochs, lambda _e: balanced_order(ex.labels, rng),
                                          self.config.batch_size, step, state=state)
         self.resumed_from_epoch = state.resumed_from

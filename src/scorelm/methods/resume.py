@@ -15,12 +15,12 @@ identity, input shapes); a file of another fit, or one that cannot be read, is r
 error naming it. Without a :class:`ResumeFile` every call is a no-op.
 
     state = TrainingState(method.resume, modules={"model": model}, optimizers={"opt": opt},
-                          generators={"rng": rng})
+                          generators={"rng": rng}, epochs=epochs, progress=method.epoch_progress)
     start, history = state.restore()
     for epoch in range(start, epochs):
         ...
         history.append(...)
-        state.save(epoch + 1, history)
+        state.epoch_done(epoch + 1, history)      # saves (but after the last epoch) and reports progress
     state.finish()
 """
 from __future__ import annotations
@@ -30,7 +30,7 @@ import os
 import random
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, Callable, Optional
 
 import numpy as np
 import torch
@@ -95,8 +95,11 @@ class TrainingState:
     """The resumable state of one training loop (see the module docstring)."""
 
     def __init__(self, resume: Optional[ResumeFile], *, modules: dict | None = None, optimizers: dict | None = None,
-                 schedulers: dict | None = None, generators: dict | None = None):
+                 schedulers: dict | None = None, generators: dict | None = None, epochs: Optional[int] = None,
+                 progress: Optional[Callable[[int, int], None]] = None):
         self.resume = resume
+        self.epochs = epochs                               # the loop's length (progress; no save after the last)
+        self.progress = progress                           # progress(epochs done, epochs) after every epoch
         self.modules = dict(modules or {})
         self.optimizers = dict(optimizers or {})
         self.schedulers = dict(schedulers or {})
@@ -155,6 +158,13 @@ class TrainingState:
                  "global_rng": _global_rng_state()}
         with atomic_path(self.resume.path, ".part") as tmp:
             torch.save(state, tmp)
+
+    def epoch_done(self, epochs_done: int, history: list) -> None:
+        """After an epoch: save the state (unless it was the last epoch) and report progress."""
+        if self.epochs is None or epochs_done < self.epochs:
+            self.save(epochs_done, history)
+        if self.progress is not None:
+            self.progress(int(epochs_done), int(self.epochs if self.epochs is not None else epochs_done))
 
     def finish(self) -> None:
         """Remove the state file: the fit is complete."""

@@ -152,13 +152,15 @@ class AdversarialWindowTraining:
 
     def run(self, tw: TrainingWindows, get: Callable[[np.ndarray], np.ndarray], rng: np.random.Generator,
             cfg, *, main_loss: MainLoss, perturbation_gap: PerturbationGap, gap_weight: float,
-            gap_name: str, resume: Optional[ResumeFile] = None,
-            generators: Optional[dict] = None) -> list[dict]:
+            gap_name: str, resume: Optional[ResumeFile] = None, generators: Optional[dict] = None,
+            progress: Optional[Callable[[int, int], None]] = None) -> list[dict]:
         """``resume``: keep the loop's state after every epoch there and continue from it (``resume.py``);
-        ``generators``: further random generators the losses draw from (``rng`` is always kept)."""
+        ``generators``: further random generators the losses draw from (``rng`` is always kept);
+        ``progress(epochs done, epochs)`` after every epoch."""
         self.state = TrainingState(resume, modules={"nets": self.nets},
                                    optimizers={"main": self.opt_main, "perturbation": self.opt_pert},
-                                   generators={"windows": rng, **(generators or {})})
+                                   generators={"windows": rng, **(generators or {})}, epochs=cfg.epochs,
+                                   progress=progress)
         start, history = self.state.restore()
         for epoch in range(start, cfg.epochs):
             self.nets.train()
@@ -183,8 +185,7 @@ class AdversarialWindowTraining:
                 sums += [float(loss.detach()), float(ce.detach()), float(gap.detach())]
                 steps += 1
             history.append(dict(zip(("loss", "ce", gap_name), (sums / max(steps, 1)).tolist())))
-            if epoch + 1 < cfg.epochs:
-                self.state.save(epoch + 1, history)
+            self.state.epoch_done(epoch + 1, history)
         self.state.finish()
         return history
 

@@ -217,8 +217,13 @@ def horizon_decisions(h: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.n
             np.asarray(h.get("start_index", [])))
 
 
-def run_job(job: Job, ctx: SweepContext, force: bool = False) -> dict:
-    """Fit one method on one fold's source data and score its target windows; write the record."""
+EpochProgress = Callable[[Job, int, int], None]   # (job, epochs done, epochs) after each training epoch
+
+
+def run_job(job: Job, ctx: SweepContext, force: bool = False, epoch_progress: EpochProgress | None = None) -> dict:
+    """Fit one method on one fold's source data and score its target windows; write the record.
+
+    ``epoch_progress`` is called after each training epoch of the fit (methods that train in epochs)."""
     path = ctx.record_path(job)
     frames = load_frames(ctx)
     ident = frames_identity(ctx)
@@ -231,6 +236,8 @@ def run_job(job: Job, ctx: SweepContext, force: bool = False) -> dict:
     selections = selections_for(ctx, frames) if job.budget is not None else None
     built = source_fit_data(frames, fold, job.budget, job.resample, selections)
     method = registry.create(job.method, profile=job.profile, **dict(job.overrides))
+    if epoch_progress is not None:
+        method.epoch_progress = lambda done, total: epoch_progress(job, done, total)
     with encoder_cache(Path(ctx.out_dir) / "encoder_cache"):
         return _run_fitted(job, ctx, path, frames, fold, built, ident, method)
 
@@ -384,8 +391,12 @@ def _run_one(args):
 
 
 def run_sweep(jobs: list[Job], ctx: SweepContext, executor: str = "local", workers: int = 1,
-              address: str | None = None, progress: Callable[[Job, dict], None] | None = None) -> list[dict]:
-    """Run every job not yet done; returns all records (old and new), in job order."""
+              address: str | None = None, progress: Callable[[Job, dict], None] | None = None,
+              epoch_progress: EpochProgress | None = None) -> list[dict]:
+    """Run every job not yet done; returns all records (old and new), in job order.
+
+    ``progress(job, record)`` after each job; ``epoch_progress(job, epochs done, epochs)`` after each
+    training epoch, with the local (in-process) executor only."""
     Path(ctx.jobs_dir).mkdir(parents=True, exist_ok=True)
     ident = frames_identity(ctx) if jobs else None
     # raises on a record of another profile or other token stores
@@ -393,7 +404,7 @@ def run_sweep(jobs: list[Job], ctx: SweepContext, executor: str = "local", worke
     todo = [j for j, r in records.items() if r is None]
     if executor == "local" or (executor == "process" and workers <= 1):
         for j in todo:
-            records[j] = rec = run_job(j, ctx)
+            records[j] = rec = run_job(j, ctx, epoch_progress=epoch_progress)
             if progress:
                 progress(j, rec)
     elif executor == "process":

@@ -110,7 +110,11 @@ def test_an_interrupted_fit_resumes_its_pretraining_from_the_cache_folder(fit_sp
     with pytest.raises(KeyboardInterrupt):
         m.fit(data, seed=1)
     assert [p.suffixes[-2:] for p in cache.iterdir()] == [[".resume", ".pt"]]
-    resumed, _, _, _ = fit_tiny(fit_split, seed=1, epochs=3)
-    assert resumed.resumed_from_epoch == 2 and not resumed.encoder_from_cache
+    data, _, _, _ = fit_split()
+    resumed = registry.create("score", profile="ci", epochs=3, batch_frames=16)
+    seen = []
+    resumed.epoch_progress = lambda done, total: seen.append((done, total))
+    resumed.fit(data, seed=1)
+    assert resumed.resumed_from_epoch == 2 and not resumed.encoder_from_cache and seen == [(3, 3)]
     assert np.array_equal(resumed.scores(tgt, tw), whole.scores(tgt, tw))
     assert [p.suffix for p in cache.iterdir()] == [".safetensors"]

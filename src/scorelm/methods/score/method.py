@@ -219,6 +219,19 @@ class ScoreMethod(Method):
                                              f"got {frames.tokens.shape[2]}")
         return cfg
 
+    def _pretrain_progress(self) -> Optional[ProgressFn]:
+        """The per-epoch callback of pretraining: ``progress`` (with the loss terms) and ``epoch_progress``."""
+        stats_cb, epoch_cb = self.progress, self.epoch_progress
+        if stats_cb is None and epoch_cb is None:
+            return None
+
+        def both(epoch: int, n_epochs: int, stats: dict) -> None:
+            if stats_cb is not None:
+                stats_cb(epoch, n_epochs, stats)
+            if epoch_cb is not None:
+                epoch_cb(epoch, n_epochs)
+        return both
+
     def fit(self, data: FitData, seed: int) -> "ScoreMethod":
         frames = data.frames
         enc_cfg = self.encoder_config(frames)
@@ -230,7 +243,7 @@ class ScoreMethod(Method):
         if cached is None:
             self.standardiser = Standardiser.fit(frames.tokens, frames.mask, self.config.std_floor)
             x = self.standardiser.transform(frames.tokens)
-            self.encoder, info = pretrain(x, frames.mask, enc_cfg, self.config.pretrain, seed, self.progress,
+            self.encoder, info = pretrain(x, frames.mask, enc_cfg, self.config.pretrain, seed, self._pretrain_progress(),
                                           resume=_resume_path(self, frames))
             self.history = info["history"]
             self.resumed_from_epoch = info["resumed_from"]

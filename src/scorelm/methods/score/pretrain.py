@@ -332,7 +332,7 @@ def pretrain(tokens: np.ndarray, mask: np.ndarray, enc_cfg: EncoderConfig, pcfg:
     msk = torch.from_numpy(np.ascontiguousarray(mask, bool))
     state = TrainingState(None if resume is None else ResumeFile(resume, _resume_fingerprint(tokens, enc_cfg, pcfg, seed)),
                           modules={"encoder": encoder, "head": head}, optimizers={"adamw": opt},
-                          schedulers={"cosine": sched}, generators={"pretraining": gen})
+                          schedulers={"cosine": sched}, generators={"pretraining": gen}, epochs=pcfg.epochs)
     start, history = state.restore()
     encoder.train()
     head.train()
@@ -357,8 +357,7 @@ def pretrain(tokens: np.ndarray, mask: np.ndarray, enc_cfg: EncoderConfig, pcfg:
         mean_stats = {k: v / max(1, n_steps) for k, v in sums.items()}
         mean_stats["epoch"] = epoch + 1
         history.append(mean_stats)
-        if epoch + 1 < pcfg.epochs:
-            state.save(epoch + 1, history)
+        state.epoch_done(epoch + 1, history)
         if progress is not None:
             progress(epoch + 1, pcfg.epochs, mean_stats)
     encoder.eval()
