@@ -93,6 +93,46 @@ def test_epoch_done_reports_progress_and_saves_all_but_the_last_epoch(tmp_path, 
     assert saved == [1, 2] and seen == [(1, 3), (2, 3), (3, 3)]
 
 
+class _Clock:
+    """A stand-in clock whose reading the test sets (no real time is read)."""
+
+    def __init__(self):
+        self.now = 0.0
+
+    def __call__(self):
+        return self.now
+
+
+def test_a_resumed_state_adds_the_earlier_sittings_training_seconds(tmp_path):
+    res, clock = ResumeFile(tmp_path / "s.pt", {"job": "clock"}), _Clock()
+    first = TrainingState(res, epochs=3, clock=clock)
+    first.restore()
+    clock.now = 10.0
+    first.epoch_done(1, [1])
+    clock.now = 25.0
+    first.epoch_done(2, [1, 2])                      # a sitting that stops here spent 25 s on 2 epochs
+    clock.now = 1000.0                               # the pause between sittings is not training time
+    second = TrainingState(res, epochs=3, clock=clock)
+    assert second.restore() == (2, [1, 2]) and second.resumed == resume_mod.Resumed(2, 25.0)
+    clock.now = 1007.0
+    second.save(3, [1, 2, 3])
+    assert TrainingState(res, clock=clock).restore()[0] == 3
+    assert torch.load(res.path, weights_only=True)["seconds"] == 32.0
+    assert TrainingState(None).resumed == resume_mod.Resumed(0, 0.0)
+
+
+def test_a_state_written_without_seconds_resumes_with_unknown_earlier_seconds(tmp_path):
+    res = ResumeFile(tmp_path / "old.pt", {"job": "old"})
+    TrainingState(res).save(1, [0.5])
+    state = torch.load(res.path, weights_only=True)
+    del state["seconds"]                              # the layout before the seconds were kept
+    torch.save(state, res.path)
+    restored = TrainingState(res)
+    assert restored.restore() == (1, [0.5]) and restored.resumed == resume_mod.Resumed(1, None)
+    restored.save(2, [0.5, 0.4])
+    assert torch.load(res.path, weights_only=True)["seconds"] is None
+
+
 def test_without_a_resume_file_the_state_does_nothing(tmp_path):
     model, _, state = _train(None)
     assert state.path is None and state.resumed_from == 0 and not list(tmp_path.iterdir())
@@ -153,7 +193,7 @@ def test_an_interrupted_competitor_fit_resumes_to_the_uninterrupted_scores(name,
     seen = []
     resumed.epoch_progress = lambda done, total: seen.append((done, total))
     resumed.fit(data, seed=2)
-    assert resumed.resumed_from_epoch == 1 and whole.resumed_from_epoch == 0 and not res.path.exists()
+    assert resumed.resumed.epochs == 1 and whole.resumed.epochs == 0 and not res.path.exists()
     assert seen == [(2, 3), (3, 3)]                                            # progress after each resumed epoch
     np.testing.assert_array_equal(resumed.scores(frames, data.windows), whole.scores(frames, data.windows))
 
@@ -175,5 +215,5 @@ def test_an_interrupted_radrnet_fit_resumes_to_the_uninterrupted_scores(tmp_path
     resumed = registry.create("radrnet", profile="ci", **kw)
     resumed.resume = res
     resumed.fit(data, seed=1)
-    assert resumed.resumed_from_epoch == 1
+    assert resumed.resumed.epochs == 1
     np.testing.assert_array_equal(resumed.scores(fs, data.windows), whole.scores(fs, data.windows))

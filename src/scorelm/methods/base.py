@@ -14,7 +14,7 @@ import numpy as np
 
 from ..frameset import FrameSet
 from ..recordings import Fault
-from .resume import ResumeFile
+from .resume import ResumeFile, Resumed
 
 # Environment variable naming a folder where methods may keep label-free fits (SCORE's pretrained
 # encoder) keyed by source data, seed and configuration; the sweep points it at each run's folder.
@@ -61,10 +61,11 @@ class Method(ABC):
         self.profile = profile
         self.overrides = overrides
         # Per-epoch resume (``resume.py``): the sweep sets ``resume`` before ``fit``; a fit whose loop
-        # keeps a TrainingState there continues an interrupted fit and sets ``resumed_from_epoch``.
-        # SCORE keeps its pretraining state beside its encoder cache instead (it is shared by studies).
+        # keeps a TrainingState there continues an interrupted fit and sets ``resumed`` (the state's
+        # ``TrainingState.resumed``: restored epochs and the earlier sittings' seconds). Without
+        # ``resume``, SCORE keeps its pretraining state beside its encoder cache (shared by studies).
         self.resume: Optional[ResumeFile] = None
-        self.resumed_from_epoch = 0
+        self.resumed = Resumed()
         # progress(epochs done, epochs) after each training epoch, when the caller wants it (the sweep's
         # local executor shows it); fits without epochs never call it.
         self.epoch_progress: Optional[Callable[[int, int], None]] = None

@@ -276,7 +276,7 @@ class BDC(RDSequenceMethod):
         self.history = training.run(tw, get, rng, cfg, main_loss=main_loss, perturbation_gap=stage1_coral,
                                     gap_weight=cfg.coral_weight, gap_name="coral",
                                     resume=self.resume, progress=self.epoch_progress)
-        self.resumed_from_epoch = training.state.resumed_from
+        self.resumed = training.state.resumed
         nets.eval()
         self.nets = nets
         self.fit_seconds = time.perf_counter() - t0

@@ -300,7 +300,7 @@ class DDDG(Method):
                               generators={"order": rng}, epochs=cfg.epochs, progress=self.epoch_progress)
         start, history = state.restore()
         self.loss_history = [tuple(h) for h in history]
-        self.resumed_from_epoch = state.resumed_from
+        self.resumed = state.resumed
         for epoch in range(start, cfg.epochs):
             nets.train()
             use_masks = epoch >= cfg.warmup_epochs

@@ -271,7 +271,7 @@ class DWCN(RDSequenceMethod):
                                     gap_weight=cfg.gram_weight, gap_name="gram_gap",
                                     resume=self.resume, generators={"perturbation": gen},
                                     progress=self.epoch_progress)
-        self.resumed_from_epoch = training.state.resumed_from
+        self.resumed = training.state.resumed
         nets.eval()
         self.nets = nets
         self.fit_seconds = time.perf_counter() - t0

@@ -362,7 +362,7 @@ class RadrNetDSCI(Method):
                               schedulers={"cosine": sched}, generators={"order": rng}, epochs=cfg.epochs,
                               progress=self.epoch_progress)
         start, self.history = state.restore()
-        self.resumed_from_epoch = state.resumed_from
+        self.resumed = state.resumed
         for epoch in range(start, cfg.epochs):
             model.train()
             if cfg.balanced:

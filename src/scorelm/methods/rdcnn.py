@@ -182,7 +182,7 @@ class RDMapMethod(Method):
                               generators={"order": rng}, epochs=self.config.epochs, progress=self.epoch_progress)
         self.loss_history = train_epochs(model, opt, self.config.epochs, lambda _e: balanced_order(ex.labels, rng),
                                          self.config.batch_size, step, state=state)
-        self.resumed_from_epoch = state.resumed_from
+        self.resumed = state.resumed
         model.eval()
         self.fit_seconds = time.perf_counter() - t0
         return self

@@ -10,6 +10,10 @@ file calls :meth:`TrainingState.restore` and continues from the last finished ep
 interrupted and resumed fit ends with exactly the weights of an uninterrupted one (CPU; the
 kernels are deterministic). :meth:`TrainingState.finish` removes the file at the end.
 
+The file also keeps the training seconds of the sittings so far (up to their last saved epoch),
+so a resumed fit can say what it cost in all: :attr:`TrainingState.resumed` (a :class:`Resumed`)
+holds the restored epochs and those earlier seconds.
+
 The file carries a fingerprint of the fit it belongs to (JSON-ready: job, configuration, data
 identity, input shapes); a file of another fit, or one that cannot be read, is refused with an
 error naming it. Without a :class:`ResumeFile` every call is a no-op.
@@ -28,6 +32,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Optional
@@ -47,6 +52,18 @@ def json_safe(obj: Any) -> Any:
     if isinstance(obj, (list, tuple)):
         return [json_safe(v) for v in obj]
     return obj
+
+
+@dataclass(frozen=True)
+class Resumed:
+    """What a fit restored: finished epochs, and the training seconds the earlier sittings spent on them.
+
+    ``seconds`` is None for a state written before the file kept seconds. A fresh fit has
+    ``Resumed()`` (0 epochs, 0 s).
+    """
+
+    epochs: int = 0
+    seconds: Optional[float] = 0.0
 
 
 @dataclass(frozen=True)
@@ -96,7 +113,7 @@ class TrainingState:
 
     def __init__(self, resume: Optional[ResumeFile], *, modules: dict | None = None, optimizers: dict | None = None,
                  schedulers: dict | None = None, generators: dict | None = None, epochs: Optional[int] = None,
-                 progress: Optional[Callable[[int, int], None]] = None):
+                 progress: Optional[Callable[[int, int], None]] = None, clock: Callable[[], float] = time.monotonic):
         self.resume = resume
         self.epochs = epochs                               # the loop's length (progress; no save after the last)
         self.progress = progress                           # progress(epochs done, epochs) after every epoch
@@ -106,14 +123,28 @@ class TrainingState:
         self.generators = dict(generators or {})
         for g in self.generators.values():
             _generator_state(g)                            # unsupported generator types fail here, not at epoch 1
-        self.resumed_from = 0                              # epochs the restored file held (0: a fresh fit)
+        self.resumed = Resumed()                           # what the restored file held (a fresh fit: nothing)
+        self._clock = clock                                # seconds of this sitting (tests pass a stand-in clock)
+        self._t0 = clock()
 
     @property
     def path(self) -> Optional[Path]:
         return None if self.resume is None else self.resume.path
 
+    @property
+    def resumed_from(self) -> int:
+        """Epochs the restored file held (0: a fresh fit)."""
+        return self.resumed.epochs
+
+    def _seconds(self) -> Optional[float]:
+        """Training seconds of all sittings until now (None when an earlier sitting's are unknown)."""
+        if self.resumed.seconds is None:
+            return None
+        return self.resumed.seconds + (self._clock() - self._t0)
+
     def restore(self) -> tuple[int, list]:
         """(epochs already done, history so far); (0, []) when there is nothing to resume."""
+        self._t0 = self._clock()
         if self.resume is None or not self.resume.path.is_file():
             return 0, []
         path = self.resume.path
@@ -141,8 +172,10 @@ class TrainingState:
         for name, g in self.generators.items():
             _set_generator_state(g, state["generators"][name])
         _set_global_rng_state(state["global_rng"])
-        self.resumed_from = int(state["epoch"])
-        return self.resumed_from, list(state["history"])
+        seconds = state.get("seconds")                     # absent in states written before it was kept
+        self.resumed = Resumed(int(state["epoch"]), None if seconds is None else float(seconds))
+        self._t0 = self._clock()
+        return self.resumed.epochs, list(state["history"])
 
     def save(self, epochs_done: int, history: list) -> None:
         """Write the state after ``epochs_done`` finished epochs (atomic)."""
@@ -155,7 +188,7 @@ class TrainingState:
                  "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
                  "schedulers": {k: s.state_dict() for k, s in self.schedulers.items()},
                  "generators": {k: _generator_state(g) for k, g in self.generators.items()},
-                 "global_rng": _global_rng_state()}
+                 "global_rng": _global_rng_state(), "seconds": self._seconds()}
         with atomic_path(self.resume.path, ".part") as tmp:
             torch.save(state, tmp)
 

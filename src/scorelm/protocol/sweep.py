@@ -310,8 +310,11 @@ def _run_fitted(job: Job, ctx: SweepContext, path: Path, frames: FrameSet, fold:
     t0 = time.perf_counter()
     method.fit(data, job.seed)
     record["fit_seconds"] = time.perf_counter() - t0
-    if getattr(method, "resumed_from_epoch", 0):       # fit_seconds then covers only the resumed epochs
-        record["fit_resumed_from_epoch"] = int(method.resumed_from_epoch)
+    if method.resumed.epochs:                          # fit_seconds then covers only this sitting
+        record["fit_resumed_from_epoch"] = int(method.resumed.epochs)
+        if method.resumed.seconds is not None:         # the earlier sittings' training, to their last saved epoch
+            record["fit_seconds_earlier"] = float(method.resumed.seconds)
+            record["fit_seconds_total"] = record["fit_seconds"] + float(method.resumed.seconds)
     record["config"] = method.config_dict()
     record["config_hash"] = hashlib.sha256(json.dumps([job.to_dict(), record["config"], ident],
                                                       sort_keys=True, default=str).encode()).hexdigest()[:16]

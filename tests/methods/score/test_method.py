@@ -115,6 +115,40 @@ def test_an_interrupted_fit_resumes_its_pretraining_from_the_cache_folder(fit_sp
     seen = []
     resumed.epoch_progress = lambda done, total: seen.append((done, total))
     resumed.fit(data, seed=1)
-    assert resumed.resumed_from_epoch == 2 and not resumed.encoder_from_cache and seen == [(3, 3)]
+    assert resumed.resumed.epochs == 2 and not resumed.encoder_from_cache and seen == [(3, 3)]
+    assert np.array_equal(resumed.scores(tgt, tw), whole.scores(tgt, tw))
+    assert [p.suffix for p in cache.iterdir()] == [".safetensors"]
+
+
+def test_a_fit_given_a_resume_file_keeps_its_pretraining_state_there_not_in_the_cache(fit_split, tmp_path,
+                                                                                          monkeypatch):
+    from scorelm.errors import DataError
+    from scorelm.methods.base import ENCODER_CACHE_ENV
+    from scorelm.methods.resume import ResumeFile
+
+    cache = tmp_path / "cache"
+    monkeypatch.setenv(ENCODER_CACHE_ENV, str(cache))
+    whole, tgt, tw, _ = fit_tiny(fit_split, seed=1, epochs=3)
+    for f in cache.iterdir():
+        f.unlink()
+    res = ResumeFile(tmp_path / "run" / "resume" / "job.pt", {"job": "score-fold"})
+
+    def stop_after_two(epoch, n_epochs, stats):
+        if epoch == 2:
+            raise KeyboardInterrupt
+    data, _, _, _ = fit_split()
+    m = registry.create("score", profile="ci", epochs=3, batch_frames=16)
+    m.resume, m.progress = res, stop_after_two
+    with pytest.raises(KeyboardInterrupt):
+        m.fit(data, seed=1)
+    assert res.path.is_file() and not list(cache.iterdir())     # the caller's place; nothing beside the cache
+    other = registry.create("score", profile="ci", epochs=3, batch_frames=16)
+    other.resume = ResumeFile(res.path, {"job": "another-fold"})
+    with pytest.raises(DataError, match="another fit"):
+        other.fit(fit_split()[0], seed=1)                        # the caller's fingerprint is part of the state's
+    resumed = registry.create("score", profile="ci", epochs=3, batch_frames=16)
+    resumed.resume = res
+    resumed.fit(fit_split()[0], seed=1)
+    assert resumed.resumed.epochs == 2 and not res.path.exists()
     assert np.array_equal(resumed.scores(tgt, tw), whole.scores(tgt, tw))
     assert [p.suffix for p in cache.iterdir()] == [".safetensors"]

@@ -179,7 +179,7 @@ def test_an_interrupted_pretraining_resumes_to_exactly_the_uninterrupted_weights
     assert state.is_file() and not list(tmp_path.glob("*.part"))
     torch.manual_seed(123)                                      # the resumed fit must not depend on global RNG state
     resumed, hr = pretrain(tok, mask, cfg, pcfg, seed=3, resume=state)
-    assert hr["resumed_from"] == 2 and hw["resumed_from"] == 0
+    assert hr["resumed"].epochs == 2 and hw["resumed"].epochs == 0
     assert hr["history"] == hw["history"] and not state.exists()
     for (k, a), b in zip(whole.state_dict().items(), resumed.state_dict().values()):
         assert torch.equal(a, b), k

@@ -20,6 +20,8 @@ Fitted parts for the language stage: ``standardiser``, ``encoder``, ``readout``,
 from __future__ import annotations
 
 import hashlib
+import json
+import os
 from collections import OrderedDict
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -34,6 +36,7 @@ from ...profiles import check_profile
 from ...radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE, TokenLayout
 from ..base import ENCODER_CACHE_ENV, FitData, Method
 from ..registry import register
+from ..resume import Resumed
 from .encoder import VARIANTS, EncoderConfig, ScoreEncoder, count_parameters, embed_frames
 from .pretrain import PretrainConfig, ProgressFn, Standardiser, pretrain
 from .readout import FAULT_CLASSES, DirectionalReadout, window_means
@@ -102,9 +105,7 @@ def _layout_from(frames: FrameSet, override: Any) -> TokenLayout:
 
 
 def _cache_key(method: "ScoreMethod", frames: FrameSet) -> str:
-    import hashlib
-    import json
-
+    """Key of one pretraining: sha256 of the source tokens and mask, the seed and the configuration."""
     h = hashlib.sha256()
     h.update(np.ascontiguousarray(frames.tokens).tobytes())
     h.update(np.ascontiguousarray(frames.mask).tobytes())
@@ -112,55 +113,60 @@ def _cache_key(method: "ScoreMethod", frames: FrameSet) -> str:
     return h.hexdigest()[:24]
 
 
-def _cache_load(method: "ScoreMethod", frames: FrameSet, enc_cfg: EncoderConfig) -> Optional[bool]:
-    import os
-    from pathlib import Path
+@dataclass(frozen=True)
+class EncoderCache:
+    """One fit's place in the encoder cache: the folder (``ENCODER_CACHE_ENV``) and the fit's key.
 
-    root = os.environ.get(ENCODER_CACHE_ENV)
-    if not root:
-        return None
-    path = Path(root) / f"{_cache_key(method, frames)}.safetensors"
-    if not path.is_file():
-        return None
-    from safetensors.numpy import load_file
+    The key hashes the fold's source tokens (tens of MB at the paper profile), so a fit builds
+    this once (:meth:`for_fit`) and passes it on. ``root`` None: no cache folder is set, and
+    nothing is loaded, stored or resumed here.
+    """
 
-    t = load_file(str(path))
-    enc = ScoreEncoder(enc_cfg)
-    enc.load_state_dict({k[len("encoder."):]: torch.from_numpy(v) for k, v in t.items() if k.startswith("encoder.")})
-    enc.eval()
-    method.encoder = enc
-    method.standardiser = Standardiser(t["standardiser.mean"], t["standardiser.scale"])
-    method.history = []
-    return True
+    root: Optional[Path]
+    key: str
 
+    @classmethod
+    def for_fit(cls, method: "ScoreMethod", frames: FrameSet) -> "EncoderCache":
+        root = os.environ.get(ENCODER_CACHE_ENV)
+        return cls(Path(root) if root else None, _cache_key(method, frames))
 
-def _resume_path(method: "ScoreMethod", frames: FrameSet) -> Optional[Path]:
-    """Where an interrupted pretraining of this key keeps its state (None when no cache folder is set)."""
-    import os
+    @property
+    def weights_path(self) -> Optional[Path]:
+        return None if self.root is None else self.root / f"{self.key}.safetensors"
 
-    root = os.environ.get(ENCODER_CACHE_ENV)
-    return Path(root) / f"{_cache_key(method, frames)}.resume.pt" if root else None
+    @property
+    def resume_path(self) -> Optional[Path]:
+        """Where an interrupted pretraining of this key keeps its state when the caller names no other place."""
+        return None if self.root is None else self.root / f"{self.key}.resume.pt"
 
+    def load(self, enc_cfg: EncoderConfig) -> Optional[tuple[ScoreEncoder, Standardiser]]:
+        """The stored (encoder in eval mode, standardiser) of this key, or None."""
+        path = self.weights_path
+        if path is None or not path.is_file():
+            return None
+        from safetensors.numpy import load_file
 
-def _cache_store(method: "ScoreMethod", frames: FrameSet) -> bool:
-    """Store the fitted standardiser and encoder under their key; False when no cache folder is set."""
-    import os
-    from pathlib import Path
+        t = load_file(str(path))
+        enc = ScoreEncoder(enc_cfg)
+        enc.load_state_dict({k[len("encoder."):]: torch.from_numpy(v) for k, v in t.items() if k.startswith("encoder.")})
+        enc.eval()
+        return enc, Standardiser(t["standardiser.mean"], t["standardiser.scale"])
 
-    from safetensors.numpy import save_file
+    def store(self, encoder: ScoreEncoder, standardiser: Standardiser) -> bool:
+        """Store a fitted standardiser and encoder under this key (atomic); False when no folder is set."""
+        if self.root is None:
+            return False
+        from safetensors.numpy import save_file
 
-    from ...atomic import atomic_path
+        from ...atomic import atomic_path
 
-    root = os.environ.get(ENCODER_CACHE_ENV)
-    if not root:
-        return False
-    Path(root).mkdir(parents=True, exist_ok=True)
-    tensors = {f"encoder.{k}": v.detach().cpu().numpy().copy() for k, v in method.encoder.state_dict().items()}
-    tensors["standardiser.mean"] = np.ascontiguousarray(method.standardiser.mean)
-    tensors["standardiser.scale"] = np.ascontiguousarray(method.standardiser.scale)
-    with atomic_path(Path(root) / f"{_cache_key(method, frames)}.safetensors", ".part") as tmp:
-        save_file(tensors, str(tmp))
-    return True
+        self.root.mkdir(parents=True, exist_ok=True)
+        tensors = {f"encoder.{k}": v.detach().cpu().numpy().copy() for k, v in encoder.state_dict().items()}
+        tensors["standardiser.mean"] = np.ascontiguousarray(standardiser.mean)
+        tensors["standardiser.scale"] = np.ascontiguousarray(standardiser.scale)
+        with atomic_path(self.weights_path, ".part") as tmp:
+            save_file(tensors, str(tmp))
+        return True
 
 
 # --------------------------------------------------------------------------- embedding memo
@@ -237,20 +243,26 @@ class ScoreMethod(Method):
         enc_cfg = self.encoder_config(frames)
         self.seed = int(seed)
         self._weights_key = None
-        cached = _cache_load(self, frames, enc_cfg)
+        cache = EncoderCache.for_fit(self, frames)
+        cached = cache.load(enc_cfg)
         self.encoder_from_cache = cached is not None
-        self.resumed_from_epoch = 0
+        self.resumed = Resumed()
         if cached is None:
             self.standardiser = Standardiser.fit(frames.tokens, frames.mask, self.config.std_floor)
             x = self.standardiser.transform(frames.tokens)
+            # One resume mechanism for every method: the caller's place (the sweep's), else the cache's,
+            # so studies that share the cache (sessions, severity, label jobs) resume too.
+            resume = self.resume if self.resume is not None else cache.resume_path
             self.encoder, info = pretrain(x, frames.mask, enc_cfg, self.config.pretrain, seed, self._pretrain_progress(),
-                                          resume=_resume_path(self, frames))
+                                          resume=resume)
             self.history = info["history"]
-            self.resumed_from_epoch = info["resumed_from"]
-            if _cache_store(self, frames):
-                self._weights_key = _cache_key(self, frames)
+            self.resumed = info["resumed"]
+            if cache.store(self.encoder, self.standardiser):
+                self._weights_key = cache.key
         else:
-            self._weights_key = _cache_key(self, frames)
+            self.encoder, self.standardiser = cached
+            self.history = []
+            self._weights_key = cache.key
             x = self.standardiser.transform(frames.tokens)
         self._weights_of = (id(self.encoder), id(self.standardiser))
         z = self._embed_standardised(x, frames.mask)

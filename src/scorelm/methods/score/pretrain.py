@@ -34,7 +34,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Callable, Optional, Union
 
 import numpy as np
 import torch
@@ -305,16 +305,27 @@ def _resume_fingerprint(tokens: np.ndarray, enc_cfg: EncoderConfig, pcfg: Pretra
             "pretrain": asdict(pcfg), "seed": int(seed)}
 
 
+def _resume_file(resume: Union[Path, ResumeFile, None], fingerprint: dict) -> Optional[ResumeFile]:
+    """The pretraining's resume file: ``resume``'s place, its fingerprint (if any) plus this fit's."""
+    if resume is None:
+        return None
+    if isinstance(resume, ResumeFile):
+        return ResumeFile(resume.path, {**resume.fingerprint, **fingerprint})
+    return ResumeFile(resume, fingerprint)
+
+
 def pretrain(tokens: np.ndarray, mask: np.ndarray, enc_cfg: EncoderConfig, pcfg: PretrainConfig, seed: int,
-             progress: Optional[ProgressFn] = None, resume: Optional[Path] = None) -> tuple[ScoreEncoder, dict]:
+             progress: Optional[ProgressFn] = None,
+             resume: Union[Path, ResumeFile, None] = None) -> tuple[ScoreEncoder, dict]:
     """Train a fresh encoder on standardised source tokens; returns (encoder in eval mode, history).
 
     tokens (F, P, W) float32 standardised, mask (F, P) bool. ``progress(epoch, n_epochs,
     mean_stats)`` is called after each epoch. The final checkpoint is returned (no selection).
-    ``resume``: a file for the training state after each epoch; when it exists, the fit
-    continues from it (same final weights as an uninterrupted fit), and it is removed at the end.
-    ``history`` then also holds the epochs run before the interruption; ``resumed_from`` says
-    how many epochs the file held (0 for a fresh fit).
+    ``resume``: a file (a path, or a caller's ``ResumeFile`` whose fingerprint is extended by
+    this fit's) for the training state after each epoch; when it exists, the fit continues from
+    it (same final weights as an uninterrupted fit), and it is removed at the end. ``history``
+    then also holds the epochs run before the interruption; ``resumed`` (a ``Resumed``) says how
+    many epochs the file held and what the earlier sittings spent (``Resumed()`` for a fresh fit).
     """
     if tokens.ndim != 3 or tokens.shape[2] != enc_cfg.token_width or mask.shape != tokens.shape[:2]:
         raise DataError("tokens", f"need standardised tokens (F, P, {enc_cfg.token_width}) and mask (F, P); "
@@ -330,7 +341,7 @@ def pretrain(tokens: np.ndarray, mask: np.ndarray, enc_cfg: EncoderConfig, pcfg:
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda step: 0.5 * (1.0 + math.cos(math.pi * min(step, total) / total)))
     tok = torch.from_numpy(np.ascontiguousarray(tokens, np.float32))
     msk = torch.from_numpy(np.ascontiguousarray(mask, bool))
-    state = TrainingState(None if resume is None else ResumeFile(resume, _resume_fingerprint(tokens, enc_cfg, pcfg, seed)),
+    state = TrainingState(_resume_file(resume, _resume_fingerprint(tokens, enc_cfg, pcfg, seed)),
                           modules={"encoder": encoder, "head": head}, optimizers={"adamw": opt},
                           schedulers={"cosine": sched}, generators={"pretraining": gen}, epochs=pcfg.epochs)
     start, history = state.restore()
@@ -362,4 +373,4 @@ def pretrain(tokens: np.ndarray, mask: np.ndarray, enc_cfg: EncoderConfig, pcfg:
             progress(epoch + 1, pcfg.epochs, mean_stats)
     encoder.eval()
     state.finish()
-    return encoder, {"history": history, "steps": total, "resumed_from": start}
+    return encoder, {"history": history, "steps": total, "resumed": state.resumed}
