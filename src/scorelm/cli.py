@@ -170,8 +170,9 @@ def extract(input: Path = typer.Option(..., "--input", help="campaign folder, IQ
             workers: int = typer.Option(0, help="processes (0 = all cores)"),
             frontend: list[str] = typer.Option([], "--frontend", help="beyond the paper: a detector setting "
                                                "KEY=VALUE of the front end, repeatable, e.g. threshold_db=15, "
-                                               "neighbourhood=5 or device_order=fixed (sensitivity studies; recorded in the stores, "
-                                               "and the tokens' data identity changes with them)")) -> None:
+                                               "neighbourhood=5, device_order=fixed or rx_spread=true (four more descriptors: each "
+                                               "device's receiver spread; widens the token to 570); sensitivity studies, recorded in the stores, "
+                                               "and the tokens' data identity changes with them")) -> None:
     """Run SCORE's fixed front end once and write one token store per recording (resumable)."""
     from .dsp.frontend import FrontEndConfig
     from .overrides import apply_overrides, parse_assignments

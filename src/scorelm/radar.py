@@ -241,10 +241,14 @@ class TokenLayout:
     n_range_samples: int = 9      # range-response samples
     n_doppler_samples: int = 9    # Doppler-response samples
     n_legacy: int = 3             # legacy geometry heuristics
+    n_rx_spread: int = 0          # beyond the paper: per-device receiver spreads (0, or n_devices; dsp/tokens.py)
 
     @classmethod
-    def for_radar(cls, profile: ChirpProfile, geometry: CascadeGeometry, max_peaks: int = 16) -> "TokenLayout":
-        return cls(profile.n_loops, geometry.n_devices, geometry.rx_per_device, max_peaks)
+    def for_radar(cls, profile: ChirpProfile, geometry: CascadeGeometry, max_peaks: int = 16,
+                  rx_spread: bool = False) -> "TokenLayout":
+        """The layout of ``profile`` and ``geometry``; ``rx_spread`` adds the D receiver-spread descriptors."""
+        return cls(profile.n_loops, geometry.n_devices, geometry.rx_per_device, max_peaks,
+                   n_rx_spread=geometry.n_devices if rx_spread else 0)
 
     @property
     def seq_width(self) -> int:
@@ -262,10 +266,17 @@ class TokenLayout:
 
     @property
     def descriptor_slices(self) -> dict[str, slice]:
-        """Named slices of the descriptor vector p, in the paper's order."""
+        """Named slices of the descriptor vector p, in the paper's order.
+
+        With ``n_rx_spread`` > 0 the receiver spreads come just before the legacy geometry, which
+        stays last (the no-legacy ablation drops the last ``n_legacy`` coordinates).
+        """
         sizes = [("range_response", self.n_range_samples), ("doppler_response", self.n_doppler_samples),
                  ("rx_phasors", self.n_phasor), ("device_amplitudes", self.n_devices), ("peak_contrast", 1),
-                 ("device_snr", self.n_devices), ("legacy_geometry", self.n_legacy)]
+                 ("device_snr", self.n_devices)]
+        if self.n_rx_spread:
+            sizes.append(("rx_spread", self.n_rx_spread))
+        sizes.append(("legacy_geometry", self.n_legacy))
         out, start = {}, 0
         for name, n in sizes:
             out[name] = slice(start, start + n)
@@ -275,7 +286,7 @@ class TokenLayout:
     @property
     def descriptor_width(self) -> int:
         return (self.n_range_samples + self.n_doppler_samples + self.n_phasor + 2 * self.n_devices + 1
-                + self.n_legacy)
+                + self.n_rx_spread + self.n_legacy)
 
     @property
     def token_width(self) -> int:

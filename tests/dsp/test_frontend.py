@@ -41,16 +41,23 @@ def test_fast_front_end_matches_the_reference_on_an_mmwcas_frame():
     np.testing.assert_allclose(fast.tokens[:4], ref.tokens[:4], rtol=1e-3, atol=2e-3)   # strong peaks
 
 
-@pytest.mark.parametrize("case", ["fallback", "zero_device", "single_chip", "nan_speed", "fixed_device_order"])
+_CASE_SETTINGS = {"fixed_device_order": {"device_order": "fixed"}, "rx_spread": {"rx_spread": True},
+                  "rx_spread_zero_device": {"rx_spread": True}}
+
+
+@pytest.mark.parametrize("case", ["fallback", "zero_device", "single_chip", "nan_speed", "fixed_device_order",
+                                  "rx_spread", "rx_spread_zero_device"])
 def test_fast_front_end_matches_the_reference_on_small_frames(small_profile, mmwcas, case):
     geo = CascadeGeometry.single_chip(3) if case == "single_chip" else mmwcas
-    cfg = FrontEndConfig.for_radar(small_profile, **({"device_order": "fixed"} if case == "fixed_device_order" else {}))
+    cfg = FrontEndConfig.for_radar(small_profile, **_CASE_SETTINGS.get(case, {}))
     rng = np.random.default_rng(11)
     scene = [] if case == "fallback" else [Scatterer(rng.uniform(3, 31), rng.uniform(-7, 7), rng.uniform(1, 5),
                                                       rng.uniform(-0.5, 0.5)) for _ in range(5)]
     frame = make_frame(small_profile, geo, scene, noise_std=0.3, seed=2)
-    if case == "zero_device":
+    if case in ("zero_device", "rx_spread_zero_device"):
         frame[:, :, geo.device_channels(1)] = 0
+    if case == "rx_spread":
+        frame[:, :, [geo.channel(t, 2) for t in range(geo.n_tx)]] *= 0.1            # one weak receiver (RX 2)
     speed = np.nan if case == "nan_speed" else 0.2
     fast = FrontEnd(small_profile, geo, cfg).process(frame, speed)
     ref = reference_process(frame, speed, small_profile, geo, cfg)
@@ -84,6 +91,10 @@ def test_config_defaults_hash_and_validation():
     assert FrontEndConfig(device_order="fixed").config_hash() != cfg.config_hash()
     with pytest.raises(ValueError, match="device_order"):
         FrontEndConfig(device_order="descending")
+    assert "rx_spread" not in cfg.to_dict() and FrontEndConfig(rx_spread=True).to_dict()["rx_spread"] is True
+    assert FrontEndConfig(rx_spread=True).config_hash() != cfg.config_hash()
+    with pytest.raises(ValueError, match="rx_spread"):
+        FrontEndConfig(rx_spread="yes")
     with pytest.raises(ValueError):
         FrontEndConfig(range_bin_lo=130, range_bin_hi=128)
     with pytest.raises(ValueError):

@@ -32,6 +32,34 @@ def test_token_layout_is_512_plus_54_in_the_papers_order():
     assert FrontEnd().layout.token_width == 566
 
 
+def test_rx_spread_adds_one_descriptor_per_device_before_the_legacy_geometry():
+    paper = TokenLayout.for_radar(ChirpProfile(), CascadeGeometry.mmwcas())
+    lay = TokenLayout.for_radar(ChirpProfile(), CascadeGeometry.mmwcas(), rx_spread=True)
+    assert (lay.descriptor_width, lay.token_width, lay.n_rx_spread) == (58, 570, 4)
+    sl = lay.descriptor_slices
+    assert list(sl)[-2:] == ["rx_spread", "legacy_geometry"] and sl["legacy_geometry"].stop == 58
+    assert sl["rx_spread"] == slice(51, 55) and "rx_spread" not in paper.descriptor_slices
+    assert {k: v for k, v in sl.items() if k not in ("rx_spread", "legacy_geometry")} == \
+        {k: v for k, v in paper.descriptor_slices.items() if k != "legacy_geometry"}
+
+
+def test_rx_spread_sees_a_loss_on_some_receivers_of_a_device_but_not_on_a_whole_device(small_profile, mmwcas):
+    fe = FrontEnd(small_profile, mmwcas, FrontEndConfig.for_radar(small_profile, rx_spread=True))
+    base = make_frame(small_profile, mmwcas, [Scatterer(12, 0, 10.0)], 0.01)
+    foil, layer = base.copy(), base.copy()
+    covered = [mmwcas.channel(t, rx) for t in range(mmwcas.n_tx) for rx in (1, 2, 3)]    # RX 1-3 of device 0
+    foil[:, :, covered] *= 0.1                                                         # -20 dB amplitude
+    layer[:, :, mmwcas.device_channels(1)] *= 0.1                                      # all of device 1
+    healthy, foiled, blocked = (_desc(fe, fe.process(f).tokens, 0, "rx_spread") for f in (base, foil, layer))
+    assert np.all(healthy < 0.1) and np.all(blocked < 0.1)         # equal receivers, or a loss common to them
+    assert foiled[0] == pytest.approx(20.0, abs=0.1) and np.all(foiled[1:] < 0.1)    # sorted: the foiled device first
+    fixed = FrontEnd(small_profile, mmwcas, FrontEndConfig.for_radar(small_profile, rx_spread=True, device_order="fixed"))
+    moved = base.copy()
+    moved[:, :, [mmwcas.channel(t, rx) for t in range(mmwcas.n_tx) for rx in (9, 10)]] *= 0.1   # device 2
+    assert _desc(fe, fe.process(moved).tokens, 0, "rx_spread")[0] == pytest.approx(20.0, abs=0.1)
+    assert np.argmax(_desc(fixed, fixed.process(moved).tokens, 0, "rx_spread")) == 2
+
+
 @pytest.mark.parametrize("doppler_bin", [0, 3, -6])
 def test_demodulated_single_scatterer_trajectory_is_one(small_frontend, small_profile, mmwcas, doppler_bin):
     frame = make_frame(small_profile, mmwcas, [Scatterer(12, doppler_bin, 10.0, sin_az=0.2, phase=0.7)], 0.01)

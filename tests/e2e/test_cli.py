@@ -199,22 +199,27 @@ def test_extract_with_a_detector_setting_records_it_and_gives_other_tokens(tmp_p
     assert bad.exit_code != 0 and "neighbourhood must be odd" in flat(bad.output)
 
 
+@pytest.mark.parametrize("setting,field,value,paper", [("device_order=fixed", "device_order", "fixed", "sorted"),
+                                                       ("rx_spread=true", "rx_spread", True, False)])
 def test_a_bundle_keeps_its_front_end_settings_and_diagnose_refuses_stores_of_other_settings(ci_campaign, ci_tokens,
-                                                                                             tmp_path):
-    from scorelm.methods.score.bundle import bundle_frontend
+                                                                                             tmp_path, setting, field,
+                                                                                             value, paper):
+    from scorelm.methods.score.bundle import bundle_frontend, load_bundle
 
     fixed = tmp_path / "fixed_tokens"
     res = runner.invoke(app, ["extract", "--input", str(ci_campaign), "--out", str(fixed), "--workers", "1",
-                              "--frontend", "device_order=fixed"])
+                              "--frontend", setting])
     assert res.exit_code == 0, res.output
     bundle = tmp_path / "bundle"
     res = runner.invoke(app, ["train", "--recordings", str(fixed), "--out", str(bundle), "--profile", "ci"])
     assert res.exit_code == 0, res.output
-    assert bundle_frontend(bundle).device_order == "fixed"
+    assert getattr(bundle_frontend(bundle), field) == value
+    if field == "rx_spread":                                           # four more descriptors: 54 -> 58 encoder inputs
+        assert load_bundle(bundle).encoder.cfg.descriptor_width == 58
     flat = lambda out: " ".join(out.replace("│", " ").split())          # the error box wraps long lines
     res = runner.invoke(app, ["diagnose", str(ci_tokens), "--bundle", str(bundle), "--json", "--recording", "blockage1"])
     out = flat(res.output + (res.stderr if hasattr(res, "stderr") else ""))
-    assert res.exit_code != 0 and "device_order=sorted" in out and "device_order=fixed" in out
+    assert res.exit_code != 0 and f"{field}={paper}" in out and f"{field}={value}" in out
     # raw input runs through the bundle's own front end: the same scores as its stores
     by_stores, by_raw = (runner.invoke(app, ["diagnose", str(src), "--bundle", str(bundle), "--json", "--recording",
                                              "blockage1", "--workers", "1", "--no-antennas"])

@@ -40,6 +40,15 @@ this implementation's, with units:
   detector's own noise level), dB.
 * ``device_snr`` (D): per-device RD-map dB at the peak cell minus the median of that
   device's RD map (its noise level), dB, sorted descending.
+* ``rx_spread`` (D; only with ``FrontEndConfig.rx_spread``, beyond the paper): per device, the
+  receivers' powers at the peak cell averaged over TX slots, ``P[d,i] = mean_slots |X[slot,d,i]|^2``,
+  and ``10 log10(max_i P[d,i] / min_i P[d,i])`` in dB, clipped to [0, -floor] (floor =
+  ``response_floor_db``; a receiver at zero gives the clip), sorted descending (device order with
+  ``device_order="fixed"``). A point scatterer
+  reaches the receivers of one device (a few mm apart) with the same magnitude, so the healthy
+  spread is the noise's and the element patterns' few dB; a loss over some receivers of a device
+  (foil, a failed receiver) adds its loss, while a loss over all of a device's receivers or over a
+  transmitter (a radome layer) is common to them and cancels.
 * ``legacy_geometry`` (3), uncalibrated scene-relative heuristics:
   ``g1`` scene-relative Doppler extent: ``|kd - median of kd over the frame's valid
   peaks| / (L/2)`` (fraction of the unambiguous half-band); ``g2`` adjacent-receiver
@@ -130,6 +139,21 @@ def rx_cross_phasors(doppler_cube: np.ndarray, rows: np.ndarray, cols: np.ndarra
     return np.divide(cross, mag, out=np.zeros_like(cross), where=mag > 0)
 
 
+def rx_spreads(doppler_cube: np.ndarray, rows: np.ndarray, cols: np.ndarray, geometry: CascadeGeometry,
+               floor_db: float) -> np.ndarray:
+    """Per-device receiver spreads of n peaks, (n, D) float64 dB in [0, -floor_db], unsorted (module doc)."""
+    g = geometry
+    n_l = doppler_cube.shape[0]
+    x = doppler_cube[unshifted_index(rows.astype(np.int64), n_l), cols, :].astype(np.complex128)
+    power = (np.abs(x.reshape(cols.size, g.n_tx, g.n_devices, g.rx_per_device)) ** 2).mean(axis=1)   # (n, D, rpd)
+    hi, lo = power.max(axis=2), power.min(axis=2)
+    ceiling = -float(floor_db)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        spread = 10.0 * np.log10(hi / lo)
+    spread = np.where(hi > 0, np.where(lo > 0, spread, ceiling), 0.0)    # a silent receiver: the clip; a silent device: 0
+    return np.clip(spread, 0.0, ceiling)
+
+
 def _responses(det_db: np.ndarray, rows: np.ndarray, cols: np.ndarray, half: int, floor_db: float):
     n_l, n_r = det_db.shape
     off = np.arange(-half, half + 1)
@@ -168,6 +192,9 @@ def peak_descriptors(spectra: Spectra, detection: Detection, ego_speed_m_s: floa
     noise = np.median(spectra.rd_maps_db.reshape(geometry.n_devices, -1), axis=1).astype(np.float64)
     snr = spectra.rd_maps_db[:, rows, cols].T.astype(np.float64) - noise[None, :]
     p[:, sl["device_snr"]] = snr if fixed else -np.sort(-snr, axis=1)
+    if "rx_spread" in sl:                                                         # beyond the paper (frontend.py)
+        spread = rx_spreads(spectra.doppler_cube, rows, cols, geometry, config.response_floor_db)
+        p[:, sl["rx_spread"]] = spread if fixed else -np.sort(-spread, axis=1)
     p[:, sl["legacy_geometry"]] = legacy_geometry(rows, unit, n_l, ego_speed_m_s, profile, geometry)
     return p
 
