@@ -118,6 +118,11 @@ def _model_counts() -> list[tuple[str, object]]:
             rows.append((f"SCORE encoder ({variant})", count_parameters(enc)))
         rows.append(("SCORE readout (5 x 128 centre/direction coefficients)", 640))
         rows.append(("SCORE deployed (full encoder + readout)", rows[0][1] + 640))
+        spread = _TL.for_radar(DEFAULT_PROFILE, DEFAULT_GEOMETRY, rx_spread=True)     # extract --frontend rx_spread=true
+        for variant in ("full", "physical_only"):
+            enc = ScoreEncoder(EncoderConfig.from_layout(spread, variant=variant))
+            rows.append((f"SCORE encoder ({variant}, rx_spread tokens: {spread.descriptor_width} descriptors)",
+                         count_parameters(enc)))
     except ImportError as exc:
         rows.append(("SCORE", f"unavailable: {exc}"))
     try:

@@ -16,6 +16,7 @@ def test_info_prints_the_paper_parameter_counts():
     res = runner.invoke(app, ["info"])
     assert res.exit_code == 0, res.output
     assert "38,880" in res.output and "39,520" in res.output and "16,256" in res.output
+    assert "39,136" in res.output and "16,512" in res.output    # rx_spread tokens: 4 more inputs x 64 = +256
     assert "numpy_simd" in res.output and "blas" in res.output       # the machine's rounding make-up
 
 
