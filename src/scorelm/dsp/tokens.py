@@ -44,11 +44,12 @@ this implementation's, with units:
   receivers' powers at the peak cell averaged over TX slots, ``P[d,i] = mean_slots |X[slot,d,i]|^2``,
   and ``10 log10(max_i P[d,i] / min_i P[d,i])`` in dB, clipped to [0, -floor] (floor =
   ``response_floor_db``; a receiver at zero gives the clip), sorted descending (device order with
-  ``device_order="fixed"``). A point scatterer
-  reaches the receivers of one device (a few mm apart) with the same magnitude, so the healthy
-  spread is the noise's and the element patterns' few dB; a loss over some receivers of a device
-  (foil, a failed receiver) adds its loss, while a loss over all of a device's receivers or over a
-  transmitter (a radome layer) is common to them and cancels.
+  ``device_order="fixed"``). A point scatterer reaches the receivers of one device (a few mm
+  apart) with the same magnitude, so the healthy spread is the few dB of noise and element
+  patterns; a loss over some receivers of a device (foil, a failed receiver) adds its loss, while
+  a loss over all of a device's receivers or over a transmitter (a radome layer) is common to
+  them and cancels. Measured on the simulated paper campaign (median top spread over valid
+  peaks): healthy 2.8 dB, blockage 2.9-5.7 dB, receiver degradation 27-28 dB.
 * ``legacy_geometry`` (3), uncalibrated scene-relative heuristics:
   ``g1`` scene-relative Doppler extent: ``|kd - median of kd over the frame's valid
   peaks| / (L/2)`` (fraction of the unambiguous half-band); ``g2`` adjacent-receiver
