@@ -62,7 +62,7 @@ def test_a_resumed_loop_ends_with_the_uninterrupted_weights_history_and_rng_stre
         _train(res, stop_after=2)
     assert res.path.is_file() and not list(tmp_path.glob(".*"))
     resumed, h_resumed, state = _train(res)
-    assert state.resumed_from == 2 and not res.path.exists()
+    assert state.resumed.epochs == 2 and not res.path.exists()
     assert h_resumed == h_whole
     for (k, a), b in zip(whole.state_dict().items(), resumed.state_dict().values()):
         assert torch.equal(a, b), k                                            # BatchNorm buffers included
@@ -135,7 +135,7 @@ def test_a_state_written_without_seconds_resumes_with_unknown_earlier_seconds(tm
 
 def test_without_a_resume_file_the_state_does_nothing(tmp_path):
     model, _, state = _train(None)
-    assert state.path is None and state.resumed_from == 0 and not list(tmp_path.iterdir())
+    assert state.path is None and state.resumed.epochs == 0 and not list(tmp_path.iterdir())
 
 
 def test_a_state_of_another_fit_a_damaged_one_or_one_missing_a_part_is_refused_by_file_name(tmp_path):

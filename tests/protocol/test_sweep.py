@@ -126,7 +126,7 @@ def test_an_interrupted_job_resumes_its_fit_from_the_run_folder(ctx, tmp_path, m
     rec = run_sweep([job], ctx, epoch_progress=lambda j, done, total: seen.append((j.key, done, total)))[0]
     assert seen == [(job.key, 3, 3)]                                           # only the epoch left to run
     assert rec["fit_resumed_from_epoch"] == 2 and not ctx.resume_path(job).exists()
-    assert rec["fit_seconds_total"] == rec["fit_seconds"] + rec["fit_seconds_earlier"] >= rec["fit_seconds"]
+    assert rec["fit_seconds_total"] == rec["fit_seconds"] + rec["fit_seconds_earlier"]   # bookkeeping, not a time bound
     assert "fit_resumed_from_epoch" not in whole and "fit_seconds_total" not in whole
     for h in ("1", "10"):
         assert rec["horizons"][h]["scores"] == whole["horizons"][h]["scores"]

@@ -128,13 +128,17 @@ def trajectory_sequence(q: np.ndarray) -> np.ndarray:
     return np.stack([q.real, q.imag], axis=-1).reshape(*q.shape[:-1], 2 * q.shape[-1]).astype(np.float32)
 
 
+def peak_cells(doppler_cube: np.ndarray, rows: np.ndarray, cols: np.ndarray, geometry: CascadeGeometry) -> np.ndarray:
+    """Doppler-FFT values of n peaks per channel, (n, n_tx slots, D, rx_per_device) complex128."""
+    g = geometry
+    x = doppler_cube[unshifted_index(rows.astype(np.int64), doppler_cube.shape[0]), cols, :].astype(np.complex128)
+    return x.reshape(cols.size, g.n_tx, g.n_devices, g.rx_per_device)
+
+
 def rx_cross_phasors(doppler_cube: np.ndarray, rows: np.ndarray, cols: np.ndarray,
                      geometry: CascadeGeometry) -> np.ndarray:
     """Adjacent-receiver unit phasors of n peaks, (n, D, rx_per_device - 1) complex128 (see module doc)."""
-    g = geometry
-    n_l = doppler_cube.shape[0]
-    x = doppler_cube[unshifted_index(rows.astype(np.int64), n_l), cols, :].astype(np.complex128)
-    x = x.reshape(cols.size, g.n_tx, g.n_devices, g.rx_per_device)
+    x = peak_cells(doppler_cube, rows, cols, geometry)
     cross = (x[..., 1:] * np.conj(x[..., :-1])).sum(axis=1)
     mag = np.abs(cross)
     return np.divide(cross, mag, out=np.zeros_like(cross), where=mag > 0)
@@ -143,10 +147,7 @@ def rx_cross_phasors(doppler_cube: np.ndarray, rows: np.ndarray, cols: np.ndarra
 def rx_spreads(doppler_cube: np.ndarray, rows: np.ndarray, cols: np.ndarray, geometry: CascadeGeometry,
                floor_db: float) -> np.ndarray:
     """Per-device receiver spreads of n peaks, (n, D) float64 dB in [0, -floor_db], unsorted (module doc)."""
-    g = geometry
-    n_l = doppler_cube.shape[0]
-    x = doppler_cube[unshifted_index(rows.astype(np.int64), n_l), cols, :].astype(np.complex128)
-    power = (np.abs(x.reshape(cols.size, g.n_tx, g.n_devices, g.rx_per_device)) ** 2).mean(axis=1)   # (n, D, rpd)
+    power = (np.abs(peak_cells(doppler_cube, rows, cols, geometry)) ** 2).mean(axis=1)   # (n, D, rpd)
     hi, lo = power.max(axis=2), power.min(axis=2)
     ceiling = -float(floor_db)
     with np.errstate(divide="ignore", invalid="ignore"):

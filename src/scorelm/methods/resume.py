@@ -131,11 +131,6 @@ class TrainingState:
     def path(self) -> Optional[Path]:
         return None if self.resume is None else self.resume.path
 
-    @property
-    def resumed_from(self) -> int:
-        """Epochs the restored file held (0: a fresh fit)."""
-        return self.resumed.epochs
-
     def _seconds(self) -> Optional[float]:
         """Training seconds of all sittings until now (None when an earlier sitting's are unknown)."""
         if self.resumed.seconds is None:

@@ -312,9 +312,10 @@ def _run_fitted(job: Job, ctx: SweepContext, path: Path, frames: FrameSet, fold:
     record["fit_seconds"] = time.perf_counter() - t0
     if method.resumed.epochs:                          # fit_seconds then covers only this sitting
         record["fit_resumed_from_epoch"] = int(method.resumed.epochs)
-        if method.resumed.seconds is not None:         # the earlier sittings' training, to their last saved epoch
-            record["fit_seconds_earlier"] = float(method.resumed.seconds)
-            record["fit_seconds_total"] = record["fit_seconds"] + float(method.resumed.seconds)
+        earlier = method.resumed.seconds                # the earlier sittings' training, to their last saved epoch
+        if earlier is not None:
+            record["fit_seconds_earlier"] = float(earlier)
+            record["fit_seconds_total"] = record["fit_seconds"] + float(earlier)
     record["config"] = method.config_dict()
     record["config_hash"] = hashlib.sha256(json.dumps([job.to_dict(), record["config"], ident],
                                                       sort_keys=True, default=str).encode()).hexdigest()[:16]
