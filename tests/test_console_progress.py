@@ -73,7 +73,8 @@ def test_steps_already_done_at_add_task_do_not_count_towards_the_rate(monkeypatc
     task = p.add_task("10 jobs", total=10, completed=8)
     counter.value = 1.0
     p.update(task, advance=1)
-    assert _counts(lines) == ["9/10"] and calls == [(1, 1)]
+    assert _counts(lines) == ["8/10", "9/10"]      # a task with steps done prints its starting line
+    assert calls == [(0, 2), (1, 1)]               # no step made at the start; then only the new one
 
 
 def test_an_update_that_changes_nothing_prints_nothing():

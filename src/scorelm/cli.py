@@ -331,8 +331,11 @@ def run_evaluation(methods: list[str], tokens: Path, out: Path, profile: str, se
 
 
 class _EpochTasks:
-    """One progress task per fitting job, advanced after each training epoch (a resumed fit's first
-    report counts the epochs it restored as done before the task started, so the ETA is the rate's)."""
+    """One progress task per fitting job, advanced after each training epoch.
+
+    A fit reports after each epoch, so the task starts at its first report with those epochs done
+    (a resumed fit's also counts the epochs it restored): the ETA is the rate of the epochs timed
+    since, not of an epoch whose start the task never saw."""
 
     def __init__(self, progress):
         self.p, self.tasks = progress, {}
@@ -340,7 +343,7 @@ class _EpochTasks:
     def __call__(self, job, done: int, total: int) -> None:
         if job not in self.tasks:
             self.tasks[job] = self.p.add_task(f"fit {job.method_label} {job.target} s{job.seed}: epoch", total=total,
-                                              completed=done - 1)
+                                              completed=done)
         self.p.update(self.tasks[job], completed=done)
 
     def close(self, job) -> None:

@@ -43,7 +43,8 @@ class LineProgress:
 
     Each line: clock time, ``done/total``, the task's description, elapsed time and an ETA from the
     rate of the steps made since the task was added (``add_task(..., completed=k)`` marks k steps
-    as already done, e.g. a resumed sweep's finished jobs, which do not count towards the rate).
+    as already done, e.g. a resumed sweep's finished jobs, which do not count towards the rate; such
+    a task prints its starting line at once, as a rich bar shows it).
     """
 
     def __init__(self, write: Callable[[str], None], min_interval_s: float = 10.0,
@@ -60,8 +61,12 @@ class LineProgress:
 
     def add_task(self, description: str, total: Optional[float] = None, completed: float = 0) -> int:
         now = self.clock()
-        self.tasks.append({"description": description, "total": total, "completed": completed, "start": now,
-                           "start_completed": completed, "last_print": None})
+        t = {"description": description, "total": total, "completed": completed, "start": now,
+             "start_completed": completed, "last_print": None}
+        self.tasks.append(t)
+        if completed > 0:
+            t["last_print"] = now
+            self.write(self._line(t, now))
         return len(self.tasks) - 1
 
     def update(self, task_id: int, *, completed: Optional[float] = None, advance: Optional[float] = None,

@@ -233,7 +233,7 @@ def test_a_bundle_keeps_its_front_end_settings_and_diagnose_refuses_stores_of_ot
         np.testing.assert_allclose(list(x["scores"].values()), list(y["scores"].values()), atol=1e-5)
 
 
-def test_evaluate_shows_a_fitting_jobs_epochs_and_counts_restored_epochs_as_done():
+def test_evaluate_shows_a_fitting_jobs_epochs_and_times_only_the_epochs_after_its_first_report():
     from scorelm.cli import _EpochTasks
     from scorelm.console_progress import LineProgress
     from scorelm.protocol.sweep import Job
@@ -242,9 +242,11 @@ def test_evaluate_shows_a_fitting_jobs_epochs_and_counts_restored_epochs_as_done
     progress = LineProgress(lines.append, min_interval_s=0.0, clock=lambda: float(next(clock)))
     tasks = _EpochTasks(progress)
     job = Job("rdcnn", "blockage1", 3, "paper")
-    for done in (36, 37, 38):                       # a fit resumed after 35 of 60 epochs
+    for done in (36, 37, 38):                       # a fit resumed after 35 of 60 epochs, one clock tick per epoch
         tasks(job, done, 60)
-    assert progress.tasks[0]["start_completed"] == 35
-    assert any("38/60" in ln and "fit rdcnn blockage1 s3: epoch" in ln for ln in lines)
+    assert progress.tasks[0]["start_completed"] == 36   # epoch 36 ended before the task's clock started
+    assert "36/60" in lines[0] and "eta" not in lines[0]
+    # two epochs timed over two ticks of 60 s: 22 epochs left at 60 s each
+    assert "38/60" in lines[-1] and "fit rdcnn blockage1 s3: epoch" in lines[-1] and "eta 22m00s" in lines[-1]
     tasks.close(job)
     assert job not in tasks.tasks
