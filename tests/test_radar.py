@@ -61,3 +61,15 @@ def test_geometry_with_the_wrong_rx_count_or_repeated_tx_is_rejected():
         CascadeGeometry(rx_az=(0, 1, 2))
     with pytest.raises(ValueError, match="distinct TX"):
         DEFAULT_GEOMETRY.with_tx_order((1,) * 12)
+
+
+@pytest.mark.parametrize("kwargs, field", [({"n_rx_spread": 3}, "n_rx_spread"), ({"n_rx_spread": 1}, "n_rx_spread"),
+                                           ({"max_peaks": 0}, "max_peaks"), ({"n_legacy": -1}, "n_legacy")])
+def test_token_layout_with_an_impossible_width_names_the_field(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        TokenLayout(n_loops=64, n_devices=4, rx_per_device=4, **kwargs)
+
+
+def test_token_layout_accepts_one_receiver_spread_per_device():
+    lay = TokenLayout.for_radar(DEFAULT_PROFILE, DEFAULT_GEOMETRY, rx_spread=True)
+    assert lay.n_rx_spread == 4 and lay.token_width == 570

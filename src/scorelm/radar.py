@@ -243,6 +243,17 @@ class TokenLayout:
     n_legacy: int = 3             # legacy geometry heuristics
     n_rx_spread: int = 0          # beyond the paper: per-device receiver spreads (0, or n_devices; dsp/tokens.py)
 
+    def __post_init__(self) -> None:
+        for name in ("n_loops", "n_devices", "rx_per_device", "max_peaks"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"TokenLayout.{name} must be at least 1; got {getattr(self, name)}")
+        for name in ("n_range_samples", "n_doppler_samples", "n_legacy"):
+            if int(getattr(self, name)) < 0:
+                raise ValueError(f"TokenLayout.{name} must not be negative; got {getattr(self, name)}")
+        if self.n_rx_spread not in (0, self.n_devices):
+            raise ValueError(f"TokenLayout.n_rx_spread must be 0 or n_devices ({self.n_devices}): one receiver "
+                             f"spread per device; got {self.n_rx_spread}")
+
     @classmethod
     def for_radar(cls, profile: ChirpProfile, geometry: CascadeGeometry, max_peaks: int = 16,
                   rx_spread: bool = False) -> "TokenLayout":
