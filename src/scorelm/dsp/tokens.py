@@ -135,19 +135,22 @@ def peak_cells(doppler_cube: np.ndarray, rows: np.ndarray, cols: np.ndarray, geo
     return x.reshape(cols.size, g.n_tx, g.n_devices, g.rx_per_device)
 
 
-def rx_cross_phasors(doppler_cube: np.ndarray, rows: np.ndarray, cols: np.ndarray,
-                     geometry: CascadeGeometry) -> np.ndarray:
-    """Adjacent-receiver unit phasors of n peaks, (n, D, rx_per_device - 1) complex128 (see module doc)."""
-    x = peak_cells(doppler_cube, rows, cols, geometry)
+def rx_cross_phasors(x: np.ndarray) -> np.ndarray:
+    """Adjacent-receiver unit phasors of n peaks, (n, D, rx_per_device - 1) complex128 (see module doc).
+
+    ``x``: the peaks' cells, (n, n_tx slots, D, rx_per_device) complex (:func:`peak_cells`).
+    """
     cross = (x[..., 1:] * np.conj(x[..., :-1])).sum(axis=1)
     mag = np.abs(cross)
     return np.divide(cross, mag, out=np.zeros_like(cross), where=mag > 0)
 
 
-def rx_spreads(doppler_cube: np.ndarray, rows: np.ndarray, cols: np.ndarray, geometry: CascadeGeometry,
-               floor_db: float) -> np.ndarray:
-    """Per-device receiver spreads of n peaks, (n, D) float64 dB in [0, -floor_db], unsorted (module doc)."""
-    power = (np.abs(peak_cells(doppler_cube, rows, cols, geometry)) ** 2).mean(axis=1)   # (n, D, rpd)
+def rx_spreads(x: np.ndarray, floor_db: float) -> np.ndarray:
+    """Per-device receiver spreads of n peaks, (n, D) float64 dB in [0, -floor_db], unsorted (module doc).
+
+    ``x``: the peaks' cells, (n, n_tx slots, D, rx_per_device) complex (:func:`peak_cells`).
+    """
+    power = (np.abs(x) ** 2).mean(axis=1)                                  # (n, D, rpd)
     hi, lo = power.max(axis=2), power.min(axis=2)
     ceiling = -float(floor_db)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -183,7 +186,8 @@ def peak_descriptors(spectra: Spectra, detection: Detection, ego_speed_m_s: floa
     rng, dop = _responses(spectra.detection_db, rows, cols, config.response_half_width, config.response_floor_db)
     p[:, sl["range_response"]] = rng
     p[:, sl["doppler_response"]] = dop
-    unit = rx_cross_phasors(spectra.doppler_cube, rows, cols, geometry)           # (n, D, rpd-1)
+    cells = peak_cells(spectra.doppler_cube, rows, cols, geometry)                # (n, n_tx, D, rpd)
+    unit = rx_cross_phasors(cells)                                                # (n, D, rpd-1)
     p[:, sl["rx_phasors"]] = np.stack([unit.real, unit.imag], axis=-1).reshape(n, -1)
     amp = spectra.device_mag[:, rows, cols].T.astype(np.float64)                  # (n, D)
     top = amp.max(axis=1, keepdims=True)
@@ -195,7 +199,7 @@ def peak_descriptors(spectra: Spectra, detection: Detection, ego_speed_m_s: floa
     snr = spectra.rd_maps_db[:, rows, cols].T.astype(np.float64) - noise[None, :]
     p[:, sl["device_snr"]] = snr if fixed else -np.sort(-snr, axis=1)
     if "rx_spread" in sl:                                                         # beyond the paper (frontend.py)
-        spread = rx_spreads(spectra.doppler_cube, rows, cols, geometry, config.response_floor_db)
+        spread = rx_spreads(cells, config.response_floor_db)
         p[:, sl["rx_spread"]] = spread if fixed else -np.sort(-spread, axis=1)
     p[:, sl["legacy_geometry"]] = legacy_geometry(rows, unit, n_l, ego_speed_m_s, profile, geometry)
     return p
