@@ -49,3 +49,17 @@ def test_a_reference_without_any_of_the_jobs_is_refused_by_name(tmp_path, make_f
     (tmp_path / "empty" / "jobs").mkdir(parents=True)
     with pytest.raises(ValueError, match="none of its done jobs"):
         run_replay(new, tmp_path / "empty")
+
+
+def test_the_section_lists_every_machine_of_one_sides_records_with_its_job_count():
+    from scorelm.protocol.replay import replay_markdown
+
+    v2 = {"numpy_simd": "X86_V2", "blas": "openblas Haswell", "numba_cpu": "znver2"}
+    v3 = dict(v2, numba_cpu="znver3")
+    ref = {"data_identity": "aa", "numerics": None}
+    pairs = [({"data_identity": "bb", "numerics": v2}, ref), ({"data_identity": "bb", "numerics": v3}, ref),
+             ({"data_identity": "bb", "numerics": v3}, ref)]
+    md = replay_markdown([], pairs)
+    (line,) = [ln for ln in md.splitlines() if ln.startswith("- new data identity bb")]
+    assert "numba znver2 (1 job)" in line and "numba znver3 (2 jobs)" in line
+    assert "- reference data identity aa: machine not recorded (3 jobs)" in md

@@ -11,7 +11,7 @@ reader on other hardware should expect.
 """
 from __future__ import annotations
 
-from collections import defaultdict
+from collections import Counter, defaultdict
 from pathlib import Path
 
 import numpy as np
@@ -87,11 +87,15 @@ def replay_rows(pairs: list[tuple[dict, dict]], horizon: str = "10") -> tuple[li
 
 
 def replay_markdown(rows: list[dict], pairs: list[tuple[dict, dict]], horizon: str = "10") -> str:
-    """The summary as a Markdown section, with the data identities and numerics of both sides."""
-    idents = {}
+    """The summary as a Markdown section, with the data identities and numerics of both sides.
+
+    One side's records may come from several machines (an archive filled over several sittings):
+    each data identity lists every machine its records name, with the number of jobs from each.
+    """
+    idents: dict[tuple, Counter] = {}
     for n, r in pairs:
-        idents.setdefault(("new", n.get("data_identity")), n.get("numerics"))
-        idents.setdefault(("reference", r.get("data_identity")), r.get("numerics"))
+        for side, rec in (("new", n), ("reference", r)):
+            idents.setdefault((side, rec.get("data_identity")), Counter())[describe(rec.get("numerics"))] += 1
     md = [f"### Fresh replay against the reference ({horizon}-frame decisions of the held-out capture)", "",
           "| Method | profile | jobs | seeds | mean abs recall difference (pp) | max (pp) | window agreement % | "
           "jobs with every decision repeated | max window-score change | same token stores |",
@@ -101,8 +105,9 @@ def replay_markdown(rows: list[dict], pairs: list[tuple[dict, dict]], horizon: s
                   f"{r['mean_abs_difference']:.2f} | {r['max_abs_difference']:.2f} | {r['agreement']:.2f} | "
                   f"{r['identical']} / {r['jobs']} | {r['max_score_difference']:.4g} | {'yes' if r['same_data'] else 'no'} |")
     md.append("")
-    md += [f"- {side} data identity {ident}: {describe(num)}" for (side, ident), num in sorted(
-        idents.items(), key=lambda kv: (kv[0][0], str(kv[0][1])))]
+    md += [f"- {side} data identity {ident}: " + "; ".join(f"{machine} ({k} job{'s' if k != 1 else ''})"
+                                                          for machine, k in sorted(machines.items()))
+           for (side, ident), machines in sorted(idents.items(), key=lambda kv: (kv[0][0], str(kv[0][1])))]
     return "\n".join(md) + "\n"
 
 
