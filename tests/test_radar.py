@@ -64,7 +64,8 @@ def test_geometry_with_the_wrong_rx_count_or_repeated_tx_is_rejected():
 
 
 @pytest.mark.parametrize("kwargs, field", [({"n_rx_spread": 3}, "n_rx_spread"), ({"n_rx_spread": 1}, "n_rx_spread"),
-                                           ({"max_peaks": 0}, "max_peaks"), ({"n_legacy": -1}, "n_legacy")])
+                                           ({"n_tx_spread": 4}, "n_tx_spread"), ({"max_peaks": 0}, "max_peaks"),
+                                           ({"n_legacy": -1}, "n_legacy")])
 def test_token_layout_with_an_impossible_width_names_the_field(kwargs, field):
     with pytest.raises(ValueError, match=field):
         TokenLayout(n_loops=64, n_devices=4, rx_per_device=4, **kwargs)

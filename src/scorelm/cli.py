@@ -118,11 +118,12 @@ def _model_counts() -> list[tuple[str, object]]:
             rows.append((f"SCORE encoder ({variant})", count_parameters(enc)))
         rows.append(("SCORE readout (5 x 128 centre/direction coefficients)", 640))
         rows.append(("SCORE deployed (full encoder + readout)", rows[0][1] + 640))
-        spread = _TL.for_radar(DEFAULT_PROFILE, DEFAULT_GEOMETRY, rx_spread=True)     # extract --frontend rx_spread=true
-        for variant in ("full", "physical_only"):
-            enc = ScoreEncoder(EncoderConfig.from_layout(spread, variant=variant))
-            rows.append((f"SCORE encoder ({variant}, rx_spread tokens: {spread.descriptor_width} descriptors)",
-                         count_parameters(enc)))
+        for tokens, tx in (("rx_spread", False), ("rx_spread + tx_spread", True)):    # extract --frontend ...=true
+            spread = _TL.for_radar(DEFAULT_PROFILE, DEFAULT_GEOMETRY, rx_spread=True, tx_spread=tx)
+            for variant in ("full", "physical_only"):
+                enc = ScoreEncoder(EncoderConfig.from_layout(spread, variant=variant))
+                rows.append((f"SCORE encoder ({variant}, {tokens} tokens: {spread.descriptor_width} descriptors)",
+                             count_parameters(enc)))
     except ImportError as exc:
         rows.append(("SCORE", f"unavailable: {exc}"))
     try:
@@ -175,8 +176,9 @@ def extract(input: Path = typer.Option(..., "--input", help="campaign folder, IQ
             workers: int = typer.Option(0, help="processes (0 = all cores)"),
             frontend: list[str] = typer.Option([], "--frontend", help="beyond the paper: a detector setting "
                                                "KEY=VALUE of the front end, repeatable, e.g. threshold_db=15, "
-                                               "neighbourhood=5, device_order=fixed or rx_spread=true (four more descriptors: each "
-                                               "device's receiver spread; widens the token to 570); sensitivity studies, recorded in the stores, "
+                                               "neighbourhood=5, device_order=fixed, rx_spread=true (four more descriptors: each "
+                                               "device's receiver spread; widens the token to 570) or tx_spread=true (one more: "
+                                               "the transmitter spread); sensitivity studies, recorded in the stores, "
                                                "and the tokens' data identity changes with them")) -> None:
     """Run SCORE's fixed front end once and write one token store per recording (resumable)."""
     from .dsp.frontend import FrontEndConfig

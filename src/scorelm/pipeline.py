@@ -264,7 +264,8 @@ def extract_tokens(source: FrameSource, out_dir: str | Path, recordings: list[st
     profile = profile or getattr(source, "profile", DEFAULT_PROFILE)
     geometry = geometry or getattr(source, "geometry", DEFAULT_GEOMETRY)
     fe_config = fe_config or FrontEndConfig()
-    layout = TokenLayout.for_radar(profile, geometry, fe_config.max_peaks, rx_spread=fe_config.rx_spread)
+    layout = TokenLayout.for_radar(profile, geometry, fe_config.max_peaks, rx_spread=fe_config.rx_spread,
+                                   tx_spread=fe_config.tx_spread)
     n_range = fe_config.range_bin_hi - fe_config.range_bin_lo
     chash = frontend_hash(fe_config, source)
     out_dir = Path(out_dir)

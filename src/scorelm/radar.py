@@ -242,6 +242,7 @@ class TokenLayout:
     n_doppler_samples: int = 9    # Doppler-response samples
     n_legacy: int = 3             # legacy geometry heuristics
     n_rx_spread: int = 0          # beyond the paper: per-device receiver spreads (0, or n_devices; dsp/tokens.py)
+    n_tx_spread: int = 0          # beyond the paper: the transmitter spread (0 or 1; dsp/tokens.py)
 
     def __post_init__(self) -> None:
         for name in ("n_loops", "n_devices", "rx_per_device", "max_peaks"):
@@ -253,13 +254,16 @@ class TokenLayout:
         if self.n_rx_spread not in (0, self.n_devices):
             raise ValueError(f"TokenLayout.n_rx_spread must be 0 or n_devices ({self.n_devices}): one receiver "
                              f"spread per device; got {self.n_rx_spread}")
+        if self.n_tx_spread not in (0, 1):
+            raise ValueError(f"TokenLayout.n_tx_spread must be 0 or 1 (one transmitter spread); got {self.n_tx_spread}")
 
     @classmethod
     def for_radar(cls, profile: ChirpProfile, geometry: CascadeGeometry, max_peaks: int = 16,
-                  rx_spread: bool = False) -> "TokenLayout":
-        """The layout of ``profile`` and ``geometry``; ``rx_spread`` adds the D receiver-spread descriptors."""
+                  rx_spread: bool = False, tx_spread: bool = False) -> "TokenLayout":
+        """The layout of ``profile`` and ``geometry``; ``rx_spread`` adds the D receiver-spread descriptors,
+        ``tx_spread`` the transmitter spread."""
         return cls(profile.n_loops, geometry.n_devices, geometry.rx_per_device, max_peaks,
-                   n_rx_spread=geometry.n_devices if rx_spread else 0)
+                   n_rx_spread=geometry.n_devices if rx_spread else 0, n_tx_spread=1 if tx_spread else 0)
 
     @property
     def seq_width(self) -> int:
@@ -279,14 +283,17 @@ class TokenLayout:
     def descriptor_slices(self) -> dict[str, slice]:
         """Named slices of the descriptor vector p, in the paper's order.
 
-        With ``n_rx_spread`` > 0 the receiver spreads come just before the legacy geometry, which
-        stays last (the no-legacy ablation drops the last ``n_legacy`` coordinates).
+        With ``n_rx_spread`` > 0 the receiver spreads, and with ``n_tx_spread`` > 0 then the transmitter
+        spread, come just before the legacy geometry, which stays last (the no-legacy ablation drops
+        the last ``n_legacy`` coordinates).
         """
         sizes = [("range_response", self.n_range_samples), ("doppler_response", self.n_doppler_samples),
                  ("rx_phasors", self.n_phasor), ("device_amplitudes", self.n_devices), ("peak_contrast", 1),
                  ("device_snr", self.n_devices)]
         if self.n_rx_spread:
             sizes.append(("rx_spread", self.n_rx_spread))
+        if self.n_tx_spread:
+            sizes.append(("tx_spread", self.n_tx_spread))
         sizes.append(("legacy_geometry", self.n_legacy))
         out, start = {}, 0
         for name, n in sizes:
@@ -297,7 +304,7 @@ class TokenLayout:
     @property
     def descriptor_width(self) -> int:
         return (self.n_range_samples + self.n_doppler_samples + self.n_phasor + 2 * self.n_devices + 1
-                + self.n_rx_spread + self.n_legacy)
+                + self.n_rx_spread + self.n_tx_spread + self.n_legacy)
 
     @property
     def token_width(self) -> int:

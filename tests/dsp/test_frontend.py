@@ -42,11 +42,12 @@ def test_fast_front_end_matches_the_reference_on_an_mmwcas_frame():
 
 
 _CASE_SETTINGS = {"fixed_device_order": {"device_order": "fixed"}, "rx_spread": {"rx_spread": True},
-                  "rx_spread_zero_device": {"rx_spread": True}}
+                  "rx_spread_zero_device": {"rx_spread": True}, "tx_spread": {"rx_spread": True, "tx_spread": True},
+                  "tx_spread_zero_tx": {"tx_spread": True}}
 
 
 @pytest.mark.parametrize("case", ["fallback", "zero_device", "single_chip", "nan_speed", "fixed_device_order",
-                                  "rx_spread", "rx_spread_zero_device"])
+                                  "rx_spread", "rx_spread_zero_device", "tx_spread", "tx_spread_zero_tx"])
 def test_fast_front_end_matches_the_reference_on_small_frames(small_profile, mmwcas, case):
     geo = CascadeGeometry.single_chip(3) if case == "single_chip" else mmwcas
     cfg = FrontEndConfig.for_radar(small_profile, **_CASE_SETTINGS.get(case, {}))
@@ -58,6 +59,10 @@ def test_fast_front_end_matches_the_reference_on_small_frames(small_profile, mmw
         frame[:, :, geo.device_channels(1)] = 0
     if case == "rx_spread":
         frame[:, :, [geo.channel(t, 2) for t in range(geo.n_tx)]] *= 0.1            # one weak receiver (RX 2)
+    if case == "tx_spread":
+        frame[:, :, [geo.channel(1, rx) for rx in range(geo.n_rx)]] *= 0.2           # one weak TX slot
+    if case == "tx_spread_zero_tx":
+        frame[:, :, [geo.channel(2, rx) for rx in range(geo.n_rx)]] = 0               # one silent TX slot: the clip
     speed = np.nan if case == "nan_speed" else 0.2
     fast = FrontEnd(small_profile, geo, cfg).process(frame, speed)
     ref = reference_process(frame, speed, small_profile, geo, cfg)
@@ -95,6 +100,11 @@ def test_config_defaults_hash_and_validation():
     assert FrontEndConfig(rx_spread=True).config_hash() != cfg.config_hash()
     with pytest.raises(ValueError, match="rx_spread"):
         FrontEndConfig(rx_spread="yes")
+    assert "tx_spread" not in cfg.to_dict() and FrontEndConfig(tx_spread=True).to_dict()["tx_spread"] is True
+    assert len({FrontEndConfig(tx_spread=True).config_hash(), FrontEndConfig(rx_spread=True).config_hash(),
+                FrontEndConfig(rx_spread=True, tx_spread=True).config_hash(), cfg.config_hash()}) == 4
+    with pytest.raises(ValueError, match="tx_spread"):
+        FrontEndConfig(tx_spread=1)
     with pytest.raises(ValueError):
         FrontEndConfig(range_bin_lo=130, range_bin_hi=128)
     with pytest.raises(ValueError):

@@ -43,6 +43,26 @@ def test_rx_spread_adds_one_descriptor_per_device_before_the_legacy_geometry():
         {k: v for k, v in paper.descriptor_slices.items() if k != "legacy_geometry"}
 
 
+def test_tx_spread_comes_after_the_receiver_spreads_and_before_the_legacy_geometry():
+    both = TokenLayout.for_radar(ChirpProfile(), CascadeGeometry.mmwcas(), rx_spread=True, tx_spread=True)
+    alone = TokenLayout.for_radar(ChirpProfile(), CascadeGeometry.mmwcas(), tx_spread=True)
+    assert (both.descriptor_width, both.token_width, alone.token_width) == (59, 571, 567)
+    assert list(both.descriptor_slices)[-3:] == ["rx_spread", "tx_spread", "legacy_geometry"]
+    assert both.descriptor_slices["tx_spread"] == slice(55, 56) and alone.descriptor_slices["tx_spread"] == slice(51, 52)
+
+
+def test_tx_spread_sees_a_loss_over_some_transmitters_but_not_any_receiver_loss(small_profile, mmwcas):
+    fe = FrontEnd(small_profile, mmwcas, FrontEndConfig.for_radar(small_profile, tx_spread=True))
+    base = make_frame(small_profile, mmwcas, [Scatterer(12, 0, 10.0)], 0.01)
+    layer, foil, device = base.copy(), base.copy(), base.copy()
+    layer[:, :, [mmwcas.channel(t, rx) for t in (0, 1) for rx in range(mmwcas.n_rx)]] *= 0.1   # TX slots 0, 1: -20 dB
+    foil[:, :, [mmwcas.channel(t, rx) for t in range(mmwcas.n_tx) for rx in (1, 2)]] *= 0.1    # some receivers
+    device[:, :, mmwcas.device_channels(2)] *= 0.1                                          # a whole device's receivers
+    healthy, layered, foiled, dev = (_desc(fe, fe.process(f).tokens, 0, "tx_spread")[0] for f in (base, layer, foil, device))
+    assert healthy < 0.1 and foiled < 0.1 and dev < 0.1             # receiver-side losses multiply every slot alike
+    assert layered == pytest.approx(20.0, abs=0.1)
+
+
 def test_rx_spread_sees_a_loss_on_some_receivers_of_a_device_but_not_on_a_whole_device(small_profile, mmwcas):
     fe = FrontEnd(small_profile, mmwcas, FrontEndConfig.for_radar(small_profile, rx_spread=True))
     base = make_frame(small_profile, mmwcas, [Scatterer(12, 0, 10.0)], 0.01)

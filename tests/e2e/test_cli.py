@@ -17,6 +17,7 @@ def test_info_prints_the_paper_parameter_counts():
     assert res.exit_code == 0, res.output
     assert "38,880" in res.output and "39,520" in res.output and "16,256" in res.output
     assert "39,136" in res.output and "16,512" in res.output    # rx_spread tokens: 4 more inputs x 64 = +256
+    assert "39,200" in res.output and "16,576" in res.output    # rx_spread + tx_spread tokens: 5 more inputs
     assert "numpy_simd" in res.output and "blas" in res.output       # the machine's rounding make-up
 
 
@@ -200,23 +201,23 @@ def test_extract_with_a_detector_setting_records_it_and_gives_other_tokens(tmp_p
     assert bad.exit_code != 0 and "neighbourhood must be odd" in flat(bad.output)
 
 
-@pytest.mark.parametrize("setting,field,value,paper", [("device_order=fixed", "device_order", "fixed", "sorted"),
-                                                       ("rx_spread=true", "rx_spread", True, False)])
+@pytest.mark.parametrize("settings,field,value,paper", [(("device_order=fixed",), "device_order", "fixed", "sorted"),
+                                                        (("rx_spread=true", "tx_spread=true"), "rx_spread", True, False)])
 def test_a_bundle_keeps_its_front_end_settings_and_diagnose_refuses_stores_of_other_settings(ci_campaign, ci_tokens,
-                                                                                             tmp_path, setting, field,
+                                                                                             tmp_path, settings, field,
                                                                                              value, paper):
     from scorelm.methods.score.bundle import bundle_frontend, load_bundle
 
     fixed = tmp_path / "fixed_tokens"
-    res = runner.invoke(app, ["extract", "--input", str(ci_campaign), "--out", str(fixed), "--workers", "1",
-                              "--frontend", setting])
+    res = runner.invoke(app, ["extract", "--input", str(ci_campaign), "--out", str(fixed), "--workers", "1"]
+                        + [arg for s in settings for arg in ("--frontend", s)])
     assert res.exit_code == 0, res.output
     bundle = tmp_path / "bundle"
     res = runner.invoke(app, ["train", "--recordings", str(fixed), "--out", str(bundle), "--profile", "ci"])
     assert res.exit_code == 0, res.output
     assert getattr(bundle_frontend(bundle), field) == value
-    if field == "rx_spread":                                           # four more descriptors: 54 -> 58 encoder inputs
-        assert load_bundle(bundle).encoder.cfg.descriptor_width == 58
+    if field == "rx_spread":                                  # 4 receiver spreads + the TX spread: 54 -> 59 inputs
+        assert bundle_frontend(bundle).tx_spread is True and load_bundle(bundle).encoder.cfg.descriptor_width == 59
     flat = lambda out: " ".join(out.replace("│", " ").split())          # the error box wraps long lines
     res = runner.invoke(app, ["diagnose", str(ci_tokens), "--bundle", str(bundle), "--json", "--recording", "blockage1"])
     out = flat(res.output + (res.stderr if hasattr(res, "stderr") else ""))

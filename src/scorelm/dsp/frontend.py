@@ -35,7 +35,7 @@ FRONTEND_VERSION = 1
 #: Orders of the per-device descriptors (``FrontEndConfig.device_order``); the first is the paper's.
 DEVICE_ORDERS: tuple[str, ...] = ("sorted", "fixed")
 #: Settings added after FRONTEND_VERSION 1, with the paper's value (left out of ``to_dict`` at that value).
-LATER_SETTINGS: dict[str, object] = {"device_order": "sorted", "rx_spread": False}
+LATER_SETTINGS: dict[str, object] = {"device_order": "sorted", "rx_spread": False, "tx_spread": False}
 #: Settings that only move coordinates within a token (invisible to a sum of the token values), with
 #: the paper's value; ``protocol.sweep.data_identity`` adds them to the hash when they differ.
 REORDERING_SETTINGS: dict[str, object] = {"device_order": "sorted"}
@@ -66,6 +66,13 @@ class FrontEndConfig:
     # some receivers of a device and a layer over all of it look alike once sorted; the spread tells them
     # apart without learning where the fault lies. Widens the token by D coordinates (TokenLayout.n_rx_spread).
     rx_spread: bool = False
+    # Beyond the paper: one more descriptor, the transmitter spread at the peak cell (dB between the
+    # strongest and weakest TX slot, each averaged over every receiver; dsp/tokens.py). Its mirror of
+    # rx_spread: a radome layer over some transmitters adds its loss, while any receiver-side loss (a
+    # foil or a failed receiver, over some or all of a device's receivers) is common to every slot and
+    # cancels, so a foil over a whole device is told from a layer without learning where either lies.
+    # Widens the token by one coordinate (TokenLayout.n_tx_spread).
+    tx_spread: bool = False
 
     def __post_init__(self) -> None:
         if not 0 <= self.range_bin_lo < self.range_bin_hi:
@@ -82,8 +89,9 @@ class FrontEndConfig:
             raise ValueError(f"FrontEndConfig.response_floor_db must be negative; got {self.response_floor_db}")
         if not (self.self_ref_eps > 0 and self.magnitude_floor > 0):
             raise ValueError("FrontEndConfig: self_ref_eps and magnitude_floor must be positive")
-        if not isinstance(self.rx_spread, bool):
-            raise ValueError(f"FrontEndConfig.rx_spread must be true or false; got {self.rx_spread!r}")
+        for name in ("rx_spread", "tx_spread"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"FrontEndConfig.{name} must be true or false; got {getattr(self, name)!r}")
         if self.device_order not in DEVICE_ORDERS:
             raise ValueError(f"FrontEndConfig.device_order must be one of {DEVICE_ORDERS}; got {self.device_order!r}")
 
@@ -195,7 +203,8 @@ def validate_radar_config(profile: ChirpProfile, geometry: CascadeGeometry, conf
     if config.range_bin_hi > profile.n_samples:
         raise ValueError(f"FrontEndConfig.range_bin_hi={config.range_bin_hi} exceeds the profile's "
                          f"{profile.n_samples} range bins; use FrontEndConfig.for_radar(profile)")
-    layout = TokenLayout.for_radar(profile, geometry, max_peaks=config.max_peaks, rx_spread=config.rx_spread)
+    layout = TokenLayout.for_radar(profile, geometry, max_peaks=config.max_peaks, rx_spread=config.rx_spread,
+                                   tx_spread=config.tx_spread)
     n_resp = 2 * config.response_half_width + 1
     if n_resp != layout.n_range_samples or n_resp != layout.n_doppler_samples:
         raise ValueError(f"FrontEndConfig.response_half_width={config.response_half_width} gives {n_resp} "

@@ -135,18 +135,20 @@ def reference_process(frame: np.ndarray, ego_speed_m_s: float, profile: ChirpPro
         p[sl["device_amplitudes"]] = keep(rel)
         p[sl["peak_contrast"]] = peak_db - noise_db
         p[sl["device_snr"]] = keep([rd_db[d, b, r] - np.median(rd_db[d]) for d in range(n_dev)])
+        def spread(powers):
+            if max(powers) == 0:
+                return 0.0
+            if min(powers) == 0:
+                return -floor
+            return min(max(10 * np.log10(max(powers) / min(powers)), 0.0), -floor)
+
         if "rx_spread" in sl:
-            spreads = []
-            for d in range(n_dev):
-                powers = [np.mean([abs(cell[geometry.channel(t, d * rpd + i)]) ** 2 for t in range(n_tx)])
-                          for i in range(rpd)]
-                if max(powers) == 0:
-                    spreads.append(0.0)
-                elif min(powers) == 0:
-                    spreads.append(-floor)
-                else:
-                    spreads.append(min(max(10 * np.log10(max(powers) / min(powers)), 0.0), -floor))
-            p[sl["rx_spread"]] = keep(spreads)
+            p[sl["rx_spread"]] = keep([spread([np.mean([abs(cell[geometry.channel(t, d * rpd + i)]) ** 2
+                                                        for t in range(n_tx)]) for i in range(rpd)])
+                                       for d in range(n_dev)])
+        if "tx_spread" in sl:
+            p[sl["tx_spread"]] = spread([np.mean([abs(cell[geometry.channel(t, j)]) ** 2 for j in range(n_dev * rpd)])
+                                         for t in range(n_tx)])
         g1 = abs(kd - np.median(kd_all)) / (n_l / 2)
         g2 = np.angle(unit_sum) / np.pi
         g3 = abs(g1 - abs(g2)) if gate else 0.0

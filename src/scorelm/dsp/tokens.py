@@ -50,6 +50,16 @@ this implementation's, with units:
   a loss over all of a device's receivers or over a transmitter (a radome layer) is common to
   them and cancels. Measured on the simulated paper campaign (median top spread over valid
   peaks): healthy 2.8 dB, blockage 2.9-5.7 dB, receiver degradation 27-28 dB.
+* ``tx_spread`` (1; only with ``FrontEndConfig.tx_spread``, beyond the paper, after ``rx_spread``):
+  the TX slots' powers at the peak cell averaged over every receiver,
+  ``P[slot] = mean_{d,i} |X[slot,d,i]|^2``, and ``10 log10(max P / min P)`` in dB with the same
+  clip. The transmitters of a point scatterer's return differ in position by a few cm and share
+  the element pattern, so the healthy spread is again noise-level; a TX-side loss (a radome layer
+  over some transmitters) adds its loss, while every receiver-side loss, partial or over a whole
+  device, multiplies all slots alike and cancels. Measured on the simulated paper campaign
+  (median over valid peaks of five frames per recording): healthy 1.7 dB, receiver degradation
+  1.7-1.9 dB, blockage 10.6 dB where the layer covers transmitters and 1.6 dB where it covers
+  receivers only (blockage1 of that session).
 * ``legacy_geometry`` (3), uncalibrated scene-relative heuristics:
   ``g1`` scene-relative Doppler extent: ``|kd - median of kd over the frame's valid
   peaks| / (L/2)`` (fraction of the unambiguous half-band); ``g2`` adjacent-receiver
@@ -145,18 +155,31 @@ def rx_cross_phasors(x: np.ndarray) -> np.ndarray:
     return np.divide(cross, mag, out=np.zeros_like(cross), where=mag > 0)
 
 
+def power_spread_db(power: np.ndarray, axis: int, floor_db: float) -> np.ndarray:
+    """``10 log10(max / min)`` of non-negative powers along ``axis``, dB clipped to [0, -floor_db]:
+    a zero minimum gives the clip, an all-zero set 0."""
+    hi, lo = power.max(axis=axis), power.min(axis=axis)
+    ceiling = -float(floor_db)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        spread = 10.0 * np.log10(hi / lo)
+    spread = np.where(hi > 0, np.where(lo > 0, spread, ceiling), 0.0)    # one silent member: the clip; all silent: 0
+    return np.clip(spread, 0.0, ceiling)
+
+
 def rx_spreads(x: np.ndarray, floor_db: float) -> np.ndarray:
     """Per-device receiver spreads of n peaks, (n, D) float64 dB in [0, -floor_db], unsorted (module doc).
 
     ``x``: the peaks' cells, (n, n_tx slots, D, rx_per_device) complex (:func:`peak_cells`).
     """
-    power = (np.abs(x) ** 2).mean(axis=1)                                  # (n, D, rpd)
-    hi, lo = power.max(axis=2), power.min(axis=2)
-    ceiling = -float(floor_db)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        spread = 10.0 * np.log10(hi / lo)
-    spread = np.where(hi > 0, np.where(lo > 0, spread, ceiling), 0.0)    # a silent receiver: the clip; a silent device: 0
-    return np.clip(spread, 0.0, ceiling)
+    return power_spread_db((np.abs(x) ** 2).mean(axis=1), 2, floor_db)      # powers (n, D, rpd)
+
+
+def tx_spread(x: np.ndarray, floor_db: float) -> np.ndarray:
+    """Transmitter spread of n peaks, (n,) float64 dB in [0, -floor_db] (module doc).
+
+    ``x``: the peaks' cells, (n, n_tx slots, D, rx_per_device) complex (:func:`peak_cells`).
+    """
+    return power_spread_db((np.abs(x) ** 2).mean(axis=(2, 3)), 1, floor_db)  # powers (n, n_tx)
 
 
 def _responses(det_db: np.ndarray, rows: np.ndarray, cols: np.ndarray, half: int, floor_db: float):
@@ -201,6 +224,8 @@ def peak_descriptors(spectra: Spectra, detection: Detection, ego_speed_m_s: floa
     if "rx_spread" in sl:                                                         # beyond the paper (frontend.py)
         spread = rx_spreads(cells, config.response_floor_db)
         p[:, sl["rx_spread"]] = spread if fixed else -np.sort(-spread, axis=1)
+    if "tx_spread" in sl:                                                         # beyond the paper (frontend.py)
+        p[:, sl["tx_spread"]] = tx_spread(cells, config.response_floor_db)[:, None]
     p[:, sl["legacy_geometry"]] = legacy_geometry(rows, unit, n_l, ego_speed_m_s, profile, geometry)
     return p
 
