@@ -51,14 +51,17 @@ def _progress(to_stderr: bool = False):
 
 
 class _RecordingBars:
-    """A progress task (bar or log lines) per recording for ``(recording, done, total)`` callbacks."""
+    """A progress task (bar or log lines) per recording for ``(recording, done, total)`` callbacks.
+
+    Callbacks come after work is done, so a recording's task starts at its first report with that
+    work counted as done: the ETA is the rate of the frames timed since (as in :class:`_EpochTasks`)."""
 
     def __init__(self, progress: "Progress | LineProgress", verb: str):
         self.p, self.verb, self.tasks = progress, verb, {}
 
     def __call__(self, rec: str, done: int, total: int) -> None:
         if rec not in self.tasks:
-            self.tasks[rec] = self.p.add_task(f"{self.verb} {rec}", total=total)
+            self.tasks[rec] = self.p.add_task(f"{self.verb} {rec}", total=total, completed=done)
         self.p.update(self.tasks[rec], completed=done)
 
 

@@ -251,3 +251,16 @@ def test_evaluate_shows_a_fitting_jobs_epochs_and_times_only_the_epochs_after_it
     assert "38/60" in lines[-1] and "fit rdcnn blockage1 s3: epoch" in lines[-1] and "eta 22m00s" in lines[-1]
     tasks.close(job)
     assert job not in tasks.tasks
+
+
+def test_a_recordings_task_starts_at_its_first_report_and_times_only_the_frames_after_it():
+    from scorelm.cli import _RecordingBars
+    from scorelm.console_progress import LineProgress
+
+    lines, clock = [], iter(range(0, 10_000, 10))
+    progress = LineProgress(lines.append, min_interval_s=0.0, clock=lambda: float(next(clock)))
+    bars = _RecordingBars(progress, "extract")
+    for done in (50, 100, 150):                     # one chunk of 50 frames per 10-s clock tick
+        bars("healthy", done, 200)
+    assert "50/200" in lines[0] and "eta" not in lines[0]
+    assert "150/200" in lines[-1] and "eta 0m10s" in lines[-1]   # 100 frames timed in 20 s: the last 50 take 10 s
