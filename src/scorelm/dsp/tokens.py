@@ -59,7 +59,10 @@ this implementation's, with units:
   device, multiplies all slots alike and cancels. Measured on the simulated paper campaign
   (median over valid peaks of five frames per recording): healthy 1.7 dB, receiver degradation
   1.7-1.9 dB, blockage 10.6 dB where the layer covers transmitters and 1.6 dB where it covers
-  receivers only (blockage1 of that session).
+  receivers only (blockage1 of that session). That last case is its limit: a layer over receivers
+  alone is a receiver-side loss to this descriptor, so a model whose only source blockage covered
+  transmitters sends it to degradation (physical-only variant, 5 seeds, with ``rx_spread``: 10-frame
+  recall 88.7 % against 99.3 % without it, blockage1 fold 30 %; ``results/detector/tx_spread``).
 * ``legacy_geometry`` (3), uncalibrated scene-relative heuristics:
   ``g1`` scene-relative Doppler extent: ``|kd - median of kd over the frame's valid
   peaks| / (L/2)`` (fraction of the unambiguous half-band); ``g2`` adjacent-receiver
