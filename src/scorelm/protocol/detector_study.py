@@ -88,7 +88,7 @@ def section_markdown(rows: list[dict], method_label: str) -> str:
               for r in rows[1:] if np.isfinite(base)]
     return (f"## {STUDY_TITLE}\n\n`{method_label}`, capture-mean recall (%) under the capture-excluded protocol, mean "
             "(population SD) over the seeds that cover every fold; each row is a full extraction of the same campaign "
-            "with one front-end setting changed.\n\n" + head + "\n".join(lines) + "\n\n"
+            "with the front-end settings its first column names changed.\n\n" + head + "\n".join(lines) + "\n\n"
             + (f"10-frame recall against the paper's settings: {'; '.join(deltas)}.\n" if deltas else ""))
 
 
