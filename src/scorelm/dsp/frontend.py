@@ -67,11 +67,12 @@ class FrontEndConfig:
     # apart without learning where the fault lies. Widens the token by D coordinates (TokenLayout.n_rx_spread).
     rx_spread: bool = False
     # Beyond the paper: one more descriptor, the transmitter spread at the peak cell (dB between the
-    # strongest and weakest TX slot, each averaged over every receiver; dsp/tokens.py). Its mirror of
+    # strongest and weakest TX slot, each averaged over every receiver; dsp/tokens.py). The mirror of
     # rx_spread: a radome layer over some transmitters adds its loss, while any receiver-side loss (a
     # foil or a failed receiver, over some or all of a device's receivers) is common to every slot and
-    # cancels, so a foil over a whole device is told from a layer without learning where either lies.
-    # Widens the token by one coordinate (TokenLayout.n_tx_spread).
+    # cancels, so a foil over a whole device can be told from a layer over transmitters (not from one
+    # over receivers only; the measured cost is in dsp/tokens.py). Widens the token by one coordinate
+    # (TokenLayout.n_tx_spread).
     tx_spread: bool = False
 
     def __post_init__(self) -> None:
