@@ -256,16 +256,15 @@ def extract_tokens(source: FrameSource, out_dir: str | Path, recordings: list[st
         paths of the complete token stores, in recording order.
     """
     from .dsp.antennas import DEFAULT_BINS, levels_definition
-    from .dsp.frontend import FrontEndConfig
+    from .dsp.frontend import FrontEndConfig, validate_radar_config
     from .io.stores import TokenStoreWriter, is_complete, token_store_path
     from .numerics import numerics
-    from .radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE, TokenLayout
+    from .radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE
 
     profile = profile or getattr(source, "profile", DEFAULT_PROFILE)
     geometry = geometry or getattr(source, "geometry", DEFAULT_GEOMETRY)
     fe_config = fe_config or FrontEndConfig()
-    layout = TokenLayout.for_radar(profile, geometry, fe_config.max_peaks, rx_spread=fe_config.rx_spread,
-                                   tx_spread=fe_config.tx_spread)
+    layout = validate_radar_config(profile, geometry, fe_config)      # the front end's own layout
     n_range = fe_config.range_bin_hi - fe_config.range_bin_lo
     chash = frontend_hash(fe_config, source)
     out_dir = Path(out_dir)

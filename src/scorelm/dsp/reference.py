@@ -65,6 +65,15 @@ def reference_peaks(detection_map: np.ndarray, config: FrontEndConfig):
     return peaks, mask, fallback, noise_db
 
 
+def _spread_db(powers: list, floor: float) -> float:
+    """10 log10(max / min) of powers in dB, clipped to [0, -floor]; a zero minimum gives the clip, all zero 0."""
+    if max(powers) == 0:
+        return 0.0
+    if min(powers) == 0:
+        return -floor
+    return min(max(10 * np.log10(max(powers) / min(powers)), 0.0), -floor)
+
+
 def reference_process(frame: np.ndarray, ego_speed_m_s: float, profile: ChirpProfile = DEFAULT_PROFILE,
                       geometry: CascadeGeometry = DEFAULT_GEOMETRY,
                       config: FrontEndConfig | None = None) -> FrameTokens:
@@ -135,20 +144,13 @@ def reference_process(frame: np.ndarray, ego_speed_m_s: float, profile: ChirpPro
         p[sl["device_amplitudes"]] = keep(rel)
         p[sl["peak_contrast"]] = peak_db - noise_db
         p[sl["device_snr"]] = keep([rd_db[d, b, r] - np.median(rd_db[d]) for d in range(n_dev)])
-        def spread(powers):
-            if max(powers) == 0:
-                return 0.0
-            if min(powers) == 0:
-                return -floor
-            return min(max(10 * np.log10(max(powers) / min(powers)), 0.0), -floor)
-
         if "rx_spread" in sl:
-            p[sl["rx_spread"]] = keep([spread([np.mean([abs(cell[geometry.channel(t, d * rpd + i)]) ** 2
-                                                        for t in range(n_tx)]) for i in range(rpd)])
+            p[sl["rx_spread"]] = keep([_spread_db([np.mean([abs(cell[geometry.channel(t, d * rpd + i)]) ** 2
+                                                           for t in range(n_tx)]) for i in range(rpd)], floor)
                                        for d in range(n_dev)])
         if "tx_spread" in sl:
-            p[sl["tx_spread"]] = spread([np.mean([abs(cell[geometry.channel(t, j)]) ** 2 for j in range(n_dev * rpd)])
-                                         for t in range(n_tx)])
+            p[sl["tx_spread"]] = _spread_db([np.mean([abs(cell[geometry.channel(t, j)]) ** 2
+                                                      for j in range(n_dev * rpd)]) for t in range(n_tx)], floor)
         g1 = abs(kd - np.median(kd_all)) / (n_l / 2)
         g2 = np.angle(unit_sum) / np.pi
         g3 = abs(g1 - abs(g2)) if gate else 0.0

@@ -169,20 +169,20 @@ def power_spread_db(power: np.ndarray, axis: int, floor_db: float) -> np.ndarray
     return np.clip(spread, 0.0, ceiling)
 
 
-def rx_spreads(x: np.ndarray, floor_db: float) -> np.ndarray:
+def rx_spreads(power: np.ndarray, floor_db: float) -> np.ndarray:
     """Per-device receiver spreads of n peaks, (n, D) float64 dB in [0, -floor_db], unsorted (module doc).
 
-    ``x``: the peaks' cells, (n, n_tx slots, D, rx_per_device) complex (:func:`peak_cells`).
+    ``power``: |cells|^2 of the peaks, (n, n_tx slots, D, rx_per_device) (:func:`peak_cells`).
     """
-    return power_spread_db((np.abs(x) ** 2).mean(axis=1), 2, floor_db)      # powers (n, D, rpd)
+    return power_spread_db(power.mean(axis=1), 2, floor_db)                 # per receiver (n, D, rpd)
 
 
-def tx_spread(x: np.ndarray, floor_db: float) -> np.ndarray:
+def tx_spread(power: np.ndarray, floor_db: float) -> np.ndarray:
     """Transmitter spread of n peaks, (n,) float64 dB in [0, -floor_db] (module doc).
 
-    ``x``: the peaks' cells, (n, n_tx slots, D, rx_per_device) complex (:func:`peak_cells`).
+    ``power``: |cells|^2 of the peaks, (n, n_tx slots, D, rx_per_device) (:func:`peak_cells`).
     """
-    return power_spread_db((np.abs(x) ** 2).mean(axis=(2, 3)), 1, floor_db)  # powers (n, n_tx)
+    return power_spread_db(power.mean(axis=(2, 3)), 1, floor_db)            # per TX slot (n, n_tx)
 
 
 def _responses(det_db: np.ndarray, rows: np.ndarray, cols: np.ndarray, half: int, floor_db: float):
@@ -224,11 +224,12 @@ def peak_descriptors(spectra: Spectra, detection: Detection, ego_speed_m_s: floa
     noise = np.median(spectra.rd_maps_db.reshape(geometry.n_devices, -1), axis=1).astype(np.float64)
     snr = spectra.rd_maps_db[:, rows, cols].T.astype(np.float64) - noise[None, :]
     p[:, sl["device_snr"]] = snr if fixed else -np.sort(-snr, axis=1)
+    power = np.abs(cells) ** 2 if ("rx_spread" in sl or "tx_spread" in sl) else None
     if "rx_spread" in sl:                                                         # beyond the paper (frontend.py)
-        spread = rx_spreads(cells, config.response_floor_db)
+        spread = rx_spreads(power, config.response_floor_db)
         p[:, sl["rx_spread"]] = spread if fixed else -np.sort(-spread, axis=1)
     if "tx_spread" in sl:                                                         # beyond the paper (frontend.py)
-        p[:, sl["tx_spread"]] = tx_spread(cells, config.response_floor_db)[:, None]
+        p[:, sl["tx_spread"]] = tx_spread(power, config.response_floor_db)[:, None]
     p[:, sl["legacy_geometry"]] = legacy_geometry(rows, unit, n_l, ego_speed_m_s, profile, geometry)
     return p
 
