@@ -25,10 +25,13 @@ D (d_inner,).
   own partial sums of the parameter gradients, and the partials are added in chunk order,
   so results do not depend on the thread count.
 
-Measured alternatives for the backward (1,024 x 64 x 64 x 16, float32, one core): at these
-sizes the recompute costs ~26 ms and the reverse-time loop ~60 ms. Splitting that loop into two
+Measured on one AMD EPYC core (AVX2, float32, 1,024 x 64 x 64 x 16): forward 55 ms, forward +
+backward 240 ms (the recompute about 60 ms of the backward). A SCORE pretraining step (64 frames,
+992 valid peaks, both paths) took 0.93 s there, 1.3 s before the exponential's integer steps were
+kept int32 (``scan._exp_f32``). Measured alternatives for the backward, on an earlier machine
+(recompute ~26 ms and reverse-time loop ~60 ms at these sizes): splitting that loop into two
 or three passes with fewer arrays each (fewer runtime alias checks) changed nothing beyond noise;
-recomputing exp(Delta A) instead of storing it was ~25 % slower; a state layout (d_inner, d_state)
+recomputing exp(Delta A) instead of storing it was ~25 % slower (with today's exponential, twice as slow here); a state layout (d_inner, d_state)
 with d_state a compile-time constant (one vector per channel, horizontal sums over states) was
 ~3x slower.
 """

@@ -26,7 +26,8 @@ with ``B_t, C_t`` shared over inner channels. Shapes (all one floating dtype):
   small buffer (L x d_state x d_inner, 256 KiB at paper sizes) instead of storing
   (batch, L, d_inner, d_state) tensors between passes. In float32 the kernels use a
   vectorisable exponential (Cody-Waite reduction + degree-6 polynomial, relative error
-  below 3e-7); float64 uses ``math.exp``. The kernels are compiled with numba's ``numpy``
+  below 3e-7 for |x| <= 20 and below 5e-7 over its clamp range [-87, 88]); float64 uses
+  ``math.exp``. The kernels are compiled with numba's ``numpy``
   error model: its default ``python`` model checks every float division for zero, which
   keeps loops with a sigmoid from vectorising (about 10x slower), and the exponential
   takes its floor by integer truncation rather than a libm call for the same reason.
@@ -40,7 +41,14 @@ Measured alternatives at 1,024 x 64 x 64 x 16 (float32, one core): the same fuse
 with libm ``expf`` was ~3.5x slower in the forward; precomputing exp(Delta A) as a
 vectorised torch tensor costs more than the whole fused forward and needs
 (batch, L, d_inner, d_state) buffers; the fused kernel is >100x faster than the reference
-twin forward + backward (``benchmarks/scan.py``).
+twin forward + backward (``benchmarks/scan.py``). The exponential's integer steps must stay
+int32 (see ``_exp_f32``): with one int64 intermediate the exponential alone cost 4.5 cycles
+per value instead of 1.6, and this forward took 107 ms instead of 46 ms (AMD EPYC, AVX2).
+
+numba caches each kernel beside the module that defines it and checks only that module's
+source: after editing an inlined helper here (``_exp_f32``, ``state_step``, ``_sigmoid``),
+delete ``methods/score/__pycache__/*.nbi`` and ``*.nbc``, or ``gated_scan``'s kernels keep
+their old compiled code.
 
 The SCORE mixer calls ``gated_scan.gated_selective_scan``, which fuses the Delta projection
 and the output gate into these kernels; ``selective_scan`` serves RadrNet-DS-CI's blocks.
@@ -129,8 +137,12 @@ def _exp_f32(x):
     """exp(x) in float32: x = k ln2 + r, |r| <= ln2/2, exp(r) by a degree-6 polynomial."""
     x = min(max(x, np.float32(-87.0)), np.float32(88.0))
     v = x * np.float32(1.4426950408889634) + np.float32(0.5)
-    ki = np.int32(v)                                   # truncation; floor(v) = ki - (ki > v) (no libm call)
-    ki -= np.int32(np.float32(ki) > v)
+    # Truncation, then floor(v) = ki - (ki > v) (no libm call). Every integer step is wrapped in
+    # np.int32: numba types int32 - int32 as int64, and int64 -> float32 has no packed AVX2
+    # conversion, so an unwrapped step made LLVM convert lane by lane (2.7x slower exponential,
+    # same bits).
+    ki = np.int32(v)
+    ki = np.int32(ki - np.int32(np.float32(ki) > v))
     k = np.float32(ki)
     r = x - k * np.float32(0.693145751953125) - k * np.float32(1.428606765330187e-06)
     p = np.float32(1.0 / 720.0)
@@ -140,7 +152,7 @@ def _exp_f32(x):
     p = p * r + np.float32(0.5)
     p = p * r + np.float32(1.0)
     p = p * r + np.float32(1.0)
-    return p * _i32_as_f32((ki + np.int32(127)) << np.int32(23))
+    return p * _i32_as_f32(np.int32(np.int32(ki + np.int32(127)) << np.int32(23)))
 
 
 def _exp(x):
