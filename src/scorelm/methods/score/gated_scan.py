@@ -31,9 +31,9 @@ backward 240 ms (the recompute about 60 ms of the backward). A SCORE pretraining
 kept int32 (``scan._exp_f32``). Measured alternatives for the backward, on an earlier machine
 (recompute ~26 ms and reverse-time loop ~60 ms at these sizes): splitting that loop into two
 or three passes with fewer arrays each (fewer runtime alias checks) changed nothing beyond noise;
-recomputing exp(Delta A) instead of storing it was ~25 % slower (with today's exponential, twice as slow here); a state layout (d_inner, d_state)
-with d_state a compile-time constant (one vector per channel, horizontal sums over states) was
-~3x slower.
+recomputing exp(Delta A) instead of storing it was ~25 % slower (with today's exponential,
+twice as slow on the EPYC core); a state layout (d_inner, d_state) with d_state a compile-time
+constant (one vector per channel, horizontal sums over states) was ~3x slower.
 """
 from __future__ import annotations
 
