@@ -1,9 +1,12 @@
-"""Selective-scan throughput: fast kernel vs the plain PyTorch reference twin, same run.
+"""Selective-scan throughput: fast kernels vs their plain PyTorch reference twins, same run.
 
-Times forward + backward (all six input gradients) of ``selective_scan`` and
-``selective_scan_ref`` on the paper's shapes (sequences x 64 loops x 64 channels x 16
-states), prints both and their ratio. CPU timings on shared machines are noisy; the
-ratio is the comparable number.
+Times forward + backward (all input gradients) of ``selective_scan`` against
+``selective_scan_ref``, and of SCORE's fused mixer stage ``gated_selective_scan`` (Delta
+projection, scan, SiLU gate) against ``gated_selective_scan_ref``, on the paper's shapes
+(sequences x 64 loops x 64 channels x 16 states, Delta rank 2), and the kernels' float32
+exponential against numpy's vectorised ``np.exp`` over the same number of values. Prints
+each pair and its ratio. CPU timings on shared machines are noisy; the ratios are the
+comparable numbers.
 
     python benchmarks/scan.py [--batch 1024] [--repeats 3] [--ref-batch 256] [--threads 1]
 """
@@ -15,7 +18,11 @@ import time
 
 import torch
 
-from scorelm.methods.score.scan import selective_scan, selective_scan_ref
+import numba as nb
+import numpy as np
+
+from scorelm.methods.score.gated_scan import gated_selective_scan, gated_selective_scan_ref
+from scorelm.methods.score.scan import _exp_f32, selective_scan, selective_scan_ref
 
 
 def make_inputs(batch: int, length: int, d_inner: int, d_state: int, seed: int = 0):
@@ -27,6 +34,27 @@ def make_inputs(batch: int, length: int, d_inner: int, d_state: int, seed: int =
     C = torch.randn(batch, length, d_state, generator=g)
     D = torch.ones(d_inner)
     return [t.requires_grad_() for t in (u, delta, A, B, C, D)]
+
+
+def make_gated_inputs(batch: int, length: int, d_inner: int, d_state: int, rank: int = 2, seed: int = 0):
+    """u, dt_low, W, b, A, B, C, D, z of SCORE's mixer stage at initialisation-like scales."""
+    g = torch.Generator().manual_seed(seed)
+    u = torch.randn(batch, length, d_inner, generator=g)
+    dt_low = torch.randn(batch, length, rank, generator=g)
+    weight = torch.randn(d_inner, rank, generator=g) / rank ** 0.5
+    bias = torch.full((d_inner,), -2.0)
+    A = -torch.arange(1, d_state + 1, dtype=torch.float32).repeat(d_inner, 1)
+    B = torch.randn(batch, length, d_state, generator=g)
+    C = torch.randn(batch, length, d_state, generator=g)
+    D = torch.ones(d_inner)
+    z = torch.randn(batch, length, d_inner, generator=g)
+    return [t.requires_grad_() for t in (u, dt_low, weight, bias, A, B, C, D, z)]
+
+
+@nb.njit(fastmath=True, error_model="numpy")
+def _kernel_exp(x, out):
+    for i in range(x.shape[0]):
+        out[i] = _exp_f32(x[i])
 
 
 def time_fwd_bwd(fn, inputs, repeats: int) -> tuple[float, float]:
@@ -67,6 +95,32 @@ def main() -> None:
     print(f"reference fwd {r_fwd * 1e3:9.1f} ms  bwd {r_bwd * 1e3:9.1f} ms  total {(r_fwd + r_bwd) * 1e3:9.1f} ms"
           f"  (measured at {args.ref_batch} sequences, scaled x{scale:g})")
     print(f"speed-up fwd+bwd: {(r_fwd + r_bwd) / (f_fwd + f_bwd):.1f}x (target >= 10x)")
+
+    time_fwd_bwd(gated_selective_scan, make_gated_inputs(4, *shape), 1)
+    g_fwd, g_bwd = time_fwd_bwd(gated_selective_scan, make_gated_inputs(args.batch, *shape), args.repeats)
+    gr_fwd, gr_bwd = time_fwd_bwd(gated_selective_scan_ref, make_gated_inputs(args.ref_batch, *shape),
+                                  max(1, args.repeats // 2))
+    gr_fwd, gr_bwd = gr_fwd * scale, gr_bwd * scale
+    print("gated (SCORE's mixer stage: Delta projection + scan + SiLU gate)")
+    print(f"fast      fwd {g_fwd * 1e3:9.1f} ms  bwd {g_bwd * 1e3:9.1f} ms  total {(g_fwd + g_bwd) * 1e3:9.1f} ms")
+    print(f"reference fwd {gr_fwd * 1e3:9.1f} ms  bwd {gr_bwd * 1e3:9.1f} ms  total {(gr_fwd + gr_bwd) * 1e3:9.1f} ms"
+          f"  (measured at {args.ref_batch} sequences, scaled x{scale:g})")
+    print(f"speed-up fwd+bwd: {(gr_fwd + gr_bwd) / (g_fwd + g_bwd):.1f}x")
+
+    n = args.batch * args.length * args.d_inner * args.d_state      # one exponential per state update
+    x = np.random.default_rng(0).uniform(-20.0, 0.0, n).astype(np.float32)
+    out = np.empty_like(x)
+    _kernel_exp(x[:16], out[:16])
+    kernel = statistics.median(_timed(lambda: _kernel_exp(x, out)) for _ in range(args.repeats))
+    ref = statistics.median(_timed(lambda: np.exp(x, out=out)) for _ in range(args.repeats))
+    print(f"float32 exponential over {n:,} values: kernel {kernel * 1e3:.1f} ms, numpy np.exp {ref * 1e3:.1f} ms "
+          f"(kernel / numpy {kernel / ref:.2f})")
+
+
+def _timed(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
 
 
 if __name__ == "__main__":
