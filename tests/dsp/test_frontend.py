@@ -115,3 +115,13 @@ def test_config_defaults_hash_and_validation():
         FrontEnd(config=FrontEndConfig(response_half_width=3))
     with pytest.raises(ValueError, match="unknown profile"):
         FrontEndConfig.for_profile("huge")
+
+
+def test_later_and_reordering_settings_take_the_paper_values_from_the_config_defaults():
+    from scorelm.dsp.frontend import LATER_SETTINGS, REORDERING_SETTINGS, FrontEndConfig, paper_settings
+
+    paper = paper_settings()
+    assert set(REORDERING_SETTINGS) <= set(LATER_SETTINGS) <= set(paper)
+    assert all(name not in FrontEndConfig().to_dict() for name in LATER_SETTINGS)
+    assert FrontEndConfig(device_order="fixed").to_dict()["device_order"] == "fixed"
+    assert paper["device_order"] == "sorted" and paper["rx_spread"] is False and paper["tx_spread"] is False

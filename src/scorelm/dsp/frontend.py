@@ -34,11 +34,11 @@ FRONTEND_VERSION = 1
 
 #: Orders of the per-device descriptors (``FrontEndConfig.device_order``); the first is the paper's.
 DEVICE_ORDERS: tuple[str, ...] = ("sorted", "fixed")
-#: Settings added after FRONTEND_VERSION 1, with the paper's value (left out of ``to_dict`` at that value).
-LATER_SETTINGS: dict[str, object] = {"device_order": "sorted", "rx_spread": False, "tx_spread": False}
-#: Settings that only move coordinates within a token (invisible to a sum of the token values), with
-#: the paper's value; ``protocol.sweep.data_identity`` adds them to the hash when they differ.
-REORDERING_SETTINGS: dict[str, object] = {"device_order": "sorted"}
+#: Settings added after FRONTEND_VERSION 1 (left out of ``to_dict`` at the paper's value, the field's default).
+LATER_SETTINGS: tuple[str, ...] = ("device_order", "rx_spread", "tx_spread")
+#: Settings that only move coordinates within a token (invisible to a sum of the token values);
+#: ``protocol.sweep.data_identity`` adds them to the hash when they differ from the paper's.
+REORDERING_SETTINGS: tuple[str, ...] = ("device_order",)
 
 
 @dataclass(frozen=True)
@@ -119,8 +119,9 @@ class FrontEndConfig:
         only when they differ from the paper's, so stores extracted with the paper's settings keep
         their recorded settings and ``config_hash``."""
         d = asdict(self)
-        for name, paper_value in LATER_SETTINGS.items():
-            if d[name] == paper_value:
+        paper = paper_settings()
+        for name in LATER_SETTINGS:
+            if d[name] == paper[name]:
                 del d[name]
         return d
 
@@ -128,6 +129,11 @@ class FrontEndConfig:
         """12-hex-digit digest of the settings and ``FRONTEND_VERSION`` (names token stores)."""
         blob = json.dumps({"version": FRONTEND_VERSION, **self.to_dict()}, sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:12]
+
+
+def paper_settings() -> dict:
+    """Every front-end setting at the paper's value (the defaults of :class:`FrontEndConfig`)."""
+    return asdict(FrontEndConfig())
 
 
 def recorded_settings(meta: dict) -> dict | None:

@@ -140,10 +140,10 @@ def data_identity(frames: FrameSet) -> str:
 
 def reordering_settings(meta: dict) -> dict:
     """The stores' front-end settings among ``REORDERING_SETTINGS`` that differ from the paper's ({} if none)."""
-    from ..dsp.frontend import REORDERING_SETTINGS, recorded_settings
+    from ..dsp.frontend import REORDERING_SETTINGS, paper_settings, recorded_settings
 
-    recorded = recorded_settings(meta) or {}
-    return {k: recorded[k] for k, paper in REORDERING_SETTINGS.items() if k in recorded and recorded[k] != paper}
+    recorded, paper = recorded_settings(meta) or {}, paper_settings()
+    return {k: recorded[k] for k in REORDERING_SETTINGS if k in recorded and recorded[k] != paper[k]}
 
 
 def guarded(frames: FrameSet, allowed: Iterable[str]) -> FrameSet:
