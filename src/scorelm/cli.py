@@ -826,13 +826,22 @@ def lm_evaluate(run: Path = typer.Option(Path("runs/eval"), help="radar run fold
                                                               "interfaces"),
                 transform: str = typer.Option("raw", help="score transform of the maintenance interface: raw (the "
                                                           "paper's), softmax, sigmoid, or standardised (beyond the "
-                                                          "paper); give each transform its own --out")) -> None:
+                                                          "paper); give each transform its own --out"),
+                rank_study: bool = typer.Option(False, help="beyond the paper: retrain each fold's interface at every "
+                                                            "--ranks LoRA rank, alpha / r, windows, updates and "
+                                                            "projector unchanged (the isolated rank ablation the "
+                                                            "paper's Discussion says its rank-eight revision is not)"),
+                ranks: str = typer.Option("2,4,8,16", help="the rank study's LoRA ranks, comma-separated"),
+                rank_questions: str = typer.Option("diagnosis", help="the rank study's questions: diagnosis (the "
+                                                                     "projector study's 25) or maintenance (the 75)")
+                ) -> None:
     """Train each fold's interface and answer the 75 maintenance questions (adapted, LoRA removed,
-    renderer, guarded); optionally the projector study and the confirmation set. Resumes from saved
-    fold checkpoints and answers."""
+    renderer, guarded); optionally the projector study, the confirmation set and the rank study.
+    Resumes from saved fold checkpoints and answers."""
     from .language.backbone import load_backbone
-    from .language.evaluate import (PROJECTOR_ONLY, PROJECTOR_VARIANTS, VARIANTS, LanguageEvalConfig,
-                                    run_confirmation_evaluation, run_maintenance_evaluation, run_projector_study)
+    from .language.evaluate import (PROJECTOR_ONLY, PROJECTOR_VARIANTS, RANK_QUESTION_SETS, VARIANTS,
+                                    LanguageEvalConfig, rank_train_config, run_confirmation_evaluation,
+                                    run_maintenance_evaluation, run_projector_study, run_rank_study)
     from .language.projector import KINDS, TRANSFORMS, ProjectorConfig
     from .language.radar_link import fold_windows_from_run
     from .language.train import LMTrainConfig
@@ -842,8 +851,19 @@ def lm_evaluate(run: Path = typer.Option(Path("runs/eval"), help="radar run fold
     fw = fold_windows_from_run(run, seed)
     ecfg = LanguageEvalConfig.for_profile(profile)
     tcfg = LMTrainConfig.for_profile(profile)
-    if not (maintenance or projector_study or confirmation):
-        raise typer.BadParameter("nothing to run: give --maintenance, --projector-study and/or --confirmation")
+    if not (maintenance or projector_study or confirmation or rank_study):
+        raise typer.BadParameter("nothing to run: give --maintenance, --projector-study, --confirmation and/or "
+                                 "--rank-study")
+    rank_list = _int_list(ranks, "--ranks")
+    if len(set(rank_list)) != len(rank_list):
+        raise typer.BadParameter(f"--ranks must be distinct; got {ranks!r}")
+    if rank_questions not in RANK_QUESTION_SETS:
+        raise typer.BadParameter(f"--rank-questions must be one of {RANK_QUESTION_SETS}; got {rank_questions!r}")
+    try:
+        for r in rank_list:
+            rank_train_config(tcfg, r)
+    except ValueError as exc:
+        raise typer.BadParameter(f"--ranks: {exc}")
     study = PROJECTOR_VARIANTS if projector_variants == "paper" else \
         tuple(tuple(v.strip().rsplit("-", 1)) for v in projector_variants.split(","))
     if any(len(v) != 2 or v[0] not in TRANSFORMS or v[1] not in KINDS for v in study):
@@ -861,6 +881,9 @@ def lm_evaluate(run: Path = typer.Option(Path("runs/eval"), help="radar run fold
         run_projector_study(bb, fw, out, tcfg, ecfg, variants=study, progress=say, maintenance_config=pcfg)
     if confirmation:
         run_confirmation_evaluation(bb, fw, out, tcfg, ecfg, pcfg, progress=say)
+    if rank_study:
+        run_rank_study(bb, fw, out, tcfg, ecfg, ranks=rank_list, proj_config=pcfg, questions=rank_questions,
+                       progress=say)
     console.print((Path(out) / "language_tables.md").read_text())
     for v, s in (summary["variants"] if summary else {}).items():
         if v == "guarded":

@@ -106,3 +106,42 @@ def test_confirmation_set_is_answered_by_the_maintenance_interfaces_without_retr
     assert CONFIRMATION_TITLE in table and "LoRA vs removed" in table   # the development tables are kept
     with pytest.raises(ValueError, match="variants must be among"):
         run_confirmation_evaluation(tiny, fw, tmp_path, tcfg, ecfg, variants=("projector_only",))
+
+
+def test_rank_train_config_changes_only_rank_and_alpha_keeping_their_ratio():
+    from scorelm.language.evaluate import rank_train_config
+
+    base = LMTrainConfig.for_profile("paper")
+    for r in (1, 2, 4, 8, 16, 32):
+        cfg = rank_train_config(base, r)
+        assert (cfg.lora_rank, cfg.lora_alpha / cfg.lora_rank) == (r, base.lora_alpha / base.lora_rank)
+        assert replace(cfg, lora_rank=base.lora_rank, lora_alpha=base.lora_alpha) == base
+    assert rank_train_config(base, base.lora_rank) == base
+    with pytest.raises(ValueError, match="non-integer alpha"):
+        rank_train_config(replace(base, lora_rank=3, lora_alpha=4), 2)
+    with pytest.raises(ValueError, match=">= 1"):
+        rank_train_config(base, 0)
+
+
+def test_rank_study_trains_each_rank_reuses_the_maintenance_checkpoint_at_the_recipes_rank(tiny, tmp_path):
+    from scorelm.language.evaluate import run_rank_study
+
+    tcfg = LMTrainConfig(epochs=1, lr=3e-3, max_updates=1, grad_accum=1)
+    ecfg = LanguageEvalConfig.for_profile("ci")
+    fw = synthetic_fold_windows(seed=0, windows_per_recording=6)
+    m = run_maintenance_evaluation(tiny, fw, tmp_path, tcfg, ecfg, variants=("adapted",))
+    s = run_rank_study(tiny, fw, tmp_path, tcfg, ecfg, ranks=(2, tcfg.lora_rank))
+    assert [(r["lora_rank"], r["lora_alpha"]) for r in s["rows"]] == [(2, tcfg.lora_alpha // 4), (8, 32)]
+    assert all(r["n"] == ecfg.n_diagnosis for r in s["rows"])
+    small, base = (r["trainable_parameters"] for r in s["rows"])
+    assert 0 < small < base                       # same projector, a rank-2 adapter has fewer parameters
+    recs = [json.loads(l) for l in (tmp_path / "rank_answers.jsonl").read_text().splitlines()]
+    at_base = [r for r in recs if r["lora_rank"] == tcfg.lora_rank]
+    assert {r["checkpoint"]["adapter_sha256"] for r in at_base} <= \
+        {m["folds"][f]["identity"]["adapter_sha256"] for f in ecfg.folds}
+    assert not (tmp_path / "checkpoints" / "rank" / f"r{tcfg.lora_rank}").exists()
+    assert (tmp_path / "checkpoints" / "rank" / "r2" / "fold0" / "interface.json").is_file()
+    table = (tmp_path / "language_tables.md").read_text()
+    assert "Rank study" in table and "LoRA vs removed" in table
+    with pytest.raises(ValueError, match="distinct"):
+        run_rank_study(tiny, fw, tmp_path, tcfg, ecfg, ranks=(2, 2))

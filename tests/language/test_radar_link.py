@@ -97,3 +97,23 @@ def test_lm_evaluate_runs_the_confirmation_set_and_a_chosen_projector_variant(ru
     bad = CliRunner().invoke(app, ["lm", "evaluate", "--run", str(run_dir), "--backbone", str(tiny_backbone_dir),
                                    "--profile", "ci", "--transform", "tanh"])
     assert bad.exit_code != 0 and "--transform" in bad.output
+
+
+def test_lm_evaluate_runs_the_rank_study_from_run_records_and_refuses_bad_ranks(run_dir, tiny_backbone_dir):
+    from typer.testing import CliRunner
+
+    from scorelm.cli import app
+    from scorelm.language.evaluate import RANK_TITLE
+
+    res = CliRunner().invoke(app, ["lm", "evaluate", "--run", str(run_dir), "--backbone", str(tiny_backbone_dir),
+                                   "--profile", "ci", "--no-maintenance", "--rank-study", "--ranks", "2,4"])
+    assert res.exit_code == 0, res.output
+    out = run_dir / "language"
+    summary = json.loads((out / "rank_summary.json").read_text())
+    assert [r["lora_rank"] for r in summary["rows"]] == [2, 4] and summary["questions"] == "diagnosis"
+    assert RANK_TITLE in (out / "language_tables.md").read_text()
+    assert not (out / "maintenance_summary.json").exists()
+    for ranks in ("2,2", "0", "two"):
+        bad = CliRunner().invoke(app, ["lm", "evaluate", "--run", str(run_dir), "--backbone", str(tiny_backbone_dir),
+                                       "--profile", "ci", "--no-maintenance", "--rank-study", "--ranks", ranks])
+        assert bad.exit_code != 0 and "--ranks" in bad.output, ranks

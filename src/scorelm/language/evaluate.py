@@ -12,7 +12,11 @@ scored by that fold's model). Everything is written under ``out_dir`` atomically
 - ``maintenance_summary.json`` / ``projector_summary.json`` and ``language_tables.md``.
 
 Beyond the paper, :func:`run_confirmation_evaluation` answers an untouched confirmation set with the
-same fold interfaces (``confirmation_answers.jsonl``, ``confirmation_summary.json``, its own table).
+same fold interfaces (``confirmation_answers.jsonl``, ``confirmation_summary.json``, its own table),
+and :func:`run_rank_study` is the isolated LoRA-rank ablation the paper's Discussion says its
+rank-eight revision is not: only the rank changes, with the adapter scaling alpha / r, the windows,
+the update count, the projector and the questions held fixed (``rank_answers.jsonl``,
+``rank_summary.json``, its own table).
 """
 from __future__ import annotations
 
@@ -37,7 +41,7 @@ from scorelm.language.qa_data import (CONFIRMATION_QUESTIONS, CONFIRMATION_SEED_
                                       diagnosis_questions, eval_frame_keys, select_confirmation_windows,
                                       select_eval_windows, select_training_windows)
 from scorelm.language.renderer import render_answer
-from scorelm.language.train import LanguageInterface, LMTrainConfig, load_interface, train_interface
+from scorelm.language.train import LanguageInterface, LMTrainConfig, lm_info, load_interface, train_interface
 from scorelm.profiles import check_profile
 from scorelm.recordings import FAULT_RECORDINGS, recording_spec
 
@@ -380,6 +384,79 @@ def run_projector_study(backbone: Backbone, fold_windows: FoldWindows, out_dir: 
     return summary
 
 
+RANK_QUESTION_SETS = ("diagnosis", "maintenance")
+
+
+def rank_train_config(train_config: LMTrainConfig, rank: int) -> LMTrainConfig:
+    """``train_config`` at LoRA rank ``rank`` with its adapter scaling alpha / r kept (alpha = r * alpha0 / r0).
+
+    PEFT scales the adapter's update by alpha / r, so changing r alone would also change the
+    effective step of every update; keeping the ratio isolates the rank. The ratio must give an
+    integer alpha (the paper's 32 / 8 = 4 does for every rank).
+    """
+    if rank < 1:
+        raise ValueError(f"LoRA rank must be >= 1; got {rank}")
+    alpha = rank * train_config.lora_alpha / train_config.lora_rank
+    if alpha != int(alpha):
+        raise ValueError(f"rank {rank} with alpha / r = {train_config.lora_alpha}/{train_config.lora_rank} "
+                         f"gives a non-integer alpha {alpha}")
+    return replace(train_config, lora_rank=int(rank), lora_alpha=int(alpha))
+
+
+def run_rank_study(backbone: Backbone, fold_windows: FoldWindows, out_dir: str | Path,
+                   train_config: LMTrainConfig, eval_config: LanguageEvalConfig, ranks: Sequence[int] = (2, 4, 8, 16),
+                   proj_config: ProjectorConfig | None = None, questions: str = "diagnosis",
+                   progress: Callable[[str], None] | None = None) -> dict:
+    """Beyond the paper: each fold's interface trained at every LoRA rank in ``ranks``, all else fixed.
+
+    :func:`rank_train_config` keeps alpha / r; the projector (``proj_config``, default raw scores and the
+    full MLP), training windows, recipe and seed are the maintenance interface's, so the row at the
+    recipe's own rank reuses the maintenance checkpoints when they exist. ``questions``: the 25
+    diagnosis questions of the projector study, or the 75 maintenance questions. Each row counts
+    true faults, decoder agreement, unsupported observations, capped answers and the trainable
+    parameters (projector + adapter).
+    """
+    if questions not in RANK_QUESTION_SETS:
+        raise ValueError(f"questions must be one of {RANK_QUESTION_SETS}; got {questions!r}")
+    if not ranks or len(set(ranks)) != len(ranks):
+        raise ValueError(f"ranks must be distinct and at least one; got {list(ranks)}")
+    out = Path(out_dir)
+    prep = prepare(fold_windows, eval_config)
+    canonical = canonical_qids(prep.diagnosis) if questions == "diagnosis" else prep.canonical
+    pool = prep.diagnosis if questions == "diagnosis" else prep.questions
+    pcfg = proj_config or ProjectorConfig(backbone.d_model)
+    records: list[dict] = []
+    rows = []
+    for rank in ranks:
+        tcfg = rank_train_config(train_config, rank)
+        recs, params = [], None
+        for f in eval_config.folds:
+            if tcfg == train_config:
+                folder, name = out / "checkpoints" / "maintenance" / f"fold{f}", f"fold{f}"
+            else:
+                folder, name = out / "checkpoints" / "rank" / f"r{rank}" / f"fold{f}", f"rank{rank}-fold{f}"
+            qs = [q for q in pool if q.window.fold == f]
+            with fit_or_load(backbone, prep.train_windows[f], pcfg, tcfg, folder, name,
+                             _fold_progress(progress, f"rank {rank} fold {f}")) as iface:
+                params = lm_info(iface)["trainable_parameters"]
+                for r in answers_of_fold(out / "answers" / f"rank{rank}_{questions}_fold{f}.jsonl", iface, qs,
+                                         ("adapted",), eval_config.max_new_tokens):
+                    recs.append({**r, "lora_rank": int(rank)})
+        records += recs
+        _write_jsonl(out / "rank_answers.jsonl", records)
+        s = summarize(recs, canonical)
+        s["seconds_per_answer"] = float(np.mean([r["seconds"] for r in recs])) if recs else 0.0
+        rows.append({"lora_rank": int(rank), "lora_alpha": tcfg.lora_alpha, "trainable_parameters": params, **s})
+        if progress:
+            progress(f"rank {rank}: {s['correct']}/{s['n']} true fault")
+    summary = {"backbone": backbone.spec.key, "questions": questions, "rows": rows,
+               "train_config": train_config.to_dict(), "eval_config": asdict(eval_config),
+               "projector_config": pcfg.to_dict()}
+    write_json(out / "rank_summary.json", summary)
+    _write_tables(out, None, None, rank=summary)
+    return summary
+
+
 def _fold_progress(progress, label):
     if progress is None:
         return None
@@ -419,6 +496,15 @@ def projector_table(summary: dict) -> str:
                           f"{r['correct']}/{r['n']} | {r['agree']}/{r['n']} |\n" for r in summary["rows"])
 
 
+def rank_table(summary: dict) -> str:
+    """The rank study: one row per LoRA rank (alpha / r fixed), counts over its question set."""
+    head = ("| LoRA rank | alpha | Trainable parameters | True fault | Decoder agreement | Unsupported | Capped | "
+            "Time / answer (s) |\n|---:|---:|---:|---:|---:|---:|---:|---:|\n")
+    return head + "".join(f"| {r['lora_rank']} | {r['lora_alpha']} | {r['trainable_parameters']:,} | "
+                          f"{_frac(r['correct'], r['n'])} | {_frac(r['agree'], r['n'])} | {r['unsupported']}/{r['n']} | "
+                          f"{r['capped']}/{r['n']} | {r['seconds_per_answer']:.2f} |\n" for r in summary["rows"])
+
+
 def backbone_row(summary: dict, variant: str = "adapted") -> str:
     """One row of the backbone table: correct / agreement / unsupported / capped / seconds per answer."""
     s = summary["variants"][variant]
@@ -431,8 +517,11 @@ BACKBONE_TABLE_HEAD = ("| Backbone | Correct fault / {n} | Agreement / {n} | Uns
                        "Time / answer (s) |\n|---|---:|---:|---:|---:|---:|")
 
 
+RANK_TITLE = "Rank study (only the LoRA rank changes)"
+
+
 def _write_tables(out: Path, maintenance: dict | None, projector: dict | None,
-                  confirmation: dict | None = None) -> None:
+                  confirmation: dict | None = None, rank: dict | None = None) -> None:
     path = out / "language_tables.md"
     parts = {}
     if path.is_file():
@@ -451,6 +540,11 @@ def _write_tables(out: Path, maintenance: dict | None, projector: dict | None,
         parts[CONFIRMATION_TITLE] = ("\nBeyond the paper: 75 questions on 24 further windows, in four wordings "
                                      "used nowhere else; the development interfaces, judge and guard, unchanged.\n\n"
                                      + lora_table(confirmation))
+    if rank is not None:
+        n = rank["rows"][0]["n"] if rank["rows"] else 0
+        parts[RANK_TITLE] = (f"\nBeyond the paper: each fold's interface retrained at every rank with alpha / r, "
+                             f"windows, updates, projector and seed unchanged; the {n} {rank['questions']} "
+                             f"questions, adapted answers.\n\n" + rank_table(rank))
     with atomic_path(path, ".md.part") as tmp:
         tmp.write_text("# Language results\n" + "".join(f"\n## {k}\n{v}" for k, v in parts.items()))
 
