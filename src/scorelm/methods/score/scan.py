@@ -27,8 +27,8 @@ with ``B_t, C_t`` shared over inner channels. Shapes (all one floating dtype):
   (batch, L, d_inner, d_state) tensors between passes. In float32 the kernels use a
   vectorisable exponential (Cody-Waite reduction + degree-6 polynomial, relative error
   below 3e-7 for |x| <= 20 and below 5e-7 over its clamp range [-87, 88]); float64 uses
-  ``math.exp``. The kernels are compiled with numba's ``numpy``
-  error model: its default ``python`` model checks every float division for zero, which
+  ``math.exp``. The kernels are compiled with numba's ``numpy`` error model: its
+  default ``python`` model checks every float division for zero, which
   keeps loops with a sigmoid from vectorising (about 10x slower), and the exponential
   takes its floor by integer truncation rather than a libm call for the same reason.
 * Work is split into fixed chunks of ``CHUNK`` sequences; ``run_chunked`` spreads
