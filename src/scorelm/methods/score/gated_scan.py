@@ -38,6 +38,7 @@ constant (one vector per channel, horizontal sums over states) was ~3x slower.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numba as nb
 import numpy as np
@@ -50,6 +51,31 @@ from .scan import (CHUNK, _exp, _exp_f32, _mamba_scan_fn, _np, _sigmoid, channel
                    dispatch, run_chunked, selective_scan_ref, state_step, sum_partials)
 
 __all__ = ["gated_selective_scan", "gated_selective_scan_ref"]
+
+
+def drop_stale_kernel_cache(module_file: str | Path, helper_file: str | Path) -> list[Path]:
+    """Delete the numba cache indexes of ``module_file``'s kernels that are older than ``helper_file``.
+
+    numba keys a cached kernel on its own module's source stamp only, but these kernels inline
+    helpers from ``scan.py`` (the exponential, the state step, the sigmoid): after an edit there,
+    their cached machine code would be stale. Without its index a kernel compiles afresh and
+    caches again. Only the default cache folder (``__pycache__`` beside the module) is checked,
+    not a ``NUMBA_CACHE_DIR``. Returns the removed index files.
+    """
+    module_file, helper_file = Path(module_file), Path(helper_file)
+    removed = []
+    try:
+        newest = helper_file.stat().st_mtime
+        for index in (module_file.parent / "__pycache__").glob(f"{module_file.stem}.*.nbi"):
+            if index.stat().st_mtime < newest:
+                index.unlink()
+                removed.append(index)
+    except OSError:             # a read-only or missing cache folder: numba itself then compiles uncached
+        pass
+    return removed
+
+
+drop_stale_kernel_cache(__file__, Path(__file__).with_name("scan.py"))
 
 
 def _check_gate_shapes(u, dt_low, dt_weight, dt_bias, A, B, C, D, z) -> None:

@@ -46,9 +46,9 @@ int32 (see ``_exp_f32``): with one int64 intermediate the exponential alone cost
 per value instead of 1.6, and this forward took 107 ms instead of 46 ms (AMD EPYC, AVX2).
 
 numba caches each kernel beside the module that defines it and checks only that module's
-source: after editing an inlined helper here (``_exp_f32``, ``state_step``, ``_sigmoid``),
-delete ``methods/score/__pycache__/*.nbi`` and ``*.nbc``, or ``gated_scan``'s kernels keep
-their old compiled code.
+source, so ``gated_scan``'s kernels, which inline helpers from here (``_exp_f32``,
+``state_step``, ``_sigmoid``), would keep stale machine code after an edit here;
+``gated_scan.drop_stale_kernel_cache`` removes their cache indexes when this file is newer.
 
 The SCORE mixer calls ``gated_scan.gated_selective_scan``, which fuses the Delta projection
 and the output gate into these kernels; ``selective_scan`` serves RadrNet-DS-CI's blocks.
