@@ -20,6 +20,7 @@ import torch
 
 import numba as nb
 import numpy as np
+from latency import timed
 
 from scorelm.methods.score.gated_scan import gated_selective_scan, gated_selective_scan_ref
 from scorelm.methods.score.scan import _exp_f32, selective_scan, selective_scan_ref
@@ -110,17 +111,10 @@ def main() -> None:
     n = args.batch * args.length * args.d_inner * args.d_state      # one exponential per state update
     x = np.random.default_rng(0).uniform(-20.0, 0.0, n).astype(np.float32)
     out = np.empty_like(x)
-    _kernel_exp(x[:16], out[:16])
-    kernel = statistics.median(_timed(lambda: _kernel_exp(x, out)) for _ in range(args.repeats))
-    ref = statistics.median(_timed(lambda: np.exp(x, out=out)) for _ in range(args.repeats))
-    print(f"float32 exponential over {n:,} values: kernel {kernel * 1e3:.1f} ms, numpy np.exp {ref * 1e3:.1f} ms "
+    kernel = float(np.median(timed(lambda: _kernel_exp(x, out), 1, args.repeats)))     # ms
+    ref = float(np.median(timed(lambda: np.exp(x, out=out), 1, args.repeats)))
+    print(f"float32 exponential over {n:,} values: kernel {kernel:.1f} ms, numpy np.exp {ref:.1f} ms "
           f"(kernel / numpy {kernel / ref:.2f})")
-
-
-def _timed(fn) -> float:
-    t0 = time.perf_counter()
-    fn()
-    return time.perf_counter() - t0
 
 
 if __name__ == "__main__":
