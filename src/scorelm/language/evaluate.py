@@ -340,6 +340,17 @@ def run_confirmation_evaluation(backbone: Backbone, fold_windows: FoldWindows, o
     return summary
 
 
+def _adapted_answers(backbone: Backbone, prep: Prepared, questions: Sequence[Question], fold: int,
+                     pcfg: ProjectorConfig, tcfg: LMTrainConfig, folder: Path, name: str, answers_path: Path,
+                     eval_config: LanguageEvalConfig, progress=None) -> tuple[list[dict], int]:
+    """One study interface of ``fold`` (trained or reloaded from ``folder``) answering the fold's share of
+    ``questions`` (adapted answers, resumable); returns the answer records and its trainable parameters."""
+    qs = [q for q in questions if q.window.fold == fold]
+    with fit_or_load(backbone, prep.train_windows[fold], pcfg, tcfg, folder, name, progress) as iface:
+        answers = answers_of_fold(answers_path, iface, qs, ("adapted",), eval_config.max_new_tokens)
+        return answers, lm_info(iface)["trainable_parameters"]
+
+
 def run_projector_study(backbone: Backbone, fold_windows: FoldWindows, out_dir: str | Path,
                         train_config: LMTrainConfig, eval_config: LanguageEvalConfig,
                         variants: Sequence[tuple[str, str]] = PROJECTOR_VARIANTS,
@@ -366,13 +377,10 @@ def run_projector_study(backbone: Backbone, fold_windows: FoldWindows, out_dir: 
                 folder, name = out / "checkpoints" / "maintenance" / f"fold{f}", f"fold{f}"
             else:
                 folder, name = out / "checkpoints" / "projector" / tag / f"fold{f}", f"{tag}-fold{f}"
-            qs = [q for q in prep.diagnosis if q.window.fold == f]
-            with fit_or_load(backbone, prep.train_windows[f], pcfg, train_config, folder, name,
-                             _fold_progress(progress, f"projector {tag} fold {f}")) as iface:
-                for r in answers_of_fold(out / "answers" / f"projector_{tag}_fold{f}.jsonl", iface, qs, ("adapted",),
-                                         eval_config.max_new_tokens):
-                    r["projector"] = tag
-                    recs.append(r)
+            answers, _ = _adapted_answers(backbone, prep, prep.diagnosis, f, pcfg, train_config, folder, name,
+                                          out / "answers" / f"projector_{tag}_fold{f}.jsonl", eval_config,
+                                          _fold_progress(progress, f"projector {tag} fold {f}"))
+            recs += [{**r, "projector": tag} for r in answers]
         records += recs
         _write_jsonl(out / "projector_answers.jsonl", records)
         s = summarize(recs, canonical)
@@ -435,13 +443,10 @@ def run_rank_study(backbone: Backbone, fold_windows: FoldWindows, out_dir: str |
                 folder, name = out / "checkpoints" / "maintenance" / f"fold{f}", f"fold{f}"
             else:
                 folder, name = out / "checkpoints" / "rank" / f"r{rank}" / f"fold{f}", f"rank{rank}-fold{f}"
-            qs = [q for q in pool if q.window.fold == f]
-            with fit_or_load(backbone, prep.train_windows[f], pcfg, tcfg, folder, name,
-                             _fold_progress(progress, f"rank {rank} fold {f}")) as iface:
-                params = lm_info(iface)["trainable_parameters"]
-                for r in answers_of_fold(out / "answers" / f"rank{rank}_{questions}_fold{f}.jsonl", iface, qs,
-                                         ("adapted",), eval_config.max_new_tokens):
-                    recs.append({**r, "lora_rank": int(rank)})
+            answers, params = _adapted_answers(backbone, prep, pool, f, pcfg, tcfg, folder, name,
+                                               out / "answers" / f"rank{rank}_{questions}_fold{f}.jsonl", eval_config,
+                                               _fold_progress(progress, f"rank {rank} fold {f}"))
+            recs += [{**r, "lora_rank": int(rank)} for r in answers]
         records += recs
         _write_jsonl(out / "rank_answers.jsonl", records)
         s = summarize(recs, canonical)
