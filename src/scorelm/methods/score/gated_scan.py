@@ -25,15 +25,21 @@ D (d_inner,).
   own partial sums of the parameter gradients, and the partials are added in chunk order,
   so results do not depend on the thread count.
 
-Measured on one AMD EPYC core (AVX2, float32, 1,024 x 64 x 64 x 16): forward 55 ms, forward +
-backward 240 ms (the recompute about 60 ms of the backward). A SCORE pretraining step (64 frames,
-992 valid peaks, both paths) took 0.93 s there, 1.3 s before the exponential's integer steps were
-kept int32 (``scan._exp_f32``). Measured alternatives for the backward, on an earlier machine
+Measured on one AMD EPYC core (AVX2, float32, 1,024 x 64 x 64 x 16, ``benchmarks/scan.py``): forward
+58-66 ms; backward 152 ms, 191 ms before the per-loop gate and parameter-gradient work moved out
+of the reverse-time loop into passes of their own (per state update: recompute 0.85 ns, reverse
+loop 0.7 ns, the per-loop work 1.3 ns before and 0.3 ns after). A SCORE pretraining step (64
+frames, 992 valid peaks, both paths, one thread) took 0.64-0.70 s there against 0.76-0.83 s
+before (interleaved runs), and 1.3 s before the exponential's integer steps were kept int32
+(``scan._exp_f32``). The move changed the gradients' rounding (relative 1e-7 to 3e-7), not their
+formulas. Measured alternatives for the backward, on an earlier machine
 (recompute ~26 ms and reverse-time loop ~60 ms at these sizes): splitting that loop into two
 or three passes with fewer arrays each (fewer runtime alias checks) changed nothing beyond noise;
 recomputing exp(Delta A) instead of storing it was ~25 % slower (with today's exponential,
 twice as slow on the EPYC core); a state layout (d_inner, d_state) with d_state a compile-time
-constant (one vector per channel, horizontal sums over states) was ~3x slower.
+constant (one vector per channel, horizontal sums over states) was ~3x slower. On the EPYC core:
+taking dC's sum inside the recompute, and storing s_{t-1} E_t in place of S, made the backward
+~25 % slower (the reduction stops the exponential's loop from vectorising).
 """
 from __future__ import annotations
 
@@ -173,13 +179,22 @@ def _backward_range(u, dt_low, WT, bias, AT, B, C, D, z, gy, du, ddt_low, dB, dC
                     dAT_c, dD_c, dWT_c, db_c, b0, b1):
     """Gradients of sequences [b0, b1); parameter partial sums go to chunk b // CHUNK.
 
-    Per sequence the forward is recomputed into S (L + 1, n, i) (S[t + 1] = s_t), the decays
-    E (L, n, i), Delta and softplus'(pre) = sigmoid(pre) (L, i) and the ungated y (L, i).
-    With g_t = gy_t SiLU(z_t) the scan's output gradient and h_t = C_t g_t + E_{t+1} h_{t+1}:
-    dz = gy y sigmoid(z) (1 + z (1 - sigmoid(z))); dC_t = sum_i g_t s_t; dB_t = sum_i h_t Delta_t u_t;
-    du_t = D g_t + sum_n h_t Delta_t B_t; dDelta_t = sum_n h_t (s_{t-1} E_t A + B_t u_t);
-    dA = sum h_t s_{t-1} E_t Delta_t; dpre = dDelta sigmoid(pre); d dt_low = W^T dpre,
-    dW = sum dpre dt_low^T, db = sum dpre.
+    Per sequence, four passes:
+
+    1. recompute the forward into S (L + 1, n, i) (S[t + 1] = s_t), the decays E (L, n, i),
+       Delta, softplus'(pre) = sigmoid(pre), Delta u and the ungated y (L, i);
+    2. the gate over all loops: g_t = gy_t SiLU(z_t) (the scan's output gradient) and
+       dz = gy y sigmoid(z) (1 + z (1 - sigmoid(z)));
+    3. the reverse-time state loop, h_t = C_t g_t + E_{t+1} h_{t+1}: dC_t = sum_i g_t s_t,
+       dB_t = sum_i h_t Delta_t u_t, dA += h_t s_{t-1} E_t Delta_t, and per loop
+       HB_t = sum_n h_t B_t and DDA_t = sum_n h_t s_{t-1} E_t A (L, i);
+    4. per loop, in reverse time (the order of the parameter sums): du_t = D g_t + Delta_t HB_t,
+       dpre = (DDA_t + u_t HB_t) sigmoid(pre), dD += g_t u_t, db += dpre, d dt_low = W^T dpre,
+       dW += dpre dt_low^T.
+
+    Passes 2 and 4 run over few arrays at a time, so their loops vectorise; folded into the
+    reverse loop (an earlier version), the per-loop work touched about a dozen arrays, ran
+    scalar and took 45 % of the backward.
     """
     length, d_inner = u.shape[1], u.shape[2]
     d_state = AT.shape[0]
@@ -190,25 +205,24 @@ def _backward_range(u, dt_low, WT, bias, AT, B, C, D, z, gy, du, ddt_low, dB, dC
     E = np.empty((length, d_state, d_inner), u.dtype)
     DT = np.empty((length, d_inner), u.dtype)
     SG = np.empty((length, d_inner), u.dtype)
+    DTU = np.empty((length, d_inner), u.dtype)
     Y = np.empty((length, d_inner), u.dtype)
+    G = np.empty((length, d_inner), u.dtype)
+    HB = np.empty((length, d_inner), u.dtype)
+    DDA = np.empty((length, d_inner), u.dtype)
     h = np.empty((d_state, d_inner), u.dtype)
-    g = np.empty(d_inner, u.dtype)
-    dtu = np.empty(d_inner, u.dtype)
-    ddt = np.empty(d_inner, u.dtype)
-    dut = np.empty(d_inner, u.dtype)
     pre = np.empty(d_inner, u.dtype)
-    hb = np.empty(d_inner, u.dtype)
-    dda = np.empty(d_inner, u.dtype)
     for b in range(b0, b1):
         c = b // CHUNK
+        ub, zb, gyb, dzb, dub = u[b], z[b], gy[b], dz[b], du[b]
         S[0, :, :] = 0
-        for t in range(length):                  # recompute the forward
-            ut, dtr, sgr, yr = u[b, t], DT[t], SG[t], Y[t]
+        for t in range(length):                  # 1. recompute the forward
+            ut, dtr, sgr, yr, dtur = ub[t], DT[t], SG[t], Y[t], DTU[t]
             _delta_row(dt_low, WT, bias, b, t, pre)
             for i in range(d_inner):
                 dtr[i] = _softplus(pre[i])
                 sgr[i] = _sigmoid(pre[i])
-                dtu[i] = dtr[i] * ut[i]
+                dtur[i] = dtr[i] * ut[i]
                 yr[i] = D[i] * ut[i]
             St1, St, Et = S[t + 1], S[t], E[t]
             for n in range(d_state):
@@ -218,31 +232,24 @@ def _backward_range(u, dt_low, WT, bias, AT, B, C, D, z, gy, du, ddt_low, dB, dC
                 for i in range(d_inner):
                     e = _exp(dtr[i] * an[i])
                     en[i] = e
-                    v = e * s0[i] + dtu[i] * bn
+                    v = e * s0[i] + dtur[i] * bn
                     s1[i] = v
                     yr[i] += cn * v
-        h[:, :] = 0
-        dA = dAT_c[c]
-        dDc = dD_c[c]
-        dWc = dWT_c[c]
-        dbc = db_c[c]
-        for t in range(length - 1, -1, -1):
-            ut, zt, gyt, dtr, yr = u[b, t], z[b, t], gy[b, t], DT[t], Y[t]
-            St1, St, Et = S[t + 1], S[t], E[t]
-            dzt = dz[b, t]
+        for t in range(length):                  # 2. the gate
+            zt, gyt, yr, gt, dzt = zb[t], gyb[t], Y[t], G[t], dzb[t]
             for i in range(d_inner):
                 zi = zt[i]
                 sz = _sigmoid(zi)
                 gi = gyt[i]
-                g[i] = gi * zi * sz
+                gt[i] = gi * zi * sz
                 dzt[i] = gi * yr[i] * sz * (one + zi * (one - sz))
-                dDc[i] += g[i] * ut[i]
-                dut[i] = g[i] * D[i]
-                ddt[i] = 0
-                dtu[i] = dtr[i] * ut[i]
-            for i in range(d_inner):
-                hb[i] = 0
-                dda[i] = 0
+        h[:, :] = 0
+        dA = dAT_c[c]
+        for t in range(length - 1, -1, -1):     # 3. the reverse-time state loop
+            St1, St, Et = S[t + 1], S[t], E[t]
+            gt, dtur, dtr, hb, dda = G[t], DTU[t], DT[t], HB[t], DDA[t]
+            hb[:] = 0
+            dda[:] = 0
             for n in range(d_state):
                 bn = B[b, t, n]
                 cn = C[b, t, n]
@@ -250,9 +257,9 @@ def _backward_range(u, dt_low, WT, bias, AT, B, C, D, z, gy, du, ddt_low, dB, dC
                 acc_c = zero
                 acc_b = zero
                 for i in range(d_inner):
-                    hv = hn[i] + g[i] * cn                     # h_t = C_t g_t + E_{t+1} h_{t+1}
-                    acc_c += g[i] * s1[i]
-                    acc_b += hv * dtu[i]
+                    hv = hn[i] + gt[i] * cn                    # h_t = C_t g_t + E_{t+1} h_{t+1}
+                    acc_c += gt[i] * s1[i]
+                    acc_b += hv * dtur[i]
                     da = hv * s0[i] * en[i]                    # dL/d(Delta_t A_i,n)
                     dda[i] += da * an[i]
                     hb[i] += hv * bn
@@ -260,15 +267,16 @@ def _backward_range(u, dt_low, WT, bias, AT, B, C, D, z, gy, du, ddt_low, dB, dC
                     hn[i] = hv * en[i]                         # carry to t - 1
                 dC[b, t, n] = acc_c
                 dB[b, t, n] = acc_b
-            for i in range(d_inner):                           # dDelta = sum_n dA A + u sum_n h B; du = D g + Delta sum_n h B
-                ddt[i] = dda[i] + ut[i] * hb[i]
-                dut[i] += dtr[i] * hb[i]
-            sgr = SG[t]
-            dut_out = du[b, t]
+        dDc = dD_c[c]
+        dbc = db_c[c]
+        dWc = dWT_c[c]
+        for t in range(length - 1, -1, -1):     # 4. per-loop gradients
+            ut, gt, dtr, hb, dda, sgr, dut = ub[t], G[t], DT[t], HB[t], DDA[t], SG[t], dub[t]
             for i in range(d_inner):
-                dut_out[i] = dut[i]
-                dp = ddt[i] * sgr[i]                           # dL/d(pre-activation of Delta)
-                ddt[i] = dp
+                dDc[i] += gt[i] * ut[i]
+                dut[i] = gt[i] * D[i] + dtr[i] * hb[i]
+                dp = (dda[i] + ut[i] * hb[i]) * sgr[i]         # dL/d(pre-activation of Delta)
+                dda[i] = dp
                 dbc[i] += dp
             for r in range(rank):
                 w = dt_low[b, t, r]
@@ -276,8 +284,8 @@ def _backward_range(u, dt_low, WT, bias, AT, B, C, D, z, gy, du, ddt_low, dB, dC
                 dwr = dWc[r]
                 acc = zero
                 for i in range(d_inner):
-                    acc += ddt[i] * wr[i]
-                    dwr[i] += ddt[i] * w
+                    acc += dda[i] * wr[i]
+                    dwr[i] += dda[i] * w
                 ddt_low[b, t, r] = acc
 
 
