@@ -277,13 +277,12 @@ def run_maintenance_evaluation(backbone: Backbone, fold_windows: FoldWindows, ou
                                        [v for v in variants if v != PROJECTOR_ONLY], eval_config.max_new_tokens)
             folds_meta[f] = _fold_meta(iface)
         if PROJECTOR_ONLY in variants:
-            with fit_or_load(backbone, prep.train_windows[f], pcfg, replace(train_config, train_adapters=False),
-                             out / "checkpoints" / PROJECTOR_ONLY / f"fold{f}", f"{PROJECTOR_ONLY}-fold{f}",
-                             _fold_progress(progress, f"projector-only fold {f}")) as alone:
-                for r in answers_of_fold(out / "answers" / f"{PROJECTOR_ONLY}_fold{f}.jsonl", alone, qs, ("adapted",),
-                                         eval_config.max_new_tokens):
-                    records.append({**r, "variant": PROJECTOR_ONLY})
-                folds_meta[f][PROJECTOR_ONLY] = _fold_meta(alone)
+            answers, meta = _adapted_answers(backbone, prep, qs, f, pcfg, replace(train_config, train_adapters=False),
+                                             out / "checkpoints" / PROJECTOR_ONLY / f"fold{f}", f"{PROJECTOR_ONLY}-fold{f}",
+                                             out / "answers" / f"{PROJECTOR_ONLY}_fold{f}.jsonl", eval_config,
+                                             _fold_progress(progress, f"projector-only fold {f}"))
+            records += [{**r, "variant": PROJECTOR_ONLY} for r in answers]
+            folds_meta[f][PROJECTOR_ONLY] = meta
         _write_jsonl(out / "maintenance_answers.jsonl", records)
         if progress:
             progress(f"maintenance fold {f}: {len(qs)} questions answered")
@@ -342,13 +341,14 @@ def run_confirmation_evaluation(backbone: Backbone, fold_windows: FoldWindows, o
 
 def _adapted_answers(backbone: Backbone, prep: Prepared, questions: Sequence[Question], fold: int,
                      pcfg: ProjectorConfig, tcfg: LMTrainConfig, folder: Path, name: str, answers_path: Path,
-                     eval_config: LanguageEvalConfig, progress=None) -> tuple[list[dict], int]:
-    """One study interface of ``fold`` (trained or reloaded from ``folder``) answering the fold's share of
-    ``questions`` (adapted answers, resumable); returns the answer records and its trainable parameters."""
+                     eval_config: LanguageEvalConfig, progress=None) -> tuple[list[dict], dict]:
+    """One interface of ``fold`` (trained or reloaded from ``folder``) answering the fold's share of
+    ``questions`` (adapted answers, resumable); returns the answer records and the interface's
+    :func:`_fold_meta` with its trainable parameters (projector + adapter)."""
     qs = [q for q in questions if q.window.fold == fold]
     with fit_or_load(backbone, prep.train_windows[fold], pcfg, tcfg, folder, name, progress) as iface:
         answers = answers_of_fold(answers_path, iface, qs, ("adapted",), eval_config.max_new_tokens)
-        return answers, lm_info(iface)["trainable_parameters"]
+        return answers, {**_fold_meta(iface), "trainable_parameters": lm_info(iface)["trainable_parameters"]}
 
 
 def run_projector_study(backbone: Backbone, fold_windows: FoldWindows, out_dir: str | Path,
@@ -443,9 +443,10 @@ def run_rank_study(backbone: Backbone, fold_windows: FoldWindows, out_dir: str |
                 folder, name = out / "checkpoints" / "maintenance" / f"fold{f}", f"fold{f}"
             else:
                 folder, name = out / "checkpoints" / "rank" / f"r{rank}" / f"fold{f}", f"rank{rank}-fold{f}"
-            answers, params = _adapted_answers(backbone, prep, pool, f, pcfg, tcfg, folder, name,
-                                               out / "answers" / f"rank{rank}_{questions}_fold{f}.jsonl", eval_config,
-                                               _fold_progress(progress, f"rank {rank} fold {f}"))
+            answers, meta = _adapted_answers(backbone, prep, pool, f, pcfg, tcfg, folder, name,
+                                             out / "answers" / f"rank{rank}_{questions}_fold{f}.jsonl", eval_config,
+                                             _fold_progress(progress, f"rank {rank} fold {f}"))
+            params = meta["trainable_parameters"]
             recs += [{**r, "lora_rank": int(rank)} for r in answers]
         records += recs
         _write_jsonl(out / "rank_answers.jsonl", records)
