@@ -22,6 +22,7 @@ import time
 import numpy as np
 import torch
 
+from scorelm.allocator import keep_freed_memory
 from scorelm.methods.score import encoder as enc_mod
 from scorelm.methods.score.encoder import EncoderConfig, ScoreEncoder, count_parameters, embed_frames
 from scorelm.methods.score.pretrain import (PretrainConfig, ReconstructionHead, Standardiser, batch_loss,
@@ -116,6 +117,8 @@ def main() -> None:
     ap.add_argument("--ref-batches", type=int, default=1, help="training steps timed with the reference scan")
     ap.add_argument("--skip-fit", action="store_true")
     args = ap.parse_args()
+    print(f"freed memory kept in the process (as the command line does; SCORELM_MALLOC=system for glibc's "
+          f"defaults): {keep_freed_memory()}")
     layout = TokenLayout.for_radar(DEFAULT_PROFILE, DEFAULT_GEOMETRY)
     torch.set_num_threads(1)                       # the timing protocol: batch one, one thread
     inference(layout, args.warmups, args.repeats)

@@ -41,6 +41,14 @@ app.add_typer(lm_app, name="lm")
 console = Console()
 
 
+@app.callback()
+def _process_setup() -> None:
+    """Before any command: keep freed memory in the process (``allocator``; SCORELM_MALLOC=system opts out)."""
+    from .allocator import keep_freed_memory
+
+    keep_freed_memory()
+
+
 err_console = Console(stderr=True)
 
 

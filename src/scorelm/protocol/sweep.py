@@ -22,6 +22,7 @@ from typing import Callable, Iterable
 
 import numpy as np
 
+from ..allocator import keep_freed_memory
 from ..atomic import write_json
 from ..frameset import FrameSet
 from ..methods import registry
@@ -272,7 +273,11 @@ def done_record(job: Job, ctx: SweepContext, identity: str | None = None) -> dic
 
 
 def set_job_threads() -> None:
-    """Torch threads of one job: SCORELM_THREADS (default 1, so parallel jobs do not oversubscribe)."""
+    """Torch threads of one job: SCORELM_THREADS (default 1, so parallel jobs do not oversubscribe).
+
+    Also keeps freed memory in the job's process (``allocator``), for workers that start fresh.
+    """
+    keep_freed_memory()
     try:
         import torch
 
