@@ -6,8 +6,8 @@ import torch
 
 from methods_synth import make_fitdata, make_frameset
 from scorelm.methods import registry
-from scorelm.methods.radrnet import (RadrNet, RadrNetConfig, capture_invariant_encoding, rd_image,
-                                     selective_scan, selective_scan_plain)
+from scorelm.methods.radrnet import (RadrNet, RadrNetConfig, capture_invariant_encoding, capture_invariant_encoding_ref,
+                                     rd_image, rd_image_ref, selective_scan, selective_scan_plain)
 from scorelm.radar import CascadeGeometry, ChirpProfile
 
 # A small chirp profile and a single-chip geometry: frames of 8 loops x 32 samples x 12 channels.
@@ -106,37 +106,13 @@ def test_radrnet_encoding_recovers_chirp_to_chirp_phase_and_standardises_magnitu
                                atol=2e-4, rtol=1e-4)
 
 
-def _encoding_ref(iq, kept_samples=None):
-    """Plain twin of capture_invariant_encoding: whole-batch passes, the phase step through angle, sin, cos."""
-    if kept_samples is not None:
-        iq = iq[:, :, :kept_samples]
-    b, l, s, c = iq.shape
-    mag = iq.abs()
-    mag = (mag - mag.mean(dim=(1, 2, 3), keepdim=True)) / mag.std(dim=(1, 2, 3), keepdim=True).clamp_min(1e-6)
-    dphi = torch.angle(iq[:, 1:] * iq[:, :-1].conj())
-    dphi = torch.cat([torch.zeros_like(dphi[:, :1]), dphi], dim=1)
-    x = torch.stack([mag, torch.sin(dphi), torch.cos(dphi)], dim=1)
-    return x.permute(0, 1, 4, 2, 3).reshape(b, 3 * c, l * s).float()
-
-
-def _rd_image_ref(iq, size):
-    """Plain twin of rd_image: one batched FFT over the strided loop and sample axes."""
-    b, l, s, c = iq.shape
-    w = torch.hann_window(l, periodic=False)[:, None] * torch.hann_window(s, periodic=False)[None, :]
-    spec = torch.fft.fft2(iq * w[None, :, :, None].to(iq.dtype), dim=(1, 2))
-    db = torch.fft.fftshift(10.0 * torch.log10(spec.real.square().add(spec.imag.square()).mean(dim=-1) + 1e-12), dim=1)
-    lo, hi = db.amin(dim=(1, 2), keepdim=True), db.amax(dim=(1, 2), keepdim=True)
-    img = ((db - lo) / (hi - lo).clamp_min(1e-6)).unsqueeze(1).float()
-    return torch.nn.functional.interpolate(img, size=(size, size), mode="bilinear", align_corners=False)
-
-
 def test_radrnet_frame_by_frame_encodings_equal_their_batched_twins():
     g = torch.Generator().manual_seed(3)
     l, s, c = SHAPE
     iq = torch.complex(torch.randn(3, l, s, c, generator=g), torch.randn(3, l, s, c, generator=g))
     for kept in (None, s // 2):
-        torch.testing.assert_close(capture_invariant_encoding(iq, kept), _encoding_ref(iq, kept), atol=1e-6, rtol=1e-6)
-    torch.testing.assert_close(rd_image(iq, 20), _rd_image_ref(iq, 20), atol=1e-6, rtol=1e-6)
+        torch.testing.assert_close(capture_invariant_encoding(iq, kept), capture_invariant_encoding_ref(iq, kept), atol=1e-6, rtol=1e-6)
+    torch.testing.assert_close(rd_image(iq, 20), rd_image_ref(iq, 20), atol=1e-6, rtol=1e-6)
     # dead loops: a zero product has no phase, so sin 0 and cos 1 (angle() gave 0 or pi by the sign of zero)
     iq[1, 2:4] = 0
     x = capture_invariant_encoding(iq).view(3, 3, c, l, s)

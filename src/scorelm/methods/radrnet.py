@@ -159,7 +159,7 @@ def capture_invariant_encoding(iq: torch.Tensor, kept_samples: Optional[int] = N
     are Im and Re of x[l] conj(x[l-1]) over its modulus (no angle, sin, cos passes; equal to
     those within 2e-7); a zero product (a dead loop) gives sin 0, cos 1, where angle() gave 0 or
     pi by the sign of the zero. Frame by frame, so that one frame's 25 MB (paper shape) stays in cache:
-    2.4x faster than whole-batch passes at batch 16 on one core.
+    2.4x faster than whole-batch passes (:func:`capture_invariant_encoding_ref`) at batch 16 on one core.
     """
     if kept_samples is not None:
         iq = iq[:, :, :kept_samples]
@@ -181,17 +181,42 @@ def rd_image(iq: torch.Tensor, size: int) -> torch.Tensor:
     Hann-windowed 2-D FFT, channel-mean power in dB (Doppler centred), min-max per frame, bilinear resize.
 
     The FFT runs frame by frame on channel-first copies (the same values as one batched FFT over
-    the strided loop and sample axes, bit for bit here, and 2x faster at batch 16 on one core).
+    the strided loop and sample axes, bit for bit here; 2x to 3.4x faster at batch 16 on one core,
+    ``benchmarks/radrnet_inputs.py`` against :func:`rd_image_ref`).
     """
     b, l, s, c = iq.shape
     w = (torch.hann_window(l, periodic=False)[:, None] * torch.hann_window(s, periodic=False)[None, :]).to(iq.dtype)
-    power = torch.stack([_rd_power(iq[i], w) for i in range(b)])         # (B, L, S)
-    db = 10.0 * torch.log10(power + 1e-12)
-    db = torch.fft.fftshift(db, dim=1)
+    return _power_image(torch.stack([_rd_power(iq[i], w) for i in range(b)]), size)
+
+
+def _power_image(power: torch.Tensor, size: int) -> torch.Tensor:
+    """Channel-mean power (B, L, S) -> (B, 1, size, size): dB, Doppler centred, min-max per frame, bilinear resize."""
+    db = torch.fft.fftshift(10.0 * torch.log10(power + 1e-12), dim=1)
     lo = db.amin(dim=(1, 2), keepdim=True)
     hi = db.amax(dim=(1, 2), keepdim=True)
     img = ((db - lo) / (hi - lo).clamp_min(1e-6)).unsqueeze(1).float()
     return F.interpolate(img, size=(size, size), mode="bilinear", align_corners=False)
+
+
+def capture_invariant_encoding_ref(iq: torch.Tensor, kept_samples: Optional[int] = None) -> torch.Tensor:
+    """Plain twin of capture_invariant_encoding: whole-batch passes, the phase step through angle, sin, cos."""
+    if kept_samples is not None:
+        iq = iq[:, :, :kept_samples]
+    b, l, s, c = iq.shape
+    mag = iq.abs()
+    mag = (mag - mag.mean(dim=(1, 2, 3), keepdim=True)) / mag.std(dim=(1, 2, 3), keepdim=True).clamp_min(1e-6)
+    dphi = torch.angle(iq[:, 1:] * iq[:, :-1].conj())
+    dphi = torch.cat([torch.zeros_like(dphi[:, :1]), dphi], dim=1)
+    x = torch.stack([mag, torch.sin(dphi), torch.cos(dphi)], dim=1)
+    return x.permute(0, 1, 4, 2, 3).reshape(b, 3 * c, l * s).float()
+
+
+def rd_image_ref(iq: torch.Tensor, size: int) -> torch.Tensor:
+    """Plain twin of rd_image: one batched FFT over the strided loop and sample axes."""
+    b, l, s, c = iq.shape
+    w = torch.hann_window(l, periodic=False)[:, None] * torch.hann_window(s, periodic=False)[None, :]
+    spec = torch.fft.fft2(iq * w[None, :, :, None].to(iq.dtype), dim=(1, 2))
+    return _power_image(spec.real.square().add(spec.imag.square()).mean(dim=-1), size)
 
 
 # --------------------------------------------------------------------------- Mamba
