@@ -46,6 +46,7 @@ from ..radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE
 from .base import FitData
 from .common import N_CLASSES, RDStandardizer, count_params, seed_everything
 from .registry import register
+from .pooling import ReLUMaxPool1d
 from .windowed import AdversarialWindowTraining, RDSequenceMethod, TrainingWindows, training_windows, window_mean
 
 
@@ -136,7 +137,8 @@ class BDCEncoder(nn.Module):
                 raise DataError("rd_maps", f"BDC: sequence length {length} is too short: stage {i + 1} convolution "
                                 f"gives {conv_len} samples; need at least {2 * p} (loops x range bins >= about 1,000)")
             t = conv_len // p
-            stages.append(nn.Sequential(nn.Conv1d(c_in, c, k), nn.InstanceNorm1d(c), nn.ReLU(), nn.MaxPool1d(p)))
+            # ReLU - MaxPool1d(p) as one fused kernel (the same bits; pooling.py)
+            stages.append(nn.Sequential(nn.Conv1d(c_in, c, k), nn.InstanceNorm1d(c), ReLUMaxPool1d(p)))
             self.lengths.append(t)
             c_in = c
         self.stages = nn.ModuleList(stages)

@@ -48,6 +48,7 @@ from .base import FitData, Method
 from .common import (N_CLASSES, RDStandardizer, TrainingExamples, balanced_order, count_params, seed_everything,
                      standardised_rd, standardised_training_frames, train_epochs, window_mean_logits)
 from .resume import TrainingState
+from .pooling import ReLUMaxPool2d
 from .registry import register
 
 # Width choices: 16/32/48/48 channels, 2 x 3 pooled cells and a 119-wide embedding
@@ -58,11 +59,14 @@ EMBED_DIM: int = 119
 
 
 class ConvBlock(nn.Sequential):
-    """Conv3x3 (padding 1) - BatchNorm - ReLU - MaxPool2: (B, c_in, H, W) -> (B, c_out, H//2, W//2)."""
+    """Conv3x3 (padding 1) - BatchNorm - ReLU - MaxPool2: (B, c_in, H, W) -> (B, c_out, H//2, W//2).
+
+    ReLU and pooling run as one fused kernel (``pooling.ReLUMaxPool2d``; the same bits as
+    ``nn.ReLU`` then ``nn.MaxPool2d(2)``, and the same state-dict keys).
+    """
 
     def __init__(self, c_in: int, c_out: int):
-        super().__init__(nn.Conv2d(c_in, c_out, 3, padding=1), nn.BatchNorm2d(c_out), nn.ReLU(inplace=True),
-                         nn.MaxPool2d(2))
+        super().__init__(nn.Conv2d(c_in, c_out, 3, padding=1), nn.BatchNorm2d(c_out), ReLUMaxPool2d())
 
 
 class RDMapCNN(nn.Module):

@@ -1,0 +1,117 @@
+"""The fused ReLU + max-pool kernels against their PyTorch twins, in one run.
+
+1. Each pooling stage of the CNN competitors at its paper-recipe size (RD-CNN family:
+   batches of 64 frames, 2 x 2 pools of the four blocks; BDC: batches of 16 windows x 10
+   frames, 1-D pools 2/2/4/4 of its first four stages): forward + backward time of the fused
+   kernel and of the twin (ReLU then max_pool), median of ``--repeats``, and a check that
+   values and gradients are the same bits.
+2. With ``--fits``: one paper-recipe epoch of RD-CNN, BDC and DDDG on synthetic data of
+   the paper's map size, with the fused kernels and with the twins patched in (same seed,
+   so the same fit), and whether the fitted scores agree bit for bit.
+
+    python benchmarks/pooling.py [--repeats 10] [--threads 1] [--fits] [--frames 36]
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "methods"))
+from methods_synth import make_fitdata, make_frameset  # noqa: E402
+
+from scorelm.allocator import keep_freed_memory  # noqa: E402
+from scorelm.methods import pooling, registry  # noqa: E402
+
+
+def _time(fn, repeats: int) -> float:
+    fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times)) * 1e3
+
+
+def stages(repeats: int) -> None:
+    cases = [(f"RD-CNN block {i + 1} (64, {c}, {h}, {w})", (64, c, h, w), None)
+             for i, (c, h, w) in enumerate([(16, 64, 120), (32, 32, 60), (48, 16, 30), (48, 8, 15)])]
+    cases += [(f"BDC stage {i + 1} (160, {c}, {n}), pool {p}", (160, c, n), p)
+              for i, (c, n, p) in enumerate([(16, 7649, 2), (32, 3822, 2), (64, 1909, 4), (128, 475, 4)])]
+    print("stage                                      fused ms   twin ms   ratio   same bits")
+    tot_f = tot_r = 0.0
+    for name, shape, p in cases:
+        x0 = torch.randn(shape)
+        fast = pooling.relu_max_pool2d if p is None else (lambda t, p=p: pooling.relu_max_pool1d(t, p))
+        ref = pooling.relu_max_pool2d_ref if p is None else (lambda t, p=p: pooling.relu_max_pool1d_ref(t, p))
+        gy = torch.randn(ref(x0).shape)
+        x = x0.clone().requires_grad_()
+
+        def run(fn):
+            def go():
+                x.grad = None
+                fn(x).backward(gy)
+                return x.grad
+            return go
+        y_same = torch.equal(fast(x0), ref(x0))
+        g_same = torch.equal(run(fast)().clone(), run(ref)().clone())
+        tf, tr = _time(run(fast), repeats), _time(run(ref), repeats)
+        tot_f, tot_r = tot_f + tf, tot_r + tr
+        print(f"{name:42s} {tf:8.1f}  {tr:8.1f}  {tr / tf:6.2f}x   {y_same and g_same}")
+    print(f"{'all stages':42s} {tot_f:8.1f}  {tot_r:8.1f}  {tot_r / tot_f:6.2f}x")
+
+
+@contextmanager
+def twins_patched():
+    fast2, fast1 = pooling.relu_max_pool2d, pooling.relu_max_pool1d
+    pooling.relu_max_pool2d, pooling.relu_max_pool1d = pooling.relu_max_pool2d_ref, pooling.relu_max_pool1d_ref
+    try:
+        yield
+    finally:
+        pooling.relu_max_pool2d, pooling.relu_max_pool1d = fast2, fast1
+
+
+def fits(n_frames: int) -> None:
+    frames = make_frameset(n_frames=n_frames, map_shape=(4, 64, 120))
+    data = make_fitdata(frames, length=10)
+    windows = data.windows[:8]
+    print(f"one paper-recipe epoch, {len(frames)} frames ({len(data.windows)} ten-frame windows):")
+    registry.create("rdcnn", profile="paper", epochs=1).fit(data, seed=0)     # warm-up: kernels, allocator
+    for name in ("rdcnn", "bdc", "dddg"):
+        out = {}
+        for label in ("fused", "twin"):
+            m = registry.create(name, profile="paper", epochs=1)
+            t0 = time.perf_counter()
+            if label == "twin":
+                with twins_patched():
+                    m.fit(data, seed=0)
+            else:
+                m.fit(data, seed=0)
+            out[label] = (time.perf_counter() - t0, np.asarray(m.scores(frames, windows)))
+        same = np.array_equal(out["fused"][1], out["twin"][1])
+        print(f"  {name:6s} fused {out['fused'][0]:6.1f} s   twin {out['twin'][0]:6.1f} s   "
+              f"{out['twin'][0] / out['fused'][0]:5.2f}x   scores identical: {same}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeats", type=int, default=10)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--fits", action="store_true")
+    ap.add_argument("--frames", type=int, default=36, help="frames per recording for --fits (9 recordings)")
+    args = ap.parse_args()
+    keep_freed_memory()
+    torch.set_num_threads(args.threads)
+    stages(args.repeats)
+    if args.fits:
+        fits(args.frames)
+
+
+if __name__ == "__main__":
+    main()
