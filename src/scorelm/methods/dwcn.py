@@ -17,6 +17,12 @@ correlation computes the DWT's convolution) and zero padding, so that at initial
 wavelet layer computes exactly ``pywt.dwt(x, "db4", mode="zero")`` (tested). For 4 input channels the main network has
 exactly the paper's 268,181 parameters.
 
+The wavelet layers run as the fused kernel pair of ``pair_filter.py`` (5.4x faster than the
+twin, zero padding + depthwise ``conv1d``, over the five layers of a paper-recipe update; a
+paper-recipe epoch 1.31x faster). It gives the twin's values to rounding, not its bits, so a fit
+repeated with the twin (as the archived DWCN records before it were computed) drifts apart over
+training: after one paper-recipe epoch on synthetic data the window scores differed by up to 0.03.
+
 The auxiliary network adds a random-style perturbation after stage 1:
 ``h + gamma * IN(h) + beta`` with ``gamma = W1 z1``, ``beta = W2 z2``, ``z ~ N(0, I_16)``
 and instance statistics detached (variance + 0.1), as upstream.
@@ -49,6 +55,7 @@ from ..profiles import check_profile
 from .base import FitData
 from .bdc import PAPER_INPUT
 from .common import N_CLASSES, RDStandardizer, count_params, seed_everything
+from .pair_filter import pair_filter
 from .registry import register
 from .windowed import AdversarialWindowTraining, RDSequenceMethod, training_windows, window_mean
 
@@ -119,14 +126,8 @@ class WaveletConv(nn.Module):
         return pywt.dwt_coeff_len(n, self.filter_len, mode="zero")
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        n = x.shape[-1]
-        # pywt "zero" mode: out[i] = sum_j dec[j] x[2i + 1 - j], i.e. K - 2 zeros on the left
-        left = self.filter_len - 2
-        right = 2 * (self.out_length(n) - 1) + self.filter_len - n - left
-        x = F.pad(x, (left, right))
-        y = F.conv1d(x, self.weight, stride=2, groups=self.channels)      # (B, 2C, M), pairs (lo, hi)
-        y = torch.cat([y[:, 0::2], y[:, 1::2]], dim=1)
-        return self.dropout(y)
+        # pywt "zero" mode, as a fused kernel pair on CPU (pair_filter.py; twin: pad + depthwise conv1d)
+        return self.dropout(pair_filter(x, self.weight))
 
 
 class StylePerturbation(nn.Module):

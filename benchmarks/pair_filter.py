@@ -1,0 +1,104 @@
+"""DWCN's fused wavelet-pair kernel against its twin (pad + depthwise conv1d + reordering), in one run.
+
+1. The five wavelet layers of a paper-recipe DWCN update (16 windows x 10 frames = 160 frames;
+   4 x 7,680 inputs): forward + backward time of each, median of ``--repeats``, and the largest
+   relative difference of output and gradients.
+2. With ``--fit``: one paper-recipe DWCN epoch on synthetic data of the paper's map size with the
+   fused kernel and with the twin patched in (same seed), and the largest score difference.
+
+    python benchmarks/pair_filter.py [--repeats 5] [--threads 1] [--fit] [--frames 36]
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "methods"))
+from methods_synth import make_fitdata, make_frameset  # noqa: E402
+
+from scorelm.allocator import keep_freed_memory  # noqa: E402
+from scorelm.methods import dwcn, registry  # noqa: E402
+from scorelm.methods.pair_filter import pair_filter, pair_filter_length, pair_filter_ref  # noqa: E402
+
+
+def _median_ms(fn, repeats: int) -> float:
+    fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times)) * 1e3
+
+
+def layers(repeats: int, batch: int) -> None:
+    # DWCN channels: input 4, then 16/32/64/128 after each stage's Conv1d(k=3)
+    shapes, n, c = [], 7680, 4
+    for c_next in (16, 32, 64, 128, 256):
+        shapes.append((batch, c, n))
+        n, c = pair_filter_length(n, 8) - 2, c_next
+    print("wavelet layer (B, C, N)        fused ms   twin ms   ratio   max rel diff (y, dx, dw)")
+    tot = [0.0, 0.0]
+    for shape in shapes:
+        x = torch.randn(shape, requires_grad=True)
+        w = torch.randn(2 * shape[1], 1, 8, requires_grad=True)
+        gy = torch.randn(shape[0], 2 * shape[1], pair_filter_length(shape[2], 8))
+        res = {}
+        for name, fn in (("fused", pair_filter), ("twin", pair_filter_ref)):
+            def step(fn=fn):
+                x.grad = w.grad = None
+                y = fn(x, w)
+                y.backward(gy)
+                return y.detach(), x.grad, w.grad
+            out = [t.clone() for t in step()]
+            res[name] = (_median_ms(step, repeats), out)
+        diffs = [float((a - b).abs().max() / b.abs().max()) for a, b in zip(res["fused"][1], res["twin"][1])]
+        tot[0] += res["fused"][0]
+        tot[1] += res["twin"][0]
+        print(f"{str(shape):28s} {res['fused'][0]:8.1f}  {res['twin'][0]:8.1f}  {res['twin'][0] / res['fused'][0]:6.2f}x   "
+              + ", ".join(f"{d:.1e}" for d in diffs))
+    print(f"{'all five layers':28s} {tot[0]:8.1f}  {tot[1]:8.1f}  {tot[1] / tot[0]:6.2f}x")
+
+
+def fit(n_frames: int) -> None:
+    frames = make_frameset(n_frames=n_frames, map_shape=(4, 64, 120))
+    data = make_fitdata(frames, length=10)
+    windows = data.windows[:8]
+    out = {}
+    registry.create("dwcn", profile="ci").fit(data, seed=0)                      # warm-up
+    for label in ("fused", "twin"):
+        m = registry.create("dwcn", profile="paper", epochs=1)
+        dwcn.pair_filter = pair_filter if label == "fused" else pair_filter_ref
+        try:
+            t0 = time.perf_counter()
+            m.fit(data, seed=0)
+            out[label] = (time.perf_counter() - t0, np.asarray(m.scores(frames, windows)))
+        finally:
+            dwcn.pair_filter = pair_filter
+    diff = float(np.abs(out["fused"][1] - out["twin"][1]).max())
+    print(f"one paper-recipe DWCN epoch, {len(frames)} frames: fused {out['fused'][0]:.1f} s, twin {out['twin'][0]:.1f} s "
+          f"({out['twin'][0] / out['fused'][0]:.2f}x); largest window-score difference {diff:.2e}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--batch", type=int, default=160)
+    ap.add_argument("--fit", action="store_true")
+    ap.add_argument("--frames", type=int, default=36, help="frames per recording for --fit (9 recordings)")
+    args = ap.parse_args()
+    keep_freed_memory()
+    torch.set_num_threads(args.threads)
+    layers(args.repeats, args.batch)
+    if args.fit:
+        fit(args.frames)
+
+
+if __name__ == "__main__":
+    main()
