@@ -44,9 +44,10 @@ from ..errors import DataError
 from ..profiles import check_profile
 from ..radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE
 from .base import FitData
+from .batch_norm import InstanceNorm1d
 from .common import N_CLASSES, RDStandardizer, count_params, seed_everything
-from .registry import register
 from .pooling import ReLUMaxPool1d
+from .registry import register
 from .windowed import AdversarialWindowTraining, RDSequenceMethod, TrainingWindows, training_windows, window_mean
 
 
@@ -137,8 +138,9 @@ class BDCEncoder(nn.Module):
                 raise DataError("rd_maps", f"BDC: sequence length {length} is too short: stage {i + 1} convolution "
                                 f"gives {conv_len} samples; need at least {2 * p} (loops x range bins >= about 1,000)")
             t = conv_len // p
-            # ReLU - MaxPool1d(p) as one fused kernel (the same bits; pooling.py)
-            stages.append(nn.Sequential(nn.Conv1d(c_in, c, k), nn.InstanceNorm1d(c), ReLUMaxPool1d(p)))
+            # fused kernels: InstanceNorm1d (batch_norm.py, PyTorch's values to rounding) and
+            # ReLU - MaxPool1d(p) (pooling.py, the same bits)
+            stages.append(nn.Sequential(nn.Conv1d(c_in, c, k), InstanceNorm1d(c), ReLUMaxPool1d(p)))
             self.lengths.append(t)
             c_in = c
         self.stages = nn.ModuleList(stages)

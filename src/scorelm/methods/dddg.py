@@ -56,6 +56,7 @@ from ..frameset import FrameSet
 from ..profiles import check_profile
 from ..radar import CascadeGeometry
 from .base import FitData, Method
+from .batch_norm import BatchNorm2d
 from .common import (N_CLASSES, RDStandardizer, TrainingExamples, count_params, minibatches, seed_everything,
                      standardised_rd, standardised_training_frames, window_mean_logits)
 from .resume import TrainingState
@@ -154,7 +155,7 @@ class VariationalProjector(nn.Module):
 
     def __init__(self, in_channels: int = BACKBONE_CHANNELS[1], dim: int = PROJECTOR_DIM, factor: float = 0.2):
         super().__init__()
-        self.conv = nn.Sequential(nn.Conv2d(in_channels, 64, 3), nn.BatchNorm2d(64), nn.ReLU(inplace=True),
+        self.conv = nn.Sequential(nn.Conv2d(in_channels, 64, 3), BatchNorm2d(64), nn.ReLU(inplace=True),
                                   nn.AdaptiveMaxPool2d(PROJECTOR_CELLS))
         flat = 64 * PROJECTOR_CELLS[0] * PROJECTOR_CELLS[1]
         self.mu = nn.Linear(flat, dim)

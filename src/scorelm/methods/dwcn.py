@@ -54,6 +54,7 @@ from ..errors import DataError
 from ..profiles import check_profile
 from .base import FitData
 from .bdc import PAPER_INPUT
+from .batch_norm import BatchNorm1d
 from .common import N_CLASSES, RDStandardizer, count_params, seed_everything
 from .pair_filter import pair_filter
 from .registry import register
@@ -157,7 +158,8 @@ class DWCNNet(nn.Module):
         c = in_channels
         for c_out in cfg.channels:
             self.wavelets.append(WaveletConv(c, cfg.wavelet, cfg.wavelet_dropout))
-            self.convs.append(nn.Sequential(nn.Conv1d(2 * c, c_out, cfg.kernel), nn.BatchNorm1d(c_out), nn.ReLU()))
+            # BatchNorm1d: the fused batch-statistics kernel of batch_norm.py (PyTorch's values to rounding)
+            self.convs.append(nn.Sequential(nn.Conv1d(2 * c, c_out, cfg.kernel), BatchNorm1d(c_out), nn.ReLU()))
             c = c_out
         self.head = nn.Linear(c, N_CLASSES)
         self.kernel = cfg.kernel

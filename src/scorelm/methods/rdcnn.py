@@ -45,11 +45,12 @@ from ..frameset import FrameSet
 from ..profiles import check_profile
 from ..radar import CascadeGeometry
 from .base import FitData, Method
+from .batch_norm import BatchNorm2d
 from .common import (N_CLASSES, RDStandardizer, TrainingExamples, balanced_order, count_params, seed_everything,
                      standardised_rd, standardised_training_frames, train_epochs, window_mean_logits)
-from .resume import TrainingState
 from .pooling import ReLUMaxPool2d
 from .registry import register
+from .resume import TrainingState
 
 # Width choices: 16/32/48/48 channels, 2 x 3 pooled cells and a 119-wide embedding
 # put the network at 75,167 parameters, 0.01 % from the paper's 75,157.
@@ -62,11 +63,12 @@ class ConvBlock(nn.Sequential):
     """Conv3x3 (padding 1) - BatchNorm - ReLU - MaxPool2: (B, c_in, H, W) -> (B, c_out, H//2, W//2).
 
     ReLU and pooling run as one fused kernel (``pooling.ReLUMaxPool2d``; the same bits as
-    ``nn.ReLU`` then ``nn.MaxPool2d(2)``, and the same state-dict keys).
+    ``nn.ReLU`` then ``nn.MaxPool2d(2)``), and the BatchNorm's training statistics as another
+    (``batch_norm.BatchNorm2d``; PyTorch's values to rounding); the state-dict keys are nn's.
     """
 
     def __init__(self, c_in: int, c_out: int):
-        super().__init__(nn.Conv2d(c_in, c_out, 3, padding=1), nn.BatchNorm2d(c_out), ReLUMaxPool2d())
+        super().__init__(nn.Conv2d(c_in, c_out, 3, padding=1), BatchNorm2d(c_out), ReLUMaxPool2d())
 
 
 class RDMapCNN(nn.Module):
