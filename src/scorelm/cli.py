@@ -110,10 +110,14 @@ def info() -> None:
     console.print(t)
     from .numerics import numerics
 
-    t = Table(title="Numerics of this machine (set the last bits of simulated and extracted data)")
+    t = Table(title="Numerics of this machine (set the last bits of simulated and extracted data) and the code")
     t.add_column("item"), t.add_column("value")
     for k, v in numerics().items():
         t.add_row(k, " ".join(v) if isinstance(v, list) else str(v))
+    from .provenance import code_version
+
+    for k, v in code_version().items():            # job records carry both, as "numerics" and "code"
+        t.add_row(f"code {k}", str(v))
     console.print(t)
 
 

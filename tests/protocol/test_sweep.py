@@ -6,6 +6,7 @@ import torch
 
 from scorelm.methods.base import Method
 from scorelm.methods.registry import register
+from scorelm.provenance import code_version
 from scorelm.protocol import sweep
 from scorelm.protocol.report import write_report
 from scorelm.protocol.sweep import Job, SweepContext, run_sweep, source_fit_data
@@ -67,6 +68,7 @@ def test_records_hold_raw_scores_and_a_done_marker(ctx):
     assert len(h["scores"]) == len(h["pred"]) == 4 and all(t == 2 for t in h["true"])
     assert rec["config_hash"] and rec["data_identity"]
     assert rec["numerics"]["numpy"] == np.__version__ and "blas" in rec["numerics"]   # the machine's rounding make-up
+    assert rec["code"] == code_version()                                                 # and the code's
     lines = (ctx.out_dir / "results.jsonl").read_text().splitlines()
     assert json.loads(lines[0])["key"] == rec["key"]
 

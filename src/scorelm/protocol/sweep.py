@@ -29,6 +29,7 @@ from ..methods import registry
 from ..methods.base import ENCODER_CACHE_ENV, FitData
 from ..methods.resume import ResumeFile
 from ..numerics import numerics, numerics_note
+from ..provenance import code_version
 from .budgets import load_or_draw, select
 from .folds import Fold, get_fold, make_folds
 from .windows import CENTRE_WINDOW, HORIZONS, make_windows, remove_central_gap, window_labels
@@ -304,7 +305,8 @@ def encoder_cache(folder: Path):
 def _run_fitted(job: Job, ctx: SweepContext, path: Path, frames: FrameSet, fold: Fold, built, ident: str,
                 method) -> dict:
     record: dict = {"job": job.to_dict(), "key": job.key, "method_label": job.method_label,
-                    "data_identity": ident, "classes": list(method.classes), "numerics": numerics()}
+                    "data_identity": ident, "classes": list(method.classes), "numerics": numerics(),
+                    "code": code_version()}
     if built is None:
         record.update(done=True, skipped=f"fold {fold.target} has fewer than {job.budget} source windows in a class")
         write_json(path, record)
