@@ -20,6 +20,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "methods"))
 from methods_synth import make_fitdata, make_frameset  # noqa: E402
 
+from scorelm.allocator import keep_freed_memory  # noqa: E402
 from scorelm.methods import registry  # noqa: E402
 
 
@@ -29,6 +30,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=178, help="frames per recording (9 recordings)")
     ap.add_argument("--methods", default="rdcnn,coral,mixstyle,darm,dddg")
     args = ap.parse_args()
+    keep_freed_memory()                     # as every scorelm command does (scorelm.allocator)
     frames = make_frameset(n_frames=args.frames, map_shape=(4, 64, 120))
     data = make_fitdata(frames, length=10)
     print(f"{len(frames)} frames, {len(data.windows)} ten-frame windows, maps {frames.rd_maps.shape[1:]}")

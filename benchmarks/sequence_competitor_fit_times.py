@@ -24,6 +24,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "methods"))
 from methods_synth import make_fitdata, make_frameset  # noqa: E402
 
+from scorelm.allocator import keep_freed_memory  # noqa: E402
 from scorelm.methods import registry  # noqa: E402
 from scorelm.methods.radrnet import RadrNet, RadrNetConfig  # noqa: E402
 from scorelm.radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE  # noqa: E402
@@ -72,6 +73,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=178, help="frames per recording (9 recordings)")
     ap.add_argument("--skip-paper-radrnet", action="store_true")
     args = ap.parse_args()
+    keep_freed_memory()                     # as every scorelm command does (scorelm.allocator)
     frames = make_frameset(n_frames=args.frames, map_shape=(4, 64, 120))
     data = make_fitdata(frames, length=10)
     print(f"{len(frames)} frames, {len(data.windows)} ten-frame windows, maps {frames.rd_maps.shape[1:]}")
