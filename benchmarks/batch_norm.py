@@ -13,30 +13,18 @@
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
 from torch import nn
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "methods"))
-from methods_synth import make_fitdata, make_frameset  # noqa: E402
+from bench_common import median_ms, paper_sized_fit_data
 
-from scorelm.allocator import keep_freed_memory  # noqa: E402
-from scorelm.methods import bdc, dddg, dwcn, rdcnn, registry  # noqa: E402
-from scorelm.methods.batch_norm import BatchNorm1d, BatchNorm2d, InstanceNorm1d  # noqa: E402
+from scorelm.allocator import keep_freed_memory
+from scorelm.methods import bdc, dddg, dwcn, rdcnn, registry
+from scorelm.methods.batch_norm import BatchNorm1d, BatchNorm2d, InstanceNorm1d
 
-
-def _median_ms(fn, repeats: int) -> float:
-    fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times)) * 1e3
 
 
 def layers(repeats: int) -> None:
@@ -61,7 +49,7 @@ def layers(repeats: int) -> None:
                 y.backward(gy)
                 return y.detach(), x.grad
             out = [t.clone() for t in step()]
-            res[label] = (_median_ms(step, repeats), out)
+            res[label] = (median_ms(step, repeats), out)
         diffs = [float((a - b).abs().max() / b.abs().max()) for a, b in zip(res["fused"][1], res["torch"][1])]
         tot[0] += res["fused"][0]
         tot[1] += res["torch"][0]
@@ -75,8 +63,7 @@ PATCHES = {"rdcnn": (rdcnn, "BatchNorm2d", nn.BatchNorm2d), "bdc": (bdc, "Instan
 
 
 def fits(n_frames: int) -> None:
-    frames = make_frameset(n_frames=n_frames, map_shape=(4, 64, 120))
-    data = make_fitdata(frames, length=10)
+    frames, data = paper_sized_fit_data(n_frames)
     windows = data.windows[:8]
     print(f"one paper-recipe epoch, {len(frames)} frames ({len(data.windows)} ten-frame windows):")
     registry.create("rdcnn", profile="paper", epochs=1).fit(data, seed=0)     # warm-up: kernels, allocator

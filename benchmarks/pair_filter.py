@@ -11,29 +11,17 @@
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "methods"))
-from methods_synth import make_fitdata, make_frameset  # noqa: E402
+from bench_common import median_ms, paper_sized_fit_data
 
-from scorelm.allocator import keep_freed_memory  # noqa: E402
-from scorelm.methods import dwcn, registry  # noqa: E402
-from scorelm.methods.pair_filter import pair_filter, pair_filter_length, pair_filter_ref  # noqa: E402
+from scorelm.allocator import keep_freed_memory
+from scorelm.methods import dwcn, registry
+from scorelm.methods.pair_filter import pair_filter, pair_filter_length, pair_filter_ref
 
-
-def _median_ms(fn, repeats: int) -> float:
-    fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times)) * 1e3
 
 
 def layers(repeats: int, batch: int) -> None:
@@ -56,7 +44,7 @@ def layers(repeats: int, batch: int) -> None:
                 y.backward(gy)
                 return y.detach(), x.grad, w.grad
             out = [t.clone() for t in step()]
-            res[name] = (_median_ms(step, repeats), out)
+            res[name] = (median_ms(step, repeats), out)
         diffs = [float((a - b).abs().max() / b.abs().max()) for a, b in zip(res["fused"][1], res["twin"][1])]
         tot[0] += res["fused"][0]
         tot[1] += res["twin"][0]
@@ -66,8 +54,7 @@ def layers(repeats: int, batch: int) -> None:
 
 
 def fit(n_frames: int) -> None:
-    frames = make_frameset(n_frames=n_frames, map_shape=(4, 64, 120))
-    data = make_fitdata(frames, length=10)
+    frames, data = paper_sized_fit_data(n_frames)
     windows = data.windows[:8]
     out = {}
     registry.create("dwcn", profile="ci").fit(data, seed=0)                      # warm-up

@@ -14,29 +14,17 @@
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from contextlib import contextmanager
-from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "methods"))
-from methods_synth import make_fitdata, make_frameset  # noqa: E402
+from bench_common import median_ms, paper_sized_fit_data
 
-from scorelm.allocator import keep_freed_memory  # noqa: E402
-from scorelm.methods import pooling, registry  # noqa: E402
+from scorelm.allocator import keep_freed_memory
+from scorelm.methods import pooling, registry
 
-
-def _time(fn, repeats: int) -> float:
-    fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times)) * 1e3
 
 
 def stages(repeats: int) -> None:
@@ -61,7 +49,7 @@ def stages(repeats: int) -> None:
             return go
         y_same = torch.equal(fast(x0), ref(x0))
         g_same = torch.equal(run(fast)().clone(), run(ref)().clone())
-        tf, tr = _time(run(fast), repeats), _time(run(ref), repeats)
+        tf, tr = median_ms(run(fast), repeats), median_ms(run(ref), repeats)
         tot_f, tot_r = tot_f + tf, tot_r + tr
         print(f"{name:42s} {tf:8.1f}  {tr:8.1f}  {tr / tf:6.2f}x   {y_same and g_same}")
     print(f"{'all stages':42s} {tot_f:8.1f}  {tot_r:8.1f}  {tot_r / tot_f:6.2f}x")
@@ -78,8 +66,7 @@ def twins_patched():
 
 
 def fits(n_frames: int) -> None:
-    frames = make_frameset(n_frames=n_frames, map_shape=(4, 64, 120))
-    data = make_fitdata(frames, length=10)
+    frames, data = paper_sized_fit_data(n_frames)
     windows = data.windows[:8]
     print(f"one paper-recipe epoch, {len(frames)} frames ({len(data.windows)} ten-frame windows):")
     registry.create("rdcnn", profile="paper", epochs=1).fit(data, seed=0)     # warm-up: kernels, allocator
