@@ -277,7 +277,7 @@ def run_maintenance_evaluation(backbone: Backbone, fold_windows: FoldWindows, ou
                                        [v for v in variants if v != PROJECTOR_ONLY], eval_config.max_new_tokens)
             folds_meta[f] = _fold_meta(iface)
         if PROJECTOR_ONLY in variants:
-            answers, meta = _adapted_answers(backbone, prep, qs, f, pcfg, replace(train_config, train_adapters=False),
+            answers, meta = _adapted_answers(backbone, prep, prep.questions, f, pcfg, replace(train_config, train_adapters=False),
                                              out / "checkpoints" / PROJECTOR_ONLY / f"fold{f}", f"{PROJECTOR_ONLY}-fold{f}",
                                              out / "answers" / f"{PROJECTOR_ONLY}_fold{f}.jsonl", eval_config,
                                              _fold_progress(progress, f"projector-only fold {f}"))

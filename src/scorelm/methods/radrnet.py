@@ -146,7 +146,8 @@ def _encode_frame(frame: torch.Tensor, out: torch.Tensor) -> None:
     r = z.abs()
     moved = r > 0                                                         # angle(0) = 0: sin 0, cos 1
     r = torch.where(moved, r, torch.ones_like(r))
-    out[1:, :, 0] = torch.tensor([0.0, 1.0])[:, None, None]
+    out[1, :, 0] = 0.0                                                    # dphi[0] = 0: sin 0, cos 1
+    out[2, :, 0] = 1.0
     torch.where(moved, z.imag / r, torch.zeros_like(r), out=out[1, :, 1:])
     torch.where(moved, z.real / r, torch.ones_like(r), out=out[2, :, 1:])
 
