@@ -100,8 +100,12 @@ def _kernels(taps: int):
                     hi[m] = acc_h
 
     @nb.njit(fastmath=True, cache=True, nogil=True)
-    def backward(x, w, gy, dx, dw_c, b0, b1):
-        """dx (B, C, N) and per-chunk filter sums dw_c (chunks, C, 2, K) from gy (B, 2C, M)."""
+    def backward(x, w, gy, chunk, dx, dw_c, b0, b1):
+        """dx (B, C, N) and per-chunk filter sums dw_c (chunks, C, 2, K) from gy (B, 2C, M).
+
+        ``chunk`` (samples per partial sum) is an argument, not the imported constant: numba's
+        cache checks only this file, and would keep a changed CHUNK's old value.
+        """
         n_ch, n = x.shape[1], x.shape[2]
         m_out = gy.shape[2]
         n0, n1 = (n + 1) // 2, n // 2
@@ -109,7 +113,7 @@ def _kernels(taps: int):
         gp = np.zeros((2, m_out + 2 * pad), x.dtype)          # low and high output gradients, padded
         dp = np.empty((2, n0), x.dtype)
         for b in range(b0, b1):
-            dw = dw_c[b // CHUNK]
+            dw = dw_c[b // chunk]
             for c in range(n_ch):
                 _split_row(x[b, c], xp, pad)
                 gp[0, pad:pad + m_out] = gy[b, c]
@@ -166,7 +170,7 @@ class _PairFilterCPU(torch.autograd.Function):
         gyn = np.ascontiguousarray(gy.detach().to(x.dtype).numpy())
         dx = np.empty_like(xn)
         dw_c = chunk_partials(len(xn), (c, 2, taps), xn.dtype)
-        run_chunked(_kernels(taps)[1], len(xn), (xn, wn, gyn, dx, dw_c))
+        run_chunked(_kernels(taps)[1], len(xn), (xn, wn, gyn, CHUNK, dx, dw_c))
         return torch.from_numpy(dx), sum_partials(dw_c, weight.dtype).view_as(weight)
 
 
