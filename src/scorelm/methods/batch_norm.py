@@ -6,13 +6,14 @@ x (N, C, S) (any trailing shape flattened to S), statistics over the N x S value
 (var biased, as PyTorch normalises with). Instance normalisation is the same operation on
 (1, B C, L).
 
-Why: in a paper-recipe RD-CNN epoch the BatchNorm2d layers took about a quarter of the time, and
-in BDC the InstanceNorm1d layers about a fifth: PyTorch's CPU kernels for these shapes ran at
-about 1 ns per value forward and backward. These kernels make two passes over each channel
-for the statistics (float32 sums per row, float64 across rows) and one to write y; the backward
-makes one pass for its two sums and one to write the gradient. Measured (``benchmarks/batch_norm.py``,
-one AMD EPYC core): 4.7x faster forward + backward on RD-CNN's first block, 6.3x on BDC's
-first stage.
+Why: in a profile of a paper-recipe RD-CNN epoch (one thread) the BatchNorm2d layers took about
+a quarter of the time, and in BDC the InstanceNorm1d layers about a fifth; PyTorch's CPU kernels
+ran at about 1 ns per value forward and 0.7 ns backward at these shapes. These kernels make two
+passes over each channel for the statistics (float32 sums per row, float64 across rows) and one
+to write y; the backward makes one pass for its two sums and one to write the gradient.
+Measured against PyTorch's modules in the same run (``benchmarks/batch_norm.py``, one AMD EPYC
+core, forward + backward): 2.1x on RD-CNN's first BatchNorm2d, 3.9x on BDC's first
+InstanceNorm1d, 2.1x on DWCN's first BatchNorm1d; paper-recipe epochs 1.05-1.12x faster.
 
 The same values as PyTorch's ``F.batch_norm`` with ``training=True`` to rounding, not bit for
 bit (tested: y, the gradients of x, w, b and the running statistics). Channels are split over

@@ -8,17 +8,18 @@ outside [0, N) are zeros. With w the reversed analysis filters of a wavelet this
 ``pywt.dwt(x, mode="zero")`` (DWCN's initialisation). ``pair_filter_ref`` is the twin: F.pad, a
 depthwise ``conv1d`` (groups C, stride 2) and the channel reordering, with autograd.
 
-Why: a paper-recipe DWCN update (batches of 160 frames, both networks) spent about a quarter of
-its time in the five wavelet layers, mostly in the depthwise convolution's backward (about 9 %
-of the peak rate of the dense convolutions beside it). Here each row of x is split once into its
-even and odd samples (zero-padded); every output, input-gradient and filter-gradient value is
-then a short sum of unit-stride products, compiled per filter length. Work is split over chunks of samples (``score.scan.run_chunked``);
-each chunk keeps its own filter-gradient sums, added in chunk order, so results do not depend
-on the thread count.
+Why: in a profile of a paper-recipe DWCN update (batches of 160 frames, both networks, one
+thread) the five wavelet layers took about a quarter of the time, mostly in the depthwise
+convolution's backward, at a few GFLOP/s beside the dense convolutions' 60-75. Here each row of
+x is split once into its even and odd samples (zero-padded); every output, input-gradient and
+filter-gradient value is then a short sum of unit-stride products, compiled per filter length:
+5.4x faster than the twin over the five layers (``benchmarks/pair_filter.py``). Work is split
+over chunks of samples (``score.scan.run_chunked``); each chunk keeps its own filter-gradient
+sums, added in chunk order, so results do not depend on the thread count.
 
 The sums run tap by tap in float32 (float64 for float64 input): the same values as the twin to
 rounding (tested: outputs and the gradients of x and w), not the same bits. Other devices and
-dtypes use the twin. Timed against it in ``benchmarks/pair_filter.py``.
+dtypes use the twin; the fused backward is once-differentiable.
 """
 from __future__ import annotations
 

@@ -20,7 +20,8 @@ rules for ties (the first maximum in row-major order of the window takes the gra
 (a NaN is the maximum of its window, passes the ReLU and takes the window's gradient). Tested in
 ``tests/methods/test_pooling.py``; timed against the twins in ``benchmarks/pooling.py``.
 
-Other devices, dtypes other than float32/float64, and double backward go through the twins.
+Other devices and dtypes other than float32/float64 go through the twins; the fused backward
+is once-differentiable (no double backward, which none of the methods takes).
 """
 from __future__ import annotations
 
@@ -52,8 +53,7 @@ def relu_max_pool1d_ref(x: torch.Tensor, pool: int) -> torch.Tensor:
 # Kernels
 # ----------------------------------------------------------------------------------------
 # Kernels over planes [p0, p1). A window's position k counts its elements in row-major order
-# (2 x 2: k = 2 r + q; 1-D: the sample offset). The update rule
-# is PyTorch's (``v > best or v is NaN``): the first of equal maxima is kept, a NaN is the
+# (2 x 2: k = 2 r + q; 1-D: the sample offset). The update rule is PyTorch's (``v > best or v is NaN``): the first of equal maxima is kept, a NaN is the
 # maximum (the last NaN of the window). The ReLU then maps a maximum <= 0 to 0, where the twin's
 # gradient is zero for the whole window (ReLU's backward stops where x <= 0), so the position is
 # stored as -1; a NaN passes the ReLU and takes the gradient, as in the twin.
