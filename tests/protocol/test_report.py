@@ -264,3 +264,19 @@ def test_over_complete_seeds_the_paired_difference_equals_the_difference_of_the_
     (paired,) = paired_variant_rows(records)
     expected = rows["score[variant=no_legacy]"]["recall_10"][0] - rows["score"]["recall_10"][0]
     assert abs(paired["difference"][0] - expected) < 1e-9 and paired["pairs"] == 4
+
+
+def test_the_report_says_which_code_computed_each_rows_records(tmp_path):
+    from scorelm.protocol.report import code_lines
+
+    def rec(method, code):
+        r = {"method_label": method, "job": {"experiment": "primary", "budget": None, "method": method}, "horizons": {}}
+        if code is not None:
+            r["code"] = code
+        return r
+
+    a, b = "a" * 40, "b" * 40
+    records = [rec("rdcnn", {"commit": a, "modified": False}), rec("rdcnn", {"commit": b, "modified": True}),
+               rec("rdcnn", None), rec("score", {"commit": "unknown", "modified": None}), rec("score", {"commit": a})]
+    assert code_lines(records) == ["- rdcnn: aaaaaaaa x1, bbbbbbbb (modified) x1, not recorded x1",
+                                   "- score: aaaaaaaa x1, unknown x1"]

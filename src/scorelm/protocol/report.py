@@ -339,6 +339,24 @@ def format_cell(ms) -> str:
     return str(ms)
 
 
+def code_lines(records: list[dict]) -> list[str]:
+    """Per primary-table method label: which code computed its records (short git commits with counts).
+
+    Kernels that change rounding can move a training run's decisions, so a row that mixes commits
+    says so; records older than the ``code`` field count as "not recorded".
+    """
+    out = []
+    for label, recs in sorted(primary_groups(records).items(), key=lambda kv: method_order(kv[0])):
+        counts: dict[str, int] = defaultdict(int)
+        for r in recs:
+            code = r.get("code") or {}
+            commit = code.get("commit")
+            name = "not recorded" if not commit else commit[:8] if commit != "unknown" else "unknown"
+            counts[name + (" (modified)" if code.get("modified") else "")] += 1
+        out.append(f"- {label}: " + ", ".join(f"{k} x{v}" for k, v in sorted(counts.items())))
+    return out
+
+
 def primary_table(prim: list[dict]) -> tuple[list[str], list[str], list[list]]:
     """The primary table of ``primary_rows``: (horizons, header, rows of raw cells).
 
@@ -403,6 +421,8 @@ def write_report(run_dir: Path, out: Path | None = None, extra_sections: list[st
                + [f"{r['fit_seconds']:.1f}"] for r in prim]
         sections.append(_write_table(out, "class_recall", ["Method", *FAULT_NAMES, "fit s/fold"], cls,
                                      "Pooled 10-frame per-class recall (%) and mean fit time"))
+        sections += ["Code that computed each row's records (git commit; records older than the `code` field: "
+                     "not recorded):", *code_lines(records), ""]
         sections.append(comparison_markdown(prim))
         _confusion_figure(prim, out / "confusion.png")
         _size_figure(prim, out / "size_vs_accuracy.png")
