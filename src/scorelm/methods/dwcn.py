@@ -22,6 +22,9 @@ twin, zero padding + depthwise ``conv1d``, over the five layers of a paper-recip
 paper-recipe epoch 1.31x faster). It gives the twin's values to rounding, not its bits, so a fit
 repeated with the twin (as the archived DWCN records before it were computed) drifts apart over
 training: after one paper-recipe epoch on synthetic data the window scores differed by up to 0.03.
+The dropout after each wavelet layer is ``dropout.Dropout`` (a counter-based mask drawn inside
+one fused pass: 7x faster than ``nn.Dropout`` at these sizes, a paper-recipe epoch 1.23x), whose
+masks are other draws than PyTorch's for the same seed.
 
 The auxiliary network adds a random-style perturbation after stage 1:
 ``h + gamma * IN(h) + beta`` with ``gamma = W1 z1``, ``beta = W2 z2``, ``z ~ N(0, I_16)``
@@ -56,6 +59,7 @@ from .base import FitData
 from .bdc import PAPER_INPUT
 from .batch_norm import BatchNorm1d
 from .common import N_CLASSES, RDStandardizer, count_params, seed_everything
+from .dropout import Dropout
 from .pair_filter import pair_filter
 from .registry import register
 from .windowed import AdversarialWindowTraining, RDSequenceMethod, training_windows, window_mean
@@ -121,7 +125,7 @@ class WaveletConv(nn.Module):
         self.channels = channels
         self.filter_len = len(lo)
         self.weight = nn.Parameter(torch.stack([lo, hi]).repeat(channels, 1).unsqueeze(1))  # (2C, 1, K)
-        self.dropout = nn.Dropout(dropout)
+        self.dropout = Dropout(dropout)            # fused CPU dropout (dropout.py)
 
     def out_length(self, n: int) -> int:
         return pywt.dwt_coeff_len(n, self.filter_len, mode="zero")
