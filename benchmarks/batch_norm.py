@@ -12,16 +12,12 @@
 """
 from __future__ import annotations
 
-import argparse
-import time
 
-import numpy as np
 import torch
 from torch import nn
 
-from bench_common import median_ms, paper_sized_fit_data
+from bench_common import compare_fits, kernel_benchmark_args, median_ms, paper_sized_fit_data, print_fit_comparison
 
-from scorelm.allocator import keep_freed_memory
 from scorelm.methods import bdc, dddg, dwcn, rdcnn, registry
 from scorelm.methods.batch_norm import BatchNorm1d, BatchNorm2d, InstanceNorm1d
 
@@ -58,45 +54,20 @@ def layers(repeats: int) -> None:
     print(f"{'all layers':44s} {tot[0]:8.1f}  {tot[1]:8.1f}  {tot[1] / tot[0]:6.2f}x")
 
 
-PATCHES = {"rdcnn": (rdcnn, "BatchNorm2d", nn.BatchNorm2d), "bdc": (bdc, "InstanceNorm1d", nn.InstanceNorm1d),
-           "dwcn": (dwcn, "BatchNorm1d", nn.BatchNorm1d), "dddg": ((rdcnn, dddg), "BatchNorm2d", nn.BatchNorm2d)}
+PATCHES = {"rdcnn": [(rdcnn, "BatchNorm2d", nn.BatchNorm2d)], "bdc": [(bdc, "InstanceNorm1d", nn.InstanceNorm1d)],
+           "dwcn": [(dwcn, "BatchNorm1d", nn.BatchNorm1d)],
+           "dddg": [(rdcnn, "BatchNorm2d", nn.BatchNorm2d), (dddg, "BatchNorm2d", nn.BatchNorm2d)]}
 
 
 def fits(n_frames: int) -> None:
     frames, data = paper_sized_fit_data(n_frames)
-    windows = data.windows[:8]
-    print(f"one paper-recipe epoch, {len(frames)} frames ({len(data.windows)} ten-frame windows):")
-    registry.create("rdcnn", profile="paper", epochs=1).fit(data, seed=0)     # warm-up: kernels, allocator
-    for name, (modules, attr, torch_cls) in PATCHES.items():
-        modules = modules if isinstance(modules, tuple) else (modules,)
-        out = {}
-        for label in ("fused", "torch"):
-            saved = [getattr(m, attr) for m in modules]
-            if label == "torch":
-                for m in modules:
-                    setattr(m, attr, torch_cls)
-            try:
-                m = registry.create(name, profile="paper", epochs=1)
-                t0 = time.perf_counter()
-                m.fit(data, seed=0)
-                out[label] = (time.perf_counter() - t0, np.asarray(m.scores(frames, windows)))
-            finally:
-                for mod, s in zip(modules, saved):
-                    setattr(mod, attr, s)
-        diff = float(np.abs(out["fused"][1] - out["torch"][1]).max())
-        print(f"  {name:6s} fused {out['fused'][0]:6.1f} s   torch {out['torch'][0]:6.1f} s   "
-              f"{out['torch'][0] / out['fused'][0]:5.2f}x   largest window-score difference {diff:.1e}")
-
+    print(f"one paper-recipe epoch, {len(frames)} frames ({len(data.windows)} ten-frame windows), best of 2 rounds:")
+    registry.create("rdcnn", profile="ci").fit(data, seed=0)                    # warm-up: kernels, allocator
+    for name, patches in PATCHES.items():
+        print_fit_comparison(name, compare_fits(name, frames, data, patches), "torch")
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--fits", action="store_true")
-    ap.add_argument("--frames", type=int, default=36, help="frames per recording for --fits (9 recordings)")
-    args = ap.parse_args()
-    keep_freed_memory()
-    torch.set_num_threads(args.threads)
+    args = kernel_benchmark_args(repeats=5)
     layers(args.repeats)
     if args.fits:
         fits(args.frames)

@@ -29,3 +29,69 @@ def paper_sized_fit_data(n_frames: int):
     """(frames, fit data) of nine synthetic recordings x ``n_frames`` with (4, 64, 120) RD maps, ten-frame windows."""
     frames = make_frameset(n_frames=n_frames, map_shape=(4, 64, 120))
     return frames, make_fitdata(frames, length=10)
+
+
+def kernel_benchmark_args(repeats: int = 5, batch: bool = False):
+    """Parse the kernel benchmarks' shared options and set the process up as a scorelm command does.
+
+    --repeats, --threads (torch and the kernels' chunk threads), --fits (also time whole
+    paper-recipe epochs), --frames (frames per synthetic recording for --fits) and, with ``batch``,
+    --batch (frames per update of the layer timings). Keeps freed memory (``scorelm.allocator``).
+    """
+    import argparse
+
+    import torch
+
+    from scorelm.allocator import keep_freed_memory
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeats", type=int, default=repeats)
+    ap.add_argument("--threads", type=int, default=1)
+    if batch:
+        ap.add_argument("--batch", type=int, default=160)
+    ap.add_argument("--fits", action="store_true", help="also time whole paper-recipe epochs")
+    ap.add_argument("--frames", type=int, default=36, help="frames per recording for --fits (9 recordings)")
+    args = ap.parse_args()
+    keep_freed_memory()
+    torch.set_num_threads(args.threads)
+    return args
+
+
+def compare_fits(method: str, frames, data, patches, rounds: int = 2) -> dict:
+    """One paper-recipe epoch of ``method`` with the fast kernels and with ``patches`` applied.
+
+    patches: [(module, attribute, reference value)], set for the reference fits and restored
+    after. Rounds interleave the two (fast, reference, fast, ...) so that drift hits both; same
+    seed. Returns {"fast": (best seconds, scores of the last fit's first 8 windows), "reference": ...}.
+    """
+    import time
+
+    from scorelm.methods import registry
+
+    windows = data.windows[:8]
+    out: dict = {"fast": [], "reference": []}
+    scores = {}
+    for _ in range(rounds):
+        for label in ("fast", "reference"):
+            saved = [getattr(mod, attr) for mod, attr, _ in patches]
+            if label == "reference":
+                for mod, attr, ref in patches:
+                    setattr(mod, attr, ref)
+            try:
+                m = registry.create(method, profile="paper", epochs=1)
+                t0 = time.perf_counter()
+                m.fit(data, seed=0)
+                out[label].append(time.perf_counter() - t0)
+                scores[label] = np.asarray(m.scores(frames, windows))
+            finally:
+                for (mod, attr, _), value in zip(patches, saved):
+                    setattr(mod, attr, value)
+    return {k: (min(v), scores[k]) for k, v in out.items()}
+
+
+def print_fit_comparison(method: str, result: dict, reference_name: str) -> None:
+    """One line: best epoch time of each, their ratio, and whether / how far the fitted scores differ."""
+    (tf, sf), (tr, sr) = result["fast"], result["reference"]
+    diff = float(np.abs(sf - sr).max())
+    print(f"  {method:6s} fused {tf:6.1f} s   {reference_name} {tr:6.1f} s   {tr / tf:5.2f}x   "
+          + ("scores identical" if diff == 0 else f"largest window-score difference {diff:.1e}"))

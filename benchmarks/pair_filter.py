@@ -3,22 +3,18 @@
 1. The five wavelet layers of a paper-recipe DWCN update (16 windows x 10 frames = 160 frames;
    4 x 7,680 inputs): forward + backward time of each, median of ``--repeats``, and the largest
    relative difference of output and gradients.
-2. With ``--fit``: one paper-recipe DWCN epoch on synthetic data of the paper's map size with the
+2. With ``--fits``: one paper-recipe DWCN epoch on synthetic data of the paper's map size with the
    fused kernel and with the twin patched in (same seed), and the largest score difference.
 
-    python benchmarks/pair_filter.py [--repeats 5] [--threads 1] [--fit] [--frames 36]
+    python benchmarks/pair_filter.py [--repeats 5] [--threads 1] [--fits] [--frames 36]
 """
 from __future__ import annotations
 
-import argparse
-import time
 
-import numpy as np
 import torch
 
-from bench_common import median_ms, paper_sized_fit_data
+from bench_common import compare_fits, kernel_benchmark_args, median_ms, paper_sized_fit_data, print_fit_comparison
 
-from scorelm.allocator import keep_freed_memory
 from scorelm.methods import dwcn, registry
 from scorelm.methods.pair_filter import pair_filter, pair_filter_length, pair_filter_ref
 
@@ -55,35 +51,14 @@ def layers(repeats: int, batch: int) -> None:
 
 def fit(n_frames: int) -> None:
     frames, data = paper_sized_fit_data(n_frames)
-    windows = data.windows[:8]
-    out = {}
-    registry.create("dwcn", profile="ci").fit(data, seed=0)                      # warm-up
-    for label in ("fused", "twin"):
-        m = registry.create("dwcn", profile="paper", epochs=1)
-        dwcn.pair_filter = pair_filter if label == "fused" else pair_filter_ref
-        try:
-            t0 = time.perf_counter()
-            m.fit(data, seed=0)
-            out[label] = (time.perf_counter() - t0, np.asarray(m.scores(frames, windows)))
-        finally:
-            dwcn.pair_filter = pair_filter
-    diff = float(np.abs(out["fused"][1] - out["twin"][1]).max())
-    print(f"one paper-recipe DWCN epoch, {len(frames)} frames: fused {out['fused'][0]:.1f} s, twin {out['twin'][0]:.1f} s "
-          f"({out['twin'][0] / out['fused'][0]:.2f}x); largest window-score difference {diff:.2e}")
-
+    print(f"one paper-recipe epoch, {len(frames)} frames, best of 2 rounds:")
+    registry.create("dwcn", profile="ci").fit(data, seed=0)                     # warm-up
+    print_fit_comparison("dwcn", compare_fits("dwcn", frames, data, [(dwcn, "pair_filter", pair_filter_ref)]), "twin")
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--batch", type=int, default=160)
-    ap.add_argument("--fit", action="store_true")
-    ap.add_argument("--frames", type=int, default=36, help="frames per recording for --fit (9 recordings)")
-    args = ap.parse_args()
-    keep_freed_memory()
-    torch.set_num_threads(args.threads)
+    args = kernel_benchmark_args(repeats=5, batch=True)
     layers(args.repeats, args.batch)
-    if args.fit:
+    if args.fits:
         fit(args.frames)
 
 

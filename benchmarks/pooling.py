@@ -13,16 +13,11 @@
 """
 from __future__ import annotations
 
-import argparse
-import time
-from contextlib import contextmanager
 
-import numpy as np
 import torch
 
-from bench_common import median_ms, paper_sized_fit_data
+from bench_common import compare_fits, kernel_benchmark_args, median_ms, paper_sized_fit_data, print_fit_comparison
 
-from scorelm.allocator import keep_freed_memory
 from scorelm.methods import pooling, registry
 
 
@@ -55,46 +50,17 @@ def stages(repeats: int) -> None:
     print(f"{'all stages':42s} {tot_f:8.1f}  {tot_r:8.1f}  {tot_r / tot_f:6.2f}x")
 
 
-@contextmanager
-def twins_patched():
-    fast2, fast1 = pooling.relu_max_pool2d, pooling.relu_max_pool1d
-    pooling.relu_max_pool2d, pooling.relu_max_pool1d = pooling.relu_max_pool2d_ref, pooling.relu_max_pool1d_ref
-    try:
-        yield
-    finally:
-        pooling.relu_max_pool2d, pooling.relu_max_pool1d = fast2, fast1
-
-
 def fits(n_frames: int) -> None:
     frames, data = paper_sized_fit_data(n_frames)
-    windows = data.windows[:8]
-    print(f"one paper-recipe epoch, {len(frames)} frames ({len(data.windows)} ten-frame windows):")
-    registry.create("rdcnn", profile="paper", epochs=1).fit(data, seed=0)     # warm-up: kernels, allocator
+    print(f"one paper-recipe epoch, {len(frames)} frames ({len(data.windows)} ten-frame windows), best of 2 rounds:")
+    registry.create("rdcnn", profile="ci").fit(data, seed=0)                    # warm-up: kernels, allocator
+    patches = [(pooling, "relu_max_pool2d", pooling.relu_max_pool2d_ref),
+               (pooling, "relu_max_pool1d", pooling.relu_max_pool1d_ref)]
     for name in ("rdcnn", "bdc", "dddg"):
-        out = {}
-        for label in ("fused", "twin"):
-            m = registry.create(name, profile="paper", epochs=1)
-            t0 = time.perf_counter()
-            if label == "twin":
-                with twins_patched():
-                    m.fit(data, seed=0)
-            else:
-                m.fit(data, seed=0)
-            out[label] = (time.perf_counter() - t0, np.asarray(m.scores(frames, windows)))
-        same = np.array_equal(out["fused"][1], out["twin"][1])
-        print(f"  {name:6s} fused {out['fused'][0]:6.1f} s   twin {out['twin'][0]:6.1f} s   "
-              f"{out['twin'][0] / out['fused'][0]:5.2f}x   scores identical: {same}")
-
+        print_fit_comparison(name, compare_fits(name, frames, data, patches), "twin")
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--repeats", type=int, default=10)
-    ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--fits", action="store_true")
-    ap.add_argument("--frames", type=int, default=36, help="frames per recording for --fits (9 recordings)")
-    args = ap.parse_args()
-    keep_freed_memory()
-    torch.set_num_threads(args.threads)
+    args = kernel_benchmark_args(repeats=10)
     stages(args.repeats)
     if args.fits:
         fits(args.frames)

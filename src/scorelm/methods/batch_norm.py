@@ -13,7 +13,7 @@ passes over each channel for the statistics (float32 sums per row, float64 acros
 to write y; the backward makes one pass for its two sums and one to write the gradient.
 Measured against PyTorch's modules in the same run (``benchmarks/batch_norm.py``, one AMD EPYC
 core, forward + backward): 2.1x on RD-CNN's first BatchNorm2d, 3.9x on BDC's first
-InstanceNorm1d, 2.1x on DWCN's first BatchNorm1d; paper-recipe epochs 1.05-1.12x faster.
+InstanceNorm1d, 2.1x on DWCN's first BatchNorm1d; paper-recipe epochs 1.08-1.19x faster.
 
 The same values as PyTorch's ``F.batch_norm`` with ``training=True`` to rounding, not bit for
 bit (tested: y, the gradients of x, w, b and the running statistics). Channels are split over

@@ -19,11 +19,11 @@ exactly the paper's 268,181 parameters.
 
 The wavelet layers run as the fused kernel pair of ``pair_filter.py`` (5.4x faster than the
 twin, zero padding + depthwise ``conv1d``, over the five layers of a paper-recipe update; a
-paper-recipe epoch 1.31x faster). It gives the twin's values to rounding, not its bits, so a fit
+paper-recipe epoch 1.3-1.5x faster). It gives the twin's values to rounding, not its bits, so a fit
 repeated with the twin (as the archived DWCN records before it were computed) drifts apart over
 training: after one paper-recipe epoch on synthetic data the window scores differed by up to 0.03.
 The dropout after each wavelet layer is ``dropout.Dropout`` (a counter-based mask drawn inside
-one fused pass: 7x faster than ``nn.Dropout`` at these sizes, a paper-recipe epoch 1.23x), whose
+one fused pass: 7x faster than ``nn.Dropout`` at these sizes, a paper-recipe epoch 1.22x), whose
 masks are other draws than PyTorch's for the same seed.
 
 The auxiliary network adds a random-style perturbation after stage 1:
