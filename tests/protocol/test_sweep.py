@@ -73,6 +73,14 @@ def test_records_hold_raw_scores_and_a_done_marker(ctx):
     assert json.loads(lines[0])["key"] == rec["key"]
 
 
+def test_records_hold_the_fits_process_cpu_time_beside_its_wall_time(ctx, monkeypatch):
+    ticks = iter([10.0, 12.5])                       # a stand-in CPU clock: the fit spans 2.5 CPU seconds
+    real = sweep.time.process_time
+    monkeypatch.setattr(sweep.time, "process_time", lambda: next(ticks, None) or real())
+    rec = run_sweep([Job("toy_centroid", "misalignment1", 4, "ci")], ctx)[0]
+    assert rec["fit_cpu_seconds"] == 2.5 and rec["fit_seconds"] >= 0
+
+
 def test_interrupted_sweep_resumes_without_refitting_done_jobs(ctx):
     FITS.clear()
     jobs = [Job("toy_centroid", t, 1, "ci") for t in ("vibration1", "vibration2", "blockage1")]

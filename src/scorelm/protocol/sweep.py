@@ -314,9 +314,12 @@ def _run_fitted(job: Job, ctx: SweepContext, path: Path, frames: FrameSet, fold:
     data, src_windows, src_labels = built
     method.resume = ResumeFile(ctx.resume_path(job), {"job": job.to_dict(), "config": method.config_dict(),
                                                       "data_identity": ident})
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     method.fit(data, job.seed)
     record["fit_seconds"] = time.perf_counter() - t0
+    # CPU time of this process during the fit (all its threads, this sitting): unlike the wall time,
+    # it leaves out time the job was paused or waiting for a core, so fits on a shared machine compare
+    record["fit_cpu_seconds"] = time.process_time() - c0
     if method.resumed.epochs:                          # fit_seconds then covers only this sitting
         record["fit_resumed_from_epoch"] = int(method.resumed.epochs)
         earlier = method.resumed.seconds                # the earlier sittings' training, to their last saved epoch
