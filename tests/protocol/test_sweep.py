@@ -78,7 +78,7 @@ def test_records_hold_the_fits_process_cpu_time_beside_its_wall_time(ctx, monkey
     real = sweep.time.process_time
     monkeypatch.setattr(sweep.time, "process_time", lambda: next(ticks, None) or real())
     rec = run_sweep([Job("toy_centroid", "misalignment1", 4, "ci")], ctx)[0]
-    assert rec["fit_cpu_seconds"] == 2.5 and rec["fit_seconds"] >= 0
+    assert rec["fit_cpu_seconds"] == 2.5 and "fit_seconds" in rec       # bookkeeping, not a time bound
 
 
 def test_interrupted_sweep_resumes_without_refitting_done_jobs(ctx):

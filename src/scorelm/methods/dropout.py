@@ -99,11 +99,16 @@ class _DropoutCPU(torch.autograd.Function):
         return torch.from_numpy(gx).view(ctx.shape), None
 
 
+def _fast_ok(x: torch.Tensor) -> bool:
+    """A non-empty CPU float32/float64 tensor: what the fused kernel takes."""
+    return x.device.type == "cpu" and x.dtype in (torch.float32, torch.float64) and x.dim() >= 1 and x.numel() > 0
+
+
 def fused_dropout(x: torch.Tensor, p: float) -> torch.Tensor:
     """Training-mode dropout of x (B, ...) on CPU float32/float64, 0 < p < 1 (see the module docstring)."""
     if not 0.0 < p < 1.0:
         raise ValueError(f"fused_dropout: p must be in (0, 1); got {p}")
-    if x.device.type != "cpu" or x.dtype not in (torch.float32, torch.float64) or x.dim() < 1 or x.numel() == 0:
+    if not _fast_ok(x):
         raise ValueError(f"fused_dropout: need a non-empty CPU float32/float64 tensor; got {x.dtype} {tuple(x.shape)} on {x.device}")
     return _DropoutCPU.apply(x, p)
 
@@ -112,7 +117,6 @@ class Dropout(nn.Dropout):
     """nn.Dropout with the fused CPU kernel in training mode (same parameters: p, inplace)."""
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if (not self.training or self.inplace or not 0.0 < self.p < 1.0 or x.device.type != "cpu"
-                or x.dtype not in (torch.float32, torch.float64) or x.dim() < 1 or x.numel() == 0):
+        if not self.training or self.inplace or not 0.0 < self.p < 1.0 or not _fast_ok(x):
             return super().forward(x)
         return _DropoutCPU.apply(x, self.p)
