@@ -50,6 +50,17 @@ def test_reversed_db4_filters_give_one_pywt_dwt_step():
     np.testing.assert_allclose(y[:, 3:], hi, atol=1e-12)
 
 
+def test_an_input_without_gradient_gets_the_twins_filter_gradient_and_no_input_gradient():
+    x, w, gy = _case(20, 4, 301, 8, torch.float64, seed=3)
+    x = x.detach()                                          # the first layer: its input is the data
+    pair_filter(x, w).backward(gy)
+    fast_w = w.grad.clone()
+    w.grad = None
+    pair_filter_ref(x, w).backward(gy)
+    assert x.grad is None
+    torch.testing.assert_close(fast_w, w.grad, rtol=1e-11, atol=1e-11)
+
+
 def test_results_do_not_depend_on_the_thread_count():
     x, w, gy = _case(40, 3, 77, 8, torch.float32)
     old = torch.get_num_threads()

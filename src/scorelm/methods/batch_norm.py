@@ -17,7 +17,7 @@ InstanceNorm1d, 2.1x on DWCN's first BatchNorm1d; paper-recipe epochs 1.08-1.19x
 
 The same values as PyTorch's ``F.batch_norm`` with ``training=True`` to rounding, not bit for
 bit (tested: y, the gradients of x, w, b and the running statistics). Channels are split over
-threads in chunks (``score.scan.run_chunked``); each channel's sums stay in one thread, so
+threads in chunks (``cpu_kernels.run_chunked``); each channel's sums stay in one thread, so
 results do not depend on the thread count.
 
 ``BatchNorm1d``, ``BatchNorm2d`` and ``InstanceNorm1d`` are drop-in subclasses of PyTorch's
@@ -36,7 +36,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .score.scan import run_chunked
+from .cpu_kernels import as_array, cpu_float, run_chunked
 
 __all__ = ["batch_norm_train", "batch_norm_train_ref", "BatchNorm1d", "BatchNorm2d", "InstanceNorm1d"]
 
@@ -139,10 +139,10 @@ def _backward_range(x, gy, w, mean, var, eps, dx, dw, db, scratch, c0, c1):
 class _BatchNormCPU(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x, weight, bias, eps: float):
-        xn = np.ascontiguousarray(x.detach().numpy())           # (N, C, S)
+        xn = as_array(x)                                        # (N, C, S)
         n_ch = xn.shape[1]
-        wn = np.ones(n_ch, xn.dtype) if weight is None else np.ascontiguousarray(weight.detach().numpy())
-        bn = np.zeros(n_ch, xn.dtype) if bias is None else np.ascontiguousarray(bias.detach().numpy())
+        wn = np.ones(n_ch, xn.dtype) if weight is None else as_array(weight)
+        bn = np.zeros(n_ch, xn.dtype) if bias is None else as_array(bias)
         y = np.empty_like(xn)
         mean = np.empty(n_ch)
         var = np.empty(n_ch)
@@ -158,8 +158,8 @@ class _BatchNormCPU(torch.autograd.Function):
     @torch.autograd.function.once_differentiable
     def backward(ctx, gy, _gmean, _gvar):
         (x,) = ctx.saved_tensors
-        xn = np.ascontiguousarray(x.detach().numpy())
-        gyn = np.ascontiguousarray(gy.detach().to(x.dtype).numpy())
+        xn = as_array(x)
+        gyn = as_array(gy.to(x.dtype))
         n_ch = xn.shape[1]
         dx = np.empty_like(xn)
         dw = np.empty(n_ch)
@@ -172,9 +172,9 @@ class _BatchNormCPU(torch.autograd.Function):
 
 
 def _fast_ok(x: torch.Tensor, *params: Optional[torch.Tensor]) -> bool:
-    return (x.device.type == "cpu" and x.dtype in (torch.float32, torch.float64) and x.dim() >= 2
-            and x.shape[0] * (x.numel() // max(1, x.shape[0] * x.shape[1])) > 1
-            and all(p is None or p.dtype == x.dtype for p in params))
+    """x (N, C, ...) with more than one value per channel, parameters of its dtype, on CPU in float32/float64."""
+    return (x.dim() >= 2 and x.shape[0] * (x.numel() // max(1, x.shape[0] * x.shape[1])) > 1
+            and cpu_float(x, *params))
 
 
 def batch_norm_train(x: torch.Tensor, weight: Optional[torch.Tensor], bias: Optional[torch.Tensor],

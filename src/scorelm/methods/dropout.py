@@ -29,7 +29,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .score.scan import run_chunked
+from .cpu_kernels import as_array, cpu_float, run_chunked
 
 __all__ = ["Dropout", "fused_dropout"]
 
@@ -80,7 +80,7 @@ def _backward_range(gy, keep, scale, gx, b0, b1):
 class _DropoutCPU(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x, p: float):
-        xn = np.ascontiguousarray(x.detach().numpy()).reshape(x.shape[0], -1)
+        xn = as_array(x).reshape(x.shape[0], -1)
         out = np.empty_like(xn)
         keep = np.empty(xn.shape, np.uint8)
         scale = xn.dtype.type(1.0 / (1.0 - p))
@@ -93,15 +93,15 @@ class _DropoutCPU(torch.autograd.Function):
     @staticmethod
     @torch.autograd.function.once_differentiable
     def backward(ctx, gy):
-        gyn = np.ascontiguousarray(gy.detach().numpy()).reshape(ctx.keep.shape)
+        gyn = as_array(gy).reshape(ctx.keep.shape)
         gx = np.empty_like(gyn)
         run_chunked(_backward_range, len(gyn), (gyn, ctx.keep, ctx.scale, gx))
         return torch.from_numpy(gx).view(ctx.shape), None
 
 
 def _fast_ok(x: torch.Tensor) -> bool:
-    """A non-empty CPU float32/float64 tensor: what the fused kernel takes."""
-    return x.device.type == "cpu" and x.dtype in (torch.float32, torch.float64) and x.dim() >= 1 and x.numel() > 0
+    """A non-empty CPU float32/float64 tensor with a sample axis: what the fused kernel takes."""
+    return x.dim() >= 1 and cpu_float(x)
 
 
 def fused_dropout(x: torch.Tensor, p: float) -> torch.Tensor:

@@ -14,12 +14,14 @@ convolution's backward, at a few GFLOP/s beside the dense convolutions' 60-75. H
 x is split once into its even and odd samples (zero-padded); every output, input-gradient and
 filter-gradient value is then a short sum of unit-stride products, compiled per filter length:
 5.4x faster than the twin over the five layers (``benchmarks/pair_filter.py``). Work is split
-over chunks of samples (``score.scan.run_chunked``); each chunk keeps its own filter-gradient
+over chunks of samples (``cpu_kernels.run_chunked``); each chunk keeps its own filter-gradient
 sums, added in chunk order, so results do not depend on the thread count.
 
 The sums run tap by tap in float32 (float64 for float64 input): the same values as the twin to
 rounding (tested: outputs and the gradients of x and w), not the same bits. Other devices and
-dtypes use the twin; the fused backward is once-differentiable.
+dtypes use the twin; the fused backward is once-differentiable. Where x needs no gradient (DWCN's
+first layer, whose input is the data) the backward computes only the filter gradient: 8.3 against
+14.3 ms at that layer's (160, 4, 7680), K = 8, one thread.
 """
 from __future__ import annotations
 
@@ -30,7 +32,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .score.scan import CHUNK, chunk_partials, run_chunked, sum_partials
+from .cpu_kernels import CHUNK, as_array, chunk_partials, cpu_float, run_chunked, sum_partials
 
 __all__ = ["pair_filter", "pair_filter_ref", "pair_filter_length"]
 
@@ -101,8 +103,9 @@ def _kernels(taps: int):
                     hi[m] = acc_h
 
     @nb.njit(fastmath=True, cache=True, nogil=True)
-    def backward(x, w, gy, chunk, dx, dw_c, b0, b1):
-        """dx (B, C, N) and per-chunk filter sums dw_c (chunks, C, 2, K) from gy (B, 2C, M).
+    def backward(x, w, gy, chunk, need_dx, dx, dw_c, b0, b1):
+        """dx (B, C, N; written only with ``need_dx``) and per-chunk filter sums dw_c (chunks, C, 2, K)
+        from gy (B, 2C, M).
 
         ``chunk`` (samples per partial sum) is an argument, not the imported constant: numba's
         cache checks only this file, and would keep a changed CHUNK's old value.
@@ -121,14 +124,15 @@ def _kernels(taps: int):
                 gp[1, pad:pad + m_out] = gy[b, n_ch + c]
                 wl = w[c, 0]
                 wh = w[c, 1]
-                for ph in range(2):                             # dx of phase ph: taps of that phase
-                    for j in range(n0):
-                        acc = wl[0] * 0
-                        for k in range(taps):
-                            if (k - left) % 2 == ph:
-                                i = pad + j - (k - left - ph) // 2
-                                acc += wl[k] * gp[0, i] + wh[k] * gp[1, i]
-                        dp[ph, j] = acc
+                if need_dx:
+                    for ph in range(2):                         # dx of phase ph: taps of that phase
+                        for j in range(n0):
+                            acc = wl[0] * 0
+                            for k in range(taps):
+                                if (k - left) % 2 == ph:
+                                    i = pad + j - (k - left - ph) // 2
+                                    acc += wl[k] * gp[0, i] + wh[k] * gp[1, i]
+                            dp[ph, j] = acc
                 for k in range(taps):                           # dw: one dot product per tap and filter
                     ph = (k - left) % 2
                     s = (k - left - ph) // 2
@@ -140,12 +144,13 @@ def _kernels(taps: int):
                         acc_h += gp[1, pad + m] * v
                     dw[c, 0, k] += acc_l
                     dw[c, 1, k] += acc_h
-                drow = dx[b, c]
-                for j in range(n1):
-                    drow[2 * j] = dp[0, j]
-                    drow[2 * j + 1] = dp[1, j]
-                if n0 > n1:
-                    drow[n - 1] = dp[0, n1]
+                if need_dx:
+                    drow = dx[b, c]
+                    for j in range(n1):
+                        drow[2 * j] = dp[0, j]
+                        drow[2 * j + 1] = dp[1, j]
+                    if n0 > n1:
+                        drow[n - 1] = dp[0, n1]
 
     return forward, backward
 
@@ -153,9 +158,9 @@ def _kernels(taps: int):
 class _PairFilterCPU(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x, weight):
-        xn = np.ascontiguousarray(x.detach().numpy())
+        xn = as_array(x)
         c, taps = xn.shape[1], weight.shape[-1]
-        wn = np.ascontiguousarray(weight.detach().numpy().reshape(c, 2, taps))
+        wn = as_array(weight).reshape(c, 2, taps)
         out = np.empty((xn.shape[0], 2 * c, pair_filter_length(xn.shape[2], taps)), xn.dtype)
         run_chunked(_kernels(taps)[0], len(xn), (xn, wn, out))
         ctx.save_for_backward(x, weight)
@@ -165,14 +170,15 @@ class _PairFilterCPU(torch.autograd.Function):
     @torch.autograd.function.once_differentiable
     def backward(ctx, gy):
         x, weight = ctx.saved_tensors
-        xn = np.ascontiguousarray(x.detach().numpy())
+        xn = as_array(x)
         c, taps = xn.shape[1], weight.shape[-1]
-        wn = np.ascontiguousarray(weight.detach().numpy().reshape(c, 2, taps))
-        gyn = np.ascontiguousarray(gy.detach().to(x.dtype).numpy())
-        dx = np.empty_like(xn)
+        wn = as_array(weight).reshape(c, 2, taps)
+        gyn = as_array(gy.to(x.dtype))
+        need_dx = bool(ctx.needs_input_grad[0])       # not for the first layer, whose input is the data
+        dx = np.empty_like(xn) if need_dx else np.empty((1, 1, 1), xn.dtype)
         dw_c = chunk_partials(len(xn), (c, 2, taps), xn.dtype)
-        run_chunked(_kernels(taps)[1], len(xn), (xn, wn, gyn, CHUNK, dx, dw_c))
-        return torch.from_numpy(dx), sum_partials(dw_c, weight.dtype).view_as(weight)
+        run_chunked(_kernels(taps)[1], len(xn), (xn, wn, gyn, CHUNK, need_dx, dx, dw_c))
+        return (torch.from_numpy(dx) if need_dx else None), sum_partials(dw_c, weight.dtype).view_as(weight)
 
 
 def pair_filter(x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
@@ -181,8 +187,6 @@ def pair_filter(x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
             or weight.shape[2] < 2 or x.shape[2] < 1):
         raise ValueError(f"pair_filter: need x (B, C, N >= 1) and weight (2C, 1, K >= 2); "
                          f"got {tuple(x.shape)} and {tuple(weight.shape)}")
-    fast = (x.device.type == "cpu" and x.dtype in (torch.float32, torch.float64) and weight.dtype == x.dtype
-            and x.numel() > 0)
-    if not fast:
+    if not cpu_float(x, weight):
         return pair_filter_ref(x, weight)
     return _PairFilterCPU.apply(x, weight)

@@ -33,7 +33,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .score.scan import run_chunked
+from .cpu_kernels import as_array, cpu_float, run_chunked
 
 __all__ = ["relu_max_pool1d", "relu_max_pool1d_ref", "relu_max_pool2d", "relu_max_pool2d_ref",
            "ReLUMaxPool1d", "ReLUMaxPool2d"]
@@ -168,16 +168,12 @@ def _pool1_kernels(pool: int):
     return forward, backward
 
 
-def _fast_path(x: torch.Tensor) -> bool:
-    return x.device.type == "cpu" and x.dtype in (torch.float32, torch.float64) and x.numel() > 0
-
-
 class _ReLUMaxPoolCPU(torch.autograd.Function):
     """x (P, H, W) with pool None: the 2 x 2 pool; x (P, N) with pool p: the 1-D pool."""
 
     @staticmethod
     def forward(ctx, x, pool):
-        xn = x.detach().contiguous().numpy()
+        xn = as_array(x)
         if pool is None:
             out = np.empty((xn.shape[0], xn.shape[1] // 2, xn.shape[2] // 2), xn.dtype)
             pos = np.empty(out.shape, np.int8)
@@ -194,7 +190,7 @@ class _ReLUMaxPoolCPU(torch.autograd.Function):
     @torch.autograd.function.once_differentiable
     def backward(ctx, gy):
         (pos,) = ctx.saved_tensors
-        gyn = np.ascontiguousarray(gy.detach().numpy())
+        gyn = as_array(gy)
         gx = np.empty(ctx.shape, gyn.dtype)
         zero = gyn.dtype.type(0)                  # the kernels' zero in the gradient's dtype
         if ctx.pool is None:
@@ -208,7 +204,7 @@ def relu_max_pool2d(x: torch.Tensor) -> torch.Tensor:
     """MaxPool2d(2)(ReLU(x)): x (B, C, H, W), H, W >= 2 -> (B, C, H // 2, W // 2); fused on CPU."""
     if x.dim() != 4 or x.shape[2] < 2 or x.shape[3] < 2:
         raise ValueError(f"relu_max_pool2d: need (B, C, H, W) with H, W >= 2; got {tuple(x.shape)}")
-    if not _fast_path(x):
+    if not cpu_float(x):
         return relu_max_pool2d_ref(x)
     b, c, h, w = x.shape
     y = _ReLUMaxPoolCPU.apply(x.reshape(b * c, h, w), None)
@@ -221,7 +217,7 @@ def relu_max_pool1d(x: torch.Tensor, pool: int) -> torch.Tensor:
         raise ValueError(f"relu_max_pool1d: pool must be in 1..127; got {pool}")
     if x.dim() != 3 or x.shape[2] < pool:
         raise ValueError(f"relu_max_pool1d: need (B, C, N) with N >= {pool}; got {tuple(x.shape)}")
-    if not _fast_path(x):
+    if not cpu_float(x):
         return relu_max_pool1d_ref(x, pool)
     b, c, n = x.shape
     y = _ReLUMaxPoolCPU.apply(x.reshape(b * c, n), pool)

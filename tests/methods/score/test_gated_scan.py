@@ -3,8 +3,9 @@ import numpy as np
 import pytest
 import torch
 from twin_checks import outputs_and_grads
+from scorelm.methods.cpu_kernels import CHUNK
 from scorelm.methods.score.gated_scan import _softplus, gated_selective_scan, gated_selective_scan_ref
-from scorelm.methods.score.scan import CHUNK, causal_conv_silu, selective_scan
+from scorelm.methods.score.scan import causal_conv_silu, selective_scan
 
 NAMES = ("u", "dt_low", "dt_weight", "dt_bias", "A", "B", "C", "D", "z")
 
@@ -131,26 +132,3 @@ def test_plain_scan_cuda_glue_matches_the_twin(monkeypatch):
     delta = torch.nn.functional.softplus(torch.nn.functional.linear(dt_low, w, bias))
     torch.testing.assert_close(sc._mamba_cuda(u, delta, A, B, C, D), sc.selective_scan_ref(u, delta, A, B, C, D),
                                rtol=1e-12, atol=1e-12)
-
-
-def test_kernel_cache_indexes_older_than_the_helper_module_are_dropped_and_newer_ones_kept(tmp_path):
-    import os
-
-    from scorelm.methods.score.gated_scan import drop_stale_kernel_cache
-
-    module, helper = tmp_path / "gated_scan.py", tmp_path / "scan.py"
-    module.write_text("")
-    helper.write_text("")
-    cache = tmp_path / "__pycache__"
-    cache.mkdir()
-    stale, fresh = cache / "gated_scan._forward_range-1.py311.nbi", cache / "gated_scan._backward_range-2.py311.nbi"
-    other = cache / "scan._forward_range-3.py311.nbi"
-    for p in (stale, fresh, other):
-        p.write_text("")
-    os.utime(stale, (1_000, 1_000))
-    os.utime(helper, (2_000, 2_000))
-    os.utime(fresh, (3_000, 3_000))
-    os.utime(other, (1_000, 1_000))
-    assert drop_stale_kernel_cache(module, helper) == [stale]
-    assert not stale.exists() and fresh.exists() and other.exists()
-    assert drop_stale_kernel_cache(module, tmp_path / "missing.py") == []

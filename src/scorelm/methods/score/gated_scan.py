@@ -53,35 +53,15 @@ import torch.nn.functional as F
 from numba import types
 from numba.extending import overload
 
-from .scan import (CHUNK, _exp, _exp_f32, _mamba_scan_fn, _np, _sigmoid, channels_first, check_scan_shapes, chunk_partials,
-                   dispatch, run_chunked, selective_scan_ref, state_step, sum_partials)
+from ..cpu_kernels import CHUNK, as_array, chunk_partials, drop_stale_kernel_cache, run_chunked, sum_partials
+from .scan import (_exp, _exp_f32, _mamba_scan_fn, _sigmoid, channels_first, check_scan_shapes, dispatch, selective_scan_ref,
+                   state_step)
 
 __all__ = ["gated_selective_scan", "gated_selective_scan_ref"]
 
 
-def drop_stale_kernel_cache(module_file: str | Path, helper_file: str | Path) -> list[Path]:
-    """Delete the numba cache indexes of ``module_file``'s kernels that are older than ``helper_file``.
-
-    numba keys a cached kernel on its own module's source stamp only, but these kernels inline
-    helpers from ``scan.py`` (the exponential, the state step, the sigmoid): after an edit there,
-    their cached machine code would be stale. Without its index a kernel compiles afresh and
-    caches again. Only the default cache folder (``__pycache__`` beside the module) is checked,
-    not a ``NUMBA_CACHE_DIR``. Returns the removed index files.
-    """
-    module_file, helper_file = Path(module_file), Path(helper_file)
-    removed = []
-    try:
-        newest = helper_file.stat().st_mtime
-        for index in (module_file.parent / "__pycache__").glob(f"{module_file.stem}.*.nbi"):
-            if index.stat().st_mtime < newest:
-                index.unlink()
-                removed.append(index)
-    except OSError:             # a read-only or missing cache folder: numba itself then compiles uncached
-        pass
-    return removed
-
-
-drop_stale_kernel_cache(__file__, Path(__file__).with_name("scan.py"))
+# these kernels inline helpers of scan.py and read cpu_kernels.CHUNK (see cpu_kernels.drop_stale_kernel_cache)
+drop_stale_kernel_cache(__file__, Path(__file__).with_name("scan.py"), Path(__file__).parents[1] / "cpu_kernels.py")
 
 
 def _check_gate_shapes(u, dt_low, dt_weight, dt_bias, A, B, C, D, z) -> None:
@@ -294,7 +274,7 @@ def _backward_range(u, dt_low, WT, bias, AT, B, C, D, z, gy, du, ddt_low, dB, dC
 # ----------------------------------------------------------------------------------------
 def _gate_arrays(u, dt_low, dt_weight, dt_bias, A, B, C, D, z) -> list[np.ndarray]:
     """The kernels' inputs: contiguous arrays, W transposed to (R, i) and A to (n, i)."""
-    return [_np(t) for t in (u, dt_low, dt_weight.t(), dt_bias, A.t(), B, C, D, z)]
+    return [as_array(t) for t in (u, dt_low, dt_weight.t(), dt_bias, A.t(), B, C, D, z)]
 
 
 class _GatedScanCPU(torch.autograd.Function):
@@ -315,7 +295,7 @@ class _GatedScanCPU(torch.autograd.Function):
         grads = (np.empty_like(un), np.empty_like(dtl), np.empty_like(Bn), np.empty_like(Cn), np.empty_like(un))
         partials = (chunk_partials(bsz, AT.shape, un.dtype), chunk_partials(bsz, Dn.shape, un.dtype),
                     chunk_partials(bsz, WT.shape, un.dtype), chunk_partials(bsz, Dn.shape, un.dtype))
-        run_chunked(_backward_range, bsz, (*arrays, _np(gout.to(u.dtype)), *grads, *partials))
+        run_chunked(_backward_range, bsz, (*arrays, as_array(gout.to(u.dtype)), *grads, *partials))
         du, ddt_low, dB, dC, dz = (torch.from_numpy(a) for a in grads)
         dAT, dD, dWT, db = (sum_partials(p, u.dtype) for p in partials)
         return du, ddt_low, dWT.t().contiguous(), db, dAT.t().contiguous(), dB, dC, dD, dz

@@ -31,7 +31,7 @@ with ``B_t, C_t`` shared over inner channels. Shapes (all one floating dtype):
   default ``python`` model checks every float division for zero, which
   keeps loops with a sigmoid from vectorising (about 10x slower), and the exponential
   takes its floor by integer truncation rather than a libm call for the same reason.
-* Work is split into fixed chunks of ``CHUNK`` sequences; ``run_chunked`` spreads
+* Work is split into fixed chunks of ``CHUNK`` sequences; ``cpu_kernels.run_chunked`` spreads
   contiguous runs of chunks over up to ``torch.get_num_threads()`` Python threads (the
   kernels release the GIL; numba's own threading layer would reset torch's OpenMP thread
   count). dA and dD are summed per chunk, then in chunk order, so results are identical
@@ -48,7 +48,9 @@ per value instead of 1.6, and this forward took 107 ms instead of 46 ms (AMD EPY
 numba caches each kernel beside the module that defines it and checks only that module's
 source, so ``gated_scan``'s kernels, which inline helpers from here (``_exp_f32``,
 ``state_step``, ``_sigmoid``), would keep stale machine code after an edit here;
-``gated_scan.drop_stale_kernel_cache`` removes their cache indexes when this file is newer.
+``gated_scan`` removes their cache indexes when this file is newer
+(``cpu_kernels.drop_stale_kernel_cache``), and this module does the same for its own kernels,
+which read ``cpu_kernels.CHUNK``.
 
 The SCORE mixer calls ``gated_scan.gated_selective_scan``, which fuses the Delta projection
 and the output gate into these kernels; ``selective_scan`` serves RadrNet-DS-CI's blocks.
@@ -60,7 +62,7 @@ on CPU was several times slower than the scan itself in the training step.
 from __future__ import annotations
 
 import math
-from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 
 import numba as nb
 import numpy as np
@@ -70,13 +72,17 @@ from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic, overload
 
+from ..cpu_kernels import CHUNK, as_array, chunk_partials, drop_stale_kernel_cache, run_chunked, sum_partials
+
 try:  # optional CUDA kernels (soft import)
     from mamba_ssm.ops.selective_scan_interface import selective_scan_fn as _mamba_scan_fn
 except Exception:  # pragma: no cover - depends on the installation
     _mamba_scan_fn = None
 
-__all__ = ["selective_scan", "selective_scan_ref", "causal_conv_silu", "causal_conv_silu_ref", "check_scan_shapes", "has_mamba_cuda",
-           "run_chunked"]
+__all__ = ["selective_scan", "selective_scan_ref", "causal_conv_silu", "causal_conv_silu_ref", "check_scan_shapes", "has_mamba_cuda"]
+
+# the kernels below read ``cpu_kernels.CHUNK`` as a compile-time constant
+drop_stale_kernel_cache(__file__, Path(__file__).parents[1] / "cpu_kernels.py")
 
 
 def has_mamba_cuda() -> bool:
@@ -165,9 +171,6 @@ def _exp_overload(x):
     if isinstance(x, types.Float) and x.bitwidth == 32:
         return lambda x: _exp_f32(x)
     return lambda x: math.exp(x)
-
-
-CHUNK = 16   # sequences per work item; dA/dD partial sums are kept per chunk and added in chunk order
 
 
 @nb.njit(inline="always", fastmath=True, error_model="numpy")
@@ -281,42 +284,9 @@ def _backward_range(u, delta, AT, B, C, D, gy, du, ddelta, dB, dC, dAT_c, dD_c, 
         _backward_seq(u, delta, AT, B, C, D, gy, du, ddelta, dAT_c[c], dB, dC, dD_c[c], b, S, E, h, dtu, ddt, dut)
 
 
-def run_chunked(kernel, bsz: int, args: tuple) -> None:
-    """Call ``kernel(*args, b0, b1)`` over contiguous runs of whole CHUNKs of the bsz sequences.
-
-    Runs are spread over up to ``torch.get_num_threads()`` threads (the kernels release the
-    GIL). Kernels keep parameter-gradient partial sums per chunk, so the result is the same
-    for every thread count.
-    """
-    n_chunks = -(-bsz // CHUNK)
-    threads = max(1, min(torch.get_num_threads(), n_chunks))
-    if threads == 1:
-        kernel(*args, 0, bsz)
-        return
-    edges = [round(k * n_chunks / threads) * CHUNK for k in range(threads + 1)]
-    with ThreadPoolExecutor(threads) as pool:
-        futures = [pool.submit(kernel, *args, lo, min(hi, bsz)) for lo, hi in zip(edges[:-1], edges[1:])]
-        for f in futures:
-            f.result()
-
-
-def chunk_partials(bsz: int, shape: tuple, dtype) -> np.ndarray:
-    """Zeroed per-chunk partial-sum buffer (n_chunks, *shape)."""
-    return np.zeros((-(-bsz // CHUNK),) + tuple(shape), dtype)
-
-
-def sum_partials(partials: np.ndarray, dtype: torch.dtype) -> torch.Tensor:
-    """Add per-chunk partials in chunk order (float64 accumulation) -> tensor of ``dtype``."""
-    return torch.from_numpy(partials.sum(axis=0, dtype=np.float64)).to(dtype)
-
-
-def _np(t: torch.Tensor) -> np.ndarray:
-    return np.ascontiguousarray(t.detach().cpu().numpy())
-
-
 def _scan_arrays(u, delta, A, B, C, D) -> list[np.ndarray]:
     """The kernels' inputs: contiguous arrays, A transposed to (n, i)."""
-    return [_np(t) for t in (u, delta, A.t(), B, C, D)]
+    return [as_array(t) for t in (u, delta, A.t(), B, C, D)]
 
 
 class _SelectiveScanCPU(torch.autograd.Function):
@@ -335,7 +305,7 @@ class _SelectiveScanCPU(torch.autograd.Function):
         un, dn, ATn, Bn, Cn, Dn = arrays
         grads = (np.empty_like(un), np.empty_like(dn), np.empty_like(Bn), np.empty_like(Cn))
         dAT_c, dD_c = chunk_partials(len(un), ATn.shape, un.dtype), chunk_partials(len(un), Dn.shape, un.dtype)
-        run_chunked(_backward_range, len(un), (*arrays, _np(gy.to(u.dtype)), *grads, dAT_c, dD_c))
+        run_chunked(_backward_range, len(un), (*arrays, as_array(gy.to(u.dtype)), *grads, dAT_c, dD_c))
         du, ddelta, dB, dC = (torch.from_numpy(g) for g in grads)
         return (du, ddelta, sum_partials(dAT_c, u.dtype).t().contiguous(), dB, dC, sum_partials(dD_c, u.dtype))
 
@@ -464,7 +434,7 @@ def causal_conv_silu_ref(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tens
 class _CausalConvSiLUCPU(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x, weight, bias):
-        xn, wn, bn = _np(x), _np(weight[:, 0, :].t()), _np(bias)
+        xn, wn, bn = as_array(x), as_array(weight[:, 0, :].t()), as_array(bias)
         y = np.empty_like(xn)
         run_chunked(_conv_silu_forward_range, len(xn), (xn, wn, bn, y))
         ctx.save_for_backward(x, weight, bias)
@@ -473,10 +443,10 @@ class _CausalConvSiLUCPU(torch.autograd.Function):
     @staticmethod
     def backward(ctx, gy):
         x, weight, bias = ctx.saved_tensors
-        xn, wn, bn = _np(x), _np(weight[:, 0, :].t()), _np(bias)
+        xn, wn, bn = as_array(x), as_array(weight[:, 0, :].t()), as_array(bias)
         dx = np.empty_like(xn)
         dw_c, db_c = chunk_partials(len(xn), wn.shape, xn.dtype), chunk_partials(len(xn), bn.shape, xn.dtype)
-        run_chunked(_conv_silu_backward_range, len(xn), (xn, wn, bn, _np(gy.to(x.dtype)), dx, dw_c, db_c))
+        run_chunked(_conv_silu_backward_range, len(xn), (xn, wn, bn, as_array(gy.to(x.dtype)), dx, dw_c, db_c))
         return torch.from_numpy(dx), sum_partials(dw_c, x.dtype).t()[:, None, :].contiguous(), sum_partials(db_c, x.dtype)
 
 
