@@ -16,9 +16,9 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from bench_common import compare_fits, kernel_benchmark_args, median_ms, paper_sized_fit_data, print_fit_comparison
+from bench_common import median_ms, run_kernel_benchmark
 
-from scorelm.methods import bdc, dddg, dwcn, rdcnn, registry
+from scorelm.methods import bdc, dddg, dwcn, rdcnn
 from scorelm.methods.batch_norm import BatchNorm1d, BatchNorm2d, InstanceNorm1d
 
 
@@ -59,18 +59,8 @@ PATCHES = {"rdcnn": [(rdcnn, "BatchNorm2d", nn.BatchNorm2d)], "bdc": [(bdc, "Ins
            "dddg": [(rdcnn, "BatchNorm2d", nn.BatchNorm2d), (dddg, "BatchNorm2d", nn.BatchNorm2d)]}
 
 
-def fits(n_frames: int) -> None:
-    frames, data = paper_sized_fit_data(n_frames)
-    print(f"one paper-recipe epoch, {len(frames)} frames ({len(data.windows)} ten-frame windows), best of 2 rounds:")
-    registry.create("rdcnn", profile="ci").fit(data, seed=0)                    # warm-up: kernels, allocator
-    for name, patches in PATCHES.items():
-        print_fit_comparison(name, compare_fits(name, frames, data, patches), "torch")
-
 def main() -> None:
-    args = kernel_benchmark_args(repeats=5)
-    layers(args.repeats)
-    if args.fits:
-        fits(args.frames)
+    run_kernel_benchmark(layers, PATCHES, "torch")
 
 
 if __name__ == "__main__":

@@ -95,3 +95,30 @@ def print_fit_comparison(method: str, result: dict, reference_name: str) -> None
     diff = float(np.abs(sf - sr).max())
     print(f"  {method:6s} fused {tf:6.1f} s   {reference_name} {tr:6.1f} s   {tr / tf:5.2f}x   "
           + ("scores identical" if diff == 0 else f"largest window-score difference {diff:.1e}"))
+
+
+def print_epoch_comparisons(n_frames: int, patches_by_method: dict, reference_name: str, note: str = "",
+                            warm_up: str = "rdcnn") -> None:
+    """For each method, one paper-recipe epoch with the fast kernels against one with its ``patches``
+    (``compare_fits``), on nine synthetic recordings x ``n_frames``; ``warm_up`` (a ci-profile fit) compiles
+    the kernels and fills the allocator first."""
+    from scorelm.methods import registry
+
+    frames, data = paper_sized_fit_data(n_frames)
+    print(f"one paper-recipe epoch, {len(frames)} frames ({len(data.windows)} ten-frame windows), best of 2 rounds{note}:")
+    registry.create(warm_up, profile="ci").fit(data, seed=0)
+    for name, patches in patches_by_method.items():
+        print_fit_comparison(name, compare_fits(name, frames, data, patches), reference_name)
+
+
+def run_kernel_benchmark(timings, patches_by_method: dict, reference_name: str, repeats: int = 5,
+                         batch: bool = False, note: str = "", warm_up: str = "rdcnn") -> None:
+    """A kernel benchmark's main: parse the shared options, print ``timings(repeats[, batch])`` (the
+    layer-by-layer comparison), and with --fits the epoch comparisons of ``print_epoch_comparisons``."""
+    args = kernel_benchmark_args(repeats=repeats, batch=batch)
+    if batch:
+        timings(args.repeats, args.batch)
+    else:
+        timings(args.repeats)
+    if args.fits:
+        print_epoch_comparisons(args.frames, patches_by_method, reference_name, note, warm_up)

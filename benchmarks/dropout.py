@@ -15,8 +15,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from bench_common import compare_fits, kernel_benchmark_args, median_ms, paper_sized_fit_data, print_fit_comparison
-from scorelm.methods import dwcn, registry
+from bench_common import median_ms, run_kernel_benchmark
+from scorelm.methods import dwcn
 from scorelm.methods.dropout import Dropout
 
 
@@ -43,17 +43,9 @@ def layers(repeats: int, batch: int) -> None:
     print(f"{'five sizes (x 2 networks per update)':28s} {tot[0]:8.1f}  {tot[1]:8.1f}  {tot[1] / tot[0]:6.2f}x")
 
 
-def fit(n_frames: int) -> None:
-    frames, data = paper_sized_fit_data(n_frames)
-    print(f"one paper-recipe epoch, {len(frames)} frames, best of 2 rounds (the masks differ, so do the fits):")
-    registry.create("dwcn", profile="ci").fit(data, seed=0)                     # warm-up
-    print_fit_comparison("dwcn", compare_fits("dwcn", frames, data, [(dwcn, "Dropout", nn.Dropout)]), "nn.Dropout")
-
 def main() -> None:
-    args = kernel_benchmark_args(repeats=5, batch=True)
-    layers(args.repeats, args.batch)
-    if args.fits:
-        fit(args.frames)
+    run_kernel_benchmark(layers, {"dwcn": [(dwcn, "Dropout", nn.Dropout)]}, "nn.Dropout", batch=True,
+                         note=" (the masks differ, so do the fits)", warm_up="dwcn")
 
 
 if __name__ == "__main__":

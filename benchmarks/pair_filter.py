@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import torch
 
-from bench_common import compare_fits, kernel_benchmark_args, median_ms, paper_sized_fit_data, print_fit_comparison
+from bench_common import median_ms, run_kernel_benchmark
 
-from scorelm.methods import dwcn, registry
+from scorelm.methods import dwcn
 from scorelm.methods.pair_filter import pair_filter, pair_filter_length, pair_filter_ref
 
 
@@ -49,17 +49,8 @@ def layers(repeats: int, batch: int) -> None:
     print(f"{'all five layers':28s} {tot[0]:8.1f}  {tot[1]:8.1f}  {tot[1] / tot[0]:6.2f}x")
 
 
-def fit(n_frames: int) -> None:
-    frames, data = paper_sized_fit_data(n_frames)
-    print(f"one paper-recipe epoch, {len(frames)} frames, best of 2 rounds:")
-    registry.create("dwcn", profile="ci").fit(data, seed=0)                     # warm-up
-    print_fit_comparison("dwcn", compare_fits("dwcn", frames, data, [(dwcn, "pair_filter", pair_filter_ref)]), "twin")
-
 def main() -> None:
-    args = kernel_benchmark_args(repeats=5, batch=True)
-    layers(args.repeats, args.batch)
-    if args.fits:
-        fit(args.frames)
+    run_kernel_benchmark(layers, {"dwcn": [(dwcn, "pair_filter", pair_filter_ref)]}, "twin", batch=True, warm_up="dwcn")
 
 
 if __name__ == "__main__":

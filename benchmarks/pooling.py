@@ -16,9 +16,9 @@ from __future__ import annotations
 
 import torch
 
-from bench_common import compare_fits, kernel_benchmark_args, median_ms, paper_sized_fit_data, print_fit_comparison
+from bench_common import median_ms, run_kernel_benchmark
 
-from scorelm.methods import pooling, registry
+from scorelm.methods import pooling
 
 
 
@@ -50,20 +50,10 @@ def stages(repeats: int) -> None:
     print(f"{'all stages':42s} {tot_f:8.1f}  {tot_r:8.1f}  {tot_r / tot_f:6.2f}x")
 
 
-def fits(n_frames: int) -> None:
-    frames, data = paper_sized_fit_data(n_frames)
-    print(f"one paper-recipe epoch, {len(frames)} frames ({len(data.windows)} ten-frame windows), best of 2 rounds:")
-    registry.create("rdcnn", profile="ci").fit(data, seed=0)                    # warm-up: kernels, allocator
+def main() -> None:
     patches = [(pooling, "relu_max_pool2d", pooling.relu_max_pool2d_ref),
                (pooling, "relu_max_pool1d", pooling.relu_max_pool1d_ref)]
-    for name in ("rdcnn", "bdc", "dddg"):
-        print_fit_comparison(name, compare_fits(name, frames, data, patches), "twin")
-
-def main() -> None:
-    args = kernel_benchmark_args(repeats=10)
-    stages(args.repeats)
-    if args.fits:
-        fits(args.frames)
+    run_kernel_benchmark(stages, {name: patches for name in ("rdcnn", "bdc", "dddg")}, "twin", repeats=10)
 
 
 if __name__ == "__main__":
