@@ -57,8 +57,42 @@ def relu_max_pool1d_ref(x: torch.Tensor, pool: int) -> torch.Tensor:
 # maximum (the last NaN of the window). The ReLU then maps a maximum <= 0 to 0, where the twin's
 # gradient is zero for the whole window (ReLU's backward stops where x <= 0), so the position is
 # stored as -1; a NaN passes the ReLU and takes the gradient, as in the twin.
+# The rule is applied in two steps so that the common case compiles without unpredictable
+# branches: the window's maximum by ``v > best`` alone (exact when the window holds no NaN), then,
+# only for a window with a NaN (rare, so a predictable branch), the full rule again. Written as
+# one loop with ``v > best or v != v``, LLVM left that loop unvectorised on maps narrower than 32
+# values and branched on every comparison: 4.6 ns per value at width 30 against 0.7 now.
 @nb.njit(inline="always")
-def _relu_out(best, k, o, ix, j):
+def max4(a, b, c, d):
+    """(maximum, its row-major position 0..3) of one 2 x 2 window under PyTorch's rule."""
+    best = a
+    k = 0
+    if b > best:
+        best = b
+        k = 1
+    if c > best:
+        best = c
+        k = 2
+    if d > best:
+        best = d
+        k = 3
+    if (a != a) | (b != b) | (c != c) | (d != d):
+        best = a
+        k = 0
+        if b > best or b != b:
+            best = b
+            k = 1
+        if c > best or c != c:
+            best = c
+            k = 2
+        if d > best or d != d:
+            best = d
+            k = 3
+    return best, k
+
+
+@nb.njit(inline="always")
+def relu_out(best, k, o, ix, j):
     if best > 0.0 or best != best:
         o[j] = best
         ix[j] = k
@@ -78,21 +112,8 @@ def _pool2_forward_range(x, out, pos, p0, p1):
             o = out[p, i]
             ix = pos[p, i]
             for j in range(n_cols):
-                best = r0[2 * j]
-                k = 0
-                v = r0[2 * j + 1]
-                if v > best or v != v:
-                    best = v
-                    k = 1
-                v = r1[2 * j]
-                if v > best or v != v:
-                    best = v
-                    k = 2
-                v = r1[2 * j + 1]
-                if v > best or v != v:
-                    best = v
-                    k = 3
-                _relu_out(best, k, o, ix, j)
+                best, k = max4(r0[2 * j], r0[2 * j + 1], r1[2 * j], r1[2 * j + 1])
+                relu_out(best, k, o, ix, j)
 
 
 @nb.njit(fastmath=False, cache=True, nogil=True)
@@ -141,12 +162,22 @@ def _pool1_kernels(pool: int):
                 base = j * pool
                 best = row[base]
                 k = 0
-                for q in range(1, pool):
+                nan = best != best
+                for q in range(1, pool):                # see max4: the rule in two steps
                     v = row[base + q]
-                    if v > best or v != v:
+                    nan |= v != v
+                    if v > best:
                         best = v
                         k = q
-                _relu_out(best, k, o, ix, j)
+                if nan:
+                    best = row[base]
+                    k = 0
+                    for q in range(1, pool):
+                        v = row[base + q]
+                        if v > best or v != v:
+                            best = v
+                            k = q
+                relu_out(best, k, o, ix, j)
 
     @nb.njit(fastmath=False, cache=True, nogil=True)
     def backward(gy, pos, zero, gx, p0, p1):
