@@ -4,9 +4,10 @@
    forward + backward, median of ``--repeats``): RD-CNN's BatchNorm2d (batches of 64 frames),
    BDC's InstanceNorm1d and DWCN's BatchNorm1d (batches of 16 windows x 10 frames), with the
    largest relative difference of output and input gradient.
-2. With ``--fits``: one paper-recipe epoch of RD-CNN, BDC, DWCN and DDDG on synthetic data of
-   the paper's map size, with the fused layers and with PyTorch's patched in (same seed), and
-   the largest window-score difference that results.
+2. With ``--fits``: one paper-recipe epoch of BDC, DWCN and DDDG (its projector's BatchNorm2d) on
+   synthetic data of the paper's map size, with the fused layers and with PyTorch's patched in
+   (same seed), and the largest window-score difference that results. RD-CNN's blocks normalise
+   inside the fused BatchNorm - ReLU - MaxPool pair, timed by ``benchmarks/bn_relu_pool.py``.
 
     python benchmarks/batch_norm.py [--repeats 5] [--threads 1] [--fits] [--frames 36]
 """
@@ -18,7 +19,7 @@ from torch import nn
 
 from bench_common import median_ms, run_kernel_benchmark
 
-from scorelm.methods import bdc, dddg, dwcn, rdcnn
+from scorelm.methods import bdc, dddg, dwcn
 from scorelm.methods.batch_norm import BatchNorm1d, BatchNorm2d, InstanceNorm1d
 
 
@@ -54,9 +55,10 @@ def layers(repeats: int) -> None:
     print(f"{'all layers':44s} {tot[0]:8.1f}  {tot[1]:8.1f}  {tot[1] / tot[0]:6.2f}x")
 
 
-PATCHES = {"rdcnn": [(rdcnn, "BatchNorm2d", nn.BatchNorm2d)], "bdc": [(bdc, "InstanceNorm1d", nn.InstanceNorm1d)],
-           "dwcn": [(dwcn, "BatchNorm1d", nn.BatchNorm1d)],
-           "dddg": [(rdcnn, "BatchNorm2d", nn.BatchNorm2d), (dddg, "BatchNorm2d", nn.BatchNorm2d)]}
+# the RD-map CNN blocks normalise inside the fused BatchNorm - ReLU - MaxPool pair (benchmarks/bn_relu_pool.py);
+# DDDG's BatchNorm2d here is its projector's
+PATCHES = {"bdc": [(bdc, "InstanceNorm1d", nn.InstanceNorm1d)], "dwcn": [(dwcn, "BatchNorm1d", nn.BatchNorm1d)],
+           "dddg": [(dddg, "BatchNorm2d", nn.BatchNorm2d)]}
 
 
 def main() -> None:

@@ -5,9 +5,10 @@
    frames, 1-D pools 2/2/4/4 of its first four stages): forward + backward time of the fused
    kernel and of the twin (ReLU then max_pool), median of ``--repeats``, and a check that
    values and gradients are the same bits.
-2. With ``--fits``: one paper-recipe epoch of RD-CNN, BDC and DDDG on synthetic data of
-   the paper's map size, with the fused kernels and with the twins patched in (same seed,
-   so the same fit), and whether the fitted scores agree bit for bit.
+2. With ``--fits``: one paper-recipe epoch of BDC on synthetic data of the paper's map size,
+   with the fused kernels and with the twins patched in (same seed, so the same fit), and
+   whether the fitted scores agree bit for bit. The RD-map CNN blocks pool inside the fused
+   BatchNorm - ReLU - MaxPool pair in training (``benchmarks/bn_relu_pool.py``).
 
     python benchmarks/pooling.py [--repeats 10] [--threads 1] [--fits] [--frames 36]
 """
@@ -53,7 +54,7 @@ def stages(repeats: int) -> None:
 def main() -> None:
     patches = [(pooling, "relu_max_pool2d", pooling.relu_max_pool2d_ref),
                (pooling, "relu_max_pool1d", pooling.relu_max_pool1d_ref)]
-    run_kernel_benchmark(stages, {name: patches for name in ("rdcnn", "bdc", "dddg")}, "twin", repeats=10)
+    run_kernel_benchmark(stages, {"bdc": patches}, "twin", repeats=10, warm_up="bdc")
 
 
 if __name__ == "__main__":

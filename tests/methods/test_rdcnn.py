@@ -1,11 +1,12 @@
 import numpy as np
 import pytest
 import torch
+from torch import nn
 
 import methods_checks as mc
 from methods_synth import make_fitdata, make_frameset
 from scorelm.methods import registry
-from scorelm.methods.rdcnn import RDCNNConfig
+from scorelm.methods.rdcnn import ConvBlock, RDCNNConfig
 
 
 def test_rdcnn_fits_and_scores_five_finite_columns():
@@ -56,3 +57,16 @@ def test_rdcnn_config_rejects_bad_values():
         RDCNNConfig(epochs=0)
     with pytest.raises(ValueError):
         RDCNNConfig.for_profile("fast")
+
+
+def test_conv_block_is_conv_batchnorm_relu_maxpool_with_nns_state_dict():
+    torch.manual_seed(0)
+    ref = nn.Sequential(nn.Conv2d(3, 5, 3, padding=1), nn.BatchNorm2d(5), nn.ReLU(), nn.MaxPool2d(2))
+    ours = ConvBlock(3, 5)
+    ours.load_state_dict(ref.state_dict())
+    x = torch.randn(6, 3, 8, 10)
+    torch.testing.assert_close(ours(x), ref(x), rtol=2e-5, atol=2e-5)          # training: batch statistics
+    torch.testing.assert_close(ours.state_dict()["1.running_var"], ref.state_dict()["1.running_var"])
+    ours.eval()
+    ref.eval()
+    torch.testing.assert_close(ours(x), ref(x), rtol=2e-5, atol=2e-5)

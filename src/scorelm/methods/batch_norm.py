@@ -38,7 +38,7 @@ from torch import nn
 
 from .cpu_kernels import as_array, cpu_float, run_chunked
 
-__all__ = ["batch_norm_train", "batch_norm_train_ref", "BatchNorm1d", "BatchNorm2d", "InstanceNorm1d"]
+__all__ = ["batch_norm_train", "batch_norm_train_ref", "batch_stats_fast_ok", "BatchNorm1d", "BatchNorm2d", "InstanceNorm1d"]
 
 
 def batch_norm_train_ref(x: torch.Tensor, weight: Optional[torch.Tensor], bias: Optional[torch.Tensor],
@@ -171,7 +171,7 @@ class _BatchNormCPU(torch.autograd.Function):
         return torch.from_numpy(dx), dw_t, db_t, None
 
 
-def _fast_ok(x: torch.Tensor, *params: Optional[torch.Tensor]) -> bool:
+def batch_stats_fast_ok(x: torch.Tensor, *params: Optional[torch.Tensor]) -> bool:
     """x (N, C, ...) with more than one value per channel, parameters of its dtype, on CPU in float32/float64."""
     return (x.dim() >= 2 and x.shape[0] * (x.numel() // max(1, x.shape[0] * x.shape[1])) > 1
             and cpu_float(x, *params))
@@ -183,7 +183,7 @@ def batch_norm_train(x: torch.Tensor, weight: Optional[torch.Tensor], bias: Opti
 
     mean and var are float64 on the fast path (the twin returns x's dtype); they carry no gradient.
     """
-    if not _fast_ok(x, weight, bias):
+    if not batch_stats_fast_ok(x, weight, bias):
         return batch_norm_train_ref(x, weight, bias, eps)
     shape = x.shape
     y, mean, var = _BatchNormCPU.apply(x.reshape(shape[0], shape[1], -1), weight, bias, eps)
@@ -196,18 +196,24 @@ class _FastBatchStats:
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         self._check_input_dim(x)
         use_batch = self.training or not self.track_running_stats
-        if not use_batch or not _fast_ok(x, self.weight, self.bias):
+        if not use_batch or not batch_stats_fast_ok(x, self.weight, self.bias):
             return super().forward(x)
         y, mean, var = batch_norm_train(x, self.weight, self.bias, self.eps)
-        if self.training and self.track_running_stats:
-            with torch.no_grad():
-                self.num_batches_tracked.add_(1)
-                factor = 1.0 / float(self.num_batches_tracked) if self.momentum is None else self.momentum
-                count = x.numel() // x.shape[1]
-                self.running_mean.mul_(1 - factor).add_(mean.to(self.running_mean.dtype), alpha=factor)
-                unbiased = var * (count / (count - 1))
-                self.running_var.mul_(1 - factor).add_(unbiased.to(self.running_var.dtype), alpha=factor)
+        self.track_batch_statistics(mean, var, x.numel() // x.shape[1])
         return y
+
+    def track_batch_statistics(self, mean: torch.Tensor, var: torch.Tensor, count: int) -> None:
+        """Update the running statistics with one training batch's mean and biased var (C,) over
+        ``count`` values per channel, as PyTorch's BatchNorm does (unbiased var, momentum or
+        cumulative average); nothing outside training or without running statistics."""
+        if not (self.training and self.track_running_stats):
+            return
+        with torch.no_grad():
+            self.num_batches_tracked.add_(1)
+            factor = 1.0 / float(self.num_batches_tracked) if self.momentum is None else self.momentum
+            self.running_mean.mul_(1 - factor).add_(mean.to(self.running_mean.dtype), alpha=factor)
+            unbiased = var * (count / (count - 1))
+            self.running_var.mul_(1 - factor).add_(unbiased.to(self.running_var.dtype), alpha=factor)
 
 
 class BatchNorm1d(_FastBatchStats, nn.BatchNorm1d):
@@ -226,7 +232,7 @@ class InstanceNorm1d(nn.InstanceNorm1d):
     """
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if x.dim() != 3 or self.track_running_stats or not _fast_ok(x.reshape(1, -1, x.shape[-1])):
+        if x.dim() != 3 or self.track_running_stats or not batch_stats_fast_ok(x.reshape(1, -1, x.shape[-1])):
             return super().forward(x)
         b, c, n = x.shape
         y, _, _ = batch_norm_train(x.reshape(1, b * c, n), None, None, self.eps)

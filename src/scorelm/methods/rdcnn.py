@@ -45,10 +45,9 @@ from ..frameset import FrameSet
 from ..profiles import check_profile
 from ..radar import CascadeGeometry
 from .base import FitData, Method
-from .batch_norm import BatchNorm2d
+from .bn_relu_pool import BNReLUPool2d
 from .common import (N_CLASSES, RDStandardizer, TrainingExamples, balanced_order, count_params, seed_everything,
                      standardised_rd, standardised_training_frames, train_epochs, window_mean_logits)
-from .pooling import ReLUMaxPool2d
 from .registry import register
 from .resume import TrainingState
 
@@ -62,13 +61,13 @@ EMBED_DIM: int = 119
 class ConvBlock(nn.Sequential):
     """Conv3x3 (padding 1) - BatchNorm - ReLU - MaxPool2: (B, c_in, H, W) -> (B, c_out, H//2, W//2).
 
-    ReLU and pooling run as one fused kernel (``pooling.ReLUMaxPool2d``; the same bits as
-    ``nn.ReLU`` then ``nn.MaxPool2d(2)``), and the BatchNorm's training statistics as another
-    (``batch_norm.BatchNorm2d``; PyTorch's values to rounding); the state-dict keys are nn's.
+    BatchNorm, ReLU and pooling run as one fused kernel pair in training (``bn_relu_pool.BNReLUPool2d``,
+    a ``BatchNorm2d`` with nn's parameters, buffers and state-dict keys; PyTorch's values to rounding),
+    and as BatchNorm then ``pooling.relu_max_pool2d`` in evaluation.
     """
 
     def __init__(self, c_in: int, c_out: int):
-        super().__init__(nn.Conv2d(c_in, c_out, 3, padding=1), BatchNorm2d(c_out), ReLUMaxPool2d())
+        super().__init__(nn.Conv2d(c_in, c_out, 3, padding=1), BNReLUPool2d(c_out))
 
 
 class RDMapCNN(nn.Module):
