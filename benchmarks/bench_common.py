@@ -31,12 +31,13 @@ def paper_sized_fit_data(n_frames: int):
     return frames, make_fitdata(frames, length=10)
 
 
-def kernel_benchmark_args(repeats: int = 5, batch: bool = False):
+def kernel_benchmark_args(repeats: int = 5, batch: int = 0):
     """Parse the kernel benchmarks' shared options and set the process up as a scorelm command does.
 
     --repeats, --threads (torch and the kernels' chunk threads), --fits (also time whole
     paper-recipe epochs), --frames (frames per synthetic recording for --fits) and, with ``batch``,
-    --batch (frames per update of the layer timings). Keeps freed memory (``scorelm.allocator``).
+    --batch (rows per update of the layer timings, default ``batch``). Keeps freed memory
+    (``scorelm.allocator``).
     """
     import argparse
 
@@ -48,7 +49,7 @@ def kernel_benchmark_args(repeats: int = 5, batch: bool = False):
     ap.add_argument("--repeats", type=int, default=repeats)
     ap.add_argument("--threads", type=int, default=1)
     if batch:
-        ap.add_argument("--batch", type=int, default=160)
+        ap.add_argument("--batch", type=int, default=batch)
     ap.add_argument("--fits", action="store_true", help="also time whole paper-recipe epochs")
     ap.add_argument("--frames", type=int, default=36, help="frames per recording for --fits (9 recordings)")
     args = ap.parse_args()
@@ -112,9 +113,10 @@ def print_epoch_comparisons(n_frames: int, patches_by_method: dict, reference_na
 
 
 def run_kernel_benchmark(timings, patches_by_method: dict, reference_name: str, repeats: int = 5,
-                         batch: bool = False, note: str = "", warm_up: str = "rdcnn") -> None:
+                         batch: int = 0, note: str = "", warm_up: str = "rdcnn") -> None:
     """A kernel benchmark's main: parse the shared options, print ``timings(repeats[, batch])`` (the
-    layer-by-layer comparison), and with --fits the epoch comparisons of ``print_epoch_comparisons``."""
+    layer-by-layer comparison; with ``batch`` > 0 a --batch option of that default), and with --fits
+    the epoch comparisons of ``print_epoch_comparisons``."""
     args = kernel_benchmark_args(repeats=repeats, batch=batch)
     if batch:
         timings(args.repeats, args.batch)

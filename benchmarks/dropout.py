@@ -44,7 +44,7 @@ def layers(repeats: int, batch: int) -> None:
 
 
 def main() -> None:
-    run_kernel_benchmark(layers, {"dwcn": [(dwcn, "Dropout", nn.Dropout)]}, "nn.Dropout", batch=True,
+    run_kernel_benchmark(layers, {"dwcn": [(dwcn, "Dropout", nn.Dropout)]}, "nn.Dropout", batch=160,
                          note=" (the masks differ, so do the fits)", warm_up="dwcn")
 
 

@@ -50,7 +50,7 @@ def layers(repeats: int, batch: int) -> None:
 
 
 def main() -> None:
-    run_kernel_benchmark(layers, {"dwcn": [(dwcn, "pair_filter", pair_filter_ref)]}, "twin", batch=True, warm_up="dwcn")
+    run_kernel_benchmark(layers, {"dwcn": [(dwcn, "pair_filter", pair_filter_ref)]}, "twin", batch=160, warm_up="dwcn")
 
 
 if __name__ == "__main__":

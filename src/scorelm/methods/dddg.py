@@ -61,6 +61,7 @@ from .common import (N_CLASSES, RDStandardizer, TrainingExamples, count_params, 
                      standardised_rd, standardised_training_frames, window_mean_logits)
 from .resume import TrainingState
 from .rdcnn import ConvBlock
+from .recurrent_softmax import recurrent_gumbel_max
 from .registry import register
 
 # Widths chosen to land on the paper's counts: 141,027 inference (141,141) and
@@ -188,12 +189,9 @@ class RecurrentGumbelMasker(nn.Module):
         # Gumbel(0, 1) noise for all k samples at once: -log(Exp(1))
         u = torch.rand((self.k,) + tuple(logits.shape), dtype=logits.dtype).clamp_(1e-10, 1.0)
         gumbel = u.log_().neg_().log_().neg_()      # -log(-log(u)) in place: the same values, 1.6x faster
-        z = torch.zeros_like(logits)
-        for i in range(self.k):
-            # each soft sample becomes the next sample's logits (recurrent); keep the running maximum
-            logits = torch.softmax((logits + gumbel[i]) / self.tau, dim=1)
-            z = torch.maximum(z, logits)
-        return z
+        # each soft sample becomes the next sample's logits (recurrent); the running maximum, as one
+        # fused kernel pair on CPU (recurrent_softmax.py; twin: the k steps as torch ops)
+        return recurrent_gumbel_max(logits, gumbel, self.tau)
 
 
 def gaussian_loglik(mu: torch.Tensor, logvar: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
