@@ -1,11 +1,15 @@
-"""DDDG's recurrent Gumbel-softmax mask: the fused kernel pair against its PyTorch twin, in one run.
+"""DDDG's recurrent Gumbel-softmax mask: the fused kernel pair and the counter-based noise against
+PyTorch's loop and torch.rand, in one run.
 
 1. The masker's recurrence at the paper's sizes (k = 256 samples, 80 rows = a batch of 40 frames and
    their RandMix copies, 384 features, temperature 0.1), median of ``--repeats``: without gradients
    (the first update's mask) and forward + backward (the mask update), with the largest relative
    difference of the output and the logit gradient.
+   Then the noise of one masker call: ``counter_random.gumbel_noise`` against torch.rand, clamp and
+   the two logs.
 2. With ``--fits``: one paper-recipe DDDG epoch on synthetic data of the paper's map size, with the
-   fused pair and with the twin patched in (same seed), and the largest window-score difference.
+   fused pair and the counter-based noise, and with the twin and torch.rand's noise patched in (same
+   seed; other noise draws, so other fits), and the largest window-score difference.
 
     python benchmarks/recurrent_softmax.py [--repeats 5] [--threads 1] [--fits] [--frames 36]
 """
@@ -16,7 +20,13 @@ import torch
 from bench_common import median_ms, run_kernel_benchmark
 
 from scorelm.methods import dddg
+from scorelm.methods.counter_random import gumbel_noise
 from scorelm.methods.recurrent_softmax import recurrent_gumbel_max, recurrent_gumbel_max_ref
+
+
+def torch_gumbel(shape: tuple, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """The earlier noise: torch.rand, clamped, -log(-log(u)) in place."""
+    return torch.rand(shape, dtype=dtype).clamp_(1e-10, 1.0).log_().neg_().log_().neg_()
 
 
 def recurrence(repeats: int, batch: int) -> None:
@@ -42,11 +52,15 @@ def recurrence(repeats: int, batch: int) -> None:
     for i, name in enumerate(("without gradients", "forward + backward")):
         tf, tt = res["fused"][i], res["twin"][i]
         print(f"  {name:34s} {tf:8.1f}  {tt:8.1f}  {tt / tf:6.2f}x" + ("   " + ", ".join(f"{d:.1e}" for d in diffs) if i else ""))
+    shape = (256, batch, 384)
+    tf, tt = median_ms(lambda: gumbel_noise(shape), repeats), median_ms(lambda: torch_gumbel(shape), repeats)
+    print(f"noise {shape}: counter-based {tf:.1f} ms, torch.rand {tt:.1f} ms ({tt / tf:.2f}x)")
 
 
 def main() -> None:
-    run_kernel_benchmark(recurrence, {"dddg": [(dddg, "recurrent_gumbel_max", recurrent_gumbel_max_ref)]}, "twin",
-                         batch=80, warm_up="dddg")
+    patches = [(dddg, "recurrent_gumbel_max", recurrent_gumbel_max_ref), (dddg, "gumbel_noise", torch_gumbel)]
+    run_kernel_benchmark(recurrence, {"dddg": patches}, "twin + torch.rand", batch=80, warm_up="dddg",
+                         note=" (other noise draws, so other fits)")
 
 
 if __name__ == "__main__":

@@ -25,7 +25,9 @@ maps (paper, "Classifier competitors"; spec/competitors.md). Pieces:
   with Gumbel-softmax (temperature 0.1), each sample fed back as the next logits,
   keeping the running element-wise maximum m. Classifiers: on masked features
   f * m, on the complementary features f * (1 - m) (the **fault** classifier), and on
-  the full features.
+  the full features. On CPU the noise comes from the counter-based generator
+  (``counter_random.gumbel_noise``: the same distribution as torch.rand's, other draws)
+  and the k steps with gradients run as one fused kernel pair (``recurrent_softmax``).
 
 Each batch (40 original frames + their RandMix view) runs three updates, as upstream:
 (1) backbone, projector, masked and fault classifiers on 0.01 L_DC + CE(masked) +
@@ -59,6 +61,7 @@ from .base import FitData, Method
 from .batch_norm import BatchNorm2d
 from .common import (N_CLASSES, RDStandardizer, TrainingExamples, count_params, minibatches, seed_everything,
                      standardised_rd, standardised_training_frames, window_mean_logits)
+from .counter_random import gumbel_noise
 from .resume import TrainingState
 from .rdcnn import ConvBlock
 from .recurrent_softmax import recurrent_gumbel_max
@@ -186,9 +189,13 @@ class RecurrentGumbelMasker(nn.Module):
 
     def forward(self, f: torch.Tensor) -> torch.Tensor:
         logits = self.norm(self.layers(f))
-        # Gumbel(0, 1) noise for all k samples at once: -log(Exp(1))
-        u = torch.rand((self.k,) + tuple(logits.shape), dtype=logits.dtype).clamp_(1e-10, 1.0)
-        gumbel = u.log_().neg_().log_().neg_()      # -log(-log(u)) in place: the same values, 1.6x faster
+        # Gumbel(0, 1) noise for all k samples at once, -log(-log(u)): u from the counter-based generator on
+        # CPU (counter_random.py; torch.rand cost 5.8 ns a value, 46 ms per call at the paper's sizes)
+        shape = (self.k,) + tuple(logits.shape)
+        if logits.device.type == "cpu" and logits.dtype in (torch.float32, torch.float64):
+            gumbel = gumbel_noise(shape, logits.dtype)
+        else:
+            gumbel = torch.rand(shape, dtype=logits.dtype, device=logits.device).clamp_(1e-10, 1.0).log_().neg_().log_().neg_()
         # each soft sample becomes the next sample's logits (recurrent); the running maximum, as one
         # fused kernel pair on CPU (recurrent_softmax.py; twin: the k steps as torch ops)
         return recurrent_gumbel_max(logits, gumbel, self.tau)

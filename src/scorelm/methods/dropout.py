@@ -16,35 +16,31 @@ mask and scale. Timed against ``nn.Dropout`` in ``benchmarks/dropout.py``.
 Randomness: a counter-based generator, as GPU dropout kernels use. Each call takes one 31-bit
 seed from PyTorch's global generator (so ``torch.manual_seed`` fixes the masks); value j of
 sample b draws u = h(h(seed + b 0x9E3779B9) + j) with h a 32-bit integer hash (xor-shift and
-multiply finaliser), uniform over 32 bits, and is kept where u >= round(p 2^32). The draws do not
-depend on the thread count or on the order of work, and the loop vectorises (a draw by numba's
-Mersenne Twister cost about 13 ns). The masks are other draws than PyTorch's dropout would make
+multiply finaliser, ``counter_random.mix32``), uniform over 32 bits, and is kept where
+u >= round(p 2^32). The draws do not depend on the thread count or on the order of work, and the
+loop vectorises (a draw by numba's Mersenne Twister cost about 13 ns). The masks are other draws than PyTorch's dropout would make
 with the same seed: the same distribution, not the same values. Tested: keep rate, scale,
 gradient, determinism, no correlation between neighbouring draws.
 """
 from __future__ import annotations
+
+from pathlib import Path
 
 import numba as nb
 import numpy as np
 import torch
 from torch import nn
 
-from .cpu_kernels import as_array, cpu_float, run_chunked
+from .counter_random import GOLDEN, mix32
+from .cpu_kernels import as_array, cpu_float, drop_stale_kernel_cache, run_chunked
 
 __all__ = ["Dropout", "fused_dropout"]
 
 
 _U = np.uint32
 
-
-@nb.njit(inline="always")
-def _mix32(h):
-    """A 32-bit integer hash (xor-shift / multiply finaliser); every step kept uint32."""
-    h = _U(h ^ (h >> _U(16)))
-    h = _U(h * _U(0x7FEB352D))
-    h = _U(h ^ (h >> _U(15)))
-    h = _U(h * _U(0x846CA68B))
-    return _U(h ^ (h >> _U(16)))
+# the kernel inlines counter_random.mix32 (see cpu_kernels.drop_stale_kernel_cache)
+drop_stale_kernel_cache(__file__, Path(__file__).with_name("counter_random.py"))
 
 
 @nb.njit(fastmath=True, cache=True, nogil=True)
@@ -55,12 +51,12 @@ def _forward_range(x, threshold, scale, seed, out, keep, b0, b1):
     """
     n = x.shape[1]
     for b in range(b0, b1):
-        key = _mix32(_U(_U(seed) + _U(b) * _U(0x9E3779B9)))
+        key = mix32(_U(_U(seed) + _U(b) * _U(GOLDEN)))
         xr = x[b]
         o = out[b]
         k = keep[b]
         for j in range(n):
-            kept = _mix32(_U(key + _U(j))) >= threshold
+            kept = mix32(_U(key + _U(j))) >= threshold
             k[j] = kept
             o[j] = xr[j] * scale if kept else xr[j] * 0
 
