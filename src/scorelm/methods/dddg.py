@@ -62,6 +62,7 @@ from .batch_norm import BatchNorm2d
 from .common import (N_CLASSES, RDStandardizer, TrainingExamples, count_params, minibatches, seed_everything,
                      standardised_rd, standardised_training_frames, window_mean_logits)
 from .counter_random import gumbel_noise
+from .cpu_kernels import cpu_float
 from .resume import TrainingState
 from .rdcnn import ConvBlock
 from .recurrent_softmax import recurrent_gumbel_max
@@ -192,7 +193,7 @@ class RecurrentGumbelMasker(nn.Module):
         # Gumbel(0, 1) noise for all k samples at once, -log(-log(u)): u from the counter-based generator on
         # CPU (counter_random.py; torch.rand cost 5.8 ns a value, 46 ms per call at the paper's sizes)
         shape = (self.k,) + tuple(logits.shape)
-        if logits.device.type == "cpu" and logits.dtype in (torch.float32, torch.float64):
+        if cpu_float(logits):
             gumbel = gumbel_noise(shape, logits.dtype)
         else:
             gumbel = torch.rand(shape, dtype=logits.dtype, device=logits.device).clamp_(1e-10, 1.0).log_().neg_().log_().neg_()
