@@ -120,3 +120,16 @@ def test_bdc_config_profiles_and_validation():
         BDCConfig(epochs=0)
     with pytest.raises(ValueError):
         BDCConfig.for_profile("fast")
+
+
+def test_bdc_coral_in_float32_keeps_its_accuracy_when_the_two_sets_nearly_agree():
+    g = torch.Generator().manual_seed(3)
+    x = torch.randn(40, 3000, generator=g)
+    y = (x + 1e-3 * torch.randn(40, 3000, generator=g)).requires_grad_()
+    ref = coral_reference(x.double(), y.detach().double())
+    value = coral_gram(x, y)
+    assert float(value.detach()) == pytest.approx(float(ref), rel=1e-4)
+    value.backward()
+    y64 = y.detach().double().requires_grad_()
+    coral_reference(x.double(), y64).backward()
+    assert float((y.grad.double() - y64.grad).norm() / y64.grad.norm()) < 1e-3
