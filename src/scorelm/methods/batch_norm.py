@@ -54,6 +54,35 @@ def batch_norm_train_ref(x: torch.Tensor, weight: Optional[torch.Tensor], bias: 
 # ----------------------------------------------------------------------------------------
 # Kernels over channels [c0, c1) of x (N, C, S)
 # ----------------------------------------------------------------------------------------
+@nb.njit(inline="always")
+def channel_mean_var(x, c, scratch):
+    """(mean, biased var) of channel c of x (N, C, S), both float64: sums in x's dtype per row, in
+    float64 across rows; ``scratch`` (>= 2,) in x's dtype casts the zero and the mean to it."""
+    n_batch, _, size = x.shape
+    count = n_batch * size
+    scratch[0] = 0
+    zero = scratch[0]
+    acc = 0.0
+    for n in range(n_batch):
+        row = x[n, c]
+        part = zero
+        for s in range(size):
+            part += row[s]
+        acc += part
+    m = acc / count
+    scratch[1] = m
+    mf = scratch[1]
+    acc = 0.0
+    for n in range(n_batch):
+        row = x[n, c]
+        part = zero
+        for s in range(size):
+            d = row[s] - mf
+            part += d * d
+        acc += part
+    return m, acc / count
+
+
 @nb.njit(fastmath=True, cache=True, nogil=True)
 def _forward_range(x, w, b, eps, y, mean, var, scratch, c0, c1):
     """y = (x - mean) / sqrt(var + eps) * w + b per channel; mean, var (C,) float64 (var biased).
@@ -61,29 +90,8 @@ def _forward_range(x, w, b, eps, y, mean, var, scratch, c0, c1):
     ``scratch`` (3,) in x's dtype casts the per-channel constants to it.
     """
     n_batch, _, size = x.shape
-    count = n_batch * size
     for c in range(c0, c1):
-        scratch[0] = 0
-        zero = scratch[0]
-        acc = 0.0
-        for n in range(n_batch):
-            row = x[n, c]
-            part = zero
-            for s in range(size):
-                part += row[s]
-            acc += part
-        m = acc / count
-        scratch[1] = m
-        mf = scratch[1]
-        acc = 0.0
-        for n in range(n_batch):
-            row = x[n, c]
-            part = zero
-            for s in range(size):
-                d = row[s] - mf
-                part += d * d
-            acc += part
-        v = acc / count
+        m, v = channel_mean_var(x, c, scratch)
         inv = 1.0 / np.sqrt(v + eps)
         scratch[1] = inv * w[c]                      # scale
         scratch[2] = b[c] - m * inv * w[c]           # shift

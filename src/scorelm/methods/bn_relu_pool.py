@@ -42,14 +42,15 @@ import numba as nb
 import numpy as np
 import torch
 
-from .batch_norm import BatchNorm2d, batch_norm_train_ref, batch_stats_fast_ok
+from .batch_norm import BatchNorm2d, batch_norm_train_ref, batch_stats_fast_ok, channel_mean_var
 from .cpu_kernels import as_array, drop_stale_kernel_cache, run_chunked
 from .pooling import max4, relu_out, relu_max_pool2d, relu_max_pool2d_ref
 
 __all__ = ["bn_relu_pool2d", "bn_relu_pool2d_ref", "BNReLUPool2d"]
 
-# the forward kernel inlines pooling.py's window rule (see cpu_kernels.drop_stale_kernel_cache)
-drop_stale_kernel_cache(__file__, Path(__file__).with_name("pooling.py"))
+# the forward kernel inlines pooling.py's window rule and batch_norm.py's statistics
+# (see cpu_kernels.drop_stale_kernel_cache)
+drop_stale_kernel_cache(__file__, Path(__file__).with_name("pooling.py"), Path(__file__).with_name("batch_norm.py"))
 
 # arithmetic may be reassociated and contracted (vectorised sums, fused multiply-adds), as in
 # batch_norm.py; NaN and infinity are not assumed away, since the pooling's rule tests for NaN
@@ -70,33 +71,13 @@ def bn_relu_pool2d_ref(x: torch.Tensor, weight: Optional[torch.Tensor], bias: Op
 def _forward_range(x, flat, w, b, eps, out, pos, mean, var, scratch, c0, c1):
     """out (N, C, H/2, W/2) = relu(2 x 2 max of x * scale + shift), pos (int8, 0..3 or -1); mean, var (C,) float64.
 
-    ``flat`` is x viewed as (N, C, H W): the statistics run over whole planes (one vectorised loop each).
+    ``flat`` is x viewed as (N, C, H W): the statistics (``batch_norm.channel_mean_var``) run over whole
+    planes, one vectorised loop each.
     """
-    n_batch, _, size = flat.shape
+    n_batch = flat.shape[0]
     n_rows, n_cols = out.shape[2], out.shape[3]
-    count = n_batch * size
     for c in range(c0, c1):
-        scratch[0] = 0
-        zero = scratch[0]
-        acc = 0.0
-        for n in range(n_batch):
-            plane = flat[n, c]
-            part = zero
-            for s in range(size):
-                part += plane[s]
-            acc += part
-        m = acc / count
-        scratch[1] = m
-        mf = scratch[1]
-        acc = 0.0
-        for n in range(n_batch):
-            plane = flat[n, c]
-            part = zero
-            for s in range(size):
-                d = plane[s] - mf
-                part += d * d
-            acc += part
-        v = acc / count
+        m, v = channel_mean_var(flat, c, scratch)
         inv = 1.0 / np.sqrt(v + eps)
         scratch[1] = inv * w[c]                      # scale
         scratch[2] = b[c] - m * inv * w[c]           # shift
