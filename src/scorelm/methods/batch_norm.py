@@ -144,13 +144,26 @@ def _backward_range(x, gy, w, mean, var, eps, dx, dw, db, scratch, c0, c1):
         db[c] = sum_g
 
 
+def affine_arrays(x: torch.Tensor, weight: Optional[torch.Tensor], bias: Optional[torch.Tensor]):
+    """(x, w, b) as the kernels take them: contiguous arrays, w ones and b zeros where absent."""
+    xn = as_array(x)
+    n_ch = xn.shape[1]
+    wn = np.ones(n_ch, xn.dtype) if weight is None else as_array(weight)
+    bn = np.zeros(n_ch, xn.dtype) if bias is None else as_array(bias)
+    return xn, wn, bn
+
+
+def affine_grads(dw: np.ndarray, db: np.ndarray, affine: tuple, dtype: torch.dtype):
+    """The kernels' float64 (dw, db) as tensors of ``dtype``; None for a parameter the call did not have."""
+    return (torch.from_numpy(dw).to(dtype) if affine[0] else None,
+            torch.from_numpy(db).to(dtype) if affine[1] else None)
+
+
 class _BatchNormCPU(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x, weight, bias, eps: float):
-        xn = as_array(x)                                        # (N, C, S)
+        xn, wn, bn = affine_arrays(x, weight, bias)             # (N, C, S)
         n_ch = xn.shape[1]
-        wn = np.ones(n_ch, xn.dtype) if weight is None else as_array(weight)
-        bn = np.zeros(n_ch, xn.dtype) if bias is None else as_array(bias)
         y = np.empty_like(xn)
         mean = np.empty(n_ch)
         var = np.empty(n_ch)
@@ -174,9 +187,7 @@ class _BatchNormCPU(torch.autograd.Function):
         db = np.empty(n_ch)
         run_chunked(_backward_range, n_ch, (xn, gyn, ctx.wn, ctx.mean, ctx.var, ctx.eps, dx, dw, db,
                                             np.empty(3, xn.dtype)))
-        dw_t = torch.from_numpy(dw).to(x.dtype) if ctx.affine[0] else None
-        db_t = torch.from_numpy(db).to(x.dtype) if ctx.affine[1] else None
-        return torch.from_numpy(dx), dw_t, db_t, None
+        return (torch.from_numpy(dx), *affine_grads(dw, db, ctx.affine, x.dtype), None)
 
 
 def batch_stats_fast_ok(x: torch.Tensor, *params: Optional[torch.Tensor]) -> bool:

@@ -42,7 +42,8 @@ import numba as nb
 import numpy as np
 import torch
 
-from .batch_norm import BatchNorm2d, batch_norm_train_ref, batch_stats_fast_ok, channel_mean_var
+from .batch_norm import (BatchNorm2d, affine_arrays, affine_grads, batch_norm_train_ref, batch_stats_fast_ok,
+                         channel_mean_var)
 from .cpu_kernels import as_array, drop_stale_kernel_cache, run_chunked
 from .pooling import max4, relu_out, relu_max_pool2d, relu_max_pool2d_ref
 
@@ -163,10 +164,8 @@ def _backward_range(x, gy, pos, w, mean, var, eps, dx, dw, db, scratch, c0, c1):
 class _BNReLUPoolCPU(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x, weight, bias, eps: float):
-        xn = as_array(x)                                        # (N, C, H, W)
+        xn, wn, bn = affine_arrays(x, weight, bias)             # (N, C, H, W)
         n_ch = xn.shape[1]
-        wn = np.ones(n_ch, xn.dtype) if weight is None else as_array(weight)
-        bn = np.zeros(n_ch, xn.dtype) if bias is None else as_array(bias)
         shape = (xn.shape[0], n_ch, xn.shape[2] // 2, xn.shape[3] // 2)
         out = np.empty(shape, xn.dtype)
         pos = np.empty(shape, np.int8)
@@ -192,9 +191,7 @@ class _BNReLUPoolCPU(torch.autograd.Function):
         db = np.empty(n_ch)
         run_chunked(_backward_range, n_ch, (xn, gyn, ctx.pos, ctx.wn, ctx.mean, ctx.var, ctx.eps, dx, dw, db,
                                             np.empty(3, xn.dtype)))
-        dw_t = torch.from_numpy(dw).to(x.dtype) if ctx.affine[0] else None
-        db_t = torch.from_numpy(db).to(x.dtype) if ctx.affine[1] else None
-        return torch.from_numpy(dx), dw_t, db_t, None
+        return (torch.from_numpy(dx), *affine_grads(dw, db, ctx.affine, x.dtype), None)
 
 
 def bn_relu_pool2d(x: torch.Tensor, weight: Optional[torch.Tensor], bias: Optional[torch.Tensor],
