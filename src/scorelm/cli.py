@@ -90,8 +90,19 @@ def _int_list(text: str, option: str) -> list[int]:
 
 # --------------------------------------------------------------------------- info
 @app.command()
-def info() -> None:
+def info(avx2_env: bool = typer.Option(False, "--avx2-env", help="only print the shell exports that hold this "
+                                       "machine to AVX2 numerics (nothing on a machine without AVX-512); "
+                                       "eval them before simulate/extract/evaluate to regenerate an AVX2 "
+                                       "machine's campaign identity")) -> None:
     """Radar constants, token layout and model parameter counts."""
+    if avx2_env:
+        import shlex
+
+        from .numerics import avx2_environment
+
+        for k, v in avx2_environment().items():
+            typer.echo(f"export {k}={shlex.quote(v)}")
+        return
     from .radar import DEFAULT_GEOMETRY as g, DEFAULT_PROFILE as p, TokenLayout
 
     lay = TokenLayout.for_radar(p, g)
