@@ -7,7 +7,7 @@ from torch import nn
 
 from scorelm.methods import batch_norm as bnm
 from scorelm.methods.batch_norm import BatchNorm1d, BatchNorm2d, InstanceNorm1d, batch_norm_train, batch_norm_train_ref
-from twin_checks import outputs_and_grads
+from twin_checks import check_trains_and_evaluates_like, outputs_and_grads
 
 TOL = {torch.float32: dict(rtol=2e-5, atol=2e-5), torch.float64: dict(rtol=1e-10, atol=1e-10)}
 
@@ -35,25 +35,7 @@ def test_values_and_gradients_of_x_w_b_match_pytorch(shape, dtype):
 def test_batchnorm2d_trains_and_evaluates_like_pytorchs(momentum):
     torch.manual_seed(0)
     ours, ref = BatchNorm2d(4, momentum=momentum), nn.BatchNorm2d(4, momentum=momentum)
-    with torch.no_grad():
-        ref.weight.uniform_(0.5, 1.5)
-        ref.bias.normal_()
-    ours.load_state_dict(ref.state_dict())
-    assert ours.state_dict().keys() == ref.state_dict().keys()
-    for step in range(3):
-        x = torch.randn(6, 4, 5, 9) * (step + 1) + step
-        gy = torch.randn(6, 4, 5, 9)
-        ya, ga = outputs_and_grads(ours, [x.clone().requires_grad_()], gy)
-        yb, gb = outputs_and_grads(ref, [x.clone().requires_grad_()], gy)
-        torch.testing.assert_close(ya, yb, **TOL[torch.float32])
-        torch.testing.assert_close(ga[0], gb[0], **TOL[torch.float32])
-    for name in ("running_mean", "running_var", "num_batches_tracked"):
-        torch.testing.assert_close(getattr(ours, name), getattr(ref, name), **TOL[torch.float32])
-    torch.testing.assert_close(ours.weight.grad, ref.weight.grad, **TOL[torch.float32])
-    ours.eval()
-    ref.eval()
-    x = torch.randn(2, 4, 3, 3)
-    torch.testing.assert_close(ours(x), ref(x), **TOL[torch.float32])
+    check_trains_and_evaluates_like(ours, ref, ref, (6, 4, 5, 9), (6, 4, 5, 9), (2, 4, 3, 3), TOL[torch.float32])
 
 
 def test_batchnorm1d_on_features_and_sequences_and_without_affine():

@@ -10,7 +10,7 @@ from scorelm.methods import bn_relu_pool as bnp
 from scorelm.methods.batch_norm import BatchNorm2d, batch_norm_train
 from scorelm.methods.bn_relu_pool import BNReLUPool2d, bn_relu_pool2d, bn_relu_pool2d_ref
 from scorelm.methods.pooling import relu_max_pool2d
-from twin_checks import outputs_and_grads
+from twin_checks import check_trains_and_evaluates_like, outputs_and_grads
 
 TOL = {torch.float32: dict(rtol=2e-5, atol=2e-5), torch.float64: dict(rtol=1e-10, atol=1e-10)}
 
@@ -76,28 +76,9 @@ def test_results_do_not_depend_on_the_thread_count():
 @pytest.mark.parametrize("momentum", [0.1, None])
 def test_the_module_trains_and_evaluates_like_batchnorm2d_relu_maxpool2d(momentum):
     torch.manual_seed(0)
-    ours = BNReLUPool2d(4, momentum=momentum)
-    ref_bn = nn.BatchNorm2d(4, momentum=momentum)
-    with torch.no_grad():
-        ref_bn.weight.uniform_(0.5, 1.5)
-        ref_bn.bias.normal_()
+    ours, ref_bn = BNReLUPool2d(4, momentum=momentum), nn.BatchNorm2d(4, momentum=momentum)
     ref = nn.Sequential(ref_bn, nn.ReLU(), nn.MaxPool2d(2))
-    ours.load_state_dict(ref_bn.state_dict())
-    assert ours.state_dict().keys() == ref_bn.state_dict().keys()
-    for step in range(3):
-        x = torch.randn(6, 4, 6, 9) * (step + 1) + step
-        gy = torch.randn(6, 4, 3, 4)
-        ya, ga = outputs_and_grads(ours, [x.clone().requires_grad_()], gy)
-        yb, gb = outputs_and_grads(ref, [x.clone().requires_grad_()], gy)
-        torch.testing.assert_close(ya, yb, **TOL[torch.float32])
-        torch.testing.assert_close(ga[0], gb[0], **TOL[torch.float32])
-    for name in ("running_mean", "running_var", "num_batches_tracked"):
-        torch.testing.assert_close(getattr(ours, name), getattr(ref_bn, name), **TOL[torch.float32])
-    torch.testing.assert_close(ours.weight.grad, ref_bn.weight.grad, **TOL[torch.float32])
-    ours.eval()
-    ref.eval()
-    x = torch.randn(2, 4, 4, 4)
-    torch.testing.assert_close(ours(x), ref(x), **TOL[torch.float32])
+    check_trains_and_evaluates_like(ours, ref, ref_bn, (6, 4, 6, 9), (6, 4, 3, 4), (2, 4, 4, 4), TOL[torch.float32])
 
 
 def test_other_dtypes_and_evaluation_take_the_unfused_path(monkeypatch):

@@ -159,6 +159,25 @@ def affine_grads(dw: np.ndarray, db: np.ndarray, affine: tuple, dtype: torch.dty
             torch.from_numpy(db).to(dtype) if affine[1] else None)
 
 
+def save_batch_stats(ctx, x: torch.Tensor, weight: Optional[torch.Tensor], bias: Optional[torch.Tensor],
+                     wn: np.ndarray, mean: np.ndarray, var: np.ndarray, eps: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """A fused forward's bookkeeping: keep on ``ctx`` what its backward reads; (mean, var) as outputs without gradient."""
+    ctx.save_for_backward(x)
+    ctx.wn, ctx.mean, ctx.var, ctx.eps = wn, mean, var, float(eps)
+    ctx.affine = (weight is not None, bias is not None)
+    mean_t, var_t = torch.from_numpy(mean), torch.from_numpy(var)
+    ctx.mark_non_differentiable(mean_t, var_t)
+    return mean_t, var_t
+
+
+def backward_buffers(ctx, gy: torch.Tensor):
+    """A fused backward's inputs and outputs: (x, x array, gy array in x's dtype, dx, dw (C,), db (C,) float64)."""
+    (x,) = ctx.saved_tensors
+    xn = as_array(x)
+    n_ch = xn.shape[1]
+    return x, xn, as_array(gy.to(x.dtype)), np.empty_like(xn), np.empty(n_ch), np.empty(n_ch)
+
+
 class _BatchNormCPU(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x, weight, bias, eps: float):
@@ -168,25 +187,14 @@ class _BatchNormCPU(torch.autograd.Function):
         mean = np.empty(n_ch)
         var = np.empty(n_ch)
         run_chunked(_forward_range, n_ch, (xn, wn, bn, float(eps), y, mean, var, np.empty(3, xn.dtype)))
-        ctx.save_for_backward(x)
-        ctx.wn, ctx.mean, ctx.var, ctx.eps = wn, mean, var, float(eps)
-        ctx.affine = (weight is not None, bias is not None)
-        mean_t, var_t = torch.from_numpy(mean), torch.from_numpy(var)
-        ctx.mark_non_differentiable(mean_t, var_t)
-        return torch.from_numpy(y), mean_t, var_t
+        return (torch.from_numpy(y), *save_batch_stats(ctx, x, weight, bias, wn, mean, var, eps))
 
     @staticmethod
     @torch.autograd.function.once_differentiable
     def backward(ctx, gy, _gmean, _gvar):
-        (x,) = ctx.saved_tensors
-        xn = as_array(x)
-        gyn = as_array(gy.to(x.dtype))
-        n_ch = xn.shape[1]
-        dx = np.empty_like(xn)
-        dw = np.empty(n_ch)
-        db = np.empty(n_ch)
-        run_chunked(_backward_range, n_ch, (xn, gyn, ctx.wn, ctx.mean, ctx.var, ctx.eps, dx, dw, db,
-                                            np.empty(3, xn.dtype)))
+        x, xn, gyn, dx, dw, db = backward_buffers(ctx, gy)
+        run_chunked(_backward_range, xn.shape[1], (xn, gyn, ctx.wn, ctx.mean, ctx.var, ctx.eps, dx, dw, db,
+                                                   np.empty(3, xn.dtype)))
         return (torch.from_numpy(dx), *affine_grads(dw, db, ctx.affine, x.dtype), None)
 
 

@@ -42,9 +42,9 @@ import numba as nb
 import numpy as np
 import torch
 
-from .batch_norm import (BatchNorm2d, affine_arrays, affine_grads, batch_norm_train_ref, batch_stats_fast_ok,
-                         channel_mean_var)
-from .cpu_kernels import as_array, drop_stale_kernel_cache, run_chunked
+from .batch_norm import (BatchNorm2d, affine_arrays, affine_grads, backward_buffers, batch_norm_train_ref,
+                         batch_stats_fast_ok, channel_mean_var, save_batch_stats)
+from .cpu_kernels import drop_stale_kernel_cache, run_chunked
 from .pooling import max4, relu_out, relu_max_pool2d, relu_max_pool2d_ref
 
 __all__ = ["bn_relu_pool2d", "bn_relu_pool2d_ref", "BNReLUPool2d"]
@@ -172,25 +172,15 @@ class _BNReLUPoolCPU(torch.autograd.Function):
         mean = np.empty(n_ch)
         var = np.empty(n_ch)
         run_chunked(_forward_range, n_ch, (xn, xn.reshape(xn.shape[0], n_ch, -1), wn, bn, float(eps), out, pos, mean, var, np.empty(3, xn.dtype)))
-        ctx.save_for_backward(x)
-        ctx.pos, ctx.wn, ctx.mean, ctx.var, ctx.eps = pos, wn, mean, var, float(eps)
-        ctx.affine = (weight is not None, bias is not None)
-        mean_t, var_t = torch.from_numpy(mean), torch.from_numpy(var)
-        ctx.mark_non_differentiable(mean_t, var_t)
-        return torch.from_numpy(out), mean_t, var_t
+        ctx.pos = pos
+        return (torch.from_numpy(out), *save_batch_stats(ctx, x, weight, bias, wn, mean, var, eps))
 
     @staticmethod
     @torch.autograd.function.once_differentiable
     def backward(ctx, gy, _gmean, _gvar):
-        (x,) = ctx.saved_tensors
-        xn = as_array(x)
-        gyn = as_array(gy.to(x.dtype))
-        n_ch = xn.shape[1]
-        dx = np.empty_like(xn)
-        dw = np.empty(n_ch)
-        db = np.empty(n_ch)
-        run_chunked(_backward_range, n_ch, (xn, gyn, ctx.pos, ctx.wn, ctx.mean, ctx.var, ctx.eps, dx, dw, db,
-                                            np.empty(3, xn.dtype)))
+        x, xn, gyn, dx, dw, db = backward_buffers(ctx, gy)
+        run_chunked(_backward_range, xn.shape[1], (xn, gyn, ctx.pos, ctx.wn, ctx.mean, ctx.var, ctx.eps, dx, dw, db,
+                                                   np.empty(3, xn.dtype)))
         return (torch.from_numpy(dx), *affine_grads(dw, db, ctx.affine, x.dtype), None)
 
 
