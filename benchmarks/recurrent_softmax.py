@@ -5,8 +5,8 @@ PyTorch's loop and torch.rand, in one run.
    their RandMix copies, 384 features, temperature 0.1), median of ``--repeats``: without gradients
    (the first update's mask) and forward + backward (the mask update), with the largest relative
    difference of the output and the logit gradient.
-   Then the noise of one masker call: ``counter_random.gumbel_noise`` against torch.rand, clamp and
-   the two logs.
+   Then the noise of one masker call: ``counter_random.gumbel_noise`` (one pass) against torch.rand, clamp and
+   the two logs, and against the counter-based uniforms followed by PyTorch's in-place logs (the earlier form).
 2. With ``--fits``: one paper-recipe DDDG epoch on synthetic data of the paper's map size, with the
    fused pair and the counter-based noise, and with the twin and torch.rand's noise patched in (same
    seed; other noise draws, so other fits), and the largest window-score difference.
@@ -20,7 +20,7 @@ import torch
 from bench_common import median_ms, run_kernel_benchmark
 
 from scorelm.methods import dddg
-from scorelm.methods.counter_random import gumbel_noise
+from scorelm.methods.counter_random import gumbel_noise, uniform_open
 from scorelm.methods.recurrent_softmax import recurrent_gumbel_max, recurrent_gumbel_max_ref
 
 
@@ -54,7 +54,9 @@ def recurrence(repeats: int, batch: int) -> None:
         print(f"  {name:34s} {tf:8.1f}  {tt:8.1f}  {tt / tf:6.2f}x" + ("   " + ", ".join(f"{d:.1e}" for d in diffs) if i else ""))
     shape = (256, batch, 384)
     tf, tt = median_ms(lambda: gumbel_noise(shape), repeats), median_ms(lambda: torch_gumbel(shape), repeats)
-    print(f"noise {shape}: counter-based {tf:.1f} ms, torch.rand {tt:.1f} ms ({tt / tf:.2f}x)")
+    tu = median_ms(lambda: uniform_open(shape).log_().neg_().log_().neg_(), repeats)
+    print(f"noise {shape}: counter-based, one pass {tf:.1f} ms; torch.rand {tt:.1f} ms ({tt / tf:.2f}x); "
+          f"counter-based uniforms then PyTorch's logs {tu:.1f} ms ({tu / tf:.2f}x)")
 
 
 def main() -> None:

@@ -23,7 +23,8 @@ import numpy as np
 from latency import timed
 
 from scorelm.methods.score.gated_scan import gated_selective_scan, gated_selective_scan_ref
-from scorelm.methods.score.scan import _exp_f32, selective_scan, selective_scan_ref
+from scorelm.methods.fast_math import exp_f32 as _exp_f32
+from scorelm.methods.score.scan import selective_scan, selective_scan_ref
 
 
 def make_inputs(batch: int, length: int, d_inner: int, d_state: int, seed: int = 0):

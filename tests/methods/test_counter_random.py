@@ -59,11 +59,42 @@ def test_gumbel_noise_has_the_gumbel_mean_and_variance_and_is_finite():
     assert abs(float(g.var()) - math.pi ** 2 / 6) < 0.03
 
 
+@pytest.mark.parametrize("dtype, tol", [(torch.float32, 2e-6), (torch.float64, 1e-13)])
+def test_gumbel_draws_are_minus_log_minus_log_of_the_same_seeds_uniforms_extremes_included(dtype, tol):
+    torch.manual_seed(4)
+    g = gumbel_noise((40, 3000), dtype)
+    torch.manual_seed(4)
+    u = uniform_open((40, 3000), dtype).double()
+    assert g.dtype == dtype
+    torch.testing.assert_close(g.double(), -torch.log(-torch.log(u)), rtol=tol, atol=tol)
+    extremes = np.float32([unit_interval.py_func(np.uint32(h)) for h in (0, 0xFFFFFFFF)])   # the grid's two ends
+    exact = -np.log(-np.log(extremes.astype(np.float64)))
+    np.testing.assert_allclose(_minus_log_minus_log(extremes), exact, rtol=2e-6)
+
+
+def _minus_log_minus_log(u: np.ndarray) -> np.ndarray:
+    """The Gumbel transform as the kernels compute it (fast_math.log_f32 twice), for float32 u."""
+    import numba as nb
+
+    from scorelm.methods.fast_math import log_f32
+
+    @nb.njit(fastmath=True, error_model="numpy")
+    def apply(x, out):
+        for i in range(x.shape[0]):
+            out[i] = -log_f32(-log_f32(x[i]))
+
+    out = np.empty_like(u)
+    apply(u, out)
+    return out
+
+
+@pytest.mark.parametrize("draw", [uniform_open, gumbel_noise])
 @pytest.mark.parametrize("shape, dtype", [((), torch.float32), ((3, -1), torch.float32), ((3, 4), torch.int32)])
-def test_bad_shapes_and_dtypes_are_refused(shape, dtype):
-    with pytest.raises(ValueError, match="uniform_open"):
-        uniform_open(shape, dtype)
+def test_bad_shapes_and_dtypes_are_refused(draw, shape, dtype):
+    with pytest.raises(ValueError, match=draw.__name__):
+        draw(shape, dtype)
 
 
 def test_empty_shapes_give_empty_tensors():
     assert uniform_open((0, 5)).shape == (0, 5) and uniform_open((4, 0)).shape == (4, 0)
+    assert gumbel_noise((0, 5)).shape == (0, 5) and gumbel_noise((4, 0)).shape == (4, 0)

@@ -17,8 +17,9 @@
   helper makes those kernels compile afresh.
 
 Users: the selective scans of SCORE and RadrNet-DS-CI (``score/scan.py``, ``score/gated_scan.py``)
-and the competitors' fused layers (``pooling.py``, ``batch_norm.py``, ``pair_filter.py``,
-``dropout.py``).
+and the competitors' fused layers (``pooling.py``, ``batch_norm.py``, ``bn_relu_pool.py``,
+``pair_filter.py``, ``dropout.py``, ``recurrent_softmax.py``, ``counter_random.py``). Their float32
+exponential and logarithm live in ``fast_math.py``.
 """
 from __future__ import annotations
 

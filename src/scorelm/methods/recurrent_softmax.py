@@ -10,7 +10,7 @@ Why: DDDG's masker (upstream k = 256 samples, B = 80 rows of K = 384 features at
 runs twice per update, once with gradients, as 256 steps of four small tensor operations each
 and twice that many in the backward: about a quarter of a paper-recipe DDDG update on one core,
 almost all of it per-operation overhead. Here each row runs its k steps in one loop over K values
-(the exponential is ``score.scan``'s vectorised one), keeping the k soft samples (k x B x K values,
+(the exponential is ``fast_math``'s vectorised one), keeping the k soft samples (k x B x K values,
 31 MB at the paper's sizes), and the backward walks the steps in reverse
 with PyTorch's rules: the softmax's p (g - <g, p>), and ``torch.maximum``'s split of the gradient
 (all of it to the larger argument, half to each where they are equal, which happens often here:
@@ -33,15 +33,15 @@ import numpy as np
 import torch
 
 from .cpu_kernels import as_array, cpu_float, drop_stale_kernel_cache, run_chunked
-from .score.scan import _exp
+from .fast_math import exp as _exp
 
 __all__ = ["recurrent_gumbel_max", "recurrent_gumbel_max_ref"]
 
 # sums and maxima may be reassociated (vectorised); NaN and infinity are not assumed away
 _FLAGS = {"reassoc", "contract", "arcp", "nsz"}
 
-# the kernels inline scan.py's exponential (see cpu_kernels.drop_stale_kernel_cache)
-drop_stale_kernel_cache(__file__, Path(__file__).with_name("score") / "scan.py")
+# the kernels inline fast_math.py's exponential (see cpu_kernels.drop_stale_kernel_cache)
+drop_stale_kernel_cache(__file__, Path(__file__).with_name("fast_math.py"))
 
 
 def recurrent_gumbel_max_ref(logits: torch.Tensor, noise: torch.Tensor, tau: float) -> torch.Tensor:

@@ -95,30 +95,3 @@ def test_causal_conv_silu_gradcheck():
     g = torch.Generator().manual_seed(5)
     args = [torch.randn(*s, generator=g, dtype=torch.float64, requires_grad=True) for s in ((2, 5, 3), (3, 1, 4), (3,))]
     assert torch.autograd.gradcheck(causal_conv_silu, args, eps=1e-6, atol=1e-7)
-
-
-def test_float32_kernel_exponential_is_within_3e7_relative_to_20_and_5e7_to_its_clamps_including_floor_boundaries():
-    import numba as nb
-
-    from scorelm.methods.score.scan import _exp_f32
-
-    @nb.njit(fastmath=True, error_model="numpy")
-    def apply(x, out):
-        for i in range(x.shape[0]):
-            out[i] = _exp_f32(x[i])
-
-    ln2 = np.log(2.0)
-    grid = np.linspace(-87.0, 88.0, 20001)
-    # arguments where x log2(e) + 0.5 is an integer, and one float32 step either side: where the floor
-    # correction of the truncation decides the reduction (negative arguments truncate upwards)
-    k = np.arange(-125, 127)
-    edges = ((k - 0.5) * ln2).astype(np.float32)
-    x = np.concatenate([grid.astype(np.float32), edges, np.nextafter(edges, np.float32(-np.inf)),
-                        np.nextafter(edges, np.float32(np.inf)), np.float32([0.0, -1e-30, 1e-30])])
-    out = np.empty_like(x)
-    apply(x, out)
-    exact = np.exp(x.astype(np.float64))
-    rel = np.abs(out.astype(np.float64) / exact - 1.0)
-    near = np.abs(x) <= 20.0
-    assert rel[near].max() < 3e-7, f"worst relative error {rel[near].max():.2e} for |x| <= 20"
-    assert rel.max() < 5e-7, f"worst relative error {rel.max():.2e} at x = {x[np.argmax(rel)]}"

@@ -61,7 +61,8 @@ __all__ = ["gated_selective_scan", "gated_selective_scan_ref"]
 
 
 # these kernels inline helpers of scan.py and read cpu_kernels.CHUNK (see cpu_kernels.drop_stale_kernel_cache)
-drop_stale_kernel_cache(__file__, Path(__file__).with_name("scan.py"), Path(__file__).parents[1] / "cpu_kernels.py")
+drop_stale_kernel_cache(__file__, Path(__file__).with_name("scan.py"), Path(__file__).parents[1] / "cpu_kernels.py",
+                        Path(__file__).parents[1] / "fast_math.py")
 
 
 def _check_gate_shapes(u, dt_low, dt_weight, dt_bias, A, B, C, D, z) -> None:

@@ -24,10 +24,10 @@ with ``B_t, C_t`` shared over inner channels. Shapes (all one floating dtype):
   out (d_state, d_inner) so that the inner loop runs over contiguous channels (vectorised,
   no horizontal sums); the backward recomputes the forward states of one sequence into a
   small buffer (L x d_state x d_inner, 256 KiB at paper sizes) instead of storing
-  (batch, L, d_inner, d_state) tensors between passes. In float32 the kernels use a
-  vectorisable exponential (Cody-Waite reduction + degree-6 polynomial, relative error
-  below 3e-7 for |x| <= 20 and below 5e-7 over its clamp range [-87, 88]); float64 uses
-  ``math.exp``. The kernels are compiled with numba's ``numpy`` error model: its
+  (batch, L, d_inner, d_state) tensors between passes. In float32 the kernels use
+  ``fast_math``'s vectorisable exponential (Cody-Waite reduction + degree-6 polynomial,
+  relative error below 3e-7 for |x| <= 20 and below 5e-7 over its clamp range [-87, 88]);
+  float64 uses ``math.exp``. The kernels are compiled with numba's ``numpy`` error model: its
   default ``python`` model checks every float division for zero, which
   keeps loops with a sigmoid from vectorising (about 10x slower), and the exponential
   takes its floor by integer truncation rather than a libm call for the same reason.
@@ -42,15 +42,15 @@ with libm ``expf`` was ~3.5x slower in the forward; precomputing exp(Delta A) as
 vectorised torch tensor costs more than the whole fused forward and needs
 (batch, L, d_inner, d_state) buffers; the fused kernel is >100x faster than the reference
 twin forward + backward (``benchmarks/scan.py``). The exponential's integer steps must stay
-int32 (see ``_exp_f32``): with one int64 intermediate the exponential alone cost 4.5 cycles
+int32 (see ``fast_math.exp_f32``): with one int64 intermediate the exponential alone cost 4.5 cycles
 per value instead of 1.6, and this forward took 107 ms instead of 46 ms (AMD EPYC, AVX2).
 
 numba caches each kernel beside the module that defines it and checks only that module's
-source, so ``gated_scan``'s kernels, which inline helpers from here (``_exp_f32``,
-``state_step``, ``_sigmoid``), would keep stale machine code after an edit here;
-``gated_scan`` removes their cache indexes when this file is newer
-(``cpu_kernels.drop_stale_kernel_cache``), and this module does the same for its own kernels,
-which read ``cpu_kernels.CHUNK``.
+source, so ``gated_scan``'s kernels, which inline helpers from here (``state_step``,
+``_sigmoid``), would keep stale machine code after an edit here; ``gated_scan`` removes their
+cache indexes when this file is newer (``cpu_kernels.drop_stale_kernel_cache``), and this
+module does the same for its own kernels, which read ``cpu_kernels.CHUNK`` and inline
+``fast_math``'s exponential.
 
 The SCORE mixer calls ``gated_scan.gated_selective_scan``, which fuses the Delta projection
 and the output gate into these kernels; ``selective_scan`` serves RadrNet-DS-CI's blocks.
@@ -68,11 +68,11 @@ import numba as nb
 import numpy as np
 import torch
 import torch.nn.functional as F
-from llvmlite import ir
 from numba import types
-from numba.extending import intrinsic, overload
+from numba.extending import overload
 
 from ..cpu_kernels import CHUNK, as_array, chunk_partials, drop_stale_kernel_cache, run_chunked, sum_partials
+from ..fast_math import exp as _exp, exp_f32 as _exp_f32
 
 try:  # optional CUDA kernels (soft import)
     from mamba_ssm.ops.selective_scan_interface import selective_scan_fn as _mamba_scan_fn
@@ -81,8 +81,8 @@ except Exception:  # pragma: no cover - depends on the installation
 
 __all__ = ["selective_scan", "selective_scan_ref", "causal_conv_silu", "causal_conv_silu_ref", "check_scan_shapes", "has_mamba_cuda"]
 
-# the kernels below read ``cpu_kernels.CHUNK`` as a compile-time constant
-drop_stale_kernel_cache(__file__, Path(__file__).parents[1] / "cpu_kernels.py")
+# the kernels below read ``cpu_kernels.CHUNK`` as a compile-time constant and inline ``fast_math``'s exponential
+drop_stale_kernel_cache(__file__, Path(__file__).parents[1] / "cpu_kernels.py", Path(__file__).parents[1] / "fast_math.py")
 
 
 def has_mamba_cuda() -> bool:
@@ -127,52 +127,6 @@ def selective_scan_ref(u: torch.Tensor, delta: torch.Tensor, A: torch.Tensor, B:
 # ----------------------------------------------------------------------------------------
 # numba kernels
 # ----------------------------------------------------------------------------------------
-@intrinsic
-def _i32_as_f32(typingctx, x):
-    """Reinterpret the bits of an int32 as a float32 (LLVM bitcast; vectorises)."""
-    sig = types.float32(types.int32)
-
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], ir.FloatType())
-
-    return sig, codegen
-
-
-@nb.njit(inline="always", fastmath=True, error_model="numpy")
-def _exp_f32(x):
-    """exp(x) in float32: x = k ln2 + r, |r| <= ln2/2, exp(r) by a degree-6 polynomial."""
-    x = min(max(x, np.float32(-87.0)), np.float32(88.0))
-    v = x * np.float32(1.4426950408889634) + np.float32(0.5)
-    # Truncation, then floor(v) = ki - (ki > v) (no libm call). Every integer step is wrapped in
-    # np.int32: numba types int32 - int32 as int64, and int64 -> float32 has no packed AVX2
-    # conversion, so an unwrapped step made LLVM convert lane by lane (2.7x slower exponential,
-    # same bits).
-    ki = np.int32(v)
-    ki = np.int32(ki - np.int32(np.float32(ki) > v))
-    k = np.float32(ki)
-    r = x - k * np.float32(0.693145751953125) - k * np.float32(1.428606765330187e-06)
-    p = np.float32(1.0 / 720.0)
-    p = p * r + np.float32(1.0 / 120.0)
-    p = p * r + np.float32(1.0 / 24.0)
-    p = p * r + np.float32(1.0 / 6.0)
-    p = p * r + np.float32(0.5)
-    p = p * r + np.float32(1.0)
-    p = p * r + np.float32(1.0)
-    return p * _i32_as_f32(np.int32(np.int32(ki + np.int32(127)) << np.int32(23)))
-
-
-def _exp(x):
-    """Type-dispatched exponential for the kernels (float32: polynomial, float64: libm)."""
-    return math.exp(x)
-
-
-@overload(_exp, inline="always")
-def _exp_overload(x):
-    if isinstance(x, types.Float) and x.bitwidth == 32:
-        return lambda x: _exp_f32(x)
-    return lambda x: math.exp(x)
-
-
 @nb.njit(inline="always", fastmath=True, error_model="numpy")
 def state_step(s, AT, B, C, b, t, dt, dtu, yt):
     """One loop of eqs. (2)-(3) for sequence b: s (n, i) <- exp(dt A) s + dtu B_t, then yt (i,) += C_t . s.
