@@ -98,25 +98,23 @@ def log_f32(x):
     return k * np.float32(0.693145751953125) + (s * p + k * np.float32(1.428606765330187e-06))
 
 
-def exp(x):
-    """Type-dispatched exponential for the kernels (float32: polynomial, float64: libm)."""
-    return math.exp(x)
+def _float_dispatch(name: str, f32, libm, doc: str):
+    """A function for kernels compiled in float32 and float64 alike: ``f32`` on float32 arguments, ``libm`` otherwise."""
+    def fn(x):
+        return libm(x)
+
+    @overload(fn, inline="always")
+    def _overload(x):
+        if isinstance(x, types.Float) and x.bitwidth == 32:
+            return lambda x: f32(x)
+        return lambda x: libm(x)
+
+    fn.__name__ = fn.__qualname__ = name
+    fn.__doc__ = doc
+    return fn
 
 
-@overload(exp, inline="always")
-def _exp_overload(x):
-    if isinstance(x, types.Float) and x.bitwidth == 32:
-        return lambda x: exp_f32(x)
-    return lambda x: math.exp(x)
-
-
-def log(x):
-    """Type-dispatched logarithm for the kernels (float32: polynomial, positive normal x; float64: libm)."""
-    return math.log(x)
-
-
-@overload(log, inline="always")
-def _log_overload(x):
-    if isinstance(x, types.Float) and x.bitwidth == 32:
-        return lambda x: log_f32(x)
-    return lambda x: math.log(x)
+exp = _float_dispatch("exp", exp_f32, math.exp,
+                      "Type-dispatched exponential for the kernels (float32: polynomial, float64: libm).")
+log = _float_dispatch("log", log_f32, math.log,
+                      "Type-dispatched logarithm for the kernels (float32: polynomial, positive normal x; float64: libm).")
