@@ -63,3 +63,14 @@ def test_the_section_lists_every_machine_of_one_sides_records_with_its_job_count
     (line,) = [ln for ln in md.splitlines() if ln.startswith("- new data identity bb")]
     assert "numba znver2 (1 job)" in line and "numba znver3 (2 jobs)" in line
     assert "- reference data identity aa: machine not recorded (3 jobs)" in md
+
+
+def test_skipped_jobs_on_either_side_are_left_out_of_the_comparison():
+    from scorelm.protocol.replay import replay_rows
+
+    done = {"key": "k", "method_label": "m", "job": {"profile": "ci", "seed": 0, "target": "vibration1"},
+            "horizons": {"10": {"truth": [1, 1], "pred": [1, 2], "recording": ["vibration1"] * 2,
+                                "scores": [[0.0] * 4, [0.0] * 4]}}}
+    skipped = {"key": "k", "method_label": "m", "job": done["job"], "skipped": "fold has too few windows"}
+    jobs, rows = replay_rows([(skipped, done), (done, skipped), (skipped, skipped)])
+    assert jobs == [] and rows == []

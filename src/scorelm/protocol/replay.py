@@ -67,7 +67,9 @@ def replay_rows(pairs: list[tuple[dict, dict]], horizon: str = "10") -> tuple[li
     (percentage points), the mean window agreement (%), how many jobs repeat every decision, the
     largest window-score change, and whether the two sides ran on the same token stores.
     """
-    jobs = [compare_job(n, r, horizon) for n, r in pairs if horizon in n["horizons"] and horizon in r["horizons"]]
+    # a skipped job (a label budget the fold cannot fill) has no horizons: nothing to compare
+    jobs = [compare_job(n, r, horizon) for n, r in pairs
+            if horizon in n.get("horizons", {}) and horizon in r.get("horizons", {})]
     groups: dict[tuple, list[dict]] = defaultdict(list)
     for j in jobs:
         groups[(j["method"], j["profile"])].append(j)
