@@ -74,3 +74,18 @@ def test_skipped_jobs_on_either_side_are_left_out_of_the_comparison():
     skipped = {"key": "k", "method_label": "m", "job": done["job"], "skipped": "fold has too few windows"}
     jobs, rows = replay_rows([(skipped, done), (done, skipped), (skipped, skipped)])
     assert jobs == [] and rows == []
+
+
+def test_a_job_key_of_another_profile_in_the_reference_is_not_a_replay(tmp_path, make_frameset):
+    import json
+
+    from scorelm.protocol.replay import paired_records
+
+    ref = _run(tmp_path, "first", make_frameset())
+    new = _run(tmp_path, "again", make_frameset())
+    path = sorted((ref / "jobs").glob("*.json"))[0]
+    rec = json.loads(path.read_text())
+    rec["job"]["profile"] = "quick"                      # the same key, another recipe
+    path.write_text(json.dumps(rec))
+    pairs = paired_records(new, ref)
+    assert len(pairs) == len(TARGETS) - 1 and all(n["job"]["profile"] == r["job"]["profile"] for n, r in pairs)

@@ -25,8 +25,10 @@ PCT = 100.0
 
 
 def paired_records(new_dir: Path, reference_dir: Path) -> list[tuple[dict, dict]]:
-    """(new, reference) records of every done job key the two runs share, in key order.
+    """(new, reference) records of every done job key the two runs share with the same profile, in key order.
 
+    Job keys leave the profile out, so one key can name a quick-profile job in one archive and a
+    paper-profile job in the other: those are other recipes, not a replay, and are left out.
     Only the reference files of the new run's keys are read, so an archive of thousands of
     records costs what the new run holds.
     """
@@ -36,7 +38,7 @@ def paired_records(new_dir: Path, reference_dir: Path) -> list[tuple[dict, dict]
         if found is None:
             continue
         ref = read_record(found)
-        if ref.get("done"):
+        if ref.get("done") and ref.get("job", {}).get("profile") == rec.get("job", {}).get("profile"):
             pairs.append((rec, ref))
     return pairs
 
