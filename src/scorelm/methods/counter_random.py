@@ -14,7 +14,7 @@ would give for the same seed: the same distribution, not the same values.
 
 Why: ``torch.rand`` on CPU costs about 5.8 ns per float32 value (45.6 ms for DDDG's masker noise,
 256 x 80 x 384 values, drawn twice per paper-recipe update), the hash about 0.3 ns. The Gumbel draws
-of one such call took 10.4 ms in one pass against 23.1 ms for the uniform pass followed by PyTorch's
+of one such call took 11.0 ms in one pass against 23.5 ms for the uniform pass followed by PyTorch's
 in-place logs and negations (one AMD EPYC core, ``benchmarks/recurrent_softmax.py``). Tested: range,
 moments, no correlation between neighbouring draws, determinism, thread independence, and the
 Gumbel draws against -log(-log(u)) of the same uniforms.
