@@ -58,15 +58,25 @@ def unit_interval(h):
     return ((h >> _U(9)) + 0.5) * 2.0 ** -23
 
 
+@nb.njit(inline="always")
+def row_key(seed, r):
+    """The counter key of row r: mix32(seed + r GOLDEN)."""
+    return mix32(_U(_U(seed) + _U(r) * _U(GOLDEN)))
+
+
+@nb.njit(inline="always")
+def draw(key, j):
+    """Value j of the row with ``key``: unit_interval(mix32(key + j)) (float64)."""
+    return unit_interval(mix32(_U(key + _U(j))))
+
+
 @nb.njit(fastmath=True, cache=True, nogil=True)
 def _uniform_range(seed, out, r0, r1):
-    """out (R, M) <- unit_interval(h), h = mix32(mix32(seed + r GOLDEN) + j), rows [r0, r1)."""
-    n = out.shape[1]
+    """out (R, M) <- draw(row_key(seed, r), j), rows [r0, r1)."""
     for r in range(r0, r1):
-        key = mix32(_U(_U(seed) + _U(r) * _U(GOLDEN)))
-        o = out[r]
-        for j in range(n):
-            o[j] = unit_interval(mix32(_U(key + _U(j))))
+        key, o = row_key(seed, r), out[r]
+        for j in range(out.shape[1]):
+            o[j] = draw(key, j)
 
 
 def uniform_open(shape: tuple, dtype: torch.dtype = torch.float32) -> torch.Tensor:
@@ -88,14 +98,11 @@ def _in_dtype_of_overload(x, arr):
 
 @nb.njit(fastmath=True, cache=True, nogil=True, error_model="numpy")
 def _gumbel_range(seed, out, r0, r1):
-    """out (R, M) <- -log(-log(u)), u = unit_interval(h) in out's float type, h as in ``_uniform_range``; rows [r0, r1)."""
-    n = out.shape[1]
+    """out (R, M) <- -log(-log(u)), u = draw(row_key(seed, r), j) in out's float type, rows [r0, r1)."""
     for r in range(r0, r1):
-        key = mix32(_U(_U(seed) + _U(r) * _U(GOLDEN)))
-        o = out[r]
-        for j in range(n):
-            u = _in_dtype_of(unit_interval(mix32(_U(key + _U(j)))), out)     # exact in float32
-            o[j] = -log(-log(u))
+        key, o = row_key(seed, r), out[r]
+        for j in range(out.shape[1]):
+            o[j] = -log(-log(_in_dtype_of(draw(key, j), out)))     # u exact in float32
 
 
 def _draw(kernel, name: str, shape: tuple, dtype: torch.dtype) -> torch.Tensor:

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .counter_random import GOLDEN, mix32
+from .counter_random import mix32, row_key
 from .cpu_kernels import as_array, cpu_float, drop_stale_kernel_cache, run_chunked
 
 __all__ = ["Dropout", "fused_dropout"]
@@ -51,7 +51,7 @@ def _forward_range(x, threshold, scale, seed, out, keep, b0, b1):
     """
     n = x.shape[1]
     for b in range(b0, b1):
-        key = mix32(_U(_U(seed) + _U(b) * _U(GOLDEN)))
+        key = row_key(seed, b)
         xr = x[b]
         o = out[b]
         k = keep[b]
