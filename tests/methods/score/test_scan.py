@@ -1,3 +1,7 @@
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 import torch
@@ -95,3 +99,39 @@ def test_causal_conv_silu_gradcheck():
     g = torch.Generator().manual_seed(5)
     args = [torch.randn(*s, generator=g, dtype=torch.float64, requires_grad=True) for s in ((2, 5, 3), (3, 1, 4), (3,))]
     assert torch.autograd.gradcheck(causal_conv_silu, args, eps=1e-6, atol=1e-7)
+
+
+_FINGERPRINT = """
+import hashlib, torch
+from scorelm.methods.score.scan import causal_conv_silu, selective_scan
+torch.set_num_threads(1)
+digest = hashlib.sha1()
+g = torch.Generator().manual_seed(3)
+ins = [torch.randn(24, 64, 64, generator=g), torch.rand(24, 64, 64, generator=g) * 0.5 + 0.01,
+       -torch.rand(64, 16, generator=g) * 3 - 0.1, torch.randn(24, 64, 16, generator=g),
+       torch.randn(24, 64, 16, generator=g), torch.randn(64, generator=g)]
+ins = [t.requires_grad_() for t in ins]
+y = selective_scan(*ins)
+y.backward(torch.randn(y.shape, generator=torch.Generator().manual_seed(4)))
+g = torch.Generator().manual_seed(5)
+x, w, b = (torch.randn(s, generator=g).requires_grad_() for s in ((24, 64, 64), (64, 1, 4), (64,)))
+z = causal_conv_silu(x, w, b)
+z.backward(torch.randn(z.shape, generator=g))
+for t in (y, z, *(t.grad for t in (*ins, x, w, b))):
+    digest.update(t.detach().numpy().tobytes())
+print(digest.hexdigest())
+"""
+
+
+def test_fast_scan_and_conv_bits_do_not_depend_on_whether_numba_compiled_or_loaded_its_cache(tmp_path):
+    """First compile into an empty cache, a run that loads that cache, and an uncached run agree bit for bit."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba"), "OMP_NUM_THREADS": "1"}
+    runs = {}
+    for mode in ("compile", "load", "uncached"):
+        run_env = {**env, **({"NUMBA_DISABLE_CACHING": "1"} if mode == "uncached" else {})}
+        out = subprocess.run([sys.executable, "-c", _FINGERPRINT], env=run_env, capture_output=True, text=True,
+                             timeout=600)
+        assert out.returncode == 0, out.stderr[-2000:]
+        runs[mode] = out.stdout.strip()
+    assert any((tmp_path / "numba").rglob("*.nbi")), "the first run should have written a cache"
+    assert runs["compile"] == runs["load"] == runs["uncached"], runs

@@ -52,6 +52,15 @@ cache indexes when this file is newer (``cpu_kernels.drop_stale_kernel_cache``),
 module does the same for its own kernels, which read ``cpu_kernels.CHUNK`` and inline
 ``fast_math``'s exponential.
 
+Per-sequence helpers (``_forward_seq``, ``_backward_seq``, ``_pad_sequence``) are inlined
+into the cached range kernels (``inline="always"``), never compiled as cached functions of
+their own: with the backward helper cached separately, the first run after a cache
+invalidation gave dDelta and dA bits (up to 2.9e-6 apart on values up to 35) that differed
+from every run that loaded the cache or ran with ``NUMBA_DISABLE_CACHING=1``, so a fit's
+rounding depended on whether it compiled. Inlined, all three compile paths give the same
+bits (tested); timing is unchanged (51.8-55.5 against 53.6-54.0 ms median for 256 x 64 x 64
+x 16 forward + backward, one core).
+
 The SCORE mixer calls ``gated_scan.gated_selective_scan``, which fuses the Delta projection
 and the output gate into these kernels; ``selective_scan`` serves RadrNet-DS-CI's blocks.
 
@@ -144,7 +153,7 @@ def state_step(s, AT, B, C, b, t, dt, dtu, yt):
             yt[i] += cn * v
 
 
-@nb.njit(fastmath=True, error_model="numpy", cache=True)
+@nb.njit(inline="always", fastmath=True, error_model="numpy")
 def _forward_seq(u, delta, AT, B, C, D, y, b, s, dtu):
     """Forward of sequence b; s (n, i) and dtu (i,) are scratch."""
     length, d_inner = u.shape[1], u.shape[2]
@@ -168,7 +177,7 @@ def _forward_range(u, delta, AT, B, C, D, y, b0, b1):
         _forward_seq(u, delta, AT, B, C, D, y, b, s, dtu)
 
 
-@nb.njit(fastmath=True, error_model="numpy", cache=True)
+@nb.njit(inline="always", fastmath=True, error_model="numpy")
 def _backward_seq(u, delta, AT, B, C, D, gy, du, ddelta, dAT_acc, dB, dC, dD_acc, b, S, E, h, dtu, ddt, dut):
     """Reverse-time backward of sequence b; adds its dA (n, i) and dD (i,) into the accumulators.
 
@@ -316,7 +325,7 @@ def _sigmoid_overload(x):
     return lambda x: 1.0 / (1.0 + math.exp(-x))
 
 
-@nb.njit(fastmath=True, error_model="numpy", cache=True)
+@nb.njit(inline="always", fastmath=True, error_model="numpy")
 def _pad_sequence(x, b, xp):
     """xp (L + K - 1, i) = sequence b of x with K - 1 leading zero loops (the causal padding)."""
     pad = xp.shape[0] - x.shape[1]
