@@ -90,3 +90,36 @@ def test_kernel_cache_indexes_older_than_any_helper_module_are_dropped_and_newer
     assert sorted(drop_stale_kernel_cache(module, helper, other_helper)) == [between]
     assert fresh.exists() and other.exists()
     assert drop_stale_kernel_cache(module, tmp_path / "missing.py") == []
+
+
+def _module_kernels():
+    """Every numba dispatcher defined at module level anywhere in scorelm: (qualified name, dispatcher)."""
+    import importlib
+    import pkgutil
+
+    import scorelm
+    from numba.core.registry import CPUDispatcher
+
+    found = []
+    for info in pkgutil.walk_packages(scorelm.__path__, "scorelm."):
+        module = importlib.import_module(info.name)
+        for name, obj in vars(module).items():
+            if isinstance(obj, CPUDispatcher) and obj.py_func.__module__ == module.__name__:
+                found.append((f"{module.__name__}.{name}", obj))
+    return found
+
+
+def test_every_cached_numba_kernel_is_a_gil_free_entry_point_and_every_other_one_is_inlined():
+    """A helper compiled and cached on its own made the caller's bits depend on whether numba compiled
+    or loaded its cache (the plain scan's backward did); helpers are inlined into the cached kernels."""
+    from numba.core.caching import NullCache
+
+    kernels = _module_kernels()
+    assert len(kernels) > 20
+    for name, kernel in kernels:
+        cached = not isinstance(kernel._cache, NullCache)
+        if cached:
+            assert kernel.targetoptions.get("nogil"), f"{name}: a cached kernel should be a nogil entry point"
+            assert kernel.targetoptions.get("inline", "never") == "never", name
+        else:
+            assert kernel.targetoptions.get("inline") == "always", f"{name}: an uncached helper should be inline='always'"
