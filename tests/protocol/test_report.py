@@ -280,3 +280,9 @@ def test_the_report_says_which_code_computed_each_rows_records(tmp_path):
                rec("rdcnn", None), rec("score", {"commit": "unknown", "modified": None}), rec("score", {"commit": a})]
     assert code_lines(records) == ["- rdcnn: aaaaaaaa x1, bbbbbbbb (modified) x1, not recorded x1",
                                    "- score: aaaaaaaa x1, unknown x1"]
+
+
+def test_a_derived_setting_that_differs_is_printed_too_dddg_quick_has_no_warm_up_epoch():
+    devs = recipe_deviations([_record("dddg", "dddg", "quick")])["dddg (quick)"]
+    assert "warmup_epochs: 0 (paper 41)" in devs
+    assert any(d.startswith("epochs: 2 (paper 100)") for d in devs)

@@ -242,6 +242,10 @@ class DDDGConfig:
     def warmup_epochs(self) -> int:
         return int(self.warmup_fraction * self.epochs)
 
+    def derived_settings(self) -> dict[str, Any]:
+        """Settings that follow from the fields (the report prints them among a profile's deviations)."""
+        return {"warmup_epochs": self.warmup_epochs}
+
     @classmethod
     def for_profile(cls, name: str, **overrides: Any) -> "DDDGConfig":
         """"paper": 100 epochs; "quick": 2 epochs (no warm-up epoch: int(0.41 * 2) = 0), since one

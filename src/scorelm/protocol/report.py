@@ -189,8 +189,9 @@ def _flat(d: dict, prefix: str = "") -> dict:
 def recipe_deviations(records: list[dict]) -> dict[str, list[str]]:
     """Per method label run at a non-paper profile: every setting that differs from its paper recipe.
 
-    Recomputed from the registry (``config`` dataclasses of the profile used and of ``paper``), so
-    every reduced profile's deviations are printed next to the numbers it produced.
+    Recomputed from the registry (``config`` dataclasses of the profile used and of ``paper``, with
+    the settings a config derives from its fields, ``derived_settings()``, such as DDDG's warm-up
+    epochs), so every reduced profile's deviations are printed next to the numbers it produced.
     """
     from dataclasses import asdict, is_dataclass
 
@@ -210,7 +211,7 @@ def recipe_deviations(records: list[dict]) -> dict[str, list[str]]:
             continue                          # a method the registry no longer knows, or bad overrides
         if not all(is_dataclass(c) for c in cfg.values()):
             continue
-        a, b = _flat(asdict(cfg[profile])), _flat(asdict(cfg["paper"]))
+        a, b = (_flat({**asdict(c), **getattr(c, "derived_settings", dict)()}) for c in (cfg[profile], cfg["paper"]))
         diffs = [f"{k}: {a[k]!r} (paper {b.get(k)!r})" for k in sorted(a) if a[k] != b.get(k)]
         out[f"{label} ({profile})"] = diffs
     return out
