@@ -65,9 +65,15 @@ def row_key(seed, r):
 
 
 @nb.njit(inline="always")
+def value_hash(key, j):
+    """The 32-bit hash of value j of the row with ``key``: mix32(key + j) (uint32)."""
+    return mix32(_U(key + _U(j)))
+
+
+@nb.njit(inline="always")
 def draw(key, j):
-    """Value j of the row with ``key``: unit_interval(mix32(key + j)) (float64)."""
-    return unit_interval(mix32(_U(key + _U(j))))
+    """Value j of the row with ``key``: unit_interval(value_hash(key, j)) (float64)."""
+    return unit_interval(value_hash(key, j))
 
 
 @nb.njit(fastmath=True, cache=True, nogil=True)

@@ -31,15 +31,12 @@ import numpy as np
 import torch
 from torch import nn
 
-from .counter_random import mix32, row_key
+from .counter_random import row_key, value_hash
 from .cpu_kernels import as_array, cpu_float, drop_stale_kernel_cache, run_chunked
 
 __all__ = ["Dropout", "fused_dropout"]
 
-
-_U = np.uint32
-
-# the kernel inlines counter_random.mix32 (see cpu_kernels.drop_stale_kernel_cache)
+# the kernel inlines counter_random's row_key and value_hash (see cpu_kernels.drop_stale_kernel_cache)
 drop_stale_kernel_cache(__file__, Path(__file__).with_name("counter_random.py"))
 
 
@@ -56,7 +53,7 @@ def _forward_range(x, threshold, scale, seed, out, keep, b0, b1):
         o = out[b]
         k = keep[b]
         for j in range(n):
-            kept = mix32(_U(key + _U(j))) >= threshold
+            kept = value_hash(key, j) >= threshold
             k[j] = kept
             o[j] = xr[j] * scale if kept else xr[j] * 0
 
