@@ -48,7 +48,7 @@ from .batch_norm import InstanceNorm1d
 from .common import N_CLASSES, RDStandardizer, count_params, seed_everything
 from .pooling import ReLUMaxPool1d
 from .registry import register
-from .windowed import AdversarialWindowTraining, RDSequenceMethod, TrainingWindows, training_windows, window_mean
+from .windowed import RDSequenceMethod, TrainingWindows, training_windows, window_mean
 
 
 # Paper input size: one map per receiving device, all loops, range bins 8..127 of the
@@ -287,15 +287,8 @@ class BDC(RDSequenceMethod):
                 h2 = nets.second.stages[0](x)
             return coral_gram(h1.flatten(1), nets.perturbation(h2).flatten(1))
 
-        training = AdversarialWindowTraining(nets, nets.perturbation, cfg.lr, cfg.weight_decay, "BDC")
-        self.history = training.run(tw, get, rng, cfg, main_loss=main_loss, perturbation_gap=stage1_coral,
-                                    gap_weight=cfg.coral_weight, gap_name="coral",
-                                    resume=self.resume, progress=self.epoch_progress)
-        self.resumed = training.state.resumed
-        nets.eval()
-        self.nets = nets
-        self.fit_seconds = time.perf_counter() - t0
-        return self
+        return self._train_adversarially(nets, tw, get, rng, t0, main_loss=main_loss, perturbation_gap=stage1_coral,
+                                         gap_weight=cfg.coral_weight, gap_name="coral")
 
     def _logit_fn(self):
         return self.nets.logits

@@ -62,7 +62,7 @@ from .common import N_CLASSES, RDStandardizer, count_params, seed_everything
 from .dropout import Dropout
 from .pair_filter import pair_filter
 from .registry import register
-from .windowed import AdversarialWindowTraining, RDSequenceMethod, training_windows, window_mean
+from .windowed import RDSequenceMethod, training_windows, window_mean
 
 
 # --------------------------------------------------------------------------- configuration
@@ -273,16 +273,8 @@ class DWCN(RDSequenceMethod):
                 h_aux = nets.aux.stage1(x)
             return torch.norm(gram(h_main) - gram(nets.perturbation(h_aux, gen)))
 
-        training = AdversarialWindowTraining(nets, nets.perturbation, cfg.lr, cfg.weight_decay, "DWCN")
-        self.history = training.run(tw, get, rng, cfg, main_loss=main_loss, perturbation_gap=stage1_gram_gap,
-                                    gap_weight=cfg.gram_weight, gap_name="gram_gap",
-                                    resume=self.resume, generators={"perturbation": gen},
-                                    progress=self.epoch_progress)
-        self.resumed = training.state.resumed
-        nets.eval()
-        self.nets = nets
-        self.fit_seconds = time.perf_counter() - t0
-        return self
+        return self._train_adversarially(nets, tw, get, rng, t0, main_loss=main_loss, perturbation_gap=stage1_gram_gap,
+                                         gap_weight=cfg.gram_weight, gap_name="gram_gap", generators={"perturbation": gen})
 
     def _logit_fn(self):
         return self.nets.main

@@ -10,13 +10,15 @@ whitening, DWCN's perturbation loss) stay per frame. This module turns
     TrainingWindows.batch(window_ids, rng, max_frames) -> WindowBatch(positions, owner, labels)
     window_mean(frame_values, owner, n_windows) -> (n_windows, ...) means
     AdversarialWindowTraining(...).run(...) -> per-epoch loss history (the alternating
-        main / perturbation updates both methods share)
+        main / perturbation updates both methods share; ``RDSequenceMethod._train_adversarially``
+        runs it and keeps its history, nets and fit time)
 
 Frames whose ``quality`` is False are skipped (a window left with no frame is
 dropped); the domain bookkeeping of ``common.training_examples`` is not needed here.
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Callable, Optional
 
@@ -218,6 +220,24 @@ class RDSequenceMethod(Method):
         from dataclasses import asdict
 
         return {"name": self.name, "profile": self.profile, **asdict(self.config)}
+
+    def _train_adversarially(self, nets: torch.nn.Module, tw: TrainingWindows, get, rng: np.random.Generator,
+                             started: float, **run_kw) -> "RDSequenceMethod":
+        """Run :class:`AdversarialWindowTraining` over ``nets`` (with its ``perturbation``) and keep the result.
+
+        ``run_kw``: ``main_loss``, ``perturbation_gap``, ``gap_weight``, ``gap_name`` and, optionally,
+        ``generators`` (see ``AdversarialWindowTraining.run``); the sweep's resume file and epoch
+        progress are passed on. ``started``: ``time.perf_counter()`` at the start of ``fit``.
+        Sets ``history``, ``resumed``, ``nets`` (in eval mode) and ``fit_seconds``.
+        """
+        cfg = self.config
+        training = AdversarialWindowTraining(nets, nets.perturbation, cfg.lr, cfg.weight_decay, type(self).__name__)
+        self.history = training.run(tw, get, rng, cfg, resume=self.resume, progress=self.epoch_progress, **run_kw)
+        self.resumed = training.state.resumed
+        nets.eval()
+        self.nets = nets
+        self.fit_seconds = time.perf_counter() - started
+        return self
 
     def _logit_fn(self):
         """The deployed network's frame-logit function (inputs (n, D, L*R) -> (n, 5))."""
