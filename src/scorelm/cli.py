@@ -34,7 +34,27 @@ from rich.table import Table
 from .console_progress import LineProgress, make_progress
 from .profiles import DEFAULT_PROFILE_NAME, check_profile
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, help="Radar hardware-fault diagnosis (SCORE) "
+
+
+class CommandLine(typer.Typer):
+    """The ``scorelm`` application: bad input ends a command with its message, not a traceback.
+
+    A :class:`~scorelm.errors.ScoreLMError` (bad or missing input, whose message names the file and
+    what was expected) reaching the top is printed as ``Error: <message>`` on stderr and exits with
+    status 1; every other exception keeps its traceback (a fault of the program, not of the input).
+    """
+
+    def __call__(self, *args, **kwargs):
+        from .errors import ScoreLMError
+
+        try:
+            return super().__call__(*args, **kwargs)
+        except ScoreLMError as exc:
+            Console(stderr=True).print(f"[bold red]Error:[/bold red] {escape(str(exc))}")
+            raise SystemExit(1) from None
+
+
+app = CommandLine(add_completion=False, no_args_is_help=True, help="Radar hardware-fault diagnosis (SCORE) "
                   "and maintenance guidance through a local language model (SCORE-LM).")
 lm_app = typer.Typer(no_args_is_help=True, help="The score-to-language interface.")
 app.add_typer(lm_app, name="lm")
@@ -311,8 +331,9 @@ def evaluate(methods: str = typer.Option("score", help="comma-separated register
 
     check_profile(profile)
     names = registry.available() if methods == "all" else [m.strip() for m in methods.split(",")]
-    for n in names:
-        registry.get(n)
+    unknown = [n for n in names if n not in registry.available()]
+    if unknown:
+        raise typer.BadParameter(f"unknown methods {unknown}; registered: {', '.join(registry.available())}")
     exps = [e.strip() for e in experiments.split(",")]
     bad = [e for e in exps if e not in EXPERIMENTS]
     if bad:
@@ -415,7 +436,10 @@ def report(run: Path = typer.Option(Path("runs/eval"), help="run folder"),
     """Write the paper's tables (Markdown, CSV) and figures (PNG) from a run's records."""
     from .protocol.report import write_report
 
-    path = write_report(run, out)
+    try:
+        path = write_report(run, out)
+    except (FileNotFoundError, ValueError) as exc:
+        raise typer.BadParameter(str(exc))
     console.print(f"report: [bold]{path}[/bold]")
 
 

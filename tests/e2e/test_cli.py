@@ -264,3 +264,15 @@ def test_a_recordings_task_starts_at_its_first_report_and_times_only_the_frames_
         bars("healthy", done, 200)
     assert "50/200" in lines[0] and "eta" not in lines[0]
     assert "150/200" in lines[-1] and "eta 0m10s" in lines[-1]   # 100 frames timed in 20 s: the last 50 take 10 s
+
+
+def test_bad_input_at_the_command_line_prints_the_message_without_a_traceback(tmp_path):
+    import subprocess
+    import sys
+
+    missing = tmp_path / "no_tokens"
+    res = subprocess.run([sys.executable, "-m", "scorelm.cli", "summary", "--tokens", str(missing)],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 1
+    assert "Error:" in res.stderr and "no_tokens" in res.stderr and ".tokens.h5" in res.stderr
+    assert "Traceback" not in res.stderr + res.stdout and not missing.exists()

@@ -77,3 +77,15 @@ def test_the_printed_primary_table_keeps_a_variant_label_whole(tmp_path, monkeyp
     # the same cells as the report's primary table, profile included
     assert all(report.format_cell(c) in text for c in report.primary_table([row])[2][0])
     assert "quick" in text and "50.00 (1.00)" in text and "38749" in text
+
+
+def test_evaluate_rejects_an_unknown_method_by_name_before_writing_anything(tmp_path):
+    from typer.testing import CliRunner
+
+    from scorelm.cli import app
+
+    res = CliRunner().invoke(app, ["evaluate", "--methods", "score,nosuch", "--tokens", str(tmp_path),
+                                   "--out", str(tmp_path / "run")])
+    assert res.exit_code == 2 and "nosuch" in res.output and "rdcnn" in res.output
+    assert res.exception is None or isinstance(res.exception, SystemExit)
+    assert not (tmp_path / "run").exists()

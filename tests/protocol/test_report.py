@@ -286,3 +286,18 @@ def test_a_derived_setting_that_differs_is_printed_too_dddg_quick_has_no_warm_up
     devs = recipe_deviations([_record("dddg", "dddg", "quick")])["dddg (quick)"]
     assert "warmup_epochs: 0 (paper 41)" in devs
     assert any(d.startswith("epochs: 2 (paper 100)") for d in devs)
+
+
+def test_a_missing_run_folder_is_refused_by_name_and_one_without_jobs_says_so(tmp_path):
+    import pytest
+
+    from scorelm.protocol.report import write_report
+
+    with pytest.raises(FileNotFoundError, match="nowhere: no such folder"):
+        write_report(tmp_path / "nowhere", tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+    (tmp_path / "empty").mkdir()
+    assert "0 job records from" in write_report(tmp_path / "empty", tmp_path / "out").read_text()
+    assert "(it has no jobs/ folder)" in (tmp_path / "out" / "report.md").read_text()
+    (tmp_path / "empty" / "jobs").mkdir()
+    assert "no jobs/ folder" not in write_report(tmp_path / "empty", tmp_path / "out").read_text()

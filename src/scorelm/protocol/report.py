@@ -387,11 +387,20 @@ def _write_table(out: Path, name: str, header: list[str], rows: list[list], titl
 
 
 def write_report(run_dir: Path, out: Path | None = None, extra_sections: list[str] | None = None) -> Path:
-    """Write tables (report.md + CSVs) and figures for every record under ``run_dir``."""
+    """Write tables (report.md + CSVs) and figures for every record under ``run_dir``.
+
+    ``run_dir``: a run folder or archive (FileNotFoundError naming it, before anything is written,
+    if it is not a folder). One without a ``jobs`` folder (a study's run folder) reports its study
+    sections only, and the report's first line says it has no job records.
+    """
     run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise FileNotFoundError(f"{run_dir}: no such folder; expected a run folder written by `scorelm evaluate` "
+                                f"or an archive written by `scorelm archive`")
     out = Path(out) if out else run_dir / "report"
     records = collect(run_dir)
-    sections = ["# Results", "", f"{len(records)} job records from `{run_dir}`.", ""]
+    no_jobs = "" if (run_dir / "jobs").is_dir() else " (it has no jobs/ folder)"
+    sections = ["# Results", "", f"{len(records)} job records from `{run_dir}`{no_jobs}.", ""]
     prim = primary_rows(records)
     if prim:
         horizons, header, rows = primary_table(prim)
