@@ -358,9 +358,11 @@ def run_evaluation(methods: list[str], tokens: Path, out: Path, profile: str, se
                    address: Optional[str] = None, campaign: Optional[Path] = None, budgets: tuple | None = None,
                    resamples: int | None = None, variants: tuple = ABLATIONS) -> None:
     """The sweep behind ``scorelm evaluate`` (validated arguments); ``targets=None`` runs every fold."""
+    from .methods.fit_device import fit_device
     from .protocol.folds import make_folds
     from .protocol.sweep import SweepContext, is_done, load_frames, run_sweep
 
+    fit_device()                             # a bad SCORELM_DEVICE is refused before any job starts
     ctx = SweepContext(token_dir=tokens, out_dir=out, iq_factory=_IQFactory(campaign) if campaign else None)
     frames = load_frames(ctx)
     if targets is None:
@@ -689,6 +691,7 @@ def train(recordings: Path = typer.Option(..., "--recordings", help="token-store
     evidence channel's antenna reference from the healthy frames' levels."""
     from .dsp.frontend import recorded_config
     from .methods.base import FitData
+    from .methods.fit_device import fit_device
     from .methods.score.bundle import save_bundle
     from .methods.score.method import ScoreMethod
     from .pipeline import open_frames
@@ -696,6 +699,7 @@ def train(recordings: Path = typer.Option(..., "--recordings", help="token-store
     from .recordings import FAULT_NAMES
 
     check_profile(profile)
+    fit_device()                             # a bad SCORELM_DEVICE is refused before the input is read
     with _progress() as p:
         frames = open_frames(recordings, workers=_workers(workers), progress=_RecordingBars(p, "front end"))
     windows = make_windows(frames, CENTRE_WINDOW)

@@ -23,6 +23,13 @@ class DataError(ScoreLMError, ValueError):
         return (type(self), (self.where, self.problem))
 
 
+class ConfigError(ScoreLMError, ValueError):
+    """A setting (an environment variable or option) has a value the package cannot use.
+
+    The message names the setting, the value and what it accepts.
+    """
+
+
 def check_shape(array, expected: tuple[int, ...], name: str, where: str | Path = "") -> None:
     """Raise DataError unless ``array.shape == expected``."""
     if tuple(array.shape) != tuple(expected):

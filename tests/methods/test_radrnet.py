@@ -152,3 +152,21 @@ def test_radrnet_config_validation():
         RadrNetConfig(dropout=1.0)
     with pytest.raises(ValueError):
         RadrNetConfig.for_profile("fast")
+
+
+def test_radrnet_on_the_cpu_device_lists_the_cpu_scan_as_a_deviation_even_at_the_paper_recipe(monkeypatch):
+    monkeypatch.setenv("SCORELM_DEVICE", "cpu")
+    assert any("runs on CPU" in d for d in registry.create("radrnet", profile="paper").deviations())
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_radrnet_trains_on_cuda_when_named_and_scores_close_to_its_cpu_twin(monkeypatch):
+    monkeypatch.setenv("SCORELM_DEVICE", "cuda")
+    m, fs, data = fit_tiny(seed=1)
+    assert next(m.model.parameters()).is_cuda
+    assert registry.create("radrnet", profile="paper").deviations() == []
+    s = m.scores(fs, data.windows)
+    assert s.shape == (len(data.windows), 5) and np.isfinite(s).all()
+    monkeypatch.setenv("SCORELM_DEVICE", "cpu")
+    c, _, _ = fit_tiny(seed=1)
+    np.testing.assert_allclose(s, c.scores(fs, data.windows), rtol=0.05, atol=0.05)

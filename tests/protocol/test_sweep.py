@@ -36,6 +36,13 @@ class ToyCentroid(Method):
         return int(self.centres.size)
 
 
+@register("toy_device_centroid")
+class ToyDeviceCentroid(ToyCentroid):
+    """The toy centroid, declared as a method that trains on SCORELM_DEVICE."""
+
+    trains_on_fit_device = True
+
+
 @pytest.fixture
 def ctx(tmp_path, make_frameset):
     c = SweepContext(token_dir=tmp_path / "tokens", out_dir=tmp_path / "run", horizons=(1, 10))
@@ -71,6 +78,18 @@ def test_records_hold_raw_scores_and_a_done_marker(ctx):
     assert rec["code"] == code_version()                                                 # and the code's
     lines = (ctx.out_dir / "results.jsonl").read_text().splitlines()
     assert json.loads(lines[0])["key"] == rec["key"]
+
+
+def test_records_name_the_fit_device_of_methods_that_train_on_it_and_only_theirs(ctx, monkeypatch):
+    monkeypatch.setenv("SCORELM_DEVICE", "auto")
+    expected = "cuda:0" if torch.cuda.is_available() else "cpu"
+    on_device, cpu_only = run_sweep([Job("toy_device_centroid", "misalignment1", 0, "ci"),
+                                     Job("toy_centroid", "misalignment1", 0, "ci")], ctx)
+    assert on_device["fit_device"] == expected and "fit_device" not in cpu_only
+    monkeypatch.setenv("SCORELM_DEVICE", "tpu")
+    with pytest.raises(ValueError, match="SCORELM_DEVICE"):
+        run_sweep([Job("toy_device_centroid", "misalignment2", 0, "ci")], ctx)
+    assert not list(ctx.out_dir.glob("jobs/*misalignment2*"))
 
 
 def test_records_hold_the_fits_process_cpu_time_beside_its_wall_time(ctx, monkeypatch):

@@ -50,12 +50,15 @@ class Method(ABC):
     ``scores_source_windows`` asks the sweep to also record the scores of the labelled
     fault source windows (SCORE: the selective-prediction threshold and the language
     interface's training windows); other methods skip that pass, which for RadrNet-DS-CI
-    would be about 1,300 more forward passes per fold.
+    would be about 1,300 more forward passes per fold. ``trains_on_fit_device``: the fit trains on
+    ``fit_device()`` (``SCORELM_DEVICE``; SCORE's pretraining and RadrNet-DS-CI), and the sweep
+    records that device; the other methods always train on the CPU.
     """
 
     name: str = "method"
     classes: tuple[int, ...] = tuple(int(f) for f in Fault)
     scores_source_windows: bool = False
+    trains_on_fit_device: bool = False
 
     def __init__(self, profile: str = "quick", **overrides: Any):
         self.profile = profile

@@ -55,6 +55,7 @@ from ..profiles import check_profile
 from ..radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE
 from .base import FitData, Method
 from .common import N_CLASSES, balanced_order, count_params, seed_everything, training_examples
+from .fit_device import fit_device
 from .resume import TrainingState
 from .registry import register
 
@@ -374,6 +375,8 @@ def read_iq(frames: FrameSet, positions: np.ndarray) -> torch.Tensor:
 class RadrNetDSCI(Method):
     """RadrNet-DS-CI on raw IQ frames; native five-class window scores (severity head for training only)."""
 
+    trains_on_fit_device = True
+
     def __init__(self, profile: str = "quick", **overrides: Any):
         super().__init__(profile, **overrides)
         self.config = replace(RadrNetConfig.for_profile(profile), **overrides)
@@ -387,9 +390,9 @@ class RadrNetDSCI(Method):
     def deviations(self) -> list[str]:
         """Differences of the effective recipe from the paper's (empty for the paper profile on a GPU)."""
         out = self.config.deviations()
-        if not torch.cuda.is_available():
+        if fit_device().type != "cuda":
             out.append("runs on CPU: selective scan through the numba kernel of score.scan instead of "
-                       "mamba-ssm's CUDA kernel (same recurrence)")
+                       "mamba-ssm's CUDA kernel (same recurrence; SCORELM_DEVICE=cuda trains on a GPU)")
         return out
 
     def fit(self, data: FitData, seed: int) -> "RadrNetDSCI":
@@ -403,7 +406,8 @@ class RadrNetDSCI(Method):
         if severity.min() < 0 or severity.max() >= N_SEVERITY:
             raise DataError("FrameSet.severity", f"severity must lie in 0..{N_SEVERITY - 1}; found {sorted(set(severity))}")
         first = np.asarray(frames.iq(int(ex.positions[0])))
-        model = RadrNet(*first.shape, cfg)
+        device = fit_device()
+        model = RadrNet(*first.shape, cfg).to(device)      # initialised on the CPU: the same weights on every device
         opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
         per_epoch = cfg.frames_per_epoch or len(ex)
         steps_per_epoch = max(1, sum(1 for s in range(0, per_epoch, cfg.batch_size) if per_epoch - s >= 2))
@@ -424,10 +428,10 @@ class RadrNetDSCI(Method):
                 b = order[s:s + cfg.batch_size]
                 if len(b) < 2:
                     continue
-                iq = read_iq(frames, ex.positions[b])
+                iq = read_iq(frames, ex.positions[b]).to(device)
                 fault, sev = model(iq)
-                loss = F.cross_entropy(fault, torch.from_numpy(ex.labels[b])) + \
-                    cfg.severity_weight * F.cross_entropy(sev, torch.from_numpy(severity[b]))
+                loss = F.cross_entropy(fault, torch.from_numpy(ex.labels[b]).to(device)) + \
+                    cfg.severity_weight * F.cross_entropy(sev, torch.from_numpy(severity[b]).to(device))
                 if not torch.isfinite(loss):
                     raise FloatingPointError(f"RadrNet: non-finite loss at epoch {epoch}")
                 opt.zero_grad(set_to_none=True)
@@ -447,11 +451,12 @@ class RadrNetDSCI(Method):
 
     @torch.no_grad()
     def frame_logits(self, frames: FrameSet, positions: np.ndarray) -> np.ndarray:
-        """(M,) positions -> (M, 5) float64 fault logits."""
+        """(M,) positions -> (M, 5) float64 fault logits (on the device the model was fitted on)."""
         self.model.eval()
-        out = [self.model.fault_logits(read_iq(frames, positions[s:s + self.config.score_batch])).double()
+        device = next(self.model.parameters()).device
+        out = [self.model.fault_logits(read_iq(frames, positions[s:s + self.config.score_batch]).to(device)).double()
                for s in range(0, len(positions), self.config.score_batch)]
-        return torch.cat(out).numpy()
+        return torch.cat(out).cpu().numpy()
 
     def scores(self, frames: FrameSet, windows: list[np.ndarray]) -> np.ndarray:
         if self.model is None:

@@ -27,6 +27,7 @@ from ..atomic import write_json
 from ..frameset import FrameSet
 from ..methods import registry
 from ..methods.base import ENCODER_CACHE_ENV, FitData
+from ..methods.fit_device import fit_device
 from ..methods.resume import ResumeFile
 from ..numerics import numerics, numerics_note
 from ..provenance import code_version
@@ -307,6 +308,8 @@ def _run_fitted(job: Job, ctx: SweepContext, path: Path, frames: FrameSet, fold:
     record: dict = {"job": job.to_dict(), "key": job.key, "method_label": job.method_label,
                     "data_identity": ident, "classes": list(method.classes), "numerics": numerics(),
                     "code": code_version()}
+    if method.trains_on_fit_device:                 # SCORELM_DEVICE; a cached SCORE encoder was fitted by an earlier job
+        record["fit_device"] = str(fit_device())
     if built is None:
         record.update(done=True, skipped=f"fold {fold.target} has fewer than {job.budget} source windows in a class")
         write_json(path, record)

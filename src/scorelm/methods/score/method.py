@@ -200,6 +200,7 @@ class ScoreMethod(Method):
     """SCORE: shared peak encoder + source-only SSL + directional readout."""
 
     classes = FAULT_CLASSES
+    trains_on_fit_device = True
     scores_source_windows = True          # selective prediction and the language interface read them
 
     def __init__(self, profile: str = "quick", **overrides: Any):

@@ -43,6 +43,7 @@ from torch import nn
 
 from ...errors import DataError
 from ...profiles import check_profile
+from ..fit_device import fit_device
 from ..resume import ResumeFile, TrainingState
 from .encoder import EncoderConfig, ScoreEncoder, set_mean
 
@@ -264,11 +265,16 @@ class ReconstructionHead(nn.Module):
 
 def batch_loss(encoder: ScoreEncoder, head: ReconstructionHead, x: torch.Tensor, owner: torch.Tensor,
                n_frames: int, pcfg: PretrainConfig, gen: torch.Generator) -> tuple[torch.Tensor, dict[str, float]]:
-    """L_SSL for one batch: x (N_v, W) standardised valid tokens, owner (N_v,) their frame in the batch."""
+    """L_SSL for one batch: x (N_v, W) standardised valid tokens, owner (N_v,) their frame in the batch.
+
+    x and owner are CPU tensors; the loss is computed on the encoder's device.
+    """
     cfg = encoder.cfg
     n_v = x.shape[0]
-    corrupted = corrupt(x, cfg, pcfg, gen)
-    side = split_sets(owner, n_frames, gen)
+    dev = encoder.input_index.device            # masks and splits are drawn on the CPU, then moved
+    corrupted = corrupt(x, cfg, pcfg, gen).to(dev)
+    side = split_sets(owner, n_frames, gen).to(dev)
+    x, owner = x.to(dev), owner.to(dev)
     e = encoder(torch.cat([corrupted, x], dim=0))                     # both paths in one pass
     e_corrupt, e_clean = e[:n_v], e[n_v:]
     target = x.index_select(1, encoder.input_index)
@@ -319,6 +325,8 @@ def pretrain(tokens: np.ndarray, mask: np.ndarray, enc_cfg: EncoderConfig, pcfg:
              resume: Union[Path, ResumeFile, None] = None) -> tuple[ScoreEncoder, dict]:
     """Train a fresh encoder on standardised source tokens; returns (encoder in eval mode, history).
 
+    The fit runs on ``fit_device()`` (``SCORELM_DEVICE``, default cpu); the encoder is returned on the CPU.
+
     tokens (F, P, W) float32 standardised, mask (F, P) bool. ``progress(epoch, n_epochs,
     mean_stats)`` is called after each epoch. The final checkpoint is returned (no selection).
     ``resume``: a file (a path, or a caller's ``ResumeFile`` whose fingerprint is extended by
@@ -330,9 +338,12 @@ def pretrain(tokens: np.ndarray, mask: np.ndarray, enc_cfg: EncoderConfig, pcfg:
     if tokens.ndim != 3 or tokens.shape[2] != enc_cfg.token_width or mask.shape != tokens.shape[:2]:
         raise DataError("tokens", f"need standardised tokens (F, P, {enc_cfg.token_width}) and mask (F, P); "
                                   f"got {tokens.shape} and {mask.shape}")
+    device = fit_device()
     torch.manual_seed(seed)
     encoder = ScoreEncoder(enc_cfg)
     head = ReconstructionHead(enc_cfg.embed_dim, pcfg.recon_hidden, int(encoder.input_index.numel()))
+    encoder.to(device)                      # initialised on the CPU, so every device starts from the same weights
+    head.to(device)
     gen = torch.Generator().manual_seed(int(seed) + 7919)
     opt = make_optimizer(encoder, head, pcfg)
     n_frames = tokens.shape[0]
@@ -373,4 +384,4 @@ def pretrain(tokens: np.ndarray, mask: np.ndarray, enc_cfg: EncoderConfig, pcfg:
             progress(epoch + 1, pcfg.epochs, mean_stats)
     encoder.eval()
     state.finish()
-    return encoder, {"history": history, "steps": total, "resumed": state.resumed}
+    return encoder.cpu(), {"history": history, "steps": total, "resumed": state.resumed}
