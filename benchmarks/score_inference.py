@@ -9,10 +9,11 @@
    profile's epochs. The reference step (the same epoch with the plain PyTorch scan twin)
    is timed over a few batches in the same run and its ratio printed.
 
-    python benchmarks/score_inference.py [--frames 1600] [--threads 1] [--skip-fit]
+    python benchmarks/score_inference.py [--frames 1600] [--threads 1] [--skip-fit] [--skip-inference]
 
 ``--threads`` sets the fit's threads (torch intra-op and the chunked scan kernels);
-inference is always timed on one thread.
+inference is always timed on one thread. The fit trains on ``SCORELM_DEVICE`` (default cpu;
+``SCORELM_DEVICE=cuda`` times a GPU fit, see ``benchmarks/device_checks.sh``).
 """
 from __future__ import annotations
 
@@ -23,6 +24,7 @@ import numpy as np
 import torch
 
 from scorelm.allocator import keep_freed_memory
+from scorelm.methods.fit_device import fit_device
 from scorelm.methods.score import encoder as enc_mod
 from scorelm.methods.score.encoder import EncoderConfig, ScoreEncoder, count_parameters, embed_frames
 from scorelm.methods.score.pretrain import (PretrainConfig, ReconstructionHead, Standardiser, batch_loss,
@@ -74,7 +76,7 @@ def fit_epoch(layout: TokenLayout, n_frames: int, ref_batches: int) -> None:
     pretrain(tokens, mask, cfg, pcfg, seed=0)
     epoch_s = time.perf_counter() - t0
     steps = -(-n_frames // pcfg.batch_frames)
-    print(f"fit ({torch.get_num_threads()} thread(s)): one pretraining epoch over {n_frames} frames x {layout.max_peaks} peaks ({steps} steps of "
+    print(f"fit ({fit_device()}, {torch.get_num_threads()} thread(s)): one pretraining epoch over {n_frames} frames x {layout.max_peaks} peaks ({steps} steps of "
           f"{pcfg.batch_frames} frames): {epoch_s:.1f} s = {epoch_s / steps * 1e3:.0f} ms/step")
     for name in ("quick", "paper"):
         e = PretrainConfig.for_profile(name).epochs
@@ -116,12 +118,14 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=200)
     ap.add_argument("--ref-batches", type=int, default=1, help="training steps timed with the reference scan")
     ap.add_argument("--skip-fit", action="store_true")
+    ap.add_argument("--skip-inference", action="store_true")
     args = ap.parse_args()
     print(f"freed memory kept in the process (as the command line does; SCORELM_MALLOC=system for glibc's "
           f"defaults): {keep_freed_memory()}")
     layout = TokenLayout.for_radar(DEFAULT_PROFILE, DEFAULT_GEOMETRY)
-    torch.set_num_threads(1)                       # the timing protocol: batch one, one thread
-    inference(layout, args.warmups, args.repeats)
+    if not args.skip_inference:
+        torch.set_num_threads(1)                   # the timing protocol: batch one, one thread
+        inference(layout, args.warmups, args.repeats)
     torch.set_num_threads(args.threads)
     if not args.skip_fit:
         fit_epoch(layout, args.frames, args.ref_batches)
