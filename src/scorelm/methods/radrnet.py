@@ -35,7 +35,9 @@ on a GPU when importable, a numba CPU kernel otherwise; a plain loop if that mod
 absent). The paper's position encoding is not specified; a learned (N, d) embedding
 is used, which puts the fault graph at 4,726,216 parameters (paper 4,731,850, -0.12 %).
 Training: frames of the labelled source windows (quality-excluded frames skipped),
-frame-level losses; window scores average the frames' fault logits.
+frame-level losses; window scores average the frames' fault logits. The fit trains on
+``fit_device()`` (``SCORELM_DEVICE``: cpu by default, or a CUDA device), and the model scores
+on the device it was fitted on.
 """
 from __future__ import annotations
 
@@ -388,7 +390,7 @@ class RadrNetDSCI(Method):
         return {"name": self.name, "profile": self.profile, **asdict(self.config)}
 
     def deviations(self) -> list[str]:
-        """Differences of the effective recipe from the paper's (empty for the paper profile on a GPU)."""
+        """Differences of the effective recipe from the paper's (empty for the paper profile trained on CUDA)."""
         out = self.config.deviations()
         if fit_device().type != "cuda":
             out.append("runs on CPU: selective scan through the numba kernel of score.scan instead of "
