@@ -170,3 +170,12 @@ def test_radrnet_trains_on_cuda_when_named_and_scores_close_to_its_cpu_twin(monk
     monkeypatch.setenv("SCORELM_DEVICE", "cpu")
     c, _, _ = fit_tiny(seed=1)
     np.testing.assert_allclose(s, c.scores(fs, data.windows), rtol=0.05, atol=0.05)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_radrnet_input_encodings_run_on_cuda_and_match_their_cpu_values():
+    iq = torch.from_numpy(np.stack([synthetic_iq("vibration1", i, 1) for i in range(3)]))
+    for fn in (capture_invariant_encoding, capture_invariant_encoding_ref):
+        torch.testing.assert_close(fn(iq.cuda()).cpu(), fn(iq), rtol=1e-4, atol=1e-4)
+    for fn in (rd_image, rd_image_ref):
+        torch.testing.assert_close(fn(iq.cuda(), 16).cpu(), fn(iq, 16), rtol=1e-4, atol=1e-4)

@@ -168,7 +168,7 @@ def capture_invariant_encoding(iq: torch.Tensor, kept_samples: Optional[int] = N
     if kept_samples is not None:
         iq = iq[:, :, :kept_samples]
     b, l, s, c = iq.shape
-    out = torch.empty(b, 3, c, l, s)
+    out = torch.empty(b, 3, c, l, s, device=iq.device)
     for i in range(b):
         _encode_frame(iq[i], out[i])
     return out.view(b, 3 * c, l * s)
@@ -189,7 +189,8 @@ def rd_image(iq: torch.Tensor, size: int) -> torch.Tensor:
     ``benchmarks/radrnet_inputs.py`` against :func:`rd_image_ref`).
     """
     b, l, s, c = iq.shape
-    w = (torch.hann_window(l, periodic=False)[:, None] * torch.hann_window(s, periodic=False)[None, :]).to(iq.dtype)
+    w = (torch.hann_window(l, periodic=False, device=iq.device)[:, None]
+         * torch.hann_window(s, periodic=False, device=iq.device)[None, :]).to(iq.dtype)
     return _power_image(torch.stack([_rd_power(iq[i], w) for i in range(b)]), size)
 
 
@@ -218,7 +219,8 @@ def capture_invariant_encoding_ref(iq: torch.Tensor, kept_samples: Optional[int]
 def rd_image_ref(iq: torch.Tensor, size: int) -> torch.Tensor:
     """Plain twin of rd_image: one batched FFT over the strided loop and sample axes."""
     b, l, s, c = iq.shape
-    w = torch.hann_window(l, periodic=False)[:, None] * torch.hann_window(s, periodic=False)[None, :]
+    w = (torch.hann_window(l, periodic=False, device=iq.device)[:, None]
+         * torch.hann_window(s, periodic=False, device=iq.device)[None, :])
     spec = torch.fft.fft2(iq * w[None, :, :, None].to(iq.dtype), dim=(1, 2))
     return _power_image(spec.real.square().add(spec.imag.square()).mean(dim=-1), size)
 
