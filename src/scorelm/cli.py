@@ -35,7 +35,6 @@ from .console_progress import LineProgress, make_progress
 from .profiles import DEFAULT_PROFILE_NAME, check_profile
 
 
-
 class CommandLine(typer.Typer):
     """The ``scorelm`` application: bad input ends a command with its message, not a traceback.
 

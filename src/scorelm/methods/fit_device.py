@@ -32,8 +32,8 @@ ENV = "SCORELM_DEVICE"
 def fit_device() -> torch.device:
     """The device named by ``SCORELM_DEVICE`` (default ``cpu``).
 
-    ConfigError (a ValueError) naming the variable for a value other than cpu, cuda, cuda:N or auto, and for a
-    CUDA device that torch cannot see (a CPU build, no GPU, or N beyond the device count).
+    ConfigError (a ValueError) naming the variable for a value other than cpu, cuda, cuda:N or
+    auto, and for a CUDA device that torch cannot see (a CPU build, no GPU, or N beyond the count).
     """
     raw = os.environ.get(ENV, "cpu")
     name = raw.strip().lower()
@@ -44,7 +44,7 @@ def fit_device() -> torch.device:
     if name == "cuda" or (name.startswith("cuda:") and name[5:].isdigit()):
         if not torch.cuda.is_available():
             raise ConfigError(f"{ENV}={raw}: torch {torch.__version__} sees no CUDA device here; "
-                             f"use {ENV}=cpu (or auto)")
+                              f"use {ENV}=cpu (or auto)")
         index = int(name[5:]) if ":" in name else 0
         if index >= torch.cuda.device_count():
             raise ConfigError(f"{ENV}={raw}: only {torch.cuda.device_count()} CUDA device(s) here")
