@@ -148,6 +148,17 @@ def info(avx2_env: bool = typer.Option(False, "--avx2-env", help="only print the
 
     for k, v in code_version().items():            # job records carry both, as "numerics" and "code"
         t.add_row(f"code {k}", str(v))
+    import torch
+
+    from .errors import ConfigError
+    from .methods.fit_device import ENV, fit_device
+
+    try:                                            # SCORE's pretraining and RadrNet train there
+        device = str(fit_device())
+    except ConfigError as exc:
+        device = f"unusable: {exc}"
+    cuda = f"{torch.cuda.device_count()} CUDA device(s)" if torch.cuda.is_available() else "no CUDA device"
+    t.add_row(f"fit device ({ENV})", f"{device} (torch {torch.__version__}, {cuda})")
     console.print(t)
 
 

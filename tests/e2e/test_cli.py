@@ -21,6 +21,15 @@ def test_info_prints_the_paper_parameter_counts():
     assert "numpy_simd" in res.output and "blas" in res.output       # the machine's rounding make-up
 
 
+def test_info_names_the_fit_device_and_an_unusable_one_without_failing(monkeypatch):
+    monkeypatch.setenv("SCORELM_DEVICE", "cpu")
+    res = runner.invoke(app, ["info"])
+    assert res.exit_code == 0 and "fit device (SCORELM_DEVICE)" in res.output and "cpu (torch" in res.output
+    monkeypatch.setenv("SCORELM_DEVICE", "tpu")
+    res = runner.invoke(app, ["info"])
+    assert res.exit_code == 0 and "unusable: SCORELM_DEVICE must be" in res.output
+
+
 def test_train_then_diagnose_a_ti_capture_as_json(ci_campaign, ci_tokens, tmp_path):
     bundle = tmp_path / "bundle"
     res = runner.invoke(app, ["train", "--recordings", str(ci_tokens), "--out", str(bundle), "--profile", "ci"])
