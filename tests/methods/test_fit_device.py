@@ -69,6 +69,8 @@ def test_a_cpu_named_fit_is_the_default_fit_bit_for_bit_and_returns_a_cpu_encode
 
 @needs_cuda
 def test_a_cuda_fit_trains_on_the_gpu_and_returns_a_cpu_encoder_close_to_the_cpu_fit(monkeypatch):
+    monkeypatch.setattr(torch.backends.cudnn, "allow_tf32", False)      # full float32 on both devices
+    monkeypatch.setattr(torch.backends.cuda.matmul, "allow_tf32", False)
     cpu, hc = _fit(monkeypatch, "cpu")
     gpu, hg = _fit(monkeypatch, "cuda")
     assert all(p.device.type == "cpu" for p in gpu.parameters())

@@ -161,6 +161,8 @@ def test_radrnet_on_the_cpu_device_lists_the_cpu_scan_as_a_deviation_even_at_the
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
 def test_radrnet_trains_on_cuda_when_named_and_scores_close_to_its_cpu_twin(monkeypatch):
+    monkeypatch.setattr(torch.backends.cudnn, "allow_tf32", False)      # full float32 on both devices
+    monkeypatch.setattr(torch.backends.cuda.matmul, "allow_tf32", False)
     monkeypatch.setenv("SCORELM_DEVICE", "cuda")
     m, fs, data = fit_tiny(seed=1)
     assert next(m.model.parameters()).is_cuda
