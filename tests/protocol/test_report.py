@@ -301,3 +301,30 @@ def test_a_missing_run_folder_is_refused_by_name_and_one_without_jobs_says_so(tm
     assert "(it has no jobs/ folder)" in (tmp_path / "out" / "report.md").read_text()
     (tmp_path / "empty" / "jobs").mkdir()
     assert "no jobs/ folder" not in write_report(tmp_path / "empty", tmp_path / "out").read_text()
+
+
+def test_the_fold_table_averages_every_seed_that_ran_a_fold_incomplete_ones_included(tmp_path):
+    import json
+
+    from scorelm.protocol.report import fold_rows, write_report
+
+    def rec(method, target, seed, pred):
+        fault = {"vibration1": 1, "blockage1": 3}[target]
+        h = {"true": [fault, fault], "pred": pred, "recording": [target] * 2, "scores": [[0.1] * 5] * 2}
+        return {"method_label": method, "key": f"{method}{target}{seed}", "done": True, "n_params": 10,
+                "fit_seconds": 1.0, "horizons": {"1": h, "10": h},
+                "job": {"experiment": "primary", "budget": None, "resample": 0, "seed": seed, "target": target,
+                        "method": method, "profile": "quick", "overrides": []}}
+
+    records = [rec("coral", "vibration1", 0, [1, 1]), rec("coral", "vibration1", 1, [1, 2]),
+               rec("coral", "blockage1", 0, [2, 2]), rec("darm", "blockage1", 0, [3, 1])]
+    folds, rows = fold_rows(records)
+    assert folds == ["vibration1", "blockage1"]                       # the run's folds, in the recordings' order
+    by = {r["method"]: r["folds"] for r in rows}
+    assert by["coral"] == {"vibration1": (75.0, 2), "blockage1": (0.0, 1)}   # seed 1 ran one fold only: it counts
+    assert by["darm"] == {"blockage1": (50.0, 1)}
+    (tmp_path / "jobs").mkdir()
+    for r in records:
+        (tmp_path / "jobs" / f"{r['key']}.json").write_text(json.dumps(r))
+    text = write_report(tmp_path).read_text()
+    assert "| coral | quick | 75.0 (2) | 0.0 (1) |" in text and "| darm | quick |  | 50.0 (1) |" in text

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import atomic_path
-from ..recordings import FAULT_NAMES, CLASS_NAMES
+from ..recordings import FAULT_NAMES, FAULT_RECORDINGS, CLASS_NAMES
 from .metrics import (balanced_accuracy_4, capture_mean_recall, fault_confusion, macro_f1_4,
                       per_class_recall, summarise)
 from .paper_reference import PAPER_PRIMARY, comparison_markdown
@@ -102,6 +102,26 @@ def primary_rows(records: list[dict], experiment: str = "primary") -> list[dict]
         row["fit_seconds"] = float(np.mean([r.get("fit_seconds", np.nan) for r in group]))
         rows.append(row)
     return sorted(rows, key=lambda r: method_order(r["method"]))
+
+
+def fold_rows(records: list[dict], experiment: str = "primary", horizon: str = "10") -> tuple[list[str], list[dict]]:
+    """Per method label and held-out capture: recall (%) at ``horizon``, mean over every seed that ran the fold.
+
+    Returns (folds in the run's order, rows); each row has ``method``, ``profile`` and ``folds``:
+    {target: (mean recall %, number of seeds)} for the folds the method ran. Unlike the primary
+    table, incomplete seeds count here: a fold's cell says what the seeds that ran it decided.
+    """
+    present = primary_targets(records, experiment)
+    order = [t for t in FAULT_RECORDINGS if t in present] + sorted(present - set(FAULT_RECORDINGS))
+    rows = []
+    for label, group in primary_groups(records, experiment).items():
+        per_fold: dict[str, list[float]] = defaultdict(list)
+        for r in group:
+            if horizon in r["horizons"]:
+                per_fold[r["job"]["target"]].append(capture_mean_recall(*_pooled([r], horizon)) * PCT)
+        rows.append({"method": label, "profile": "/".join(sorted({r["job"]["profile"] for r in group})),
+                     "folds": {t: (float(np.mean(v)), len(v)) for t, v in per_fold.items()}})
+    return order, sorted(rows, key=lambda r: method_order(r["method"]))
 
 
 # The paper's table order (the rows of its primary table: the eight competitors, then SCORE);
@@ -431,6 +451,15 @@ def write_report(run_dir: Path, out: Path | None = None, extra_sections: list[st
                + [f"{r['fit_seconds']:.1f}"] for r in prim]
         sections.append(_write_table(out, "class_recall", ["Method", *FAULT_NAMES, "fit s/fold"], cls,
                                      "Pooled 10-frame per-class recall (%) and mean fit time"))
+        folds, per_fold = fold_rows(records)
+        cells = [[r["method"], r["profile"]]
+                 + [f"{r['folds'][t][0]:.1f} ({r['folds'][t][1]})" if t in r["folds"] else "" for t in folds]
+                 for r in per_fold]
+        sections.append(_write_table(out, "fold_recall", ["Method", "profile", *folds], cells,
+                                     "Per held-out capture: 10-frame recall (%), mean over the seeds that ran the fold "
+                                     "(number of seeds)"))
+        sections.append("Incomplete seeds count in this table (not in the primary table's means); an empty cell is a "
+                        "fold the method has not run.\n")
         sections += ["Code that computed each row's records (git commit; records older than the `code` field: "
                      "not recorded):", *code_lines(records), ""]
         sections.append(comparison_markdown(prim))
