@@ -340,10 +340,11 @@ def evaluate(methods: str = typer.Option("score", help="comma-separated register
     from .protocol.budgets import BUDGETS, N_RESAMPLES
 
     check_profile(profile)
-    names = registry.available() if methods == "all" else [m.strip() for m in methods.split(",")]
-    unknown = [n for n in names if n not in registry.available()]
+    known = registry.available()
+    names = known if methods == "all" else [m.strip() for m in methods.split(",")]
+    unknown = [n for n in names if n not in known]
     if unknown:
-        raise typer.BadParameter(f"unknown methods {unknown}; registered: {', '.join(registry.available())}")
+        raise typer.BadParameter(f"unknown methods {unknown}; registered: {', '.join(known)}")
     exps = [e.strip() for e in experiments.split(",")]
     bad = [e for e in exps if e not in EXPERIMENTS]
     if bad:
