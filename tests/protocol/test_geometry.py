@@ -128,5 +128,10 @@ def test_run_geometry_summarises_every_variant_it_ran(ci_tokens, tmp_path):
     configs = [GeometryConfig("ci"), GeometryConfig("ci", variant="physical_only")]
     s = run_geometry(load_frameset(ci_tokens), configs, [0], tmp_path / "geo", tmp_path / "cache", ["blockage2"])
     assert sorted(s) == ["score | encoded", "score | input tokens", "score[variant=physical_only] | encoded",
-                         "score[variant=physical_only] | input tokens"]
+                         "score[variant=physical_only] | input tokens", "score[variant=physical_only] | variant inputs"]
     assert len(list((tmp_path / "geo" / "folds").glob("*.json"))) == 2
+    assert s["score[variant=physical_only] | variant inputs"]["seeds"] == ["any"]
+    # the physical-only encoder reads the descriptors alone, so its own input geometry is not the 566-coordinate one
+    assert s["score[variant=physical_only] | variant inputs"]["twin"] != s["score | input tokens"]["twin"]
+    md = (tmp_path / "geo" / "geometry.section.md").read_text()
+    assert "| score[variant=physical_only] | variant inputs | any |" in md

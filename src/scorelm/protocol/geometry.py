@@ -26,7 +26,11 @@ Two numbers per fold and representation summarise it:
 Nothing is fitted here: the encoder, standardiser and readout are the fold's source-only ones,
 and the target enters only as the capture whose geometry is measured (like the t-SNE figure).
 The input-token representation uses the fold's source-fitted standardiser alone, so no seed
-enters and each capture counts once in the summary.
+enters and each capture counts once in the summary. It pools every token coordinate, whatever
+the variant reads; for a variant whose encoder reads fewer (physical-only, temporal-only,
+no-legacy), a third representation, "variant inputs", pools only the coordinates that encoder
+reads: whether a confusion is already in the variant's own input or made by its encoder. (Records
+written before it was added lack it; ``force`` recomputes them.)
 
 Layout under the output folder (atomic files; reruns reuse records whose hash matches):
 
@@ -49,7 +53,7 @@ from .sweep import data_identity
 from .windows import make_windows
 
 STUDY_VERSION = 1
-SPACES = ("encoded", "input tokens")
+SPACES = ("encoded", "input tokens", "variant inputs")
 GeometryConfig = FoldStudyConfig
 
 
@@ -129,7 +133,10 @@ def run_fold(frames: FrameSet, target: str, seed: int, config: GeometryConfig, o
     fit = fit_fold(frames, spec.name, seed, method, cache)
     tgt = frames.subset(frames.of_recording(spec.name))
     spaces = {}
-    for space, z_of in zip(SPACES, (method.embed, method.pooled_inputs)):
+    reads_all = len(method.input_coordinates()) == frames.tokens.shape[-1]
+    for space, z_of in zip(SPACES, (method.embed, method.pooled_inputs, method.pooled_variant_inputs)):
+        if space == "variant inputs" and reads_all:         # the same as "input tokens"
+            continue
         centres, healthy = _centres(z_of, fit, tgt, spec.name, config.window)
         table = displacement_cosines(centres, healthy)
         spaces[space] = {**table, **fold_geometry(table["cosine"], spec.name)}
@@ -152,7 +159,7 @@ def summarise(records: list[dict]) -> dict:
     for label in sorted({r["method_label"] for r in records}):
         for space in SPACES:
             recs = [r for r in records if r["method_label"] == label and space in r.get("spaces", {})]
-            if space == "input tokens":
+            if space != "encoded":
                 recs = one_per_capture(recs)
             if not recs:
                 continue
@@ -199,7 +206,8 @@ def section_markdown(summary: dict, records: list[dict] | None = None) -> str:
              "directional readout needs twin > other. \"same\" / \"different\": mean cosine of source capture "
              "pairs with the same / a different fault, i.e. how much fault-family structure the representation "
              "keeps (equidistant capture clusters give 0.5 for every pair). \"input tokens\": standardised tokens "
-             "pooled over peaks, before encoding (no seed enters).", ""]
+             "pooled over peaks, before encoding (no seed enters); \"variant inputs\": the same over only the "
+             "coordinates the variant's encoder reads (variants that read fewer than all).", ""]
     header = ["Method", "representation", "seeds", "held-out: twin", "other", "twin - other", "nearest is twin",
               "source pairs: same fault", "different fault", *(f"twin - other: {f}" for f in FAULT_NAMES)]
     lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
@@ -212,12 +220,13 @@ def section_markdown(summary: dict, records: list[dict] | None = None) -> str:
                                         _f(e["source_other"]), *per]) + " |")
     full = [r for r in records or [] if r["method_label"] == "score"] or list(records or [])
     if full:
+        shown = [sp for sp in SPACES if any(sp in r["spaces"] for r in full)]
         lines += ["", f"Per fold ({'the full encoder' if full[0]['method_label'] == 'score' else 'every record'}): "
                   "twin cosine, and the nearest capture of another fault (cosine).", "",
-                  "| Method | seed | held-out | " + " | ".join(SPACES) + " |", "|---|---|---|---|---|"]
+                  "| Method | seed | held-out | " + " | ".join(shown) + " |", "|---|---|---|" + "---|" * len(shown)]
         for r in sorted(full, key=lambda r: (r["method_label"], r["seed"], r["target"])):
-            cells = [f"{_f(s['twin'])} vs {s['nearest_other']} {_f(s['nearest_other_cos'])}"
-                     for s in (r["spaces"][sp] for sp in SPACES)]
+            cells = [f"{_f(s['twin'])} vs {s['nearest_other']} {_f(s['nearest_other_cos'])}" if s else "-"
+                     for s in (r["spaces"].get(sp) for sp in shown)]
             lines.append(f"| {r['method_label']} | {r['seed']} | {r['target']} | " + " | ".join(cells) + " |")
     lines.append("")
     return "\n".join(lines)

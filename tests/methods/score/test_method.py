@@ -41,6 +41,19 @@ def test_variants_fit_and_score(fit_split, variant):
     assert m.encoder.cfg.variant == variant
 
 
+@pytest.mark.parametrize("variant", ["full", "physical_only", "temporal_only", "no_legacy"])
+def test_variant_inputs_are_the_pooled_tokens_of_just_the_coordinates_its_encoder_reads(fit_split, variant):
+    from scorelm.radar import TokenLayout
+
+    m, tgt, _, _ = fit_tiny(fit_split, variant=variant, epochs=1)
+    layout = TokenLayout(**tgt.meta["layout"])
+    n_seq, width, n_legacy = layout.n_loops * layout.seq_width, layout.token_width, layout.n_legacy
+    expected = {"full": range(width), "physical_only": range(n_seq, width), "temporal_only": range(n_seq),
+                "no_legacy": range(width - n_legacy)}[variant]
+    assert m.input_coordinates().tolist() == list(expected)
+    np.testing.assert_array_equal(m.pooled_variant_inputs(tgt), m.pooled_inputs(tgt)[:, list(expected)])
+
+
 def test_embed_gives_one_128_vector_per_frame(fit_split):
     m, tgt, tw, _ = fit_tiny(fit_split, epochs=1)
     z = m.embed(tgt)

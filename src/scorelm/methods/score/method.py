@@ -343,6 +343,19 @@ class ScoreMethod(Method):
         m = frames.mask.astype(np.float32)[..., None]
         return (x * m).sum(axis=1) / np.maximum(m.sum(axis=1), 1.0)
 
+    def input_coordinates(self) -> np.ndarray:
+        """(k,) ascending token coordinates the fitted encoder reads: all W for the full encoder, the 54
+        descriptor coordinates for physical-only, the 512 loop coordinates for temporal-only, all but the
+        three legacy-geometry coordinates for no-legacy."""
+        self._check_fitted()
+        return self.encoder.cfg.input_index().numpy()
+
+    def pooled_variant_inputs(self, frames: FrameSet) -> np.ndarray:
+        """(F, k) :meth:`pooled_inputs` restricted to :meth:`input_coordinates`: the frames before encoding
+        as the variant's encoder sees them (standardisation is per coordinate, so this is the pooled
+        standardised tokens of those coordinates alone)."""
+        return self.pooled_inputs(frames)[:, self.input_coordinates()]
+
     # --- bookkeeping -------------------------------------------------------------------
     def n_inference_params(self) -> int:
         """Encoder parameters + readout coefficients (38,880 + 640 = 39,520 for the full model).
