@@ -38,9 +38,18 @@ class ToyCentroid(Method):
 
 @register("toy_device_centroid")
 class ToyDeviceCentroid(ToyCentroid):
-    """The toy centroid, declared as a method that trains on SCORELM_DEVICE."""
+    """The toy centroid, declared as a method that trains on SCORELM_DEVICE (or, with ``weights_from`` set,
+    as one whose weights were trained on that device by an earlier fit, like SCORE's cached encoder)."""
 
     trains_on_fit_device = True
+    weights_from = None
+
+    def fit(self, data, seed):
+        from scorelm.methods.fit_device import fit_device
+
+        super().fit(data, seed)
+        self.fitted_on = self.weights_from or str(fit_device())
+        return self
 
 
 @pytest.fixture
@@ -90,6 +99,13 @@ def test_records_name_the_fit_device_of_methods_that_train_on_it_and_only_theirs
     with pytest.raises(ValueError, match="SCORELM_DEVICE"):
         run_sweep([Job("toy_device_centroid", "misalignment2", 0, "ci")], ctx)
     assert not list(ctx.out_dir.glob("jobs/*misalignment2*"))
+
+
+def test_a_record_names_the_device_that_trained_the_weights_not_the_current_setting(ctx, monkeypatch):
+    monkeypatch.setenv("SCORELM_DEVICE", "cpu")
+    monkeypatch.setattr(ToyDeviceCentroid, "weights_from", "cuda:3")     # as if loaded from a GPU fit's cache
+    rec = run_sweep([Job("toy_device_centroid", "blockage1", 0, "ci")], ctx)[0]
+    assert rec["fit_device"] == "cuda:3"
 
 
 def test_records_hold_the_fits_process_cpu_time_beside_its_wall_time(ctx, monkeypatch):

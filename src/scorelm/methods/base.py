@@ -51,8 +51,10 @@ class Method(ABC):
     fault source windows (SCORE: the selective-prediction threshold and the language
     interface's training windows); other methods skip that pass, which for RadrNet-DS-CI
     would be about 1,300 more forward passes per fold. ``trains_on_fit_device``: the fit trains on
-    ``fit_device()`` (``SCORELM_DEVICE``; SCORE's pretraining and RadrNet-DS-CI), and the sweep
-    records that device; the other methods always train on the CPU.
+    ``fit_device()`` (``SCORELM_DEVICE``; SCORE's pretraining and RadrNet-DS-CI), its ``fit`` sets
+    ``fitted_on`` to the device that trained the weights it ends with (for SCORE's cached encoder, the
+    device that pretrained it; None where that was not stored), and the sweep records that device;
+    the other methods always train on the CPU.
     """
 
     name: str = "method"
@@ -72,6 +74,8 @@ class Method(ABC):
         # progress(epochs done, epochs) after each training epoch, when the caller wants it (the sweep's
         # local executor shows it); fits without epochs never call it.
         self.epoch_progress: Optional[Callable[[int, int], None]] = None
+        # trains_on_fit_device methods: the device that trained the fitted weights ("cpu", "cuda:0"), or None
+        self.fitted_on: Optional[str] = None
 
     @abstractmethod
     def fit(self, data: FitData, seed: int) -> "Method":

@@ -411,6 +411,7 @@ class RadrNetDSCI(Method):
             raise DataError("FrameSet.severity", f"severity must lie in 0..{N_SEVERITY - 1}; found {sorted(set(severity))}")
         first = np.asarray(frames.iq(int(ex.positions[0])))
         device = fit_device()
+        self.fitted_on = str(device)
         model = RadrNet(*first.shape, cfg).to(device)      # initialised on the CPU: the same weights on every device
         opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
         per_epoch = cfg.frames_per_epoch or len(ex)

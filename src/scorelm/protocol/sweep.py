@@ -308,7 +308,7 @@ def _run_fitted(job: Job, ctx: SweepContext, path: Path, frames: FrameSet, fold:
     record: dict = {"job": job.to_dict(), "key": job.key, "method_label": job.method_label,
                     "data_identity": ident, "classes": list(method.classes), "numerics": numerics(),
                     "code": code_version()}
-    if method.trains_on_fit_device:                 # SCORELM_DEVICE; a cached SCORE encoder was fitted by an earlier job
+    if method.trains_on_fit_device:                 # SCORELM_DEVICE, checked before any fit; the fit names its own below
         record["fit_device"] = str(fit_device())
     if built is None:
         record.update(done=True, skipped=f"fold {fold.target} has fewer than {job.budget} source windows in a class")
@@ -323,6 +323,8 @@ def _run_fitted(job: Job, ctx: SweepContext, path: Path, frames: FrameSet, fold:
     # CPU time of this process during the fit (all its threads, this sitting): unlike the wall time,
     # it leaves out time the job was paused or waiting for a core, so fits on a shared machine compare
     record["fit_cpu_seconds"] = time.process_time() - c0
+    if method.trains_on_fit_device:                 # the device that trained the weights (a cached encoder's own; None: not stored)
+        record["fit_device"] = method.fitted_on
     if method.resumed.epochs:                          # fit_seconds then covers only this sitting
         record["fit_resumed_from_epoch"] = int(method.resumed.epochs)
         earlier = method.resumed.seconds                # the earlier sittings' training, to their last saved epoch

@@ -54,6 +54,23 @@ def test_variant_inputs_are_the_pooled_tokens_of_just_the_coordinates_its_encode
     np.testing.assert_array_equal(m.pooled_variant_inputs(tgt), m.pooled_inputs(tgt)[:, list(expected)])
 
 
+def test_a_cached_encoder_names_the_device_that_pretrained_it(fit_split, tmp_path, monkeypatch):
+    from safetensors.numpy import load_file, save_file
+    from scorelm.methods.base import ENCODER_CACHE_ENV
+
+    monkeypatch.setenv(ENCODER_CACHE_ENV, str(tmp_path / "cache"))
+    m, _, _, _ = fit_tiny(fit_split, epochs=1)
+    assert m.fitted_on == "cpu" and not m.encoder_from_cache
+    (path,) = (tmp_path / "cache").glob("*.safetensors")
+    tensors = load_file(str(path))
+    save_file(tensors, str(path), metadata={"fit_device": "cuda:1"})          # as a GPU fit would have stored it
+    again, _, _, _ = fit_tiny(fit_split, epochs=1)
+    assert again.encoder_from_cache and again.fitted_on == "cuda:1"
+    save_file(tensors, str(path))                                              # a cache from before devices were stored
+    old, _, _, _ = fit_tiny(fit_split, epochs=1)
+    assert old.encoder_from_cache and old.fitted_on is None
+
+
 def test_embed_gives_one_128_vector_per_frame(fit_split):
     m, tgt, tw, _ = fit_tiny(fit_split, epochs=1)
     z = m.embed(tgt)

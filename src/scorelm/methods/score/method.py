@@ -139,21 +139,26 @@ class EncoderCache:
         """Where an interrupted pretraining of this key keeps its state when the caller names no other place."""
         return None if self.root is None else self.root / f"{self.key}.resume.pt"
 
-    def load(self, enc_cfg: EncoderConfig) -> Optional[tuple[ScoreEncoder, Standardiser]]:
-        """The stored (encoder in eval mode, standardiser) of this key, or None."""
+    def load(self, enc_cfg: EncoderConfig) -> Optional[tuple[ScoreEncoder, Standardiser, Optional[str]]]:
+        """The stored (encoder in eval mode, standardiser, device that pretrained it) of this key, or None.
+        The device is None for an encoder stored before the cache recorded it."""
         path = self.weights_path
         if path is None or not path.is_file():
             return None
+        from safetensors import safe_open
         from safetensors.numpy import load_file
 
         t = load_file(str(path))
+        with safe_open(str(path), framework="np") as f:
+            fitted_on = (f.metadata() or {}).get("fit_device")
         enc = ScoreEncoder(enc_cfg)
         enc.load_state_dict({k[len("encoder."):]: torch.from_numpy(v) for k, v in t.items() if k.startswith("encoder.")})
         enc.eval()
-        return enc, Standardiser(t["standardiser.mean"], t["standardiser.scale"])
+        return enc, Standardiser(t["standardiser.mean"], t["standardiser.scale"]), fitted_on
 
-    def store(self, encoder: ScoreEncoder, standardiser: Standardiser) -> bool:
-        """Store a fitted standardiser and encoder under this key (atomic); False when no folder is set."""
+    def store(self, encoder: ScoreEncoder, standardiser: Standardiser, fitted_on: str) -> bool:
+        """Store a fitted standardiser and encoder, and the device that pretrained it, under this key
+        (atomic); False when no folder is set."""
         if self.root is None:
             return False
         from safetensors.numpy import save_file
@@ -165,7 +170,7 @@ class EncoderCache:
         tensors["standardiser.mean"] = np.ascontiguousarray(standardiser.mean)
         tensors["standardiser.scale"] = np.ascontiguousarray(standardiser.scale)
         with atomic_path(self.weights_path, ".part") as tmp:
-            save_file(tensors, str(tmp))
+            save_file(tensors, str(tmp), metadata={"fit_device": fitted_on})
         return True
 
 
@@ -258,10 +263,11 @@ class ScoreMethod(Method):
                                           resume=resume)
             self.history = info["history"]
             self.resumed = info["resumed"]
-            if cache.store(self.encoder, self.standardiser):
+            self.fitted_on = info["device"]
+            if cache.store(self.encoder, self.standardiser, self.fitted_on):
                 self._weights_key = cache.key
         else:
-            self.encoder, self.standardiser = cached
+            self.encoder, self.standardiser, self.fitted_on = cached
             self.history = []
             self._weights_key = cache.key
             x = self.standardiser.transform(frames.tokens)

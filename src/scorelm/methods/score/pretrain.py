@@ -384,4 +384,4 @@ def pretrain(tokens: np.ndarray, mask: np.ndarray, enc_cfg: EncoderConfig, pcfg:
             progress(epoch + 1, pcfg.epochs, mean_stats)
     encoder.eval()
     state.finish()
-    return encoder.cpu(), {"history": history, "steps": total, "resumed": state.resumed}
+    return encoder.cpu(), {"history": history, "steps": total, "resumed": state.resumed, "device": str(device)}
