@@ -14,7 +14,7 @@ def test_reloaded_bundle_gives_identical_scores(fit_split, tmp_path):
     r = load_bundle(tmp_path / "b")
     assert np.array_equal(r.scores(tgt, tw), m.scores(tgt, tw))
     assert r.n_inference_params() == m.n_inference_params() and r.seed == 1
-    assert r.config == m.config
+    assert r.config == m.config and r.fitted_on == m.fitted_on == "cpu"     # the device that pretrained it
     assert bundle_frontend(tmp_path / "b") == FrontEndConfig()          # the paper's settings by default
 
 

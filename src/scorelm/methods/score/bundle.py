@@ -6,7 +6,8 @@ A bundle is a folder with two files, never a pickle:
                           readout.mu0 (128,), readout.directions (4, 128)
     config.json           ScoreConfig, EncoderConfig, readout classes, seed, profile, format version,
                           and the front-end settings of the tokens it was fitted on (``frontend``;
-                          bundles written before that field read as the paper's settings)
+                          bundles written before that field read as the paper's settings), and the
+                          device that pretrained the encoder (``fit_device``; null in older bundles)
     antennas.json         optional: the healthy per-antenna reference of the evidence channel
                           (:class:`scorelm.dsp.antennas.AntennaReference`), present when the
                           bundle was trained on raw input with IQ
@@ -59,7 +60,8 @@ def save_bundle(method: ScoreMethod, folder: str | Path, frontend: "FrontEndConf
                                  "score_config": method.config.to_dict(),
                                  "encoder_config": method.encoder.cfg.to_dict(),
                                  "classes": list(method.readout.classes),
-                                 "frontend": (frontend or FrontEndConfig()).to_dict()})
+                                 "frontend": (frontend or FrontEndConfig()).to_dict(),
+                                 "fit_device": method.fitted_on})
     return folder
 
 
@@ -106,6 +108,7 @@ def load_bundle(folder: str | Path) -> ScoreMethod:
     method.readout = DirectionalReadout(tensors["readout.mu0"], tensors["readout.directions"],
                                         tuple(int(c) for c in meta["classes"]))
     method.seed = meta.get("seed")
+    method.fitted_on = meta.get("fit_device")          # None for a bundle written before it was recorded
     return method
 
 
