@@ -328,3 +328,51 @@ def test_the_fold_table_averages_every_seed_that_ran_a_fold_incomplete_ones_incl
         (tmp_path / "jobs" / f"{r['key']}.json").write_text(json.dumps(r))
     text = write_report(tmp_path).read_text()
     assert "| coral | quick | 75.0 (2) | 0.0 (1) |" in text and "| darm | quick |  | 50.0 (1) |" in text
+
+
+def _ran(method, label, profile, config):
+    return {**_record(method, label, profile), "config": {"name": method, "profile": profile, **config}}
+
+
+def test_deviations_are_those_of_the_recipe_a_record_stores_not_the_registrys_current_one():
+    from dataclasses import asdict
+
+    from scorelm.methods import registry
+
+    quick = asdict(registry.create("dddg", profile="quick").config)
+    older = {**quick, "epochs": 3}                     # as if the quick recipe had been three epochs when it ran
+    devs = recipe_deviations([_ran("dddg", "dddg", "quick", older)])["dddg (quick)"]
+    assert "epochs: 3 (paper 100)" in devs and "warmup_epochs: 1 (paper 41)" in devs   # derived from what ran
+    same = recipe_deviations([_ran("dddg", "dddg", "quick", quick)])
+    assert same == recipe_deviations([_record("dddg", "dddg", "quick")])           # stored = current: no change
+
+
+def test_records_of_one_label_that_ran_two_recipes_get_an_entry_each_with_their_counts():
+    from dataclasses import asdict
+
+    from scorelm.methods import registry
+
+    quick = asdict(registry.create("rdcnn", profile="quick").config)
+    recs = [_ran("rdcnn", "rdcnn", "quick", quick)] * 2 + [_ran("rdcnn", "rdcnn", "quick", {**quick, "epochs": 9})]
+    devs = recipe_deviations(recs)
+    assert sorted(devs) == ["rdcnn (quick, recipe 1 of 2, 2 records)", "rdcnn (quick, recipe 2 of 2, 1 records)"]
+    assert any(d.startswith("epochs: 9 (paper 60)") for d in devs["rdcnn (quick, recipe 2 of 2, 1 records)"])
+
+
+def test_a_stored_score_recipe_with_its_nested_pretraining_config_is_rebuilt_and_compared():
+    from scorelm.methods import registry
+
+    stored = registry.create("score", profile="quick").config.to_dict()
+    devs = recipe_deviations([_ran("score", "score", "quick", stored)])["score (quick)"]
+    assert devs == recipe_deviations([_record("score", "score", "quick")])["score (quick)"]
+    assert any(d.startswith("pretrain.epochs:") for d in devs)
+
+
+def test_records_without_a_stored_recipe_do_not_add_one_where_their_group_stores_its_own():
+    from dataclasses import asdict
+
+    from scorelm.methods import registry
+
+    ran = {**asdict(registry.create("dddg", profile="quick").config), "epochs": 3}
+    devs = recipe_deviations([_ran("dddg", "dddg", "quick", ran), _record("dddg", "dddg", "quick")])
+    assert list(devs) == ["dddg (quick)"] and "epochs: 3 (paper 100)" in devs["dddg (quick)"]

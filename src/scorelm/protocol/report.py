@@ -206,34 +206,77 @@ def _flat(d: dict, prefix: str = "") -> dict:
     return out
 
 
-def recipe_deviations(records: list[dict]) -> dict[str, list[str]]:
-    """Per method label run at a non-paper profile: every setting that differs from its paper recipe.
+def _json_value(v):
+    """``v`` as a JSON round trip gives it back (tuples as lists), so a stored and a live setting compare."""
+    return json.loads(json.dumps(v, sort_keys=True, default=str))
 
-    Recomputed from the registry (``config`` dataclasses of the profile used and of ``paper``, with
-    the settings a config derives from its fields, ``derived_settings()``, such as DDDG's warm-up
-    epochs), so every reduced profile's deviations are printed next to the numbers it produced.
+
+def _settings(cfg) -> dict:
+    """A config dataclass's flattened settings, with those it derives from its fields (``derived_settings()``)."""
+    from dataclasses import asdict
+
+    return {k: _json_value(v) for k, v in _flat({**asdict(cfg), **getattr(cfg, "derived_settings", dict)()}).items()}
+
+
+def _ran_settings(stored: dict | None, current):
+    """The settings of the recipe a record ran: its stored ``config`` (the method's ``config_dict()``) rebuilt
+    as the current config class, so derived settings are recomputed; ``current`` (the registry's recipe for
+    the record's profile) when the record stores none; the stored values as they are when the class no
+    longer takes them."""
+    from dataclasses import replace
+
+    if not stored:
+        return _settings(current)
+    fields = {k: v for k, v in stored.items() if k not in ("name", "profile")}
+    try:
+        from_dict = getattr(type(current), "from_dict", None)
+        return _settings(from_dict(fields) if from_dict is not None else replace(current, **fields))
+    except (TypeError, ValueError, KeyError):
+        return {k: _json_value(v) for k, v in _flat(fields).items()}
+
+
+def recipe_deviations(records: list[dict]) -> dict[str, list[str]]:
+    """Per method label run at a non-paper profile: every setting of the recipe its records ran that differs
+    from the method's paper recipe.
+
+    The recipe is the one each record stores (``config``), so an archive's deviations stay those of the
+    code that produced its numbers after a profile's recipe changes. Records that store none (a skipped
+    label-budget job, or a record from before configs were stored) count as the registry's current recipe
+    for their profile, and only where no record of their label and profile stores one. The paper recipe
+    comes from the registry, and settings a config derives from its fields (``derived_settings()``, such
+    as DDDG's warm-up epochs) are recomputed on both sides. Records of one label and profile whose
+    recipes differ get an entry each ("recipe k of n"), with their record count.
     """
-    from dataclasses import asdict, is_dataclass
+    from dataclasses import is_dataclass
 
     from ..methods import registry
 
-    out: dict[str, list[str]] = {}
-    seen = {}
+    groups: dict[tuple, list[dict]] = {}
     for r in records:
-        j = r["job"]
-        if j["profile"] != "paper":
-            seen.setdefault((r["method_label"], j["method"], j["profile"]), tuple(map(tuple, j["overrides"])))
-    for (label, name, profile), overrides in sorted(seen.items(), key=lambda kv: method_order(kv[0][0])):
-        try:
-            cfg = {p: getattr(registry.create(name, profile=p, **dict(overrides)), "config", None)
-                   for p in (profile, "paper")}
-        except (KeyError, TypeError, ValueError):
-            continue                          # a method the registry no longer knows, or bad overrides
-        if not all(is_dataclass(c) for c in cfg.values()):
-            continue
-        a, b = (_flat({**asdict(c), **getattr(c, "derived_settings", dict)()}) for c in (cfg[profile], cfg["paper"]))
-        diffs = [f"{k}: {a[k]!r} (paper {b.get(k)!r})" for k in sorted(a) if a[k] != b.get(k)]
-        out[f"{label} ({profile})"] = diffs
+        if r["job"]["profile"] != "paper":
+            groups.setdefault((r["method_label"], r["job"]["method"], r["job"]["profile"]), []).append(r)
+    out: dict[str, list[str]] = {}
+    for (label, name, profile), recs in sorted(groups.items(), key=lambda kv: method_order(kv[0][0])):
+        recs = [r for r in recs if r.get("config")] or recs
+        recipes: dict[str, list] = {}               # stored recipe -> [overrides, stored, count]
+        for r in recs:
+            recipes.setdefault(json.dumps(_json_value(r.get("config")), sort_keys=True),
+                               [tuple(map(tuple, r["job"]["overrides"])), r.get("config"), 0])[2] += 1
+        entries: dict[str, list] = {}               # deviations -> [deviations, count]
+        for overrides, stored, count in recipes.values():
+            try:
+                cfg = {p: getattr(registry.create(name, profile=p, **dict(overrides)), "config", None)
+                       for p in (profile, "paper")}
+            except (KeyError, TypeError, ValueError):
+                continue                      # a method the registry no longer knows, or bad overrides
+            if not all(is_dataclass(c) for c in cfg.values()):
+                continue
+            a, b = _ran_settings(stored, cfg[profile]), _settings(cfg["paper"])
+            diffs = [f"{k}: {a[k]!r} (paper {b.get(k)!r})" for k in sorted(a) if a[k] != b.get(k)]
+            entries.setdefault(json.dumps(diffs), [diffs, 0])[1] += count
+        for k, (diffs, count) in enumerate(entries.values(), 1):
+            out[f"{label} ({profile})" if len(entries) == 1
+                else f"{label} ({profile}, recipe {k} of {len(entries)}, {count} records)"] = diffs
     return out
 
 
