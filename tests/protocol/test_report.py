@@ -282,10 +282,10 @@ def test_the_report_says_which_code_computed_each_rows_records(tmp_path):
                                    "- score: aaaaaaaa x1, unknown x1"]
 
 
-def test_a_derived_setting_that_differs_is_printed_too_dddg_quick_has_no_warm_up_epoch():
+def test_a_derived_setting_that_differs_is_printed_too_dddg_quick_has_one_warm_up_epoch():
     devs = recipe_deviations([_record("dddg", "dddg", "quick")])["dddg (quick)"]
-    assert "warmup_epochs: 0 (paper 41)" in devs
-    assert any(d.startswith("epochs: 2 (paper 100)") for d in devs)
+    assert "warmup_epochs: 1 (paper 41)" in devs
+    assert any(d.startswith("epochs: 3 (paper 100)") for d in devs)
 
 
 def test_a_missing_run_folder_is_refused_by_name_and_one_without_jobs_says_so(tmp_path):
@@ -340,9 +340,9 @@ def test_deviations_are_those_of_the_recipe_a_record_stores_not_the_registrys_cu
     from scorelm.methods import registry
 
     quick = asdict(registry.create("dddg", profile="quick").config)
-    older = {**quick, "epochs": 3}                     # as if the quick recipe had been three epochs when it ran
+    older = {**quick, "epochs": 2}                     # the earlier quick recipe: two epochs, no warm-up epoch
     devs = recipe_deviations([_ran("dddg", "dddg", "quick", older)])["dddg (quick)"]
-    assert "epochs: 3 (paper 100)" in devs and "warmup_epochs: 1 (paper 41)" in devs   # derived from what ran
+    assert "epochs: 2 (paper 100)" in devs and "warmup_epochs: 0 (paper 41)" in devs   # derived from what ran
     same = recipe_deviations([_ran("dddg", "dddg", "quick", quick)])
     assert same == recipe_deviations([_record("dddg", "dddg", "quick")])           # stored = current: no change
 
@@ -373,6 +373,6 @@ def test_records_without_a_stored_recipe_do_not_add_one_where_their_group_stores
 
     from scorelm.methods import registry
 
-    ran = {**asdict(registry.create("dddg", profile="quick").config), "epochs": 3}
+    ran = {**asdict(registry.create("dddg", profile="quick").config), "epochs": 2}
     devs = recipe_deviations([_ran("dddg", "dddg", "quick", ran), _record("dddg", "dddg", "quick")])
-    assert list(devs) == ["dddg (quick)"] and "epochs: 3 (paper 100)" in devs["dddg (quick)"]
+    assert list(devs) == ["dddg (quick)"] and "epochs: 2 (paper 100)" in devs["dddg (quick)"]

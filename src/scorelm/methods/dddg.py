@@ -248,10 +248,12 @@ class DDDGConfig:
 
     @classmethod
     def for_profile(cls, name: str, **overrides: Any) -> "DDDGConfig":
-        """"paper": 100 epochs; "quick": 2 epochs (no warm-up epoch: int(0.41 * 2) = 0), since one
-        DDDG epoch costs about seven RD-CNN epochs; "ci": 1 epoch, 8 Gumbel steps."""
+        """"paper": 100 epochs; "quick": 3 epochs, the fewest at which upstream's 41 % warm-up keeps a
+        warm-up epoch (int(0.41 * 3) = 1, then two epochs with class masks; one DDDG epoch costs about
+        seven RD-CNN epochs); "ci": 1 epoch, 8 Gumbel steps. Records of the earlier 2-epoch quick
+        recipe, which had no warm-up epoch, keep it in their stored config (the report prints it)."""
         check_profile(name)
-        base = {"paper": cls(), "quick": cls(epochs=2), "ci": cls(epochs=1, batch_size=16, gumbel_steps=8)}[name]
+        base = {"paper": cls(), "quick": cls(epochs=3), "ci": cls(epochs=1, batch_size=16, gumbel_steps=8)}[name]
         return dataclasses.replace(base, **overrides)
 
 
