@@ -49,6 +49,16 @@ def test_token_layout_is_512_plus_54_with_contiguous_named_descriptor_slices():
     assert lay.descriptor_slices["legacy_geometry"].stop - lay.descriptor_slices["legacy_geometry"].start == lay.n_legacy
 
 
+def test_token_slices_tile_the_whole_token_loop_iq_first_then_the_descriptor_groups():
+    lay = TokenLayout.for_radar(DEFAULT_PROFILE, DEFAULT_GEOMETRY)
+    sl = lay.token_slices
+    assert list(sl)[0] == "loop_iq" and sl["loop_iq"] == slice(0, 512)
+    assert list(sl)[1:] == list(lay.descriptor_slices)
+    parts = list(sl.values())
+    assert parts[-1].stop == lay.token_width == 566 and all(a.stop == b.start for a, b in zip(parts, parts[1:]))
+    assert sl["legacy_geometry"] == slice(563, 566)
+
+
 @pytest.mark.parametrize("kwargs, field", [({"n_samples": 512}, "ADC"), ({"slope_hz_per_s": 0.0}, "slope_hz_per_s"),
                                            ({"n_loops": 1}, "n_loops")])
 def test_invalid_chirp_profile_names_what_is_wrong(kwargs, field):

@@ -302,6 +302,13 @@ class TokenLayout:
         return out
 
     @property
+    def token_slices(self) -> dict[str, slice]:
+        """Named slices of the whole token: ``loop_iq`` (the flattened Q, the first ``temporal_width``
+        coordinates), then :attr:`descriptor_slices` shifted past it."""
+        t = self.temporal_width
+        return {"loop_iq": slice(0, t), **{k: slice(t + v.start, t + v.stop) for k, v in self.descriptor_slices.items()}}
+
+    @property
     def descriptor_width(self) -> int:
         return (self.n_range_samples + self.n_doppler_samples + self.n_phasor + 2 * self.n_devices + 1
                 + self.n_rx_spread + self.n_tx_spread + self.n_legacy)

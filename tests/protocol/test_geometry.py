@@ -3,8 +3,8 @@ import json
 import numpy as np
 import pytest
 
-from scorelm.protocol.geometry import (GeometryConfig, displacement_cosines, fold_geometry, headline, run_fold,
-                                       run_geometry, section_markdown, summarise)
+from scorelm.protocol.geometry import (GeometryConfig, displacement_cosines, fold_geometry, group_shares, headline,
+                                       run_fold, run_geometry, section_markdown, summarise)
 from scorelm.protocol.sweep import Job, SweepContext, run_job
 
 CAPTURES = ["vibration1", "vibration2", "blockage1", "blockage2", "degradation1"]
@@ -22,6 +22,15 @@ def test_equidistant_capture_centres_give_every_displacement_pair_a_cosine_of_on
 def test_a_capture_on_the_healthy_centre_is_named():
     with pytest.raises(ValueError, match="blockage1 sits on the healthy centre"):
         displacement_cosines({"vibration1": np.ones(3), "blockage1": np.zeros(3)}, healthy=np.zeros(3))
+
+
+def test_group_shares_split_each_named_captures_squared_displacement_over_the_groups():
+    groups = {"a": slice(0, 2), "b": slice(2, 3)}
+    centres = {"vibration1": np.array([1.0, 2.0, 3.0]), "blockage1": np.array([0.0, 0.0, 2.0]), "x": np.ones(3)}
+    out = group_shares(centres, np.zeros(3), groups, ["vibration1", "blockage1", None, "absent"])
+    assert sorted(out) == ["blockage1", "vibration1"]                      # only the named captures present
+    assert out["vibration1"] == pytest.approx({"a": 5 / 14, "b": 9 / 14})
+    assert out["blockage1"] == pytest.approx({"a": 0.0, "b": 1.0})
 
 
 def _table(pairs: dict[tuple[str, str], float]) -> dict:
@@ -93,6 +102,11 @@ def test_a_fold_reuses_the_primary_protocols_encoder_and_never_fits_on_the_held_
         assert set(g["cosine"]) == set(frames.recordings()) - {"healthy"}       # every fault capture, held-out included
         assert g["twin"] == pytest.approx(g["cosine"]["blockage1"]["blockage2"]) and -1 <= g["twin"] <= 1
         assert g["nearest_other"] not in ("blockage1", "blockage2")
+    shares = rec["spaces"]["input tokens"]["group_share"]
+    assert set(shares) == {"blockage1", "blockage2", rec["spaces"]["input tokens"]["nearest_other"]}
+    assert all(sum(v.values()) == pytest.approx(1.0) and list(v)[0] == "loop_iq" for v in shares.values())
+    md = section_markdown(summarise([rec]), [rec])
+    assert "Where each displacement lies" in md and "| blockage1 | blockage2 | twin |" in md
     again, computed = run_fold(frames, "blockage1", 0, GeometryConfig("ci"), tmp_path / "geo", tmp_path / "nowhere")
     assert not computed and again == rec
 

@@ -32,6 +32,12 @@ no-legacy), a third representation, "variant inputs", pools only the coordinates
 reads: whether a confusion is already in the variant's own input or made by its encoder. (Records
 written before it was added lack it; ``force`` recomputes them.)
 
+What a fault changes in the token: for the input tokens, each fold also splits the squared length of
+the held-out capture's displacement, its twin's and its nearest other-fault capture's over the
+token's coordinate groups (``TokenLayout.token_slices``: the loop IQ, then the descriptor groups),
+``share_g(r) = |d_r[g]|^2 / |d_r|^2`` (standardised units, so a group's share counts its coordinates'
+shifts in units of their source spread). Two captures that a cosine cannot tell apart have similar shares.
+
 Layout under the output folder (atomic files; reruns reuse records whose hash matches):
 
     folds/<target>__<method label>__s<seed>.json     one record per (fold, variant, seed)
@@ -72,6 +78,20 @@ def displacement_cosines(centres: dict[str, np.ndarray], healthy: np.ndarray) ->
     c = u @ u.T
     return {"norm": {r: float(n) for r, n in zip(names, norms)},
             "cosine": {r: {q: float(c[i, j]) for j, q in enumerate(names)} for i, r in enumerate(names)}}
+
+
+def group_shares(centres: dict[str, np.ndarray], healthy: np.ndarray, groups: dict[str, slice],
+                 captures) -> dict[str, dict[str, float]]:
+    """Share of each capture's squared displacement |c_r - h|^2 per coordinate group: {r: {group: share}}
+    for the named ``captures`` (those among ``centres``); the shares of a capture sum to 1."""
+    out = {}
+    for r in captures:
+        if r is None or r not in centres:
+            continue
+        d = np.asarray(centres[r], np.float64) - healthy
+        total = float(d @ d)
+        out[r] = {g: float(d[sl] @ d[sl]) / total for g, sl in groups.items()}
+    return out
 
 
 def fold_geometry(cos: dict[str, dict[str, float]], target: str) -> dict:
@@ -140,6 +160,9 @@ def run_fold(frames: FrameSet, target: str, seed: int, config: GeometryConfig, o
         centres, healthy = _centres(z_of, fit, tgt, spec.name, config.window)
         table = displacement_cosines(centres, healthy)
         spaces[space] = {**table, **fold_geometry(table["cosine"], spec.name)}
+        if space == "input tokens":
+            shown = (spec.name, other_severity(spec.name), spaces[space]["nearest_other"])
+            spaces[space]["group_share"] = group_shares(centres, healthy, method.token_layout(frames).token_slices, shown)
     record = {**key.header(config, seed), "twin": other_severity(spec.name), "spaces": spaces, "done": True}
     write_json(path, record)
     return record, True
@@ -228,8 +251,33 @@ def section_markdown(summary: dict, records: list[dict] | None = None) -> str:
             cells = [f"{_f(s['twin'])} vs {s['nearest_other']} {_f(s['nearest_other_cos'])}" if s else "-"
                      for s in (r["spaces"].get(sp) for sp in shown)]
             lines.append(f"| {r['method_label']} | {r['seed']} | {r['target']} | " + " | ".join(cells) + " |")
+    lines += share_lines(records or [])
     lines.append("")
     return "\n".join(lines)
+
+
+def share_lines(records: list[dict]) -> list[str]:
+    """The table of displacement shares per coordinate group (input tokens): one block per held-out
+    capture (its latest-seed record; no seed enters), rows for it, its twin and its nearest other-fault
+    capture. Empty when no record has the shares (records written before they were added)."""
+    recs = [r for r in one_per_capture(records) if "group_share" in r.get("spaces", {}).get("input tokens", {})]
+    if not recs:
+        return []
+    groups = list(next(iter(recs[0]["spaces"]["input tokens"]["group_share"].values())))
+    lines = ["", "Where each displacement lies (input tokens): share of |c_r - h|^2 per coordinate group, %, and "
+             "|c_r - h| in standardised units; per held-out capture, the fold's view of it, its twin and its "
+             "nearest capture of another fault.", "",
+             "| held-out | capture | role | length | " + " | ".join(groups) + " |",
+             "|---|---|---|---|" + "---|" * len(groups)]
+    for r in sorted(recs, key=lambda r: r["target"]):
+        g = r["spaces"]["input tokens"]
+        roles = {r["target"]: "held-out", r["twin"]: "twin", g["nearest_other"]: "nearest other"}
+        for cap, role in roles.items():
+            if cap in g["group_share"]:
+                sh = g["group_share"][cap]
+                lines.append(f"| {r['target']} | {cap} | {role} | {g['norm'][cap]:.2f} | "
+                             + " | ".join(f"{100 * sh[k]:.1f}" for k in groups) + " |")
+    return lines
 
 
 def run_geometry(frames: FrameSet, configs: list[GeometryConfig], seeds: list[int], out: Path, cache: Path,

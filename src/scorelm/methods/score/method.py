@@ -224,7 +224,7 @@ class ScoreMethod(Method):
 
     # --- fitting -----------------------------------------------------------------------
     def encoder_config(self, frames: FrameSet) -> EncoderConfig:
-        layout = _layout_from(frames, self._layout_override)
+        layout = self.token_layout(frames)
         cfg = EncoderConfig.from_layout(layout, variant=self.config.variant)
         if frames.tokens.shape[2] != cfg.token_width:
             raise DataError("frames.tokens", f"token width must be {cfg.token_width} for layout {layout}; "
@@ -348,6 +348,11 @@ class ScoreMethod(Method):
         x = self.standardiser.transform(frames.tokens)
         m = frames.mask.astype(np.float32)[..., None]
         return (x * m).sum(axis=1) / np.maximum(m.sum(axis=1), 1.0)
+
+    def token_layout(self, frames: FrameSet) -> TokenLayout:
+        """The token layout of ``frames`` as this method reads it (an explicit ``layout`` override, the
+        store's meta, or the MMWCAS default)."""
+        return _layout_from(frames, self._layout_override)
 
     def input_coordinates(self) -> np.ndarray:
         """(k,) ascending token coordinates the fitted encoder reads: all W for the full encoder, the 54
