@@ -107,6 +107,11 @@ def test_a_fold_reuses_the_primary_protocols_encoder_and_never_fits_on_the_held_
     assert all(sum(v.values()) == pytest.approx(1.0) and list(v)[0] == "loop_iq" for v in shares.values())
     md = section_markdown(summarise([rec]), [rec])
     assert "Where each displacement lies" in md and "| blockage1 | blockage2 | twin |" in md
+    older = {**rec, "seed": 9, "spaces": {k: {f: v for f, v in g.items() if f != "group_share"}
+                                          for k, g in rec["spaces"].items()}}   # a later seed without the shares
+    assert "| blockage1 | blockage2 | twin |" in section_markdown(summarise([rec, older]), [rec, older])
+    header = next(line for line in md.splitlines() if line.startswith("| held-out | capture |"))
+    assert header.index("loop_iq") < header.index("doppler_response") < header.index("legacy_geometry")  # token order
     again, computed = run_fold(frames, "blockage1", 0, GeometryConfig("ci"), tmp_path / "geo", tmp_path / "nowhere")
     assert not computed and again == rec
 

@@ -53,6 +53,7 @@ import numpy as np
 from ..atomic import atomic_path, write_json
 from ..frameset import FrameSet
 from ..methods.score.readout import window_means
+from ..radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE, TokenLayout
 from ..recordings import FAULT_NAMES, Fault, other_severity, recording_spec
 from .fold_study import FoldStudyConfig, fit_fold, fold_record, one_per_capture, run_folds, study_records
 from .sweep import data_identity
@@ -260,10 +261,12 @@ def share_lines(records: list[dict]) -> list[str]:
     """The table of displacement shares per coordinate group (input tokens): one block per held-out
     capture (its latest-seed record; no seed enters), rows for it, its twin and its nearest other-fault
     capture. Empty when no record has the shares (records written before they were added)."""
-    recs = [r for r in one_per_capture(records) if "group_share" in r.get("spaces", {}).get("input tokens", {})]
+    recs = one_per_capture([r for r in records if "group_share" in r.get("spaces", {}).get("input tokens", {})])
     if not recs:
         return []
-    groups = list(next(iter(recs[0]["spaces"]["input tokens"]["group_share"].values())))
+    every = TokenLayout.for_radar(DEFAULT_PROFILE, DEFAULT_GEOMETRY, rx_spread=True, tx_spread=True).token_slices
+    seen = set(next(iter(recs[0]["spaces"]["input tokens"]["group_share"].values())))
+    groups = [g for g in every if g in seen] + sorted(seen - set(every))      # the token's order (JSON sorts keys)
     lines = ["", "Where each displacement lies (input tokens): share of |c_r - h|^2 per coordinate group, %, and "
              "|c_r - h| in standardised units; per held-out capture, the fold's view of it, its twin and its "
              "nearest capture of another fault.", "",
