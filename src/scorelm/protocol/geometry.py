@@ -29,8 +29,7 @@ The input-token representation uses the fold's source-fitted standardiser alone,
 enters and each capture counts once in the summary. It pools every token coordinate, whatever
 the variant reads; for a variant whose encoder reads fewer (physical-only, temporal-only,
 no-legacy), a third representation, "variant inputs", pools only the coordinates that encoder
-reads: whether a confusion is already in the variant's own input or made by its encoder. (Records
-written before it was added lack it; ``force`` recomputes them.)
+reads: whether a confusion is already in the variant's own input or made by its encoder.
 
 What a fault changes in the token: for the input tokens, each fold also splits the squared length of
 the held-out capture's displacement, its twin's and its nearest other-fault capture's over the
@@ -59,7 +58,7 @@ from .fold_study import FoldStudyConfig, fit_fold, fold_record, one_per_capture,
 from .sweep import data_identity
 from .windows import make_windows
 
-STUDY_VERSION = 1
+STUDY_VERSION = 2      # 2: "variant inputs" and the displacement shares per coordinate group (a rerun recomputes v1 records)
 SPACES = ("encoded", "input tokens", "variant inputs")
 GeometryConfig = FoldStudyConfig
 
