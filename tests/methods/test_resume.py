@@ -133,6 +133,24 @@ def test_a_state_written_without_seconds_resumes_with_unknown_earlier_seconds(tm
     assert torch.load(res.path, weights_only=True)["seconds"] is None
 
 
+def test_a_state_keeps_the_devices_of_every_sitting_in_order_of_first_use(tmp_path):
+    res = ResumeFile(tmp_path / "dev.pt", {"job": "devices"})
+    model = torch.nn.Linear(2, 1)
+    TrainingState(res, modules={"m": model}).save(1, [0.5])
+    state = torch.load(res.path, weights_only=True)
+    assert state["devices"] == ["cpu"]
+    state["devices"] = ["cuda:0"]                     # as if the first sitting had trained on a GPU
+    torch.save(state, res.path)
+    second = TrainingState(res, modules={"m": model})
+    assert second.restore()[0] == 1 and second.resumed.devices == ("cuda:0",)
+    second.save(2, [0.5, 0.4])
+    assert torch.load(res.path, weights_only=True)["devices"] == ["cuda:0", "cpu"]
+    del state["devices"]                              # the layout before devices were kept
+    torch.save(state, res.path)
+    old = TrainingState(res, modules={"m": model})
+    assert old.restore()[0] == 1 and old.resumed.devices == ()
+
+
 def test_without_a_resume_file_the_state_does_nothing(tmp_path):
     model, _, state = _train(None)
     assert state.path is None and state.resumed.epochs == 0 and not list(tmp_path.iterdir())

@@ -10,9 +10,10 @@ file calls :meth:`TrainingState.restore` and continues from the last finished ep
 interrupted and resumed fit ends with exactly the weights of an uninterrupted one (CPU; the
 kernels are deterministic). :meth:`TrainingState.finish` removes the file at the end.
 
-The file also keeps the training seconds of the sittings so far (up to their last saved epoch),
-so a resumed fit can say what it cost in all: :attr:`TrainingState.resumed` (a :class:`Resumed`)
-holds the restored epochs and those earlier seconds.
+The file also keeps the training seconds of the sittings so far (up to their last saved epoch)
+and the devices their modules trained on, so a resumed fit can say what it cost in all and where
+it ran: :attr:`TrainingState.resumed` (a :class:`Resumed`) holds the restored epochs, those
+earlier seconds and devices.
 
 The file carries a fingerprint of the fit it belongs to (JSON-ready: job, configuration, data
 identity, input shapes); a file of another fit, or one that cannot be read, is refused with an
@@ -56,14 +57,16 @@ def json_safe(obj: Any) -> Any:
 
 @dataclass(frozen=True)
 class Resumed:
-    """What a fit restored: finished epochs, and the training seconds the earlier sittings spent on them.
+    """What a fit restored: finished epochs, the training seconds the earlier sittings spent on them, and
+    the devices their modules' parameters were on ("cpu", "cuda:0"; in order of first use).
 
-    ``seconds`` is None for a state written before the file kept seconds. A fresh fit has
-    ``Resumed()`` (0 epochs, 0 s).
+    ``seconds`` is None, and ``devices`` empty, for a state written before the file kept them. A fresh
+    fit has ``Resumed()`` (0 epochs, 0 s, no devices).
     """
 
     epochs: int = 0
     seconds: Optional[float] = 0.0
+    devices: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -137,6 +140,11 @@ class TrainingState:
             return None
         return self.resumed.seconds + (self._clock() - self._t0)
 
+    def _devices(self) -> list[str]:
+        """The earlier sittings' devices, then those of this sitting's module parameters (each once)."""
+        now = [str(p.device) for m in self.modules.values() for p in m.parameters()]
+        return list(dict.fromkeys([*self.resumed.devices, *now]))
+
     def restore(self) -> tuple[int, list]:
         """(epochs already done, history so far); (0, []) when there is nothing to resume."""
         self._t0 = self._clock()
@@ -168,7 +176,8 @@ class TrainingState:
             _set_generator_state(g, state["generators"][name])
         _set_global_rng_state(state["global_rng"])
         seconds = state.get("seconds")                     # absent in states written before it was kept
-        self.resumed = Resumed(int(state["epoch"]), None if seconds is None else float(seconds))
+        self.resumed = Resumed(int(state["epoch"]), None if seconds is None else float(seconds),
+                               tuple(str(d) for d in state.get("devices", ())))
         self._t0 = self._clock()
         return self.resumed.epochs, list(state["history"])
 
@@ -183,7 +192,7 @@ class TrainingState:
                  "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
                  "schedulers": {k: s.state_dict() for k, s in self.schedulers.items()},
                  "generators": {k: _generator_state(g) for k, g in self.generators.items()},
-                 "global_rng": _global_rng_state(), "seconds": self._seconds()}
+                 "global_rng": _global_rng_state(), "seconds": self._seconds(), "devices": self._devices()}
         with atomic_path(self.resume.path, ".part") as tmp:
             torch.save(state, tmp)
 

@@ -331,6 +331,8 @@ def _run_fitted(job: Job, ctx: SweepContext, path: Path, frames: FrameSet, fold:
         if earlier is not None:
             record["fit_seconds_earlier"] = float(earlier)
             record["fit_seconds_total"] = record["fit_seconds"] + float(earlier)
+        if method.resumed.devices:                      # where the earlier sittings trained (fit_device: this one)
+            record["fit_devices_earlier"] = list(method.resumed.devices)
     record["config"] = method.config_dict()
     record["config_hash"] = hashlib.sha256(json.dumps([job.to_dict(), record["config"], ident],
                                                       sort_keys=True, default=str).encode()).hexdigest()[:16]
