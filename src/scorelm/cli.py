@@ -388,7 +388,7 @@ def run_evaluation(methods: list[str], tokens: Path, out: Path, profile: str, se
             epochs.close(j)
             p.update(task, advance=1, description=f"{j.method_label} {j.target} s{j.seed}")
         run_sweep(jobs, ctx, executor=executor, workers=workers, address=address, progress=job_done,
-                  epoch_progress=epochs)
+                  epoch_progress=epochs, notice=lambda line: p.console.print(f"note: {line}", markup=False))
     _print_primary(out)
 
 

@@ -116,6 +116,24 @@ def test_records_hold_the_fits_process_cpu_time_beside_its_wall_time(ctx, monkey
     assert rec["fit_cpu_seconds"] == 2.5 and "fit_seconds" in rec       # bookkeeping, not a time bound
 
 
+def test_a_reused_done_record_that_ran_another_recipe_is_named_before_any_job_runs(ctx):
+    job = Job("toy_centroid", "vibration1", 0, "ci")
+    (first,) = run_sweep([job], ctx)
+    path = ctx.record_path(job)
+    old = {**first, "config": {**first["config"], "profile": "an earlier ci"}}   # as if the recipe changed since
+    path.write_text(json.dumps(old))
+    FITS.clear()
+    notes = []
+    (rec,) = run_sweep([job], ctx, notice=notes.append)
+    assert rec == old and FITS == []                                # reused, not refitted
+    assert notes == ["toy_centroid (ci): 1 done record reused that ran another recipe than the current one "
+                     "(profile: 'an earlier ci' -> 'ci'); delete them, or use another --out, to rerun them"]
+    path.write_text(json.dumps(first))
+    notes.clear()
+    run_sweep([job], ctx, notice=notes.append)
+    assert notes == []                                              # the current recipe: nothing to say
+
+
 def test_interrupted_sweep_resumes_without_refitting_done_jobs(ctx):
     FITS.clear()
     jobs = [Job("toy_centroid", t, 1, "ci") for t in ("vibration1", "vibration2", "blockage1")]

@@ -17,6 +17,7 @@ from ..recordings import FAULT_NAMES, FAULT_RECORDINGS, CLASS_NAMES
 from .metrics import (balanced_accuracy_4, capture_mean_recall, fault_confusion, macro_f1_4,
                       per_class_recall, summarise)
 from .paper_reference import PAPER_PRIMARY, comparison_markdown
+from .recipes import flat_settings, json_value
 from .sweep import collect, horizon_decisions
 
 PCT = 100.0
@@ -196,26 +197,11 @@ def paired_variant_rows(records: list[dict], horizon: str = "10", base: str = "s
     return sorted(rows, key=lambda r: method_order(r["method"]))
 
 
-def _flat(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
-
-
-def _json_value(v):
-    """``v`` as a JSON round trip gives it back (tuples as lists), so a stored and a live setting compare."""
-    return json.loads(json.dumps(v, sort_keys=True, default=str))
-
-
 def _settings(cfg) -> dict:
     """A config dataclass's flattened settings, with those it derives from its fields (``derived_settings()``)."""
     from dataclasses import asdict
 
-    return {k: _json_value(v) for k, v in _flat({**asdict(cfg), **getattr(cfg, "derived_settings", dict)()}).items()}
+    return flat_settings({**asdict(cfg), **getattr(cfg, "derived_settings", dict)()})
 
 
 def _ran_settings(stored: dict | None, current):
@@ -232,7 +218,7 @@ def _ran_settings(stored: dict | None, current):
         from_dict = getattr(type(current), "from_dict", None)
         return _settings(from_dict(fields) if from_dict is not None else replace(current, **fields))
     except (TypeError, ValueError, KeyError):
-        return {k: _json_value(v) for k, v in _flat(fields).items()}
+        return flat_settings(fields)
 
 
 def recipe_deviations(records: list[dict]) -> dict[str, list[str]]:
@@ -260,7 +246,7 @@ def recipe_deviations(records: list[dict]) -> dict[str, list[str]]:
         recs = [r for r in recs if r.get("config")] or recs
         recipes: dict[str, list] = {}               # stored recipe -> [overrides, stored, count]
         for r in recs:
-            recipes.setdefault(json.dumps(_json_value(r.get("config")), sort_keys=True),
+            recipes.setdefault(json.dumps(json_value(r.get("config")), sort_keys=True),
                                [tuple(map(tuple, r["job"]["overrides"])), r.get("config"), 0])[2] += 1
         entries: dict[str, list] = {}               # deviations -> [deviations, count]
         for overrides, stored, count in recipes.values():

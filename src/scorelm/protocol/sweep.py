@@ -33,6 +33,7 @@ from ..numerics import numerics, numerics_note
 from ..provenance import code_version
 from .budgets import load_or_draw, select
 from .folds import Fold, get_fold, make_folds
+from .recipes import recipe_changes
 from .windows import CENTRE_WINDOW, HORIZONS, make_windows, remove_central_gap, window_labels
 
 GAP_FRACTIONS: tuple[float, ...] = (0.0, 0.05, 0.10, 0.25)   # paper, "Central frame-gap removal"
@@ -411,17 +412,46 @@ def _run_one(args):
     return run_job(job, ctx)
 
 
+def reused_recipe_notes(records: dict[Job, dict | None]) -> list[str]:
+    """One line per method label and profile whose reused done records ran another recipe than their
+    jobs would run now (the profile's recipe changed since): how many, and what changed."""
+    now: dict[tuple, dict | None] = {}
+    groups: dict[tuple[str, str], list] = {}
+    for job, rec in records.items():
+        if rec is None:
+            continue
+        key = (job.method, job.profile, tuple(map(tuple, job.overrides)))
+        if key not in now:
+            try:
+                now[key] = registry.create(job.method, profile=job.profile, **dict(job.overrides)).config_dict()
+            except (KeyError, TypeError, ValueError):
+                now[key] = None
+        changes = recipe_changes(rec.get("config"), now[key]) if now[key] is not None else []
+        if changes:
+            g = groups.setdefault((job.method_label, job.profile), [set(), 0])
+            g[0].update(changes)
+            g[1] += 1
+    return [f"{label} ({profile}): {n} done record{'s' if n != 1 else ''} reused that ran another recipe than "
+            f"the current one ({'; '.join(sorted(ch))}); delete them, or use another --out, to rerun them"
+            for (label, profile), (ch, n) in groups.items()]
+
+
 def run_sweep(jobs: list[Job], ctx: SweepContext, executor: str = "local", workers: int = 1,
               address: str | None = None, progress: Callable[[Job, dict], None] | None = None,
-              epoch_progress: EpochProgress | None = None) -> list[dict]:
+              epoch_progress: EpochProgress | None = None, notice: Callable[[str], None] | None = None) -> list[dict]:
     """Run every job not yet done; returns all records (old and new), in job order.
 
     ``progress(job, record)`` after each job; ``epoch_progress(job, epochs done, epochs)`` after each
-    training epoch, with the local (in-process) executor only."""
+    training epoch, with the local (in-process) executor only; ``notice(line)`` for each
+    :func:`reused_recipe_notes` line, before any job runs (a done record is reused whatever recipe it
+    ran; its record keeps that recipe, and the report prints it)."""
     Path(ctx.jobs_dir).mkdir(parents=True, exist_ok=True)
     ident = frames_identity(ctx) if jobs else None
     # raises on a record of another profile or other token stores
     records: dict[Job, dict | None] = {j: done_record(j, ctx, ident) for j in jobs}
+    if notice is not None:
+        for line in reused_recipe_notes(records):
+            notice(line)
     todo = [j for j, r in records.items() if r is None]
     if executor == "local" or (executor == "process" and workers <= 1):
         for j in todo:
