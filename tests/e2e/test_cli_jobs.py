@@ -89,3 +89,23 @@ def test_evaluate_rejects_an_unknown_method_by_name_before_writing_anything(tmp_
     assert res.exit_code == 2 and "nosuch" in res.output and "rdcnn" in res.output
     assert res.exception is None or isinstance(res.exception, SystemExit)
     assert not (tmp_path / "run").exists()
+
+
+def test_evaluate_notes_reused_records_that_ran_another_recipe(ci_tokens, tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from scorelm.cli import app
+
+    args = ["evaluate", "--methods", "centroid", "--tokens", str(ci_tokens), "--out", str(tmp_path / "run"),
+            "--profile", "ci", "--folds", "vibration1"]
+    first = CliRunner().invoke(app, args)
+    assert first.exit_code == 0, first.output
+    (path,) = (tmp_path / "run" / "jobs").glob("*.json")
+    rec = json.loads(path.read_text())
+    path.write_text(json.dumps({**rec, "config": {**rec["config"], "profile": "an earlier ci"}}))
+    again = CliRunner().invoke(app, args)
+    assert again.exit_code == 0, again.output
+    assert "note: centroid (ci): 1 done record reused that ran another recipe" in " ".join(again.output.split())
+    assert "note:" not in first.output
