@@ -269,3 +269,15 @@ def test_data_identity_sees_a_reordering_front_end_setting_but_keeps_the_papers_
     assert sweep.data_identity(fixed) != bare                      # same token sum, other coordinates
     assert sweep.reordering_settings(fixed.meta) == {"device_order": "fixed"}
     assert sweep.reordering_settings({"frontend": "not json"}) == {}
+
+
+def test_stores_loaded_without_a_raw_iq_reader_are_loaded_again_for_a_sweep_that_names_one(ci_campaign, ci_tokens,
+                                                                                          tmp_path, monkeypatch):
+    from scorelm.pipeline import load_campaign
+
+    monkeypatch.setattr(sweep, "_FRAMES_CACHE", {})
+    plain = sweep.load_frames(SweepContext(ci_tokens, tmp_path / "a"))
+    assert plain.iq_reader is None
+    with_iq = sweep.load_frames(SweepContext(ci_tokens, tmp_path / "b", iq_factory=lambda: load_campaign(ci_campaign)))
+    assert with_iq.iq_reader is not None and with_iq.iq(0).ndim == 3
+    assert sweep.load_frames(SweepContext(ci_tokens, tmp_path / "c")) is with_iq      # the richer load serves both

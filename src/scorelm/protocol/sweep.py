@@ -98,8 +98,11 @@ _FRAMES_CACHE: dict[str, FrameSet] = {}
 
 
 def load_frames(ctx: SweepContext) -> FrameSet:
+    """The token stores of ``ctx``, loaded once per process; with ``ctx``'s raw-IQ reader attached when it
+    names one (a folder loaded earlier without a reader is loaded again with it)."""
     key = str(Path(ctx.token_dir).resolve())
-    if key not in _FRAMES_CACHE:
+    cached = _FRAMES_CACHE.get(key)
+    if cached is None or (ctx.iq_factory is not None and cached.iq_reader is None):
         from ..io.stores import load_frameset
 
         iq = ctx.iq_factory() if ctx.iq_factory is not None else None
