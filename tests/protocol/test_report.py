@@ -376,3 +376,13 @@ def test_records_without_a_stored_recipe_do_not_add_one_where_their_group_stores
     ran = {**asdict(registry.create("dddg", profile="quick").config), "epochs": 2}
     devs = recipe_deviations([_ran("dddg", "dddg", "quick", ran), _record("dddg", "dddg", "quick")])
     assert list(devs) == ["dddg (quick)"] and "epochs: 2 (paper 100)" in devs["dddg (quick)"]
+
+
+def test_a_stored_recipe_the_config_class_no_longer_takes_is_compared_as_stored():
+    from dataclasses import asdict
+
+    from scorelm.methods import registry
+
+    gone = {**asdict(registry.create("rdcnn", profile="quick").config), "a_removed_setting": 4}
+    devs = recipe_deviations([_ran("rdcnn", "rdcnn", "quick", gone)])["rdcnn (quick)"]
+    assert "a_removed_setting: 4 (paper None)" in devs and any(d.startswith("epochs: 6 (paper 60)") for d in devs)
