@@ -111,8 +111,11 @@ def test_run_severity_summarises_every_variant_it_ran(ci_tokens, tmp_path):
     configs = [SeverityConfig("ci"), SeverityConfig("ci", variant="physical_only")]
     s = run_severity(load_frameset(ci_tokens), configs, [0], tmp_path / "sev", tmp_path / "cache", ["blockage2"])
     assert sorted(s) == ["score | encoded", "score | input tokens", "score[variant=physical_only] | encoded",
-                         "score[variant=physical_only] | input tokens"]
+                         "score[variant=physical_only] | input tokens", "score[variant=physical_only] | variant inputs"]
     assert len(list((tmp_path / "sev" / "folds").glob("*.json"))) == 2
+    only = s["score[variant=physical_only] | variant inputs"]          # the descriptors alone: its own readout
+    assert only["seeds"] == ["any"] and only["captures"] == 1 and set(only["measures"]) == {"projection", "distance"}
+    assert "| score[variant=physical_only] | variant inputs | distance | any |" in section_markdown(s)
 
 
 def test_the_summary_covers_every_record_the_study_folder_holds_and_refuses_other_campaigns(ci_tokens, tmp_path):

@@ -54,7 +54,9 @@ from .sweep import data_identity
 from .windows import make_windows
 
 MEASURES = ("projection", "distance")
-SPACES = {"measures": "encoded", "input_measures": "input tokens"}   # record field -> representation
+# record field -> representation; "variant inputs" only for variants that read fewer than all coordinates
+# (records written before it lack the field, and the summary leaves them out of that row)
+SPACES = {"measures": "encoded", "input_measures": "input tokens", "variant_input_measures": "variant inputs"}
 STUDY_VERSION = 2            # part of each record's hash: records of an older study are recomputed
 
 
@@ -107,11 +109,16 @@ def run_fold(frames: FrameSet, target: str, seed: int, config: SeverityConfig, o
     tgt = frames.subset(frames.of_recording(spec.name))
     tgt_windows = make_windows(tgt, config.window)
     tgt_means = window_means(method.embed(tgt), tgt_windows)
-    src_in = method.pooled_inputs(data.frames)
-    readout_in = DirectionalReadout.fit(window_means(src_in, data.windows), np.asarray(data.window_labels),
-                                        classes=method.classes)
     source_name = other_severity(spec.name)
     truth = spec.severity > recording_spec(source_name).severity
+
+    def before_encoding(pool) -> dict:
+        """The measures on pooled inputs (``pool(frames) -> (F, k)``), with a source readout of their own."""
+        src_in = pool(data.frames)
+        readout_in = DirectionalReadout.fit(window_means(src_in, data.windows), np.asarray(data.window_labels),
+                                            classes=method.classes)
+        return order_windows(severity_measures(readout_in, window_means(pool(tgt), tgt_windows), fault),
+                             severity_measures(readout_in, window_means(src_in, src_fault), fault), truth)
     record = {**key.header(config, seed), "source_capture": source_name,
               "target_severity": spec.severity, "source_severity": recording_spec(source_name).severity,
               "target_more_severe": bool(truth),
@@ -121,10 +128,10 @@ def run_fold(frames: FrameSet, target: str, seed: int, config: SeverityConfig, o
               "measures": order_windows(severity_measures(method.readout, tgt_means, fault),
                                         severity_measures(method.readout, window_means(src_z, src_fault), fault),
                                         truth),
-              "input_measures": order_windows(
-                  severity_measures(readout_in, window_means(method.pooled_inputs(tgt), tgt_windows), fault),
-                  severity_measures(readout_in, window_means(src_in, src_fault), fault), truth),
+              "input_measures": before_encoding(method.pooled_inputs),
               "done": True}
+    if len(method.input_coordinates()) < frames.tokens.shape[-1]:
+        record["variant_input_measures"] = before_encoding(method.pooled_variant_inputs)
     write_json(key.path, record)
     return record, True
 
@@ -141,7 +148,7 @@ def summarise(records: list[dict]) -> dict:
     for label in sorted({r["method_label"] for r in records}):
         for field, space in SPACES.items():
             recs = [r for r in records if r["method_label"] == label and field in r and r["n_target_windows"]]
-            if field == "input_measures":       # source-fitted standardiser and readout: no seed enters
+            if field != "measures":             # source-fitted standardiser and readout: no seed enters
                 recs = one_per_capture(recs)
             if not recs:
                 continue
@@ -173,7 +180,8 @@ def section_markdown(summary: dict) -> str:
              "(or its distance from the healthy centre) exceeds the source capture's mean. Chance is 50 %; "
              "the projection uses the true fault. \"input tokens\" takes the same measures before encoding "
              "(standardised tokens pooled over peaks, a readout of their own; no seed enters, so each capture "
-             "counts once). Vibration's severities are "
+             "counts once); \"variant inputs\" the same over only the coordinates a variant's encoder reads "
+             "(variants that read fewer than all). Vibration's severities are "
              "20 and 40 Hz, so no ordering follows from the physics there.", ""]
     header = ["Method", "representation", "measure", "seeds", *FAULT_NAMES, "capture-mean window acc.",
               "capture calls right"]
