@@ -312,9 +312,11 @@ def _run_fitted(job: Job, ctx: SweepContext, path: Path, frames: FrameSet, fold:
     record: dict = {"job": job.to_dict(), "key": job.key, "method_label": job.method_label,
                     "data_identity": ident, "classes": list(method.classes), "numerics": numerics(),
                     "code": code_version()}
-    if method.trains_on_fit_device:                 # SCORELM_DEVICE, checked before any fit; the fit names its own below
-        record["fit_device"] = str(fit_device())
+    # SCORELM_DEVICE is checked before any fit; a fitted record names the fit's own device (below)
+    device = str(fit_device()) if method.trains_on_fit_device else None
     if built is None:
+        if device is not None:
+            record["fit_device"] = device
         record.update(done=True, skipped=f"fold {fold.target} has fewer than {job.budget} source windows in a class")
         write_json(path, record)
         return record
