@@ -334,7 +334,10 @@ def evaluate(methods: str = typer.Option("score", help="comma-separated register
              resamples: int = typer.Option(5, help="label-budget resamples (of the five stored selections)"),
              variants: str = typer.Option(",".join(ABLATIONS), help="SCORE variants of the ablations experiment: the paper's "
                                           f"{', '.join(ABLATIONS)} (default), and the alternative temporal mixers "
-                                          f"{', '.join(MIXER_ABLATIONS)}")) -> None:
+                                          f"{', '.join(MIXER_ABLATIONS)}"),
+             refit_changed: bool = typer.Option(False, "--refit-changed", help="fit again the jobs whose done "
+                                                "record ran another recipe than the current one (by default "
+                                                "they are reused, and named)")) -> None:
     """Run the capture-excluded protocol for the given methods (resumable)."""
     from .methods import registry
     from .protocol.budgets import BUDGETS, N_RESAMPLES
@@ -361,14 +364,15 @@ def evaluate(methods: str = typer.Option("score", help="comma-separated register
     run_evaluation(names, tokens, out, profile, _int_list(seeds, "--seeds"), exps,
                    None if folds == "all" else folds.split(","), executor=executor, workers=workers,
                    address=address, campaign=campaign, budgets=grid, resamples=resamples,
-                   variants=ablations)
+                   variants=ablations, refit_changed=refit_changed)
 
 
 def run_evaluation(methods: list[str], tokens: Path, out: Path, profile: str, seeds: list[int], experiments: list[str],
                    targets: Optional[list[str]] = None, executor: str = "local", workers: int = 1,
                    address: Optional[str] = None, campaign: Optional[Path] = None, budgets: tuple | None = None,
-                   resamples: int | None = None, variants: tuple = ABLATIONS) -> None:
-    """The sweep behind ``scorelm evaluate`` (validated arguments); ``targets=None`` runs every fold."""
+                   resamples: int | None = None, variants: tuple = ABLATIONS, refit_changed: bool = False) -> None:
+    """The sweep behind ``scorelm evaluate`` (validated arguments); ``targets=None`` runs every fold;
+    ``refit_changed``: see :func:`protocol.sweep.run_sweep`."""
     from .methods.fit_device import fit_device
     from .protocol.folds import make_folds
     from .protocol.sweep import SweepContext, is_done, load_frames, run_sweep
@@ -380,15 +384,16 @@ def run_evaluation(methods: list[str], tokens: Path, out: Path, profile: str, se
         targets = [f.target for f in make_folds(frames.recordings())]
     jobs = _jobs(methods, experiments, seeds, profile, targets, budgets, resamples, variants)
     with _progress() as p:
-        task = p.add_task(f"{len(jobs)} jobs", total=len(jobs),
-                          completed=sum(1 for j in jobs if is_done(ctx.record_path(j))))
+        counted = {j for j in jobs if is_done(ctx.record_path(j))}     # a refitted one stays counted once
+        task = p.add_task(f"{len(jobs)} jobs", total=len(jobs), completed=len(counted))
         epochs = _EpochTasks(p)
 
         def job_done(j, r) -> None:
             epochs.close(j)
-            p.update(task, advance=1, description=f"{j.method_label} {j.target} s{j.seed}")
+            p.update(task, advance=0 if j in counted else 1, description=f"{j.method_label} {j.target} s{j.seed}")
         run_sweep(jobs, ctx, executor=executor, workers=workers, address=address, progress=job_done,
-                  epoch_progress=epochs, notice=lambda line: p.console.print(f"note: {line}", markup=False))
+                  epoch_progress=epochs, notice=lambda line: p.console.print(f"note: {line}", markup=False),
+                  refit_changed=refit_changed)
     _print_primary(out)
 
 

@@ -91,7 +91,7 @@ def test_evaluate_rejects_an_unknown_method_by_name_before_writing_anything(tmp_
     assert not (tmp_path / "run").exists()
 
 
-def test_evaluate_notes_reused_records_that_ran_another_recipe(ci_tokens, tmp_path):
+def test_evaluate_notes_records_that_ran_another_recipe_and_refits_them_when_asked(ci_tokens, tmp_path):
     import json
 
     from typer.testing import CliRunner
@@ -107,5 +107,10 @@ def test_evaluate_notes_reused_records_that_ran_another_recipe(ci_tokens, tmp_pa
     path.write_text(json.dumps({**rec, "config": {**rec["config"], "profile": "an earlier ci"}}))
     again = CliRunner().invoke(app, args)
     assert again.exit_code == 0, again.output
-    assert "note: centroid (ci): 1 done record reused that ran another recipe" in " ".join(again.output.split())
+    said = " ".join(again.output.split())
+    assert "note: centroid (ci): 1 done record ran another recipe" in said and "reused;" in said
     assert "note:" not in first.output
+    refit = CliRunner().invoke(app, args + ["--refit-changed"])
+    assert refit.exit_code == 0, refit.output
+    assert "refitted with the current recipe" in " ".join(refit.output.split())
+    assert json.loads(path.read_text())["config"] == rec["config"]          # the record is the current recipe's again

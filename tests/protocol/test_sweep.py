@@ -126,12 +126,31 @@ def test_a_reused_done_record_that_ran_another_recipe_is_named_before_any_job_ru
     notes = []
     (rec,) = run_sweep([job], ctx, notice=notes.append)
     assert rec == old and FITS == []                                # reused, not refitted
-    assert notes == ["toy_centroid (ci): 1 done record reused that ran another recipe than the current one "
-                     "(profile: 'an earlier ci' -> 'ci'); delete them, or use another --out, to rerun them"]
+    assert notes == ["toy_centroid (ci): 1 done record ran another recipe than the current one "
+                     "(profile: 'an earlier ci' -> 'ci'); reused; rerun them with --refit-changed, or use another --out"]
     path.write_text(json.dumps(first))
     notes.clear()
     run_sweep([job], ctx, notice=notes.append)
     assert notes == []                                              # the current recipe: nothing to say
+
+
+def test_refit_changed_fits_again_only_the_jobs_whose_record_ran_another_recipe(ctx):
+    jobs = [Job("toy_centroid", t, 0, "ci") for t in ("vibration1", "blockage1")]
+    first = run_sweep(jobs, ctx)
+    stale = {**first[0], "config": {**first[0]["config"], "profile": "an earlier ci"}, "fit_seconds": -1.0}
+    ctx.record_path(jobs[0]).write_text(json.dumps(stale))
+    FITS.clear()
+    notes = []
+    recs = run_sweep(jobs, ctx, notice=notes.append, refit_changed=True)
+    assert len(FITS) == 1 and "vibration1" not in FITS[0][0]        # only the stale job is fitted, source-only
+    assert recs[0]["config"] == first[0]["config"] and recs[0]["fit_seconds"] >= 0   # its record replaced
+    assert recs[1] == first[1]                                       # the current one reused as it was
+    assert json.loads(ctx.record_path(jobs[0]).read_text())["config"] == first[0]["config"]
+    assert notes == ["toy_centroid (ci): 1 done record ran another recipe than the current one "
+                     "(profile: 'an earlier ci' -> 'ci'); refitted with the current recipe (--refit-changed)"]
+    FITS.clear()
+    run_sweep(jobs, ctx, refit_changed=True)
+    assert FITS == []                                                # nothing left to refit
 
 
 def test_interrupted_sweep_resumes_without_refitting_done_jobs(ctx):

@@ -413,15 +413,15 @@ def is_done(path: Path) -> bool:
 
 # --------------------------------------------------------------------------- executors
 def _run_one(args):
-    job, ctx = args
-    return run_job(job, ctx)
+    job, ctx, force = args
+    return run_job(job, ctx, force=force)
 
 
-def reused_recipe_notes(records: dict[Job, dict | None]) -> list[str]:
-    """One line per method label and profile whose reused done records ran another recipe than their
-    jobs would run now (the profile's recipe changed since): how many, and what changed."""
+def changed_recipes(records: dict[Job, dict | None]) -> dict[Job, list[str]]:
+    """The done records among ``records`` that ran another recipe than their jobs would run now (the
+    profile's recipe changed since): job -> ``recipe_changes`` lines. Jobs without a record are left out."""
     now: dict[tuple, dict | None] = {}
-    groups: dict[tuple[str, str], list] = {}
+    out: dict[Job, list[str]] = {}
     for job, rec in records.items():
         if rec is None:
             continue
@@ -433,34 +433,51 @@ def reused_recipe_notes(records: dict[Job, dict | None]) -> list[str]:
                 now[key] = None
         changes = recipe_changes(rec.get("config"), now[key]) if now[key] is not None else []
         if changes:
-            g = groups.setdefault((job.method_label, job.profile), [set(), 0])
-            g[0].update(changes)
-            g[1] += 1
-    return [f"{label} ({profile}): {n} done record{'s' if n != 1 else ''} reused that ran another recipe than "
-            f"the current one ({'; '.join(sorted(ch))}); delete them, or use another --out, to rerun them"
+            out[job] = changes
+    return out
+
+
+def reused_recipe_notes(changed: dict[Job, list[str]], refit: bool = False) -> list[str]:
+    """One line per method label and profile among ``changed`` (:func:`changed_recipes`): how many done
+    records ran another recipe than their jobs would run now, and what changed. ``refit``: the lines say
+    those records are fitted again."""
+    groups: dict[tuple[str, str], list] = {}
+    for job, changes in changed.items():
+        g = groups.setdefault((job.method_label, job.profile), [set(), 0])
+        g[0].update(changes)
+        g[1] += 1
+    what = ("refitted with the current recipe (--refit-changed)" if refit else
+            "reused; rerun them with --refit-changed, or use another --out")
+    return [f"{label} ({profile}): {n} done record{'s' if n != 1 else ''} ran another recipe than the current "
+            f"one ({'; '.join(sorted(ch))}); {what}"
             for (label, profile), (ch, n) in groups.items()]
 
 
 def run_sweep(jobs: list[Job], ctx: SweepContext, executor: str = "local", workers: int = 1,
               address: str | None = None, progress: Callable[[Job, dict], None] | None = None,
-              epoch_progress: EpochProgress | None = None, notice: Callable[[str], None] | None = None) -> list[dict]:
+              epoch_progress: EpochProgress | None = None, notice: Callable[[str], None] | None = None,
+              refit_changed: bool = False) -> list[dict]:
     """Run every job not yet done; returns all records (old and new), in job order.
 
     ``progress(job, record)`` after each job; ``epoch_progress(job, epochs done, epochs)`` after each
     training epoch, with the local (in-process) executor only; ``notice(line)`` for each
-    :func:`reused_recipe_notes` line, before any job runs (a done record is reused whatever recipe it
-    ran; its record keeps that recipe, and the report prints it)."""
+    :func:`reused_recipe_notes` line, before any job runs. A done record is reused whatever recipe it
+    ran (its record keeps that recipe, and the report prints it), unless ``refit_changed``: then the jobs
+    whose done record ran another recipe than the current one are fitted again and their records replaced
+    (each atomically, when its new record is complete)."""
     Path(ctx.jobs_dir).mkdir(parents=True, exist_ok=True)
     ident = frames_identity(ctx) if jobs else None
     # raises on a record of another profile or other token stores
     records: dict[Job, dict | None] = {j: done_record(j, ctx, ident) for j in jobs}
+    changed = changed_recipes(records) if notice is not None or refit_changed else {}
     if notice is not None:
-        for line in reused_recipe_notes(records):
+        for line in reused_recipe_notes(changed, refit=refit_changed):
             notice(line)
-    todo = [j for j, r in records.items() if r is None]
+    refit = set(changed) if refit_changed else set()
+    todo = [j for j, r in records.items() if r is None or j in refit]
     if executor == "local" or (executor == "process" and workers <= 1):
         for j in todo:
-            records[j] = rec = run_job(j, ctx, epoch_progress=epoch_progress)
+            records[j] = rec = run_job(j, ctx, force=j in refit, epoch_progress=epoch_progress)
             if progress:
                 progress(j, rec)
     elif executor == "process":
@@ -468,7 +485,7 @@ def run_sweep(jobs: list[Job], ctx: SweepContext, executor: str = "local", worke
         import multiprocessing as mp
 
         with cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-            futs = {pool.submit(_run_one, (j, ctx)): j for j in todo}
+            futs = {pool.submit(_run_one, (j, ctx, j in refit)): j for j in todo}
             for fut in cf.as_completed(futs):
                 records[futs[fut]] = rec = fut.result()
                 if progress:
@@ -484,7 +501,7 @@ def run_sweep(jobs: list[Job], ctx: SweepContext, executor: str = "local", worke
             else:
                 ray.init(num_cpus=max(1, workers), include_dashboard=False)
         remote = ray.remote(_run_one)
-        refs = {remote.remote((j, ctx)): j for j in todo}
+        refs = {remote.remote((j, ctx, j in refit)): j for j in todo}
         pending = list(refs)
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
