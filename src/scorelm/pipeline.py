@@ -50,8 +50,12 @@ def open_source(path: str | Path, skip_first_frame: bool | None = None) -> Frame
     if path.is_file() and path.suffix in (".h5", ".hdf5"):
         import h5py
 
-        with h5py.File(path, "r") as fh:
-            keys = set(fh.keys())
+        try:
+            with h5py.File(path, "r") as fh:
+                keys = set(fh.keys())
+        except OSError as exc:
+            raise DataError(path, f"cannot open as HDF5 ({exc}); expected an IQ store or a Rad-R "
+                                  "training_cache.h5") from None
         if "iq" in keys and "frames" in keys:
             from .io.stores import IQStore
 

@@ -58,6 +58,14 @@ def test_open_source_names_the_path_it_cannot_read(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(DataError, match="unrecognised input"):
         open_source(tmp_path / "empty")
+    junk = tmp_path / "junk.h5"
+    junk.write_bytes(b"not an HDF5 file" * 8)
+    with pytest.raises(DataError, match="junk.h5.*cannot open as HDF5.*IQ store or a Rad-R"):
+        open_source(junk)
+    (tmp_path / "h5dir").mkdir()
+    (tmp_path / "h5dir" / "rec.h5").write_bytes(b"not an HDF5 file" * 8)
+    with pytest.raises(DataError, match="h5dir.*expected IQ stores.*found none"):
+        open_source(tmp_path / "h5dir")
 
 
 def test_in_memory_front_end_matches_the_token_store(ci_campaign, ci_tokens):

@@ -59,6 +59,13 @@ def write_tokens(folder, rec, n=3, seed=0, meta=None, quality=None):
     return t, m, p, r
 
 
+def test_an_iq_store_folder_without_any_iq_store_is_refused_by_name(tmp_path):
+    with h5py.File(tmp_path / "other.h5", "w") as f:          # HDF5, but not an IQ store
+        f.attrs["kind"] = "something else"
+    with pytest.raises(DataError, match=f"{tmp_path.name}.*expected IQ stores.*found none"):
+        IQStore(tmp_path)
+
+
 def test_iq_store_round_trips_frames_infos_and_attributes(tmp_path):
     fr = write_iq(tmp_path, "healthy")
     store = IQStore(tmp_path)

@@ -305,6 +305,9 @@ class IQStore:
                 self._paths[rec] = p
                 self._infos[rec] = infos_from_table(rec, f["frames"][()])
                 self.attrs[rec] = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
+        if not self._paths:
+            where = folder_or_files if isinstance(folder_or_files, (str, Path)) else "IQStore"
+            raise DataError(where, f"expected IQ stores (*{IQ_SUFFIX}, HDF5 with kind {IQ_KIND!r}); found none")
         self._handles: dict[str, Any] = {}
 
     def identity(self) -> str:
