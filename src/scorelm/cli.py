@@ -107,6 +107,28 @@ def _int_list(text: str, option: str) -> list[int]:
     return values
 
 
+# --------------------------------------------------------------------------- raw-input options
+RADR_KEY_HELP = ("ROLE=NAME: the Rad-R cache's dataset for ROLE (capture, frame_idx, iq, rd_map, fault, severity, "
+                 "time, ego_speed) when it is not among the names tried by default; repeatable")
+
+
+def _radr_keys(values: Optional[list[str]]) -> Optional[dict]:
+    """``--radr-key ROLE=NAME`` options as a key map (None when none is given); BadParameter naming a bad one."""
+    from .io.radr import DEFAULT_KEYS
+
+    if not values:
+        return None
+    out = {}
+    for v in values:
+        role, sep, name = v.partition("=")
+        role, name = role.strip(), name.strip()
+        if not sep or not name or role not in DEFAULT_KEYS:
+            raise typer.BadParameter(f"--radr-key must be ROLE=NAME with ROLE one of {', '.join(DEFAULT_KEYS)}; "
+                                     f"got {v!r}")
+        out[role] = name
+    return out
+
+
 # --------------------------------------------------------------------------- info
 @app.command()
 def info(avx2_env: bool = typer.Option(False, "--avx2-env", help="only print the shell exports that hold this "
@@ -235,7 +257,8 @@ def extract(input: Path = typer.Option(..., "--input", help="campaign folder, IQ
                                                "neighbourhood=5, device_order=fixed, rx_spread=true (four more descriptors: each "
                                                "device's receiver spread; widens the token to 570) or tx_spread=true (one more: "
                                                "the transmitter spread); sensitivity studies, recorded in the stores, "
-                                               "and the tokens' data identity changes with them")) -> None:
+                                               "and the tokens' data identity changes with them"),
+            radr_key: list[str] = typer.Option([], "--radr-key", help=RADR_KEY_HELP)) -> None:
     """Run SCORE's fixed front end once and write one token store per recording (resumable)."""
     from .dsp.frontend import FrontEndConfig
     from .overrides import apply_overrides, parse_assignments
@@ -247,7 +270,7 @@ def extract(input: Path = typer.Option(..., "--input", help="campaign folder, IQ
         raise typer.BadParameter(str(exc))
     if fe_config != FrontEndConfig():
         console.print(f"front end: {', '.join(frontend)} (the paper's fixed settings otherwise)")
-    src = open_source(input)
+    src = open_source(input, radr_keys=_radr_keys(radr_key))
     t0 = time.perf_counter()
     with _progress() as p:
         paths = extract_tokens(src, out, workers=_workers(workers), progress=_RecordingBars(p, "extract"),
@@ -337,7 +360,9 @@ def evaluate(methods: str = typer.Option("score", help="comma-separated register
                                           f"{', '.join(MIXER_ABLATIONS)}"),
              refit_changed: bool = typer.Option(False, "--refit-changed", help="fit again the jobs whose done "
                                                 "record ran another recipe than the current one (by default "
-                                                "they are reused, and named)")) -> None:
+                                                "they are reused, and named)"),
+             radr_key: list[str] = typer.Option([], "--radr-key", help="with a Rad-R cache as --campaign: "
+                                                + RADR_KEY_HELP)) -> None:
     """Run the capture-excluded protocol for the given methods (resumable)."""
     from .methods import registry
     from .protocol.budgets import BUDGETS, N_RESAMPLES
@@ -364,21 +389,23 @@ def evaluate(methods: str = typer.Option("score", help="comma-separated register
     run_evaluation(names, tokens, out, profile, _int_list(seeds, "--seeds"), exps,
                    None if folds == "all" else folds.split(","), executor=executor, workers=workers,
                    address=address, campaign=campaign, budgets=grid, resamples=resamples,
-                   variants=ablations, refit_changed=refit_changed)
+                   variants=ablations, refit_changed=refit_changed, radr_keys=_radr_keys(radr_key))
 
 
 def run_evaluation(methods: list[str], tokens: Path, out: Path, profile: str, seeds: list[int], experiments: list[str],
                    targets: Optional[list[str]] = None, executor: str = "local", workers: int = 1,
                    address: Optional[str] = None, campaign: Optional[Path] = None, budgets: tuple | None = None,
-                   resamples: int | None = None, variants: tuple = ABLATIONS, refit_changed: bool = False) -> None:
+                   resamples: int | None = None, variants: tuple = ABLATIONS, refit_changed: bool = False,
+                   radr_keys: Optional[dict] = None) -> None:
     """The sweep behind ``scorelm evaluate`` (validated arguments); ``targets=None`` runs every fold;
-    ``refit_changed``: see :func:`protocol.sweep.run_sweep`."""
+    ``refit_changed``: see :func:`protocol.sweep.run_sweep`; ``radr_keys``: the Rad-R dataset names of
+    ``campaign`` (:func:`pipeline.open_source`)."""
     from .methods.fit_device import fit_device
     from .protocol.folds import make_folds
     from .protocol.sweep import SweepContext, is_done, load_frames, run_sweep
 
     fit_device()                             # a bad SCORELM_DEVICE is refused before any job starts
-    ctx = SweepContext(token_dir=tokens, out_dir=out, iq_factory=_IQFactory(campaign) if campaign else None)
+    ctx = SweepContext(token_dir=tokens, out_dir=out, iq_factory=_IQFactory(campaign, radr_keys) if campaign else None)
     frames = load_frames(ctx)
     if targets is None:
         targets = [f.target for f in make_folds(frames.recordings())]
@@ -422,13 +449,14 @@ class _EpochTasks:
 class _IQFactory:
     """Picklable factory giving workers the raw-IQ source."""
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, radr_keys: Optional[dict] = None):
         self.path = Path(path)
+        self.radr_keys = dict(radr_keys or {})
 
     def __call__(self):
         from .pipeline import open_source
 
-        return open_source(self.path)
+        return open_source(self.path, radr_keys=self.radr_keys or None)
 
 
 def _print_primary(run: Path) -> None:
@@ -675,7 +703,8 @@ def antennas(input: Path = typer.Option(..., "--input", help="raw input with a '
              max_frames: Optional[int] = typer.Option(None, help="only the first N frames of each recording"),
              tokens: Optional[Path] = typer.Option(None, help="token stores extracted from INPUT: their antenna "
                                                               "levels are used instead of reading the raw frames"),
-             workers: int = typer.Option(0, help="reading processes")) -> None:
+             workers: int = typer.Option(0, help="reading processes"),
+             radr_key: list[str] = typer.Option([], "--radr-key", help=RADR_KEY_HELP)) -> None:
     """Per-antenna evidence beyond the paper: which receivers and transmitters read below the healthy
     reference, scored against the known covered antennas."""
     from .errors import DataError
@@ -684,7 +713,7 @@ def antennas(input: Path = typer.Option(..., "--input", help="raw input with a '
     from .protocol.antennas import run_antenna_study, section_markdown
 
     try:
-        source = open_source(input)
+        source = open_source(input, radr_keys=_radr_keys(radr_key))
         frames = load_frameset(tokens) if tokens is not None else None
         with _progress(to_stderr=True) as p:
             result = run_antenna_study(source, source_identity(source), out, window, threshold_db, max_frames=max_frames,
@@ -702,7 +731,8 @@ def train(recordings: Path = typer.Option(..., "--recordings", help="token-store
           out: Path = typer.Option(Path("runs/bundle"), help="bundle folder"),
           profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | paper"),
           seed: int = typer.Option(0, help="training seed"),
-          workers: int = typer.Option(0, help="front-end processes when RECORDINGS is raw input")) -> None:
+          workers: int = typer.Option(0, help="front-end processes when RECORDINGS is raw input"),
+          radr_key: list[str] = typer.Option([], "--radr-key", help=RADR_KEY_HELP)) -> None:
     """Fit SCORE on every given recording and save encoder, standardiser and centres (safetensors + JSON), and the
     evidence channel's antenna reference from the healthy frames' levels."""
     from .dsp.frontend import recorded_config
@@ -717,7 +747,8 @@ def train(recordings: Path = typer.Option(..., "--recordings", help="token-store
     check_profile(profile)
     fit_device()                             # a bad SCORELM_DEVICE is refused before the input is read
     with _progress() as p:
-        frames = open_frames(recordings, workers=_workers(workers), progress=_RecordingBars(p, "front end"))
+        frames = open_frames(recordings, workers=_workers(workers), progress=_RecordingBars(p, "front end"),
+                             radr_keys=_radr_keys(radr_key))
     windows = make_windows(frames, CENTRE_WINDOW)
     labels = window_labels(frames, windows)
     missing = [n for c, n in zip(range(1, 5), FAULT_NAMES) if not (labels == c).any()]
@@ -752,7 +783,7 @@ def train(recordings: Path = typer.Option(..., "--recordings", help="token-store
 
 
 def _diagnose_rows(bundle: Path, input: Path, window: int, workers: int, recording: Optional[str] = None,
-                   quiet: bool = False, antennas: bool = True):
+                   quiet: bool = False, antennas: bool = True, radr_keys: Optional[dict] = None):
     """Per-window rows; with ``antennas``, a bundle antenna reference and frames with levels, each row also
     carries the evidence channel's per-antenna deficits (``"antennas"``)."""
     import numpy as np
@@ -769,7 +800,8 @@ def _diagnose_rows(bundle: Path, input: Path, window: int, workers: int, recordi
     recs = [recording] if recording else None
     with _progress(to_stderr=quiet) as p:   # raw input: one read of each frame feeds tokens and antenna levels
         frames = open_frames(input, workers=_workers(workers), progress=_RecordingBars(p, "front end"),
-                             recordings=recs, n_bins=None if ref is None else ref.n_bins, fe_config=fe_config)
+                             recordings=recs, n_bins=None if ref is None else ref.n_bins, fe_config=fe_config,
+                             radr_keys=radr_keys)
     if ref is not None and frames.antenna_levels is None:
         ref = None                          # token stores written before the stores held levels
         if not quiet:
@@ -804,13 +836,15 @@ def diagnose(input: Path = typer.Argument(..., help="TI capture folder, Rad-R ca
              as_json: bool = typer.Option(False, "--json", help="print JSON instead of a table"),
              antennas: bool = typer.Option(True, help="per-antenna evidence (needs a bundle with an antenna "
                                                       "reference, and raw input or token stores with levels)"),
-             workers: int = typer.Option(0, help="front-end processes")) -> None:
+             workers: int = typer.Option(0, help="front-end processes"),
+             radr_key: list[str] = typer.Option([], "--radr-key", help=RADR_KEY_HELP)) -> None:
     """Per-window fault scores, the decision, the top-two margin and the perturbation radius it certifies;
     with per-antenna levels, also the receivers and transmitters that read below the bundle's healthy reference."""
     from .errors import DataError
 
     try:
-        rows = _diagnose_rows(bundle, input, window, workers, recording, quiet=as_json, antennas=antennas)
+        rows = _diagnose_rows(bundle, input, window, workers, recording, quiet=as_json, antennas=antennas,
+                              radr_keys=_radr_keys(radr_key))
     except DataError as exc:
         raise typer.BadParameter(str(exc))
     if as_json:
@@ -966,7 +1000,8 @@ def ask(input: Path = typer.Argument(..., help="recording input (as for diagnose
         recording: Optional[str] = typer.Option(None, help="recording to diagnose (default: the first)"),
         first_frame: Optional[int] = typer.Option(None, help="window's first frame index (default: the first window)"),
         max_new_tokens: int = typer.Option(384, help="generation cap"),
-        workers: int = typer.Option(0, help="front-end processes")) -> None:
+        workers: int = typer.Option(0, help="front-end processes"),
+        radr_key: list[str] = typer.Option([], "--radr-key", help=RADR_KEY_HELP)) -> None:
     """Diagnose one ten-frame window and answer one operator question, guarded."""
     import numpy as np
 
@@ -978,7 +1013,8 @@ def ask(input: Path = typer.Argument(..., help="recording input (as for diagnose
     from .recordings import FAULT_NAMES
 
     check_prompt_clean(question)
-    rows = [r for r in _diagnose_rows(bundle, input, 10, workers, recording) if "error" not in r]
+    rows = [r for r in _diagnose_rows(bundle, input, 10, workers, recording, radr_keys=_radr_keys(radr_key))
+            if "error" not in r]
     if first_frame is not None:
         rows = [r for r in rows if r["first_frame"] == first_frame]
     if not rows:

@@ -11,7 +11,7 @@ import hashlib
 import json
 import os
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Mapping
 
 import numpy as np
 
@@ -25,9 +25,23 @@ ProgressFn = Callable[[str, int, int], None]   # (recording, frames done, frames
 
 
 # --------------------------------------------------------------------------- inputs
-def open_source(path: str | Path, skip_first_frame: bool | None = None) -> FrameSource:
-    """A FrameSource for a simulated campaign folder, an IQ store, a Rad-R cache or a TI capture folder."""
+def open_source(path: str | Path, skip_first_frame: bool | None = None,
+                radr_keys: Mapping[str, str] | None = None) -> FrameSource:
+    """A FrameSource for a simulated campaign folder, an IQ store, a Rad-R cache or a TI capture folder.
+
+    ``radr_keys`` (role -> dataset name, ``io.radr.DEFAULT_KEYS``'s roles) names a Rad-R cache's
+    datasets; it is refused for any other input."""
     path = Path(path)
+    source = _open_source(path, skip_first_frame, radr_keys)
+    from .io.radr import RadRCache
+
+    if radr_keys and not isinstance(source, RadRCache):
+        raise DataError(path, f"dataset names ({', '.join(f'{k}={v}' for k, v in radr_keys.items())}) apply to a "
+                              f"Rad-R cache only; this input is read as {type(source).__name__}")
+    return source
+
+
+def _open_source(path: Path, skip_first_frame: bool | None, radr_keys: Mapping[str, str] | None) -> FrameSource:
     if not path.exists():
         raise DataError(path, "input does not exist; expected a campaign folder, an IQ store, "
                               "a Rad-R training_cache.h5 or a TI capture folder")
@@ -62,7 +76,7 @@ def open_source(path: str | Path, skip_first_frame: bool | None = None) -> Frame
             return IQStore(path)
         from .io.radr import RadRCache
 
-        return RadRCache(path)
+        return RadRCache(path, key_map=radr_keys)
     raise DataError(path, "unrecognised input; expected a folder with campaign.json, *_data.bin + *_idx.bin, "
                           "IQ-store .h5 files, or a Rad-R training_cache.h5")
 
@@ -352,15 +366,19 @@ def is_token_folder(path: str | Path) -> bool:
 
 
 def open_frames(path: str | Path, workers: int = 1, progress: ProgressFn | None = None,
-                recordings: list[str] | None = None, n_bins: int | None = None, fe_config=None):
+                recordings: list[str] | None = None, n_bins: int | None = None, fe_config=None,
+                radr_keys: Mapping[str, str] | None = None):
     """A FrameSet from a token-store folder, or by running the front end over any raw input (with
     per-antenna levels over ``n_bins`` strongest bins, default ``dsp.antennas.DEFAULT_BINS``). A token
     store's levels are its own; with an ``n_bins`` they do not match, the FrameSet carries none.
 
     ``fe_config`` (default: the paper's settings) is the front end that raw input runs through; token
-    stores must have been extracted with it, else DataError names the folder and both settings."""
+    stores must have been extracted with it, else DataError names the folder and both settings.
+    ``radr_keys``: see :func:`open_source` (refused for token stores too)."""
     path = Path(path)
     if is_token_folder(path):
+        if radr_keys:
+            raise DataError(path, "dataset names apply to a Rad-R cache only; this input is a token-store folder")
         from .dsp.frontend import recorded_config
         from .io.stores import load_frameset
 
@@ -379,5 +397,5 @@ def open_frames(path: str | Path, workers: int = 1, progress: ProgressFn | None 
             frames.meta["antenna_levels_stale"] = stored
             frames.meta.pop("antenna_levels")
         return frames
-    return frames_from_source(open_source(path), recordings=recordings, workers=workers, progress=progress,
+    return frames_from_source(open_source(path, radr_keys=radr_keys), recordings=recordings, workers=workers, progress=progress,
                               n_bins=n_bins, fe_config=fe_config)

@@ -285,3 +285,20 @@ def test_bad_input_at_the_command_line_prints_the_message_without_a_traceback(tm
     assert res.returncode == 1
     assert "Error:" in res.stderr and "no_tokens" in res.stderr and ".tokens.h5" in res.stderr
     assert "Traceback" not in res.stderr + res.stdout and not missing.exists()
+
+
+def test_radr_dataset_names_are_given_as_role_equals_name_and_a_bad_one_is_refused(ci_campaign, tmp_path):
+    from typer.testing import CliRunner
+
+    from scorelm.cli import _radr_keys, app
+
+    assert _radr_keys([]) is None
+    assert _radr_keys(["iq=cube_data", " capture = cap "]) == {"iq": "cube_data", "capture": "cap"}
+    for bad in (["cube_data"], ["nosuch=x"], ["iq="]):
+        res = CliRunner().invoke(app, ["extract", "--input", str(ci_campaign), "--out", str(tmp_path / "t"),
+                                       "--radr-key", bad[0]])
+        assert res.exit_code == 2 and "ROLE=NAME" in " ".join(res.output.split()), res.output
+    res = CliRunner().invoke(app, ["extract", "--input", str(ci_campaign), "--out", str(tmp_path / "t"),
+                                   "--radr-key", "iq=cube_data"])        # a campaign is not a Rad-R cache
+    assert res.exit_code != 0 and "Rad-R cache only" in " ".join(str(res.exception).split())
+    assert not (tmp_path / "t").exists()

@@ -68,6 +68,20 @@ def test_open_source_names_the_path_it_cannot_read(tmp_path):
         open_source(tmp_path / "h5dir")
 
 
+def test_open_source_reads_a_rad_r_cache_under_given_dataset_names_and_refuses_them_elsewhere(ci_campaign, tmp_path):
+    from scorelm.io.radr import RadRCache, write_radr_cache
+    from scorelm.radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE
+
+    iq = np.zeros((1, *DEFAULT_GEOMETRY.frame_shape(DEFAULT_PROFILE)), np.complex64)
+    write_radr_cache(tmp_path / "training_cache.h5", iq, ["vib1"], [3], iq_key="cube_data")
+    with pytest.raises(DataError, match="no dataset for 'iq'.*--radr-key iq=<name>"):
+        open_source(tmp_path / "training_cache.h5")
+    cache = open_source(tmp_path / "training_cache.h5", radr_keys={"iq": "cube_data"})
+    assert isinstance(cache, RadRCache) and cache.recordings() == ["vibration1"]
+    with pytest.raises(DataError, match="Rad-R cache only.*SimulatedCampaign"):
+        open_source(ci_campaign, radr_keys={"iq": "cube_data"})
+
+
 def test_in_memory_front_end_matches_the_token_store(ci_campaign, ci_tokens):
     mem = open_frames(ci_campaign, recordings=["vibration2"])
     stored = load_frameset(ci_tokens, recordings=["vibration2"])

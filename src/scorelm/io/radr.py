@@ -113,7 +113,8 @@ class RadRCache:
                 found = next((k for k in cands if k in self.file_keys), None)
                 if found is None and (role in REQUIRED_KEYS or given is not None):
                     raise DataError(self.path, f"no dataset for {role!r}: looked for {list(cands)}; the file holds "
-                                               f"{self.file_keys} (pass key_map={{{role!r}: <name>}})")
+                                               f"{self.file_keys} (pass key_map={{{role!r}: <name>}}, on the command "
+                                               f"line --radr-key {role}=<name>)")
                 self.keys[role] = found
             self._load_index(f)
 
