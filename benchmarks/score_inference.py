@@ -6,8 +6,9 @@
    centres (as the paper's timing does). Prints median and p99 (target <= 3 ms).
 2. Fit: one source-only pretraining epoch over ~1,600 synthetic frames x 16 peaks (batch
    64 frames), extrapolated to the paper's 60 epochs (target <= 5 min) and the quick
-   profile's epochs. The reference step (the same epoch with the plain PyTorch scan twin)
-   is timed over a few batches in the same run and its ratio printed.
+   profile's epochs. In the same run, the same training step is timed over a few batches with
+   the mixer's projections as one ``F.linear`` call each (``row_linear``'s twin) and with the
+   plain PyTorch scan twin, and their ratios printed.
 
     python benchmarks/score_inference.py [--frames 1600] [--threads 1] [--skip-fit] [--skip-inference]
 
@@ -22,6 +23,7 @@ import time
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from scorelm.allocator import keep_freed_memory
 from scorelm.methods.fit_device import fit_device
@@ -92,10 +94,12 @@ def fit_epoch(layout: TokenLayout, n_frames: int, ref_batches: int) -> None:
     gen = torch.Generator().manual_seed(0)
     x_all = torch.from_numpy(tokens[:pcfg.batch_frames].reshape(-1, cfg.token_width))
     owner = torch.arange(pcfg.batch_frames).repeat_interleave(layout.max_peaks)
-    fast_scan = enc_mod.gated_selective_scan
+    fast_scan, fast_linear = enc_mod.gated_selective_scan, enc_mod.row_linear
     out = {}
-    for label, scan in (("fast", fast_scan), ("reference", gated_selective_scan_ref)):
-        enc_mod.gated_selective_scan = scan
+    # the mixer's projections as plain F.linear (row_linear's twin: the same bits, one BLAS call over all rows)
+    for label, scan, linear in (("fast", fast_scan, fast_linear), ("F.linear", fast_scan, F.linear),
+                                ("reference", gated_selective_scan_ref, fast_linear)):
+        enc_mod.gated_selective_scan, enc_mod.row_linear = scan, linear
         try:
             t0 = time.perf_counter()
             for _ in range(ref_batches):
@@ -105,8 +109,9 @@ def fit_epoch(layout: TokenLayout, n_frames: int, ref_batches: int) -> None:
                 opt.step()
             out[label] = (time.perf_counter() - t0) / ref_batches
         finally:
-            enc_mod.gated_selective_scan = fast_scan
-    print(f"     training step: fast {out['fast'] * 1e3:.0f} ms, with the reference scan "
+            enc_mod.gated_selective_scan, enc_mod.row_linear = fast_scan, fast_linear
+    print(f"     training step: fast {out['fast'] * 1e3:.0f} ms; with the projections as one F.linear call "
+          f"{out['F.linear'] * 1e3:.0f} ms ({out['F.linear'] / out['fast']:.2f}x); with the reference scan "
           f"{out['reference'] * 1e3:.0f} ms ({out['reference'] / out['fast']:.1f}x)")
 
 

@@ -59,6 +59,7 @@ from torch import nn
 
 from ...radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE, TokenLayout
 from .gated_scan import gated_selective_scan
+from .row_linear import row_linear
 from .scan import causal_conv_silu
 
 PAPER_VARIANTS: tuple[str, ...] = ("full", "physical_only", "temporal_only", "no_legacy")   # Table "ablation"
@@ -162,8 +163,8 @@ def content_and_gate(h: torch.Tensor, in_proj: nn.Linear, conv1d: nn.Conv1d, d_i
     contiguous x and z directly (same parameters and result as splitting one output).
     """
     w_in = in_proj.weight
-    x = causal_conv_silu(F.linear(h, w_in[:d_inner]), conv1d.weight, conv1d.bias)
-    return x, F.linear(h, w_in[d_inner:])
+    x = causal_conv_silu(row_linear(h, w_in[:d_inner]), conv1d.weight, conv1d.bias)
+    return x, row_linear(h, w_in[d_inner:])
 
 
 class SelectiveSSM(nn.Module):
@@ -189,12 +190,12 @@ class SelectiveSSM(nn.Module):
 
     def forward(self, h: torch.Tensor) -> torch.Tensor:
         x, z = content_and_gate(h, self.in_proj, self.conv1d, self.d_inner)
-        dt, B, C = torch.split(self.x_proj(x), [self.dt_rank, self.d_state, self.d_state], dim=-1)
+        dt, B, C = torch.split(row_linear(x, self.x_proj.weight), [self.dt_rank, self.d_state, self.d_state], dim=-1)
         A = -torch.exp(self.A_log)
         # Delta = softplus(dt_proj(dt)), the scan and the y * SiLU(z) gate in one fused operation
         y = gated_selective_scan(x, dt.contiguous(), self.dt_proj.weight, self.dt_proj.bias, A,
                                  B.contiguous(), C.contiguous(), self.D, z)
-        return self.out_proj(y)
+        return row_linear(y, self.out_proj.weight)
 
 
 def _init_dt_bias(bias: torch.Tensor, cfg: EncoderConfig) -> None:
@@ -237,7 +238,7 @@ class TimeInvariantSSM(nn.Module):
         no_dt = x.new_zeros(n, length, 1)
         y = gated_selective_scan(x, no_dt, self._no_dt_weight.to(x.dtype), self.dt_bias, -torch.exp(self.A_log),
                                  B, C, self.D, z)
-        return self.out_proj(y)
+        return row_linear(y, self.out_proj.weight)
 
 
 class GRUMixer(nn.Module):
@@ -253,7 +254,7 @@ class GRUMixer(nn.Module):
 
     def forward(self, h: torch.Tensor) -> torch.Tensor:
         y, _ = self.gru(h)
-        return self.out_proj(y)
+        return row_linear(y, self.out_proj.weight)
 
 
 MIXERS = {"selective": SelectiveSSM, "non_selective": TimeInvariantSSM, "gru": GRUMixer}
