@@ -52,6 +52,13 @@ class ToyDeviceCentroid(ToyCentroid):
         return self
 
 
+@register("toy_raw_iq_centroid")
+class ToyRawIQCentroid(ToyCentroid):
+    """The toy centroid, declared as a method that reads raw IQ frames (as RadrNet-DS-CI does)."""
+
+    reads_raw_iq = True
+
+
 @pytest.fixture
 def ctx(tmp_path, make_frameset):
     c = SweepContext(token_dir=tmp_path / "tokens", out_dir=tmp_path / "run", horizons=(1, 10))
@@ -65,6 +72,21 @@ def test_fit_never_sees_the_target_recording(ctx):
     run_sweep(jobs, ctx)
     assert "vibration1" not in FITS[0][0] and "vibration2" in FITS[0][0] and "healthy" in FITS[0][0]
     assert "blockage2" not in FITS[1][0]
+
+
+def test_a_method_that_reads_raw_iq_is_refused_before_any_fit_when_the_sweep_has_no_iq_source(ctx):
+    from scorelm.errors import DataError
+
+    FITS.clear()
+    jobs = [Job("toy_centroid", "vibration1", 0, "ci"), Job("toy_raw_iq_centroid", "vibration1", 0, "ci")]
+    with pytest.raises(DataError, match="toy_raw_iq_centroid reads raw IQ frames.*--campaign"):
+        run_sweep(jobs, ctx)
+    assert FITS == [] and not list(ctx.out_dir.glob("jobs/*.json"))     # nothing ran, nothing written
+    sweep._FRAMES_CACHE[str(ctx.token_dir.resolve())].iq_reader = lambda rec, i: np.zeros(1)   # a raw-IQ source
+    run_sweep(jobs[1:], SweepContext(token_dir=ctx.token_dir, out_dir=ctx.out_dir, horizons=ctx.horizons,
+                                     iq_factory=lambda: None))
+    assert len(FITS) == 1
+    run_sweep(jobs[1:], ctx)                                             # its record is done: no source needed
 
 
 def test_guarded_iq_reader_refuses_the_target(ctx, make_frameset):

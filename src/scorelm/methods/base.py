@@ -54,13 +54,15 @@ class Method(ABC):
     ``fit_device()`` (``SCORELM_DEVICE``; SCORE's pretraining and RadrNet-DS-CI), its ``fit`` sets
     ``fitted_on`` to the device that trained the weights it ends with (for SCORE's cached encoder, the
     device that pretrained it; None where that was not stored), and the sweep records that device;
-    the other methods always train on the CPU.
+    the other methods always train on the CPU. ``reads_raw_iq``: fit and scores read raw IQ frames
+    (``FrameSet.iq``; RadrNet-DS-CI), so a sweep needs a raw-IQ source besides the token stores.
     """
 
     name: str = "method"
     classes: tuple[int, ...] = tuple(int(f) for f in Fault)
     scores_source_windows: bool = False
     trains_on_fit_device: bool = False
+    reads_raw_iq: bool = False
 
     def __init__(self, profile: str = "quick", **overrides: Any):
         self.profile = profile

@@ -380,6 +380,7 @@ class RadrNetDSCI(Method):
     """RadrNet-DS-CI on raw IQ frames; native five-class window scores (severity head for training only)."""
 
     trains_on_fit_device = True
+    reads_raw_iq = True
 
     def __init__(self, profile: str = "quick", **overrides: Any):
         super().__init__(profile, **overrides)

@@ -24,6 +24,7 @@ import numpy as np
 
 from ..allocator import keep_freed_memory
 from ..atomic import write_json
+from ..errors import DataError
 from ..frameset import FrameSet
 from ..methods import registry
 from ..methods.base import ENCODER_CACHE_ENV, FitData
@@ -475,6 +476,12 @@ def run_sweep(jobs: list[Job], ctx: SweepContext, executor: str = "local", worke
             notice(line)
     refit = set(changed) if refit_changed else set()
     todo = [j for j, r in records.items() if r is None or j in refit]
+    raw = sorted({j.method for j in todo if registry.get(j.method).reads_raw_iq})
+    if raw and ctx.iq_factory is None:
+        raise DataError(ctx.token_dir, f"{', '.join(raw)} read{'s' if len(raw) == 1 else ''} raw IQ frames, and "
+                                       "this sweep has token stores only: give the input they were extracted from "
+                                       "(evaluate --campaign: a campaign folder, an IQ store, a Rad-R cache or a TI "
+                                       "capture folder)")
     if executor == "local" or (executor == "process" and workers <= 1):
         for j in todo:
             records[j] = rec = run_job(j, ctx, force=j in refit, epoch_progress=epoch_progress)
