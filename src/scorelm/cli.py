@@ -107,6 +107,42 @@ def _int_list(text: str, option: str) -> list[int]:
     return values
 
 
+def _check_profile(name: str) -> str:
+    """:func:`profiles.check_profile` for a ``--profile`` option: an unknown name is a BadParameter."""
+    try:
+        return check_profile(name)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc)) from None
+
+
+def _check_window(window: int, option: str = "--window") -> int:
+    """A window length option: at least one frame, else BadParameter."""
+    if window < 1:
+        raise typer.BadParameter(f"{option} must be at least 1 frame; got {window}")
+    return window
+
+
+def _fold_targets(folds: str) -> Optional[list[str]]:
+    """``--folds``: None for 'all', else the canonical held-out recordings; BadParameter naming an unknown one."""
+    from .protocol.folds import make_folds
+    from .recordings import canonical_name
+
+    if folds == "all":
+        return None
+    faults = {f.target for f in make_folds()}
+    out = []
+    for name in (f.strip() for f in folds.split(",")):
+        try:
+            canon = canonical_name(name)
+        except KeyError as exc:
+            raise typer.BadParameter(str(exc.args[0]) if exc.args else str(exc)) from None
+        if canon not in faults:
+            raise typer.BadParameter(f"--folds: {name!r} is not a held-out fault recording; choose among "
+                                     f"{', '.join(sorted(faults))}, or 'all'")
+        out.append(canon)
+    return out
+
+
 # --------------------------------------------------------------------------- raw-input options
 RADR_KEY_HELP = ("ROLE=NAME: the Rad-R cache's dataset for ROLE (capture, frame_idx, iq, rd_map, fault, severity, "
                  "time, ego_speed) when it is not among the names tried by default; repeatable")
@@ -236,7 +272,7 @@ def simulate(profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick 
     from .pipeline import write_campaign
     from .simulate.campaign import CampaignConfig
 
-    check_profile(profile)
+    _check_profile(profile)
     try:
         overrides = parse_assignments(set_, "--set")
         apply_overrides(CampaignConfig.for_profile(profile), overrides)
@@ -367,7 +403,7 @@ def evaluate(methods: str = typer.Option("score", help="comma-separated register
     from .methods import registry
     from .protocol.budgets import BUDGETS, N_RESAMPLES
 
-    check_profile(profile)
+    _check_profile(profile)
     known = registry.available()
     names = known if methods == "all" else [m.strip() for m in methods.split(",")]
     unknown = [n for n in names if n not in known]
@@ -387,7 +423,7 @@ def evaluate(methods: str = typer.Option("score", help="comma-separated register
     if not ablations or any(v not in ABLATIONS + MIXER_ABLATIONS for v in ablations):
         raise typer.BadParameter(f"--variants must be among {ABLATIONS + MIXER_ABLATIONS}; got {variants!r}")
     run_evaluation(names, tokens, out, profile, _int_list(seeds, "--seeds"), exps,
-                   None if folds == "all" else folds.split(","), executor=executor, workers=workers,
+                   _fold_targets(folds), executor=executor, workers=workers,
                    address=address, campaign=campaign, budgets=grid, resamples=resamples,
                    variants=ablations, refit_changed=refit_changed, radr_keys=_radr_keys(radr_key))
 
@@ -560,10 +596,10 @@ def sessions(tokens: Path = typer.Option(Path("runs/tokens"), help="main-session
     from .protocol.sessions import SessionPaths, SessionsConfig, run_sessions
     from .protocol.sessions_summary import section_markdown
 
-    check_profile(profile)
+    _check_profile(profile)
     seed_list = _int_list(seeds, "--seeds")
     cfg = SessionsConfig(profile=profile, seed=seed_list[0], variant=variant, sessions=n_sessions,
-                         folds=None if folds == "all" else tuple(f.strip() for f in folds.split(",")),
+                         folds=None if folds == "all" else tuple(_fold_targets(folds)),
                          gate=GateConfig(quantile), workers=_workers(workers), commission_windows=commission)
     paths = SessionPaths(tokens=tokens, out=out, run=run)
     err_console.print(f"encoder cache: {paths.encoder_cache}")
@@ -602,14 +638,14 @@ def _fold_study(run_study, name: str, tokens: Path, run: Path, out: Path, profil
     from .io.stores import load_frameset
     from .protocol.fold_study import FoldStudyConfig
 
-    check_profile(profile)
+    _check_profile(profile)
     config_cls = config_cls or FoldStudyConfig
     try:
         configs = [config_cls(profile=profile, variant=None if v.strip() == "full" else v.strip(), **(config_kw or {}))
                    for v in variants.split(",")]
         frames = load_frameset(tokens)
         run_study(frames, configs, _int_list(seeds, "--seeds"), out, Path(run) / "encoder_cache",
-                  None if folds == "all" else [f.strip() for f in folds.split(",")],
+                  _fold_targets(folds),
                   progress=lambda label, t, seed, new: err_console.print(
                       f"{label} seed {seed} {t}-excluded: {'computed' if new else 'reused'}", markup=False),
                   **study_kw)
@@ -712,6 +748,7 @@ def antennas(input: Path = typer.Option(..., "--input", help="raw input with a '
     from .pipeline import open_source, source_identity
     from .protocol.antennas import run_antenna_study, section_markdown
 
+    _check_window(window)
     try:
         source = open_source(input, radr_keys=_radr_keys(radr_key))
         frames = load_frameset(tokens) if tokens is not None else None
@@ -744,7 +781,7 @@ def train(recordings: Path = typer.Option(..., "--recordings", help="token-store
     from .protocol.windows import CENTRE_WINDOW, make_windows, window_labels
     from .recordings import FAULT_NAMES
 
-    check_profile(profile)
+    _check_profile(profile)
     fit_device()                             # a bad SCORELM_DEVICE is refused before the input is read
     with _progress() as p:
         frames = open_frames(recordings, workers=_workers(workers), progress=_RecordingBars(p, "front end"),
@@ -842,6 +879,7 @@ def diagnose(input: Path = typer.Argument(..., help="TI capture folder, Rad-R ca
     with per-antenna levels, also the receivers and transmitters that read below the bundle's healthy reference."""
     from .errors import DataError
 
+    _check_window(window)
     try:
         rows = _diagnose_rows(bundle, input, window, workers, recording, quiet=as_json, antennas=antennas,
                               radr_keys=_radr_keys(radr_key))
@@ -947,7 +985,7 @@ def lm_evaluate(run: Path = typer.Option(Path("runs/eval"), help="radar run fold
     from .language.radar_link import fold_windows_from_run
     from .language.train import LMTrainConfig
 
-    check_profile(profile)
+    _check_profile(profile)
     out = out or Path(run) / "language"
     fw = fold_windows_from_run(run, seed)
     ecfg = LanguageEvalConfig.for_profile(profile)
@@ -1049,7 +1087,7 @@ def demo(profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | pa
     geometry -> simultaneous faults -> report -> language."""
     from .pipeline import extract_tokens, write_campaign, load_campaign
 
-    check_profile(profile)
+    _check_profile(profile)
     out = Path(out)
     t0 = time.perf_counter()
     console.rule(f"[bold]SCORE-LM demo[/bold] (profile {profile}, seed {seed})")

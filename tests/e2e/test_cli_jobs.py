@@ -114,3 +114,29 @@ def test_evaluate_notes_records_that_ran_another_recipe_and_refits_them_when_ask
     assert refit.exit_code == 0, refit.output
     assert "refitted with the current recipe" in " ".join(refit.output.split())
     assert json.loads(path.read_text())["config"] == rec["config"]          # the record is the current recipe's again
+
+
+def test_an_unknown_profile_fold_or_a_zero_window_is_refused_by_name_before_anything_is_written(ci_tokens, tmp_path):
+    from typer.testing import CliRunner
+
+    from scorelm.cli import app
+
+    out = tmp_path / "run"
+    cases = [(["simulate", "--profile", "bogus", "--out", str(out)], "unknown profile 'bogus'"),
+             (["evaluate", "--tokens", str(ci_tokens), "--out", str(out), "--profile", "bogus"], "unknown profile"),
+             (["evaluate", "--tokens", str(ci_tokens), "--out", str(out), "--profile", "ci", "--folds", "nosuch"],
+              "unknown recording 'nosuch'"),
+             (["evaluate", "--tokens", str(ci_tokens), "--out", str(out), "--profile", "ci", "--folds", "healthy"],
+              "not a held-out fault recording"),
+             (["diagnose", "--bundle", str(tmp_path / "b"), "--window", "0", str(ci_tokens)], "--window must be at least 1")]
+    for args, said in cases:
+        res = CliRunner().invoke(app, args)
+        assert res.exit_code == 2 and said in " ".join(res.output.split()), (args, res.output)
+    assert not out.exists()
+
+
+def test_fold_names_are_taken_in_any_spelling_the_label_table_knows():
+    from scorelm.cli import _fold_targets
+
+    assert _fold_targets("all") is None
+    assert _fold_targets("yaw1, degrade1,blockage2") == ["misalignment1", "degradation2", "blockage2"]

@@ -81,7 +81,7 @@ def test_a_method_that_reads_raw_iq_is_refused_before_any_fit_when_the_sweep_has
     jobs = [Job("toy_centroid", "vibration1", 0, "ci"), Job("toy_raw_iq_centroid", "vibration1", 0, "ci")]
     with pytest.raises(DataError, match="toy_raw_iq_centroid reads raw IQ frames.*--campaign"):
         run_sweep(jobs, ctx)
-    assert FITS == [] and not list(ctx.out_dir.glob("jobs/*.json"))     # nothing ran, nothing written
+    assert FITS == [] and not (ctx.out_dir / "jobs").exists()           # nothing ran, nothing written
     sweep._FRAMES_CACHE[str(ctx.token_dir.resolve())].iq_reader = lambda rec, i: np.zeros(1)   # a raw-IQ source
     run_sweep(jobs[1:], SweepContext(token_dir=ctx.token_dir, out_dir=ctx.out_dir, horizons=ctx.horizons,
                                      iq_factory=lambda: None))

@@ -466,7 +466,6 @@ def run_sweep(jobs: list[Job], ctx: SweepContext, executor: str = "local", worke
     ran (its record keeps that recipe, and the report prints it), unless ``refit_changed``: then the jobs
     whose done record ran another recipe than the current one are fitted again and their records replaced
     (each atomically, when its new record is complete)."""
-    Path(ctx.jobs_dir).mkdir(parents=True, exist_ok=True)
     ident = frames_identity(ctx) if jobs else None
     # raises on a record of another profile or other token stores
     records: dict[Job, dict | None] = {j: done_record(j, ctx, ident) for j in jobs}
@@ -482,6 +481,7 @@ def run_sweep(jobs: list[Job], ctx: SweepContext, executor: str = "local", worke
                                        "this sweep has token stores only: give the input they were extracted from "
                                        "(evaluate --campaign: a campaign folder, an IQ store, a Rad-R cache or a TI "
                                        "capture folder)")
+    Path(ctx.jobs_dir).mkdir(parents=True, exist_ok=True)
     if executor == "local" or (executor == "process" and workers <= 1):
         for j in todo:
             records[j] = rec = run_job(j, ctx, force=j in refit, epoch_progress=epoch_progress)
