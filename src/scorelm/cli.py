@@ -1047,10 +1047,11 @@ def ask(input: Path = typer.Argument(..., help="recording input (as for diagnose
     from .language.generate import generate_answer
     from .language.guard import guard_answer
     from .language.prompts import check_prompt_clean
-    from .language.train import load_interface
+    from .language.train import load_interface, read_interface_meta
     from .recordings import FAULT_NAMES
 
     check_prompt_clean(question)
+    read_interface_meta(interface)              # a missing or partial checkpoint is named before any long step
     rows = [r for r in _diagnose_rows(bundle, input, 10, workers, recording, radr_keys=_radr_keys(radr_key))
             if "error" not in r]
     if first_frame is not None:

@@ -48,6 +48,30 @@ def test_checkpoint_reload_gives_identical_logits(tiny, pairs, tmp_path):
     assert tiny.peft is None
 
 
+def test_a_partial_or_unreadable_checkpoint_is_named_with_what_it_lacks(tiny, pairs, tmp_path):
+    import json
+    import shutil
+
+    from scorelm.errors import DataError
+    from scorelm.language.train import read_interface_meta
+
+    iface = train_interface(tiny, pairs, ProjectorConfig(tiny.d_model, hidden=(16, 32)), _cfg(max_updates=1), "t",
+                            checkpoint_dir=tmp_path / "ck")
+    iface.release()
+    assert read_interface_meta(tmp_path / "ck")["adapter"] == "t"
+    shutil.copytree(tmp_path / "ck", tmp_path / "partial")
+    shutil.rmtree(tmp_path / "partial" / "adapter")
+    with pytest.raises(DataError, match="partial.*adapter not found"):
+        load_interface(tmp_path / "partial", tiny)
+    meta = json.loads((tmp_path / "ck" / "interface.json").read_text())
+    (tmp_path / "ck" / "interface.json").write_text(json.dumps({k: v for k, v in meta.items() if k != "identity"}))
+    with pytest.raises(DataError, match=r"interface.json.*missing keys \['identity'\]"):
+        read_interface_meta(tmp_path / "ck")
+    (tmp_path / "ck" / "interface.json").write_text("{not json")
+    with pytest.raises(DataError, match="interface.json.*not readable as JSON"):
+        read_interface_meta(tmp_path / "ck")
+
+
 def test_projector_only_training_leaves_the_adapter_an_exact_no_op(tiny, pairs):
     from scorelm.language.generate import generate_answer
     from scorelm.language.train import adapter_parameters

@@ -386,15 +386,35 @@ def save_interface(iface: LanguageInterface, folder: str | Path, extra: dict | N
     return identity
 
 
+#: what an interface checkpoint folder holds (``save_interface``)
+INTERFACE_FILES: tuple[str, ...] = ("interface.json", "projector.safetensors", "adapter")
+
+
+def read_interface_meta(folder: str | Path) -> dict:
+    """The ``interface.json`` of a checkpoint folder, once every part of the checkpoint is there; DataError
+    naming the folder and the missing part otherwise (checked before any backbone is loaded)."""
+    folder = Path(folder)
+    missing = [name for name in INTERFACE_FILES if not (folder / name).exists()]
+    if missing:
+        raise DataError(folder, f"expected a language-interface checkpoint ({', '.join(INTERFACE_FILES)}); "
+                                f"{', '.join(missing)} not found")
+    try:
+        meta = json.loads((folder / "interface.json").read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DataError(folder / "interface.json", f"not readable as JSON ({exc})") from None
+    absent = [k for k in ("backbone", "adapter", "projector_config", "train_config", "history", "checks", "identity")
+              if k not in meta]
+    if absent:
+        raise DataError(folder / "interface.json", f"missing keys {absent}; expected a file written by save_interface")
+    return meta
+
+
 def load_interface(folder: str | Path, backbone: Backbone, adapter_name: str | None = None) -> LanguageInterface:
     """Reload a checkpoint onto ``backbone`` (adds its adapter under ``adapter_name``)."""
     from safetensors.torch import load_file
 
     folder = Path(folder)
-    meta_path = folder / "interface.json"
-    if not meta_path.is_file():
-        raise DataError(folder, "expected interface.json in the checkpoint folder; not found")
-    meta = json.loads(meta_path.read_text())
+    meta = read_interface_meta(folder)
     pcfg = ProjectorConfig.from_dict(meta["projector_config"])
     if pcfg.d_model != backbone.d_model:
         raise DataError(folder, f"checkpoint projector width {pcfg.d_model} does not match the backbone's "
