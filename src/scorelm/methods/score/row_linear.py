@@ -6,8 +6,9 @@ sequence, 2 x N_v x 64 rows per batch (about 131,000) of only K, N = 32-64 colum
 one BLAS call over all rows runs below what the machine can do: on the AVX-512 AMD EPYC of the later
 ``paper_regen`` seeds (freed memory kept, as the command line keeps it) the (131,072 x 32) x (32 x 64)
 product took 12.6 ms in one call and 8.8 ms in blocks of 4,096 rows, whose inputs and outputs stay in
-cache (10.2 and 6.8 ms on two threads); the other shapes gain little. A whole training step gains 1 %
-on one thread and 11 % on two (``benchmarks/score_inference.py``). The row-wise products, the
+cache (10.2 and 6.8 ms on two threads); the other shapes gain little. A whole training step is 1.11-1.12x
+faster on two threads; on one thread the difference is within the machine's noise (0.97-1.01x in
+``benchmarks/score_inference.py``, which times both in the same run). The row-wise products, the
 forward and the input gradient, are therefore computed block by block into one output; every row's
 value is the same dot products as in the single call, so the results are identical (tested against
 ``F.linear``'s autograd, values and gradients, bit for bit). The weight gradient sums over all rows and
