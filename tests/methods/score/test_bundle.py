@@ -37,3 +37,28 @@ def test_a_bundle_records_its_front_end_and_an_older_or_damaged_record_is_handle
 def test_loading_a_folder_without_a_bundle_names_the_missing_file(tmp_path):
     with pytest.raises(DataError, match="config.json"):
         load_bundle(tmp_path)
+
+
+def test_a_damaged_bundle_is_named_with_the_file_and_what_it_lacks(fit_split, tmp_path):
+    import json
+
+    from safetensors.numpy import load_file, save_file
+
+    data, _, _, _ = fit_split()
+    m = registry.create("score", profile="ci", epochs=1, batch_frames=16).fit(data, seed=0)
+    save_bundle(m, tmp_path / "b")
+    cfg, weights = tmp_path / "b" / "config.json", tmp_path / "b" / "weights.safetensors"
+    good_cfg, good_weights = cfg.read_text(), load_file(str(weights))
+    cfg.write_text("{")
+    with pytest.raises(DataError, match="config.json: not readable JSON"):
+        load_bundle(tmp_path / "b")
+    cfg.write_text(json.dumps({k: v for k, v in json.loads(good_cfg).items() if k != "encoder_config"}))
+    with pytest.raises(DataError, match=r"config.json: missing keys \['encoder_config'\]"):
+        load_bundle(tmp_path / "b")
+    cfg.write_text(good_cfg)
+    weights.write_bytes(weights.read_bytes()[:100])                   # truncated
+    with pytest.raises(DataError, match="weights.safetensors: not readable as safetensors"):
+        load_bundle(tmp_path / "b")
+    save_file({k: v for k, v in good_weights.items() if k != "readout.mu0"}, str(weights))
+    with pytest.raises(DataError, match=r"weights.safetensors: missing tensors \['readout.mu0'\]"):
+        load_bundle(tmp_path / "b")

@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
+from safetensors import SafetensorError
 from safetensors.numpy import load_file, save_file
 
 from ...atomic import atomic_path, write_json
@@ -65,6 +66,17 @@ def save_bundle(method: ScoreMethod, folder: str | Path, frontend: "FrontEndConf
     return folder
 
 
+def _read_json(path: Path, what: str) -> dict:
+    """A bundle file's JSON object; DataError naming ``path`` when it cannot be read as one."""
+    try:
+        meta = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DataError(path, f"not readable JSON ({type(exc).__name__}); expected {what}") from None
+    if not isinstance(meta, dict):
+        raise DataError(path, f"expected {what} (a JSON object); got {type(meta).__name__}")
+    return meta
+
+
 def bundle_frontend(folder: str | Path) -> "FrontEndConfig":
     """The front-end settings a bundle was fitted on: what its input must be extracted with."""
     from ...dsp.frontend import recorded_config
@@ -72,10 +84,7 @@ def bundle_frontend(folder: str | Path) -> "FrontEndConfig":
     path = Path(folder) / CONFIG
     if not path.is_file():
         raise DataError(path, "missing; expected a SCORE bundle folder written by save_bundle")
-    try:
-        meta = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise DataError(path, f"not readable JSON ({type(exc).__name__}); expected a bundle config") from None
+    meta = _read_json(path, "a bundle config")
     try:
         return recorded_config(meta)
     except (TypeError, ValueError) as exc:
@@ -89,10 +98,20 @@ def load_bundle(folder: str | Path) -> ScoreMethod:
     for p in (cfg_path, w_path):
         if not p.is_file():
             raise DataError(p, "missing; expected a SCORE bundle folder written by save_bundle")
-    meta = json.loads(cfg_path.read_text())
+    meta = _read_json(cfg_path, "a bundle config")
     if meta.get("format") != FORMAT:
         raise DataError(cfg_path, f"format must be {FORMAT!r}; got {meta.get('format')!r}")
-    tensors = load_file(str(w_path))
+    absent = [k for k in ("score_config", "profile", "encoder_config", "classes") if k not in meta]
+    if absent:
+        raise DataError(cfg_path, f"missing keys {absent}; expected a config written by save_bundle")
+    try:
+        tensors = load_file(str(w_path))
+    except (OSError, SafetensorError) as exc:
+        raise DataError(w_path, f"not readable as safetensors ({type(exc).__name__}: {exc})") from None
+    absent = [k for k in ("standardiser.mean", "standardiser.scale", "readout.mu0", "readout.directions")
+              if k not in tensors]
+    if absent:
+        raise DataError(w_path, f"missing tensors {absent}; expected the weights written by save_bundle")
     score_cfg = ScoreConfig.from_dict(meta["score_config"])
     method = ScoreMethod(profile=meta["profile"], variant=score_cfg.variant)
     method.config = score_cfg
@@ -131,10 +150,7 @@ def load_antenna_reference(folder: str | Path) -> "AntennaReference | None":
     path = Path(folder) / ANTENNAS
     if not path.is_file():
         return None
-    try:
-        meta = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise DataError(path, f"not readable JSON ({type(exc).__name__}); expected an antenna reference") from None
+    meta = _read_json(path, "an antenna reference")
     if meta.get("format") != FORMAT:
         raise DataError(path, f"format must be {FORMAT!r}; got {meta.get('format')!r}")
     return AntennaReference.from_dict(meta, where=str(path))
