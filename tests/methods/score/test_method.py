@@ -71,6 +71,23 @@ def test_a_cached_encoder_names_the_device_that_pretrained_it(fit_split, tmp_pat
     assert old.encoder_from_cache and old.fitted_on is None
 
 
+def test_a_damaged_encoder_cache_entry_is_named_with_what_to_do(fit_split, tmp_path, monkeypatch):
+    from safetensors.numpy import load_file, save_file
+    from scorelm.errors import DataError
+    from scorelm.methods.base import ENCODER_CACHE_ENV
+
+    monkeypatch.setenv(ENCODER_CACHE_ENV, str(tmp_path / "cache"))
+    fit_tiny(fit_split, epochs=1)
+    (path,) = (tmp_path / "cache").glob("*.safetensors")
+    tensors = load_file(str(path))
+    path.write_bytes(path.read_bytes()[:64])                                   # truncated
+    with pytest.raises(DataError, match=f"{path.name}: a damaged encoder-cache entry.*delete it"):
+        fit_tiny(fit_split, epochs=1)
+    save_file({k: v for k, v in tensors.items() if k != "standardiser.scale"}, str(path))
+    with pytest.raises(DataError, match="damaged encoder-cache entry.*standardiser.scale"):
+        fit_tiny(fit_split, epochs=1)
+
+
 def test_embed_gives_one_128_vector_per_frame(fit_split):
     m, tgt, tw, _ = fit_tiny(fit_split, epochs=1)
     z = m.embed(tgt)

@@ -145,16 +145,27 @@ class EncoderCache:
         path = self.weights_path
         if path is None or not path.is_file():
             return None
-        from safetensors import safe_open
+        from safetensors import SafetensorError, safe_open
         from safetensors.numpy import load_file
 
-        t = load_file(str(path))
-        with safe_open(str(path), framework="np") as f:
-            fitted_on = (f.metadata() or {}).get("fit_device")
+        from ...errors import DataError
+
+        damaged = "a damaged encoder-cache entry (the cache writes atomically); delete it and the fold is pretrained again"
+        try:
+            t = load_file(str(path))
+            with safe_open(str(path), framework="np") as f:
+                fitted_on = (f.metadata() or {}).get("fit_device")
+        except (OSError, SafetensorError) as exc:
+            raise DataError(path, f"{damaged} ({type(exc).__name__}: {exc})") from None
         enc = ScoreEncoder(enc_cfg)
-        enc.load_state_dict({k[len("encoder."):]: torch.from_numpy(v) for k, v in t.items() if k.startswith("encoder.")})
+        try:
+            enc.load_state_dict({k[len("encoder."):]: torch.from_numpy(v) for k, v in t.items()
+                                 if k.startswith("encoder.")})
+            standardiser = Standardiser(t["standardiser.mean"], t["standardiser.scale"])
+        except (RuntimeError, KeyError) as exc:
+            raise DataError(path, f"{damaged} ({type(exc).__name__}: {exc})") from None
         enc.eval()
-        return enc, Standardiser(t["standardiser.mean"], t["standardiser.scale"]), fitted_on
+        return enc, standardiser, fitted_on
 
     def store(self, encoder: ScoreEncoder, standardiser: Standardiser, fitted_on: str) -> bool:
         """Store a fitted standardiser and encoder, and the device that pretrained it, under this key
