@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from scorelm.protocol.budgets import draw_selections, select
 
@@ -26,3 +27,17 @@ def test_resamples_differ_but_are_reproducible():
     b = draw_selections({"x": labels}, seed=0)
     assert a == b
     assert a["folds"]["x"][0] != a["folds"]["x"][1]
+
+
+def test_stored_selections_that_are_not_readable_are_named_not_drawn_again(tmp_path):
+    from scorelm.errors import DataError
+    from scorelm.protocol.budgets import load_or_draw
+
+    path = tmp_path / "label_selections.json"
+    labels = {"vibration1": np.repeat(np.arange(5), 30)}
+    first = load_or_draw(path, labels)
+    assert load_or_draw(path, labels) == first                       # stored once, read back
+    path.write_text("{")
+    with pytest.raises(DataError, match="label_selections.json: not readable JSON"):
+        load_or_draw(path, labels)
+    assert path.read_text() == "{"                                   # left as found, not redrawn
