@@ -145,3 +145,18 @@ def test_rank_study_trains_each_rank_reuses_the_maintenance_checkpoint_at_the_re
     assert "Rank study" in table and "LoRA vs removed" in table
     with pytest.raises(ValueError, match="distinct"):
         run_rank_study(tiny, fw, tmp_path, tcfg, ecfg, ranks=(2, 2))
+
+
+def test_a_damaged_fold_checkpoint_is_named_not_trained_over(tiny, tmp_path, monkeypatch):
+    from scorelm.errors import DataError
+    from scorelm.language import evaluate as ev
+    from scorelm.language.projector import ProjectorConfig
+
+    train_windows, _ = synthetic_fold_windows(seed=0, windows_per_recording=2)(0)
+    folder = tmp_path / "fold0"
+    folder.mkdir()
+    (folder / "interface.json").write_text("{")
+    monkeypatch.setattr(ev, "train_interface", lambda *a, **k: pytest.fail("trained over a damaged checkpoint"))
+    with pytest.raises(DataError, match="fold0/interface.json: not readable JSON.*delete its folder"):
+        ev.fit_or_load(tiny, train_windows, ProjectorConfig(tiny.d_model, hidden=(16, 32)),
+                       LMTrainConfig.for_profile("ci"), folder, "t")
