@@ -35,6 +35,21 @@ def write_json(target: str | Path, obj) -> None:
         tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=_default))
 
 
+def read_json(path: str | Path, what: str, hint: str = "") -> dict:
+    """The JSON object at ``path`` (a file this project wrote with :func:`write_json`); DataError naming
+    ``path`` and ``what`` was expected (then ``hint``) when it is not readable as one."""
+    from .errors import DataError
+
+    path = Path(path)
+    try:
+        obj = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DataError(path, f"not readable JSON ({type(exc).__name__}); expected {what}{hint}") from None
+    if not isinstance(obj, dict):
+        raise DataError(path, f"expected {what} (a JSON object); got {type(obj).__name__}{hint}")
+    return obj
+
+
 def _default(o):
     import numpy as np
 

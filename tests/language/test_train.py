@@ -68,7 +68,7 @@ def test_a_partial_or_unreadable_checkpoint_is_named_with_what_it_lacks(tiny, pa
     with pytest.raises(DataError, match=r"interface.json.*missing keys \['identity'\]"):
         read_interface_meta(tmp_path / "ck")
     (tmp_path / "ck" / "interface.json").write_text("{not json")
-    with pytest.raises(DataError, match="interface.json.*not readable as JSON"):
+    with pytest.raises(DataError, match="interface.json.*not readable JSON"):
         read_interface_meta(tmp_path / "ck")
 
 

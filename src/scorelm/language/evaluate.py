@@ -29,7 +29,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from scorelm.atomic import atomic_path, write_json
+from scorelm.atomic import atomic_path, read_json, write_json
 from scorelm.errors import DataError
 from scorelm.language.backbone import Backbone
 from scorelm.language.generate import MAX_NEW_TOKENS, Answer, generate_answer
@@ -153,14 +153,9 @@ def fit_or_load(backbone: Backbone, windows: Sequence[ScoredWindow], pcfg: Proje
     """Train one fold's interface, or reload it when ``folder`` holds a checkpoint of the same configuration."""
     h = _config_hash(backbone, pcfg, tcfg, windows)
     meta = folder / "interface.json"
-    stored = {}
-    if meta.is_file():
-        try:
-            stored = json.loads(meta.read_text())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise DataError(meta, f"not readable JSON ({type(exc).__name__}); checkpoints are written atomically, "
-                                  "so this one is damaged: delete its folder to train this fold's interface again") from None
-    if isinstance(stored, dict) and stored.get("config_hash") == h:
+    stored = read_json(meta, "an interface checkpoint's config", "; checkpoints are written atomically, so this "
+                       "one is damaged: delete its folder to train this fold's interface again") if meta.is_file() else {}
+    if stored.get("config_hash") == h:
         iface = load_interface(folder, backbone, adapter_name=name)
         iface.identity["config_hash"] = h
         return iface

@@ -28,6 +28,7 @@ from typing import Callable, Sequence
 import numpy as np
 import torch
 
+from scorelm.atomic import read_json
 from scorelm.errors import DataError, ScoreLMError
 from scorelm.language.backbone import Backbone
 from scorelm.language.projector import ProjectorConfig, ScoreProjector, parameter_count
@@ -398,10 +399,7 @@ def read_interface_meta(folder: str | Path) -> dict:
     if missing:
         raise DataError(folder, f"expected a language-interface checkpoint ({', '.join(INTERFACE_FILES)}); "
                                 f"{', '.join(missing)} not found")
-    try:
-        meta = json.loads((folder / "interface.json").read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise DataError(folder / "interface.json", f"not readable as JSON ({exc})") from None
+    meta = read_json(folder / "interface.json", "an interface checkpoint's config (save_interface)")
     absent = [k for k in ("backbone", "adapter", "projector_config", "train_config", "history", "checks", "identity")
               if k not in meta]
     if absent:

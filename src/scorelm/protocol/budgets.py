@@ -9,13 +9,11 @@ budget (the paper's 20-window budget uses seven folds); ``None`` means all windo
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
-from ..atomic import write_json
-from ..errors import DataError
+from ..atomic import read_json, write_json
 
 BUDGETS: tuple[int | None, ...] = (1, 2, 5, 10, 20, None)
 N_RESAMPLES = 5
@@ -69,15 +67,8 @@ def load_or_draw(path: Path, window_labels_by_fold: dict[str, np.ndarray], seed:
     """Read stored selections from ``path`` or draw and store them once."""
     path = Path(path)
     if path.exists():
-        try:
-            sel = json.loads(path.read_text())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise DataError(path, f"not readable JSON ({type(exc).__name__}); expected the stored label selections "
-                                  "(written atomically, so this is damage: restore it from the archive, or delete it "
-                                  "only if no label job of this run used it)") from None
-        if not isinstance(sel, dict):
-            raise DataError(path, f"expected the stored label selections (a JSON object); got {type(sel).__name__}")
-        return sel
+        return read_json(path, "the stored label selections", " (written atomically, so this is damage: restore it "
+                                "from the archive, or delete it only if no label job of this run used it)")
     sel = draw_selections(window_labels_by_fold, seed=seed)
     write_json(path, sel)
     return sel

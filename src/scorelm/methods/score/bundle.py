@@ -16,7 +16,6 @@ Every file is written atomically (temporary file + rename).
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -25,7 +24,7 @@ import torch
 from safetensors import SafetensorError
 from safetensors.numpy import load_file, save_file
 
-from ...atomic import atomic_path, write_json
+from ...atomic import atomic_path, read_json, write_json
 from ...errors import DataError
 from .encoder import EncoderConfig, ScoreEncoder
 from .method import ScoreConfig, ScoreMethod
@@ -66,17 +65,6 @@ def save_bundle(method: ScoreMethod, folder: str | Path, frontend: "FrontEndConf
     return folder
 
 
-def _read_json(path: Path, what: str) -> dict:
-    """A bundle file's JSON object; DataError naming ``path`` when it cannot be read as one."""
-    try:
-        meta = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise DataError(path, f"not readable JSON ({type(exc).__name__}); expected {what}") from None
-    if not isinstance(meta, dict):
-        raise DataError(path, f"expected {what} (a JSON object); got {type(meta).__name__}")
-    return meta
-
-
 def bundle_frontend(folder: str | Path) -> "FrontEndConfig":
     """The front-end settings a bundle was fitted on: what its input must be extracted with."""
     from ...dsp.frontend import recorded_config
@@ -84,7 +72,7 @@ def bundle_frontend(folder: str | Path) -> "FrontEndConfig":
     path = Path(folder) / CONFIG
     if not path.is_file():
         raise DataError(path, "missing; expected a SCORE bundle folder written by save_bundle")
-    meta = _read_json(path, "a bundle config")
+    meta = read_json(path, "a bundle config")
     try:
         return recorded_config(meta)
     except (TypeError, ValueError) as exc:
@@ -98,7 +86,7 @@ def load_bundle(folder: str | Path) -> ScoreMethod:
     for p in (cfg_path, w_path):
         if not p.is_file():
             raise DataError(p, "missing; expected a SCORE bundle folder written by save_bundle")
-    meta = _read_json(cfg_path, "a bundle config")
+    meta = read_json(cfg_path, "a bundle config")
     if meta.get("format") != FORMAT:
         raise DataError(cfg_path, f"format must be {FORMAT!r}; got {meta.get('format')!r}")
     absent = [k for k in ("score_config", "profile", "encoder_config", "classes") if k not in meta]
@@ -150,7 +138,7 @@ def load_antenna_reference(folder: str | Path) -> "AntennaReference | None":
     path = Path(folder) / ANTENNAS
     if not path.is_file():
         return None
-    meta = _read_json(path, "an antenna reference")
+    meta = read_json(path, "an antenna reference")
     if meta.get("format") != FORMAT:
         raise DataError(path, f"format must be {FORMAT!r}; got {meta.get('format')!r}")
     return AntennaReference.from_dict(meta, where=str(path))
