@@ -160,3 +160,29 @@ def test_a_damaged_fold_checkpoint_is_named_not_trained_over(tiny, tmp_path, mon
     with pytest.raises(DataError, match="fold0/interface.json: not readable JSON.*delete its folder"):
         ev.fit_or_load(tiny, train_windows, ProjectorConfig(tiny.d_model, hidden=(16, 32)),
                        LMTrainConfig.for_profile("ci"), folder, "t")
+
+
+def test_a_damaged_or_short_answers_file_is_answered_again_and_the_others_are_reused(tiny, tmp_path, monkeypatch):
+    import scorelm.language.evaluate as ev
+
+    tcfg = LMTrainConfig.for_profile("ci")
+    ecfg = LanguageEvalConfig.for_profile("ci")
+    fw = synthetic_fold_windows(seed=0, windows_per_recording=6)
+    first = run_maintenance_evaluation(tiny, fw, tmp_path, tcfg, ecfg, variants=("adapted",))
+    texts = [json.loads(l)["text"] for l in (tmp_path / "maintenance_answers.jsonl").read_text().splitlines()]
+    folds = list(ecfg.folds)
+    cut = tmp_path / "answers" / f"maintenance_fold{folds[0]}.jsonl"
+    cut.write_text(cut.read_text()[:-5])                               # a line cut short: not JSON
+    short = tmp_path / "answers" / f"maintenance_fold{folds[-1]}.jsonl"
+    lines = short.read_text().splitlines()
+    assert json.loads(lines[0])["n_records"] == len(lines) - 1
+    short.write_text("\n".join(lines[:-1]) + "\n")                     # a whole answer missing
+    answered = []
+    real = ev.answer_questions
+    monkeypatch.setattr(ev, "answer_questions", lambda iface, qs, *a: answered.append(len(qs)) or real(iface, qs, *a))
+    again = run_maintenance_evaluation(tiny, fw, tmp_path, tcfg, ecfg, variants=("adapted",))
+    assert len(answered) == (1 if folds[0] == folds[-1] else 2)       # the damaged folds only
+    assert [json.loads(l)["text"] for l in (tmp_path / "maintenance_answers.jsonl").read_text().splitlines()] == texts
+    keep = ("n", "correct", "agree", "canonical_n")          # the rest holds generation times
+    assert {k: again["variants"]["adapted"][k] for k in keep} == {k: first["variants"]["adapted"][k] for k in keep}
+    assert json.loads(cut.read_text().splitlines()[0])["n_records"] == len(cut.read_text().splitlines()) - 1

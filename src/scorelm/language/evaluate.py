@@ -195,6 +195,24 @@ def _write_jsonl(path: Path, records: list[dict]) -> None:
                 fh.write(json.dumps(r, sort_keys=True, default=float) + "\n")
 
 
+def _kept_answers(path: Path, key: str) -> list[dict] | None:
+    """The answers kept in ``path`` under ``key``; None when the file is missing, of another key, or not
+    readable or short of the count its key line gives (it is written atomically, so that is outside damage:
+    the fold is answered again over it)."""
+    if not path.is_file():
+        return None
+    try:
+        lines = path.read_text().splitlines()
+        head = json.loads(lines[0]) if lines else {}
+        if not isinstance(head, dict) or head.get("answers_key") != key:
+            return None
+        records = [json.loads(line) for line in lines[1:]]
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    whole = head.get("n_records", len(records)) == len(records)       # files before the count was kept: trusted
+    return records if whole and all(isinstance(r, dict) for r in records) else None
+
+
 def answers_of_fold(path: Path, iface: LanguageInterface, questions: Sequence[Question], variants: Sequence[str],
                     max_new_tokens: int) -> list[dict]:
     """:func:`answer_questions`, resumable: the fold's answers are kept in ``path`` (JSON lines after a key
@@ -204,13 +222,12 @@ def answers_of_fold(path: Path, iface: LanguageInterface, questions: Sequence[Qu
                        "variants": list(variants), "max_new_tokens": int(max_new_tokens)}, sort_keys=True,
                       default=str)
     key = hashlib.sha256(blob.encode()).hexdigest()
-    if path.is_file():
-        lines = path.read_text().splitlines()
-        if lines and json.loads(lines[0]).get("answers_key") == key:
-            return [json.loads(line) for line in lines[1:]]
+    kept = _kept_answers(path, key)
+    if kept is not None:
+        return kept
     records = answer_questions(iface, questions, variants, max_new_tokens)
     path.parent.mkdir(parents=True, exist_ok=True)
-    _write_jsonl(path, [{"answers_key": key}] + records)
+    _write_jsonl(path, [{"answers_key": key, "n_records": len(records)}] + records)
     return records
 
 
