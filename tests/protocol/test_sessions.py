@@ -127,6 +127,19 @@ def test_a_failing_rerun_leaves_the_complete_record_untouched_and_no_temporary_f
     assert not [p for p in path.parent.iterdir() if p.name.startswith(".")]
 
 
+def test_a_damaged_fold_record_is_named_and_left_as_it_is_as_in_the_other_fold_studies(study, tmp_path):
+    import shutil
+
+    out = tmp_path / "study"
+    shutil.copytree(study["paths"].out, out)
+    paths = SessionPaths(tokens=study["paths"].tokens, out=out, run=study["paths"].run)
+    bad = paths.record_path(TARGET, 0)
+    bad.write_text('{"done": tr')
+    with pytest.raises(DataError, match=f"{bad.name}.*delete it"):
+        run_sessions(study["cfg"], paths)
+    assert bad.read_text() == '{"done": tr'
+
+
 def test_independent_session_frames_come_from_another_campaign_seed(study, ci_tokens, ci_campaign):
     paths = study["paths"]
     manifest = json.loads((paths.campaign_dir(1) / "campaign.json").read_text())

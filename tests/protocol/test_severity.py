@@ -3,6 +3,8 @@ import json
 import numpy as np
 import pytest
 
+from scorelm.errors import DataError
+
 from scorelm.methods.score.readout import DirectionalReadout
 from scorelm.protocol.severity import (SeverityConfig, order_windows, run_fold, run_severity, section_markdown,
                                        severity_measures, summarise)
@@ -127,7 +129,7 @@ def test_the_summary_covers_every_record_the_study_folder_holds_and_refuses_othe
     assert s["score | encoded"]["seeds"] == [0, 1] and s["score | encoded"]["captures"] == 2
     path = next((tmp_path / "sev" / "folds").glob("*s0.json"))
     path.write_text(json.dumps({**json.loads(path.read_text()), "data_identity": "elsewhere"}))
-    with pytest.raises(ValueError, match="other token stores"):
+    with pytest.raises(DataError, match="other token stores"):
         run_severity(frames, [SeverityConfig("ci")], [1], tmp_path / "sev", tmp_path / "cache", ["vibration1"])
 
 
@@ -137,5 +139,19 @@ def test_a_damaged_fold_record_is_named(ci_tokens, tmp_path):
     (tmp_path / "sev" / "folds").mkdir(parents=True)
     bad = tmp_path / "sev" / "folds" / "vibration1__score__s0.json"
     bad.write_text('{"done": tr')
-    with pytest.raises(ValueError, match="vibration1__score__s0.json"):
+    with pytest.raises(DataError, match="vibration1__score__s0.json.*delete it to fit this fold again"):
         run_fold(load_frameset(ci_tokens), "vibration1", 0, SeverityConfig("ci"), tmp_path / "sev", tmp_path / "c")
+
+
+def test_the_command_line_names_a_damaged_fold_record_without_a_traceback(ci_tokens, tmp_path):
+    from typer.testing import CliRunner
+
+    from scorelm.cli import app
+
+    (tmp_path / "sev" / "folds").mkdir(parents=True)
+    (tmp_path / "sev" / "folds" / "vibration1__score__s0.json").write_text('{"done": tr')
+    res = CliRunner().invoke(app, ["severity", "--tokens", str(ci_tokens), "--run", str(tmp_path / "run"),
+                                   "--out", str(tmp_path / "sev"), "--profile", "ci", "--folds", "vibration1"],
+                               env={"COLUMNS": "400"})
+    assert res.exit_code != 0 and isinstance(res.exception, SystemExit)          # a message, not a traceback
+    assert "vibration1__score__s0.json" in res.output and "delete it" in res.output

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 
+from scorelm.errors import DataError
 from scorelm.methods.base import Method
 from scorelm.methods.registry import register
 from scorelm.provenance import code_version
@@ -240,7 +241,7 @@ def test_an_interrupted_job_resumes_its_fit_from_the_run_folder(ctx, tmp_path, m
 def test_a_done_record_of_another_profile_is_refused_not_reused(ctx):
     FITS.clear()
     run_sweep([Job("toy_centroid", "vibration1", 0, "ci")], ctx)
-    with pytest.raises(ValueError, match="profile 'ci'.*asks for 'quick'"):
+    with pytest.raises(DataError, match="profile 'ci'.*asks for 'quick'"):     # the command line's "Error:" line
         run_sweep([Job("toy_centroid", "vibration1", 0, "quick")], ctx)
     assert len(FITS) == 1
 
@@ -251,9 +252,9 @@ def test_a_done_record_of_other_token_stores_is_refused_not_reused(ctx, make_fra
     other = make_frameset()
     other.tokens[0, 0, 0] += 1.0                     # re-extracted from another campaign: other data identity
     sweep._FRAMES_CACHE[str(ctx.token_dir.resolve())] = other
-    with pytest.raises(ValueError, match="ran on other token stores.*same numerics.*inputs themselves differ"):
+    with pytest.raises(DataError, match="ran on other token stores.*same numerics.*inputs themselves differ"):
         run_sweep([Job("toy_centroid", "vibration1", 0, "ci")], ctx)
-    with pytest.raises(ValueError, match="ran on other token stores"):
+    with pytest.raises(DataError, match="ran on other token stores"):
         sweep.run_job(Job("toy_centroid", "vibration1", 0, "ci"), ctx)
     assert len(FITS) == 1
 

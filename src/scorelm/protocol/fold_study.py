@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import DataError
 from ..frameset import FrameSet
 from ..methods import registry
 from ..profiles import check_profile
@@ -111,11 +112,12 @@ def record_path(out: Path, target: str, config: FoldStudyConfig, seed: int) -> P
 
 
 def read_record(path: Path, what: str) -> dict:
-    """One fold record; ValueError naming the file when it is not readable JSON."""
+    """One fold record; DataError (a ValueError) naming the file when it is not readable JSON."""
     try:
         return json.loads(Path(path).read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: not a readable {what} record ({type(exc).__name__}: {exc})") from exc
+        raise DataError(path, f"not a readable {what} record ({type(exc).__name__}: {exc}); records are written "
+                              "atomically, so this one is damaged: delete it to fit this fold again") from exc
 
 
 def reusable(path: Path, config_hash: str, what: str) -> dict | None:
@@ -138,8 +140,8 @@ def study_records(out: Path, identity: str, what: str) -> list[dict]:
         if not rec.get("done"):
             continue
         if rec.get("data_identity") != identity:
-            raise ValueError(f"{path}: ran on other token stores (data identity {rec.get('data_identity')}, "
-                             f"expected {identity}); use another --out")
+            raise DataError(path, f"ran on other token stores (data identity {rec.get('data_identity')}, "
+                                  f"expected {identity}); use another --out")
         records.append(rec)
     return records
 

@@ -47,6 +47,7 @@ from ..methods.score.healthy_gate import GateConfig, HealthyGate
 from ..methods.score.readout import DirectionalReadout, window_means
 from ..profiles import check_profile
 from ..recordings import RECORDING_NAMES
+from .fold_study import reusable
 from .folds import Fold, get_fold, make_folds
 from .sweep import data_identity, encoder_cache, set_job_threads, source_fit_data
 from .windows import CENTRE_WINDOW, make_windows, window_labels
@@ -234,8 +235,9 @@ def run_fold(fold: Fold, main: FrameSet, sessions: dict[int, FrameSet], config: 
     session_idents = {str(s): {"data_identity": data_identity(_recordings(f, ["healthy", fold.target])),
                                "config_hash": str(f.meta.get("config_hash", ""))} for s, f in sessions.items()}
     chash = _config_hash(config, fold.target, main_ident, session_idents, method.config_dict())
-    if not force and _is_current(path, chash):
-        return json.loads(path.read_text()), False
+    done = None if force else reusable(path, chash, "sessions fold")
+    if done is not None:
+        return done, False
     set_job_threads()
     data, src_windows, src_labels = source_fit_data(main, fold)
     cache = paths.encoder_cache
@@ -290,14 +292,6 @@ def _session_entries(method, gate: HealthyGate, frames: FrameSet, target: str, s
                 _entry(method, gate_s, fault, session, "session_fault_commissioned", config.window, wf, zf,
                        readout_s)]
     return out
-
-
-def _is_current(path: Path, chash: str) -> bool:
-    try:
-        r = json.loads(Path(path).read_text())
-    except (FileNotFoundError, json.JSONDecodeError):
-        return False
-    return bool(r.get("done")) and r.get("config_hash") == chash
 
 
 # --------------------------------------------------------------------------- the study

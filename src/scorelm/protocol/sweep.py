@@ -257,7 +257,7 @@ def done_record(job: Job, ctx: SweepContext, identity: str | None = None) -> dic
     are), so a run folder that holds a method's ``quick`` record, or a record of token stores
     since re-extracted from another campaign, would otherwise answer the request with it: a done
     record of another profile, or of another data identity than ``identity`` (when given), raises
-    ValueError naming its file.
+    DataError (a ValueError) naming its file.
     """
     found = record_file(ctx.record_path(job))
     if found is None:
@@ -270,12 +270,13 @@ def done_record(job: Job, ctx: SweepContext, identity: str | None = None) -> dic
         return None
     had = record.get("job", {}).get("profile")
     if had != job.profile:
-        raise ValueError(f"{found}: this done record of {job.key} ran at profile {had!r}, but the sweep asks for "
-                         f"{job.profile!r}; use another run folder (--out), or delete the record to rerun it")
+        raise DataError(found, f"this done record of {job.key} ran at profile {had!r}, but the sweep asks for "
+                               f"{job.profile!r}; use another run folder (--out), or delete the record to rerun it")
     if identity is not None and record.get("data_identity") != identity:
-        raise ValueError(f"{found}: this done record of {job.key} ran on other token stores (data identity "
-                         f"{record.get('data_identity')}, these are {identity}; {numerics_note(record.get('numerics'))}); "
-                         "use another run folder (--out), or delete the record to rerun it")
+        raise DataError(found, f"this done record of {job.key} ran on other token stores (data identity "
+                               f"{record.get('data_identity')}, these are {identity}; "
+                               f"{numerics_note(record.get('numerics'))}); use another run folder (--out), or delete "
+                               "the record to rerun it")
     return record
 
 
@@ -386,7 +387,8 @@ def record_file(path: Path) -> Path | None:
 
 
 def read_record(path: Path) -> dict:
-    """A job record from ``<key>.json`` or ``<key>.json.gz``; ValueError naming the file if it is not one."""
+    """A job record from ``<key>.json`` or ``<key>.json.gz``; DataError (a ValueError) naming the file if
+    it is not one."""
     import gzip
     import zlib
 
@@ -395,9 +397,9 @@ def read_record(path: Path) -> dict:
         raw = gzip.decompress(path.read_bytes()) if path.name.endswith(ARCHIVED_SUFFIX) else path.read_bytes()
         rec = json.loads(raw)
     except (OSError, EOFError, zlib.error, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: not a readable job record ({type(exc).__name__}: {exc})") from exc
+        raise DataError(path, f"not a readable job record ({type(exc).__name__}: {exc})") from exc
     if not isinstance(rec, dict) or "job" not in rec:
-        raise ValueError(f"{path}: not a job record (expected a JSON object with a 'job' key)")
+        raise DataError(path, "not a job record (expected a JSON object with a 'job' key)")
     return rec
 
 
@@ -537,7 +539,7 @@ def write_results_jsonl(ctx: SweepContext, records: list[dict]) -> Path:
 
 def collect(out_dir: Path) -> list[dict]:
     """Every done record under ``<out_dir>/jobs``, plain or archived (a plain ``<key>.json`` wins over
-    ``<key>.json.gz``). Records are written atomically, so an unreadable file is damage: ValueError naming it."""
+    ``<key>.json.gz``). Records are written atomically, so an unreadable file is damage: DataError naming it."""
     jobs = Path(out_dir) / "jobs"
     files = {p.name: p for p in jobs.glob("*.json" + ARCHIVED_SUFFIX)}
     files.update({p.name + ARCHIVED_SUFFIX: p for p in jobs.glob("*.json")})
