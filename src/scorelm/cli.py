@@ -398,7 +398,10 @@ def evaluate(methods: str = typer.Option("score", help="comma-separated register
                                                 "record ran another recipe than the current one (by default "
                                                 "they are reused, and named)"),
              radr_key: list[str] = typer.Option([], "--radr-key", help="with a Rad-R cache as --campaign: "
-                                                + RADR_KEY_HELP)) -> None:
+                                                + RADR_KEY_HELP),
+             plan: bool = typer.Option(False, "--plan", help="fit nothing: print, per method, the jobs done, "
+                                       "left and resumable in --out and the time left at the median of its done "
+                                       "jobs")) -> None:
     """Run the capture-excluded protocol for the given methods (resumable)."""
     from .methods import registry
     from .protocol.budgets import BUDGETS, N_RESAMPLES
@@ -425,17 +428,18 @@ def evaluate(methods: str = typer.Option("score", help="comma-separated register
     run_evaluation(names, tokens, out, profile, _int_list(seeds, "--seeds"), exps,
                    _fold_targets(folds), executor=executor, workers=workers,
                    address=address, campaign=campaign, budgets=grid, resamples=resamples,
-                   variants=ablations, refit_changed=refit_changed, radr_keys=_radr_keys(radr_key))
+                   variants=ablations, refit_changed=refit_changed, radr_keys=_radr_keys(radr_key), plan=plan)
 
 
 def run_evaluation(methods: list[str], tokens: Path, out: Path, profile: str, seeds: list[int], experiments: list[str],
                    targets: Optional[list[str]] = None, executor: str = "local", workers: int = 1,
                    address: Optional[str] = None, campaign: Optional[Path] = None, budgets: tuple | None = None,
                    resamples: int | None = None, variants: tuple = ABLATIONS, refit_changed: bool = False,
-                   radr_keys: Optional[dict] = None) -> None:
+                   radr_keys: Optional[dict] = None, plan: bool = False) -> None:
     """The sweep behind ``scorelm evaluate`` (validated arguments); ``targets=None`` runs every fold;
     ``refit_changed``: see :func:`protocol.sweep.run_sweep`; ``radr_keys``: the Rad-R dataset names of
-    ``campaign`` (:func:`pipeline.open_source`)."""
+    ``campaign`` (:func:`pipeline.open_source`); ``plan``: print :func:`protocol.plan.plan_sweep` instead
+    of running."""
     from .methods.fit_device import fit_device
     from .protocol.folds import make_folds
     from .protocol.sweep import SweepContext, is_done, load_frames, run_sweep
@@ -446,6 +450,9 @@ def run_evaluation(methods: list[str], tokens: Path, out: Path, profile: str, se
     if targets is None:
         targets = [f.target for f in make_folds(frames.recordings())]
     jobs = _jobs(methods, experiments, seeds, profile, targets, budgets, resamples, variants)
+    if plan:
+        _print_plan(jobs, ctx, refit_changed)
+        return
     with _progress() as p:
         counted = {j for j in jobs if is_done(ctx.record_path(j))}     # a refitted one stays counted once
         task = p.add_task(f"{len(jobs)} jobs", total=len(jobs), completed=len(counted))
@@ -458,6 +465,27 @@ def run_evaluation(methods: list[str], tokens: Path, out: Path, profile: str, se
                   epoch_progress=epochs, notice=lambda line: p.console.print(f"note: {line}", markup=False),
                   refit_changed=refit_changed)
     _print_primary(out)
+
+
+def _print_plan(jobs, ctx, refit_changed: bool) -> None:
+    from .protocol.plan import format_duration, plan_sweep, plan_total
+
+    rows = plan_sweep(jobs, ctx, refit_changed)
+    t = Table(title=f"Plan of {len(jobs)} jobs in {ctx.out_dir} (nothing is fitted)")
+    for c in ("experiment", "method", "profile", "jobs", "done", "changed", "left", "resumable", "median",
+              "time left"):
+        t.add_column(c, justify="left" if c in ("experiment", "method", "profile") else "right")
+    for r in rows:
+        other = f"{r.changed} ({'refit' if r.refit else 'reused'})" if r.changed else "0"
+        t.add_row(r.experiment, escape(r.method), r.profile, str(r.jobs), str(r.done), other, str(r.to_run),
+                  str(r.resumable), format_duration(r.median_job_s), format_duration(r.estimate_s))
+    console.print(t)
+    left, timed, untimed = plan_total(rows)
+    more = f", and {untimed} jobs of methods with no timed record here" if untimed else ""
+    console.print(f"{left} jobs to run: about {format_duration(timed)} at this folder's median job times{more}")
+    raw = sorted({r.method for r in rows if r.reads_raw_iq and r.to_run})
+    if raw and ctx.iq_factory is None:
+        console.print(f"note: {', '.join(raw)} read raw IQ frames: the run needs --campaign", markup=False)
 
 
 class _EpochTasks:

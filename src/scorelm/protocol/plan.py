@@ -1,0 +1,101 @@
+"""What a sweep would do, before it does it (``scorelm evaluate --plan``).
+
+A sweep over methods x folds x seeds (x label budgets) runs for hours on a CPU. Its plan says, per
+(experiment, method, profile): how many jobs it holds, how many are done in the run folder, how many
+of those ran another recipe than the current one (refitted under ``--refit-changed``, else reused),
+how many of the jobs left have a saved training state to resume from, and an estimate of the time
+left. The plan reads the run folder's records only: it fits nothing and writes nothing.
+
+The estimate is the median job time (``fit_seconds_total`` or ``fit_seconds``, plus ``score_seconds``)
+of the same group's done records in this run folder, times the jobs left; a group without a timed
+record has none. The records' times are wall times of the machine and sitting that ran them, so
+the estimate holds for the same machine under the same load; a job that resumes a saved fit takes
+less than its group's median.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from ..methods import registry
+from .sweep import Job, SweepContext, changed_recipes, done_record, frames_identity
+
+
+@dataclass(frozen=True)
+class PlanRow:
+    """One (experiment, method label, profile) group of a sweep's jobs."""
+
+    experiment: str
+    method: str
+    profile: str
+    jobs: int
+    done: int
+    changed: int                   # done records whose recipe differs from the current one
+    refit: bool                    # whether ``changed`` records are fitted again (``--refit-changed``)
+    resumable: int                 # jobs left with a saved training state (ctx.resume_path)
+    median_job_s: float | None     # of the group's timed done records (seconds); None: none timed
+    reads_raw_iq: bool
+
+    @property
+    def to_run(self) -> int:
+        return self.jobs - self.done + (self.changed if self.refit else 0)
+
+    @property
+    def estimate_s(self) -> float | None:
+        """Seconds left at the group's median job time; 0 with nothing to run, None when untimed."""
+        if self.to_run == 0:
+            return 0.0
+        return None if self.median_job_s is None else self.median_job_s * self.to_run
+
+
+def job_seconds(record: dict) -> float | None:
+    """A done record's fit (all sittings) plus scoring time (s); None for a record without them
+    (a skipped label budget)."""
+    fit = record.get("fit_seconds_total", record.get("fit_seconds"))
+    if fit is None:
+        return None
+    return float(fit) + float(record.get("score_seconds", 0.0))
+
+
+def plan_sweep(jobs: Sequence[Job], ctx: SweepContext, refit_changed: bool = False) -> list[PlanRow]:
+    """The plan of ``run_sweep(jobs, ctx, refit_changed=...)``, grouped in first-seen job order.
+
+    Reads the records as the sweep does, so a done record of another profile or of other token
+    stores raises the sweep's DataError here too, before any time is spent."""
+    ident = frames_identity(ctx) if jobs else None
+    records = {j: done_record(j, ctx, ident) for j in jobs}
+    changed = set(changed_recipes(records))
+    groups: dict[tuple[str, str, str], list[Job]] = {}
+    for j in jobs:
+        groups.setdefault((j.experiment, j.method_label, j.profile), []).append(j)
+    rows = []
+    for (experiment, label, profile), members in groups.items():
+        done = [records[j] for j in members if records[j] is not None]
+        left = [j for j in members if records[j] is None or (refit_changed and j in changed)]
+        times = [t for t in (job_seconds(r) for r in done) if t is not None]
+        rows.append(PlanRow(experiment, label, profile, len(members), len(done),
+                            sum(1 for j in members if j in changed), refit_changed,
+                            sum(1 for j in left if ctx.resume_path(j).is_file()),
+                            float(np.median(times)) if times else None,
+                            registry.get(members[0].method).reads_raw_iq))
+    return rows
+
+
+def format_duration(seconds: float | None) -> str:
+    """'1h05m', '12m', '40s', or '?' for None."""
+    if seconds is None:
+        return "?"
+    s = int(round(seconds))
+    if s >= 3600:
+        return f"{s // 3600}h{(s % 3600) // 60:02d}m"
+    return f"{s // 60}m" if s >= 60 else f"{s}s"
+
+
+def plan_total(rows: Sequence[PlanRow]) -> tuple[int, float, int]:
+    """(jobs left, seconds of the timed groups, jobs left in untimed groups)."""
+    left = sum(r.to_run for r in rows)
+    timed = sum(r.estimate_s for r in rows if r.estimate_s is not None)
+    untimed = sum(r.to_run for r in rows if r.estimate_s is None)
+    return left, timed, untimed

@@ -1,0 +1,117 @@
+import json
+
+import numpy as np
+import pytest
+
+from scorelm.errors import DataError
+from scorelm.methods.base import Method
+from scorelm.methods.registry import register
+from scorelm.protocol import sweep
+from scorelm.protocol.plan import PlanRow, format_duration, job_seconds, plan_sweep, plan_total
+from scorelm.protocol.sweep import Job, SweepContext, run_sweep
+
+FITS: list[str] = []
+
+
+@register("toy_plan_centroid")
+class ToyPlanCentroid(Method):
+    """Nearest class centroid on peak-mean tokens; counts its fits."""
+
+    def fit(self, data, seed):
+        FITS.append(",".join(sorted(set(data.frames.recording.tolist()))))
+        z = data.frames.tokens.mean(axis=1)
+        self.centres = np.stack([np.mean([z[w].mean(0) for w, y in zip(data.windows, data.window_labels) if y == c], 0)
+                                 for c in self.classes])
+        return self
+
+    def scores(self, frames, windows):
+        z = np.stack([frames.tokens[w].mean(axis=(0, 1)) for w in windows])
+        return -((z[:, None, :] - self.centres[None]) ** 2).sum(-1)
+
+
+@register("toy_plan_raw_iq")
+class ToyPlanRawIQ(ToyPlanCentroid):
+    reads_raw_iq = True
+
+
+@pytest.fixture
+def ctx(tmp_path, make_frameset):
+    c = SweepContext(token_dir=tmp_path / "tokens", out_dir=tmp_path / "run", horizons=(1, 10))
+    sweep._FRAMES_CACHE[str(c.token_dir.resolve())] = make_frameset()
+    return c
+
+
+def _retime(ctx, job, seconds, **extra):
+    path = ctx.record_path(job)
+    rec = json.loads(path.read_text())
+    rec.update(fit_seconds=seconds, score_seconds=0.0, **extra)
+    path.write_text(json.dumps(rec))
+
+
+def test_the_plan_counts_done_and_left_jobs_per_method_and_estimates_from_the_median_done_job(ctx):
+    targets = ("vibration1", "vibration2", "blockage1", "blockage2")
+    jobs = [Job("toy_plan_centroid", t, 0, "ci") for t in targets] + [Job("toy_plan_raw_iq", "vibration1", 0, "ci")]
+    run_sweep(jobs[:3], ctx)
+    for job, s in zip(jobs[:3], (10.0, 30.0, 20.0)):
+        _retime(ctx, job, s)
+    FITS.clear()
+    before = sorted(p.name for p in ctx.jobs_dir.iterdir())
+    rows = plan_sweep(jobs, ctx)
+    assert FITS == [] and sorted(p.name for p in ctx.jobs_dir.iterdir()) == before    # fits and writes nothing
+    toy, raw = rows
+    assert (toy.method, toy.jobs, toy.done, toy.to_run, toy.changed) == ("toy_plan_centroid", 4, 3, 1, 0)
+    assert toy.median_job_s == 20.0 and toy.estimate_s == 20.0 and not toy.reads_raw_iq
+    assert (raw.done, raw.to_run, raw.median_job_s, raw.estimate_s) == (0, 1, None, None) and raw.reads_raw_iq
+    assert plan_total(rows) == (2, 20.0, 1)
+
+
+def test_a_resumed_fit_counts_all_its_sittings_and_a_group_with_nothing_left_needs_no_time(ctx):
+    job = Job("toy_plan_centroid", "vibration1", 0, "ci")
+    run_sweep([job], ctx)
+    _retime(ctx, job, 5.0, fit_seconds_total=50.0)
+    (row,) = plan_sweep([job], ctx)
+    assert row.median_job_s == 50.0 and row.to_run == 0 and row.estimate_s == 0.0
+    assert job_seconds({"skipped": "too few windows", "done": True}) is None
+
+
+def test_changed_recipes_are_left_to_run_only_when_refitted_and_saved_fit_states_are_counted(ctx):
+    jobs = [Job("toy_plan_centroid", t, 0, "ci") for t in ("vibration1", "blockage1", "blockage2")]
+    first = run_sweep(jobs[:2], ctx)
+    stale = {**first[0], "config": {**first[0]["config"], "profile": "an earlier ci"}}
+    ctx.record_path(jobs[0]).write_text(json.dumps(stale))
+    ctx.resume_path(jobs[2]).parent.mkdir(parents=True, exist_ok=True)
+    ctx.resume_path(jobs[2]).write_bytes(b"state")
+    (reused,) = plan_sweep(jobs, ctx)
+    (refit,) = plan_sweep(jobs, ctx, refit_changed=True)
+    assert (reused.done, reused.changed, reused.to_run, reused.resumable) == (2, 1, 1, 1)
+    assert (refit.changed, refit.to_run, refit.resumable) == (1, 2, 1)
+
+
+def test_the_plan_refuses_a_done_record_of_another_profile_as_the_sweep_would(ctx):
+    run_sweep([Job("toy_plan_centroid", "vibration1", 0, "ci")], ctx)
+    with pytest.raises(DataError, match="profile 'ci'.*asks for 'quick'"):
+        plan_sweep([Job("toy_plan_centroid", "vibration1", 0, "quick")], ctx)
+
+
+def test_durations_read_in_hours_minutes_or_seconds():
+    assert [format_duration(s) for s in (None, 40.2, 125, 3900)] == ["?", "40s", "2m", "1h05m"]
+    row = PlanRow("primary", "m", "ci", jobs=3, done=3, changed=0, refit=False, resumable=0, median_job_s=None,
+                  reads_raw_iq=False)
+    assert row.to_run == 0 and row.estimate_s == 0.0
+
+
+def test_evaluate_plan_prints_the_plan_and_fits_nothing(ci_tokens, tmp_path):
+    from typer.testing import CliRunner
+
+    from scorelm.cli import app
+    from scorelm.io.stores import load_frameset
+    from scorelm.protocol.folds import make_folds
+
+    n = 2 * 2 * len(make_folds(load_frameset(ci_tokens).recordings()))   # methods x seeds x folds
+    out = tmp_path / "run"
+    res = CliRunner().invoke(app, ["evaluate", "--plan", "--methods", "score,radrnet", "--tokens", str(ci_tokens),
+                                   "--out", str(out), "--profile", "ci", "--seeds", "0,1"], env={"COLUMNS": "200"})
+    assert res.exit_code == 0, res.output
+    assert f"Plan of {n} jobs" in res.output and f"{n} jobs to run" in res.output
+    assert "radrnet read raw IQ frames: the run needs --campaign" in res.output
+    assert not out.exists()
