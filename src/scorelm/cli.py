@@ -468,24 +468,26 @@ def run_evaluation(methods: list[str], tokens: Path, out: Path, profile: str, se
 
 
 def _print_plan(jobs, ctx, refit_changed: bool) -> None:
+    """One line per (experiment, method) group of :func:`protocol.plan.plan_sweep`, then the total
+    (lines rather than a table, so that a log or a narrow terminal keeps every name)."""
     from .protocol.plan import format_duration, plan_sweep, plan_total
 
     rows = plan_sweep(jobs, ctx, refit_changed)
-    t = Table(title=f"Plan of {len(jobs)} jobs in {ctx.out_dir} (nothing is fitted)")
-    for c in ("experiment", "method", "profile", "jobs", "done", "changed", "left", "resumable", "median",
-              "time left"):
-        t.add_column(c, justify="left" if c in ("experiment", "method", "profile") else "right")
+    profiles = ", ".join(sorted({j.profile for j in jobs}))
+    console.print(f"plan of {len(jobs)} jobs ({profiles} profile) in {ctx.out_dir}; nothing is fitted", markup=False, soft_wrap=True)
     for r in rows:
-        other = f"{r.changed} ({'refit' if r.refit else 'reused'})" if r.changed else "0"
-        t.add_row(r.experiment, escape(r.method), r.profile, str(r.jobs), str(r.done), other, str(r.to_run),
-                  str(r.resumable), format_duration(r.median_job_s), format_duration(r.estimate_s))
-    console.print(t)
+        changed = (f", {r.changed} of them ran another recipe ({'refitted' if r.refit else 'reused'})"
+                   if r.changed else "")
+        console.print(f"  {r.experiment} {r.method}: {r.jobs} jobs, {r.done} done{changed}, {r.to_run} left "
+                      f"({r.resumable} resumable); median job {format_duration(r.median_job_s)}, time left "
+                      f"{format_duration(r.estimate_s)}", markup=False, soft_wrap=True)
     left, timed, untimed = plan_total(rows)
     more = f", and {untimed} jobs of methods with no timed record here" if untimed else ""
-    console.print(f"{left} jobs to run: about {format_duration(timed)} at this folder's median job times{more}")
+    console.print(f"{left} jobs to run: about {format_duration(timed)} at this folder's median job times{more}",
+                  markup=False, soft_wrap=True)
     raw = sorted({r.method for r in rows if r.reads_raw_iq and r.to_run})
     if raw and ctx.iq_factory is None:
-        console.print(f"note: {', '.join(raw)} read raw IQ frames: the run needs --campaign", markup=False)
+        console.print(f"note: {', '.join(raw)} read raw IQ frames: the run needs --campaign", markup=False, soft_wrap=True)
 
 
 class _EpochTasks:

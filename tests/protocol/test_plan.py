@@ -112,6 +112,7 @@ def test_evaluate_plan_prints_the_plan_and_fits_nothing(ci_tokens, tmp_path):
     res = CliRunner().invoke(app, ["evaluate", "--plan", "--methods", "score,radrnet", "--tokens", str(ci_tokens),
                                    "--out", str(out), "--profile", "ci", "--seeds", "0,1"], env={"COLUMNS": "200"})
     assert res.exit_code == 0, res.output
-    assert f"Plan of {n} jobs" in res.output and f"{n} jobs to run" in res.output
+    assert f"plan of {n} jobs" in res.output and f"{n} jobs to run" in res.output
+    assert f"  primary radrnet: {n // 2} jobs, 0 done, {n // 2} left (0 resumable); median job ?" in res.output
     assert "radrnet read raw IQ frames: the run needs --campaign" in res.output
     assert not out.exists()
