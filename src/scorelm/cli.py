@@ -401,7 +401,9 @@ def evaluate(methods: str = typer.Option("score", help="comma-separated register
                                                 + RADR_KEY_HELP),
              plan: bool = typer.Option(False, "--plan", help="fit nothing: print, per method, the jobs done, "
                                        "left and resumable in --out and the time left at the median of its done "
-                                       "jobs")) -> None:
+                                       "jobs"),
+             times_from: Optional[Path] = typer.Option(None, help="with --plan: a run or archive folder whose "
+                                                       "records time the methods --out has no done job of")) -> None:
     """Run the capture-excluded protocol for the given methods (resumable)."""
     from .methods import registry
     from .protocol.budgets import BUDGETS, N_RESAMPLES
@@ -428,18 +430,19 @@ def evaluate(methods: str = typer.Option("score", help="comma-separated register
     run_evaluation(names, tokens, out, profile, _int_list(seeds, "--seeds"), exps,
                    _fold_targets(folds), executor=executor, workers=workers,
                    address=address, campaign=campaign, budgets=grid, resamples=resamples,
-                   variants=ablations, refit_changed=refit_changed, radr_keys=_radr_keys(radr_key), plan=plan)
+                   variants=ablations, refit_changed=refit_changed, radr_keys=_radr_keys(radr_key), plan=plan,
+                   times_from=times_from)
 
 
 def run_evaluation(methods: list[str], tokens: Path, out: Path, profile: str, seeds: list[int], experiments: list[str],
                    targets: Optional[list[str]] = None, executor: str = "local", workers: int = 1,
                    address: Optional[str] = None, campaign: Optional[Path] = None, budgets: tuple | None = None,
                    resamples: int | None = None, variants: tuple = ABLATIONS, refit_changed: bool = False,
-                   radr_keys: Optional[dict] = None, plan: bool = False) -> None:
+                   radr_keys: Optional[dict] = None, plan: bool = False, times_from: Optional[Path] = None) -> None:
     """The sweep behind ``scorelm evaluate`` (validated arguments); ``targets=None`` runs every fold;
     ``refit_changed``: see :func:`protocol.sweep.run_sweep`; ``radr_keys``: the Rad-R dataset names of
     ``campaign`` (:func:`pipeline.open_source`); ``plan``: print :func:`protocol.plan.plan_sweep` instead
-    of running."""
+    of running (``times_from``: its ``reference``)."""
     from .methods.fit_device import fit_device
     from .protocol.folds import make_folds
     from .protocol.sweep import SweepContext, is_done, load_frames, run_sweep
@@ -450,8 +453,10 @@ def run_evaluation(methods: list[str], tokens: Path, out: Path, profile: str, se
     if targets is None:
         targets = [f.target for f in make_folds(frames.recordings())]
     jobs = _jobs(methods, experiments, seeds, profile, targets, budgets, resamples, variants)
+    if times_from is not None and not plan:
+        raise typer.BadParameter("--times-from goes with --plan")
     if plan:
-        _print_plan(jobs, ctx, refit_changed)
+        _print_plan(jobs, ctx, refit_changed, times_from)
         return
     with _progress() as p:
         counted = {j for j in jobs if is_done(ctx.record_path(j))}     # a refitted one stays counted once
@@ -467,23 +472,24 @@ def run_evaluation(methods: list[str], tokens: Path, out: Path, profile: str, se
     _print_primary(out)
 
 
-def _print_plan(jobs, ctx, refit_changed: bool) -> None:
+def _print_plan(jobs, ctx, refit_changed: bool, reference: Optional[Path] = None) -> None:
     """One line per (experiment, method) group of :func:`protocol.plan.plan_sweep`, then the total
     (lines rather than a table, so that a log or a narrow terminal keeps every name)."""
     from .protocol.plan import format_duration, plan_sweep, plan_total
 
-    rows = plan_sweep(jobs, ctx, refit_changed)
+    rows = plan_sweep(jobs, ctx, refit_changed, reference)
     profiles = ", ".join(sorted({j.profile for j in jobs}))
     console.print(f"plan of {len(jobs)} jobs ({profiles} profile) in {ctx.out_dir}; nothing is fitted", markup=False, soft_wrap=True)
     for r in rows:
         changed = (f", {r.changed} of them ran another recipe ({'refitted' if r.refit else 'reused'})"
                    if r.changed else "")
         console.print(f"  {r.experiment} {r.method}: {r.jobs} jobs, {r.done} done{changed}, {r.to_run} left "
-                      f"({r.resumable} resumable); median job {format_duration(r.median_job_s)}, time left "
+                      f"({r.resumable} resumable); median job {format_duration(r.median_job_s)}"
+                      f"{' (--times-from)' if r.timed_from == 'reference' else ''}, time left "
                       f"{format_duration(r.estimate_s)}", markup=False, soft_wrap=True)
     left, timed, untimed = plan_total(rows)
     more = f", and {untimed} jobs of methods with no timed record here" if untimed else ""
-    console.print(f"{left} jobs to run: about {format_duration(timed)} at this folder's median job times{more}",
+    console.print(f"{left} jobs to run: about {format_duration(timed)} at the median job times above{more}",
                   markup=False, soft_wrap=True)
     raw = sorted({r.method for r in rows if r.reads_raw_iq and r.to_run})
     if raw and ctx.iq_factory is None:

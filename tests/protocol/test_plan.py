@@ -116,3 +116,39 @@ def test_evaluate_plan_prints_the_plan_and_fits_nothing(ci_tokens, tmp_path):
     assert f"  primary radrnet: {n // 2} jobs, 0 done, {n // 2} left (0 resumable); median job ?" in res.output
     assert "radrnet read raw IQ frames: the run needs --campaign" in res.output
     assert not out.exists()
+
+
+def test_a_group_without_timed_records_takes_the_median_of_a_reference_run(ctx, tmp_path):
+    ref = SweepContext(token_dir=ctx.token_dir, out_dir=tmp_path / "reference", horizons=(1, 10))
+    done = [Job("toy_plan_centroid", t, 0, "ci") for t in ("vibration1", "blockage1")]
+    run_sweep(done, ref)
+    for job, s in zip(done, (40.0, 60.0)):
+        _retime(ref, job, s)
+    other_profile = Job("toy_plan_centroid", "vibration1", 0, "quick")      # another group: not timed by ci records
+    run_sweep([other_profile], SweepContext(ctx.token_dir, tmp_path / "quick_ref", horizons=(1, 10)))
+    jobs = [Job("toy_plan_centroid", t, 1, "ci") for t in ("vibration1", "vibration2", "blockage1")]
+    (row,) = plan_sweep(jobs, ctx, reference=ref.out_dir)
+    assert (row.done, row.to_run, row.median_job_s, row.timed_from, row.estimate_s) == (0, 3, 50.0, "reference", 150.0)
+    assert plan_sweep(jobs, ctx)[0].timed_from == ""
+    run_sweep(jobs[:1], ctx)
+    _retime(ctx, jobs[0], 7.0)
+    (own,) = plan_sweep(jobs, ctx, reference=ref.out_dir)
+    assert (own.median_job_s, own.timed_from) == (7.0, "run")                # the run's own records come first
+    (quick,) = plan_sweep([Job("toy_plan_centroid", "blockage1", 0, "quick")], ctx, reference=tmp_path / "quick_ref")
+    assert quick.timed_from == "reference"
+    with pytest.raises(DataError, match="no jobs/ folder"):
+        plan_sweep(jobs, ctx, reference=tmp_path / "nowhere")
+
+
+def test_times_from_needs_plan_and_a_run_folder(ci_tokens, tmp_path):
+    from typer.testing import CliRunner
+
+    from scorelm.cli import app
+
+    base = ["evaluate", "--methods", "score", "--tokens", str(ci_tokens), "--out", str(tmp_path / "run"),
+            "--profile", "ci", "--times-from", str(tmp_path / "nowhere")]
+    alone = CliRunner().invoke(app, base, env={"COLUMNS": "200"})
+    assert alone.exit_code == 2 and "--times-from goes with --plan" in alone.output
+    missing = CliRunner().invoke(app, base + ["--plan"], env={"COLUMNS": "200"})
+    assert isinstance(missing.exception, DataError) and "no jobs/ folder" in str(missing.exception)
+    assert not (tmp_path / "run").exists()

@@ -7,20 +7,23 @@ how many of the jobs left have a saved training state to resume from, and an est
 left. The plan reads the run folder's records only: it fits nothing and writes nothing.
 
 The estimate is the median job time (``fit_seconds_total`` or ``fit_seconds``, plus ``score_seconds``)
-of the same group's done records in this run folder, times the jobs left; a group without a timed
-record has none. The records' times are wall times of the machine and sitting that ran them, so
-the estimate holds for the same machine under the same load; a job that resumes a saved fit takes
-less than its group's median.
+of the same group's done records in this run folder, times the jobs left. A group without a timed
+record there takes the median of the same group's records in a ``reference`` run or archive when one
+is given (say ``results/paper_regen`` for a new run folder), else has none. The records' times are
+wall times of the machine and sitting that ran them, so the estimate holds for the same machine
+under the same load; a job that resumes a saved fit takes less than its group's median.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from pathlib import Path
+from typing import Iterable, Sequence
 
 import numpy as np
 
+from ..errors import DataError
 from ..methods import registry
-from .sweep import Job, SweepContext, changed_recipes, done_record, frames_identity
+from .sweep import Job, SweepContext, changed_recipes, collect, done_record, frames_identity
 
 
 @dataclass(frozen=True)
@@ -37,6 +40,7 @@ class PlanRow:
     resumable: int                 # jobs left with a saved training state (ctx.resume_path)
     median_job_s: float | None     # of the group's timed done records (seconds); None: none timed
     reads_raw_iq: bool
+    timed_from: str = "run"        # whose records gave ``median_job_s``: "run", "reference" or "" (none)
 
     @property
     def to_run(self) -> int:
@@ -59,27 +63,45 @@ def job_seconds(record: dict) -> float | None:
     return float(fit) + float(record.get("score_seconds", 0.0))
 
 
-def plan_sweep(jobs: Sequence[Job], ctx: SweepContext, refit_changed: bool = False) -> list[PlanRow]:
-    """The plan of ``run_sweep(jobs, ctx, refit_changed=...)``, grouped in first-seen job order.
+def group_times(records: Iterable[dict]) -> dict[tuple[str, str, str], list[float]]:
+    """Job times (s, :func:`job_seconds`) of done records, per (experiment, method label, profile)."""
+    out: dict[tuple[str, str, str], list[float]] = {}
+    for r in records:
+        t, job = job_seconds(r), r.get("job")
+        if t is not None and r.get("done") and isinstance(job, dict) and "method_label" in r:
+            key = (job.get("experiment", "primary"), r["method_label"], job.get("profile", ""))
+            out.setdefault(key, []).append(t)
+    return out
+
+
+def plan_sweep(jobs: Sequence[Job], ctx: SweepContext, refit_changed: bool = False,
+               reference: str | Path | None = None) -> list[PlanRow]:
+    """The plan of ``run_sweep(jobs, ctx, refit_changed=...)``, grouped in first-seen job order;
+    ``reference``: a run or archive folder whose records time the groups this run has no timed record of.
 
     Reads the records as the sweep does, so a done record of another profile or of other token
     stores raises the sweep's DataError here too, before any time is spent."""
     ident = frames_identity(ctx) if jobs else None
     records = {j: done_record(j, ctx, ident) for j in jobs}
     changed = set(changed_recipes(records))
+    if reference is not None and not (Path(reference) / "jobs").is_dir():
+        raise DataError(reference, "no jobs/ folder; expected a run or archive folder of `scorelm evaluate` "
+                                   "records to take job times from")
+    ref_times = group_times(collect(reference)) if reference is not None else {}
     groups: dict[tuple[str, str, str], list[Job]] = {}
     for j in jobs:
         groups.setdefault((j.experiment, j.method_label, j.profile), []).append(j)
     rows = []
-    for (experiment, label, profile), members in groups.items():
+    for key, members in groups.items():
         done = [records[j] for j in members if records[j] is not None]
         left = [j for j in members if records[j] is None or (refit_changed and j in changed)]
-        times = [t for t in (job_seconds(r) for r in done) if t is not None]
-        rows.append(PlanRow(experiment, label, profile, len(members), len(done),
-                            sum(1 for j in members if j in changed), refit_changed,
+        times, source = [t for t in (job_seconds(r) for r in done) if t is not None], "run"
+        if not times:
+            times, source = ref_times.get(key, []), "reference"
+        rows.append(PlanRow(*key, len(members), len(done), sum(1 for j in members if j in changed), refit_changed,
                             sum(1 for j in left if ctx.resume_path(j).is_file()),
                             float(np.median(times)) if times else None,
-                            registry.get(members[0].method).reads_raw_iq))
+                            registry.get(members[0].method).reads_raw_iq, source if times else ""))
     return rows
 
 
