@@ -37,3 +37,13 @@ def frames() -> FrameSet:
 @pytest.fixture
 def make_frameset():
     return _make_frameset
+
+
+@pytest.fixture
+def ctx(tmp_path, make_frameset):
+    """A sweep context whose token folder is the synthetic FrameSet (held in the sweep's frame cache)."""
+    from scorelm.protocol import sweep
+
+    c = sweep.SweepContext(token_dir=tmp_path / "tokens", out_dir=tmp_path / "run", horizons=(1, 10))
+    sweep._FRAMES_CACHE[str(c.token_dir.resolve())] = make_frameset()
+    return c

@@ -1,44 +1,12 @@
 import json
 
-import numpy as np
 import pytest
 
 from scorelm.errors import DataError
-from scorelm.methods.base import Method
-from scorelm.methods.registry import register
-from scorelm.protocol import sweep
 from scorelm.protocol.plan import PlanRow, format_duration, job_seconds, plan_sweep, plan_total
 from scorelm.protocol.sweep import Job, SweepContext, run_sweep
 
-FITS: list[str] = []
-
-
-@register("toy_plan_centroid")
-class ToyPlanCentroid(Method):
-    """Nearest class centroid on peak-mean tokens; counts its fits."""
-
-    def fit(self, data, seed):
-        FITS.append(",".join(sorted(set(data.frames.recording.tolist()))))
-        z = data.frames.tokens.mean(axis=1)
-        self.centres = np.stack([np.mean([z[w].mean(0) for w, y in zip(data.windows, data.window_labels) if y == c], 0)
-                                 for c in self.classes])
-        return self
-
-    def scores(self, frames, windows):
-        z = np.stack([frames.tokens[w].mean(axis=(0, 1)) for w in windows])
-        return -((z[:, None, :] - self.centres[None]) ** 2).sum(-1)
-
-
-@register("toy_plan_raw_iq")
-class ToyPlanRawIQ(ToyPlanCentroid):
-    reads_raw_iq = True
-
-
-@pytest.fixture
-def ctx(tmp_path, make_frameset):
-    c = SweepContext(token_dir=tmp_path / "tokens", out_dir=tmp_path / "run", horizons=(1, 10))
-    sweep._FRAMES_CACHE[str(c.token_dir.resolve())] = make_frameset()
-    return c
+from .test_sweep import FITS   # registers the toy_centroid and toy_raw_iq_centroid methods
 
 
 def _retime(ctx, job, seconds, **extra):
@@ -50,7 +18,7 @@ def _retime(ctx, job, seconds, **extra):
 
 def test_the_plan_counts_done_and_left_jobs_per_method_and_estimates_from_the_median_done_job(ctx):
     targets = ("vibration1", "vibration2", "blockage1", "blockage2")
-    jobs = [Job("toy_plan_centroid", t, 0, "ci") for t in targets] + [Job("toy_plan_raw_iq", "vibration1", 0, "ci")]
+    jobs = [Job("toy_centroid", t, 0, "ci") for t in targets] + [Job("toy_raw_iq_centroid", "vibration1", 0, "ci")]
     run_sweep(jobs[:3], ctx)
     for job, s in zip(jobs[:3], (10.0, 30.0, 20.0)):
         _retime(ctx, job, s)
@@ -59,14 +27,14 @@ def test_the_plan_counts_done_and_left_jobs_per_method_and_estimates_from_the_me
     rows = plan_sweep(jobs, ctx)
     assert FITS == [] and sorted(p.name for p in ctx.jobs_dir.iterdir()) == before    # fits and writes nothing
     toy, raw = rows
-    assert (toy.method, toy.jobs, toy.done, toy.to_run, toy.changed) == ("toy_plan_centroid", 4, 3, 1, 0)
+    assert (toy.method, toy.jobs, toy.done, toy.to_run, toy.changed) == ("toy_centroid", 4, 3, 1, 0)
     assert toy.median_job_s == 20.0 and toy.estimate_s == 20.0 and not toy.reads_raw_iq
     assert (raw.done, raw.to_run, raw.median_job_s, raw.estimate_s) == (0, 1, None, None) and raw.reads_raw_iq
     assert plan_total(rows) == (2, 20.0, 1)
 
 
 def test_a_resumed_fit_counts_all_its_sittings_and_a_group_with_nothing_left_needs_no_time(ctx):
-    job = Job("toy_plan_centroid", "vibration1", 0, "ci")
+    job = Job("toy_centroid", "vibration1", 0, "ci")
     run_sweep([job], ctx)
     _retime(ctx, job, 5.0, fit_seconds_total=50.0)
     (row,) = plan_sweep([job], ctx)
@@ -75,7 +43,7 @@ def test_a_resumed_fit_counts_all_its_sittings_and_a_group_with_nothing_left_nee
 
 
 def test_changed_recipes_are_left_to_run_only_when_refitted_and_saved_fit_states_are_counted(ctx):
-    jobs = [Job("toy_plan_centroid", t, 0, "ci") for t in ("vibration1", "blockage1", "blockage2")]
+    jobs = [Job("toy_centroid", t, 0, "ci") for t in ("vibration1", "blockage1", "blockage2")]
     first = run_sweep(jobs[:2], ctx)
     stale = {**first[0], "config": {**first[0]["config"], "profile": "an earlier ci"}}
     ctx.record_path(jobs[0]).write_text(json.dumps(stale))
@@ -88,9 +56,9 @@ def test_changed_recipes_are_left_to_run_only_when_refitted_and_saved_fit_states
 
 
 def test_the_plan_refuses_a_done_record_of_another_profile_as_the_sweep_would(ctx):
-    run_sweep([Job("toy_plan_centroid", "vibration1", 0, "ci")], ctx)
+    run_sweep([Job("toy_centroid", "vibration1", 0, "ci")], ctx)
     with pytest.raises(DataError, match="profile 'ci'.*asks for 'quick'"):
-        plan_sweep([Job("toy_plan_centroid", "vibration1", 0, "quick")], ctx)
+        plan_sweep([Job("toy_centroid", "vibration1", 0, "quick")], ctx)
 
 
 def test_durations_read_in_hours_minutes_or_seconds():
@@ -120,13 +88,13 @@ def test_evaluate_plan_prints_the_plan_and_fits_nothing(ci_tokens, tmp_path):
 
 def test_a_group_without_timed_records_takes_the_median_of_a_reference_run(ctx, tmp_path):
     ref = SweepContext(token_dir=ctx.token_dir, out_dir=tmp_path / "reference", horizons=(1, 10))
-    done = [Job("toy_plan_centroid", t, 0, "ci") for t in ("vibration1", "blockage1")]
+    done = [Job("toy_centroid", t, 0, "ci") for t in ("vibration1", "blockage1")]
     run_sweep(done, ref)
     for job, s in zip(done, (40.0, 60.0)):
         _retime(ref, job, s)
-    other_profile = Job("toy_plan_centroid", "vibration1", 0, "quick")      # another group: not timed by ci records
+    other_profile = Job("toy_centroid", "vibration1", 0, "quick")      # another group: not timed by ci records
     run_sweep([other_profile], SweepContext(ctx.token_dir, tmp_path / "quick_ref", horizons=(1, 10)))
-    jobs = [Job("toy_plan_centroid", t, 1, "ci") for t in ("vibration1", "vibration2", "blockage1")]
+    jobs = [Job("toy_centroid", t, 1, "ci") for t in ("vibration1", "vibration2", "blockage1")]
     (row,) = plan_sweep(jobs, ctx, reference=ref.out_dir)
     assert (row.done, row.to_run, row.median_job_s, row.timed_from, row.estimate_s) == (0, 3, 50.0, "reference", 150.0)
     assert plan_sweep(jobs, ctx)[0].timed_from == ""
@@ -134,7 +102,7 @@ def test_a_group_without_timed_records_takes_the_median_of_a_reference_run(ctx, 
     _retime(ctx, jobs[0], 7.0)
     (own,) = plan_sweep(jobs, ctx, reference=ref.out_dir)
     assert (own.median_job_s, own.timed_from) == (7.0, "run")                # the run's own records come first
-    (quick,) = plan_sweep([Job("toy_plan_centroid", "blockage1", 0, "quick")], ctx, reference=tmp_path / "quick_ref")
+    (quick,) = plan_sweep([Job("toy_centroid", "blockage1", 0, "quick")], ctx, reference=tmp_path / "quick_ref")
     assert quick.timed_from == "reference"
     with pytest.raises(DataError, match="no jobs/ folder"):
         plan_sweep(jobs, ctx, reference=tmp_path / "nowhere")

@@ -60,13 +60,6 @@ class ToyRawIQCentroid(ToyCentroid):
     reads_raw_iq = True
 
 
-@pytest.fixture
-def ctx(tmp_path, make_frameset):
-    c = SweepContext(token_dir=tmp_path / "tokens", out_dir=tmp_path / "run", horizons=(1, 10))
-    sweep._FRAMES_CACHE[str(c.token_dir.resolve())] = make_frameset()
-    return c
-
-
 def test_fit_never_sees_the_target_recording(ctx):
     FITS.clear()
     jobs = [Job("toy_centroid", t, 0, "ci") for t in ("vibration1", "blockage2")]
