@@ -386,3 +386,17 @@ def test_a_stored_recipe_the_config_class_no_longer_takes_is_compared_as_stored(
     gone = {**asdict(registry.create("rdcnn", profile="quick").config), "a_removed_setting": 4}
     devs = recipe_deviations([_ran("rdcnn", "rdcnn", "quick", gone)])["rdcnn (quick)"]
     assert "a_removed_setting: 4 (paper None)" in devs and any(d.startswith("epochs: 6 (paper 60)") for d in devs)
+
+
+def test_the_mean_fit_time_counts_every_sitting_of_a_resumed_fit():
+    from scorelm.protocol.report import primary_rows
+
+    def rec(target, **fit):
+        h = {"true": [1, 1], "pred": [1, 1], "recording": [target] * 2, "scores": [[0.1] * 5] * 2}
+        return {"method_label": "coral", "key": target, "done": True, "n_params": 10, **fit,
+                "job": {"experiment": "primary", "budget": None, "resample": 0, "seed": 0, "target": target,
+                        "method": "coral", "profile": "quick", "overrides": []},
+                "horizons": {"10": h}}
+    rows = primary_rows([rec("vibration1", fit_seconds=100.0),
+                         rec("blockage1", fit_seconds=20.0, fit_seconds_earlier=280.0, fit_seconds_total=300.0)])
+    assert rows[0]["fit_seconds"] == 200.0            # not (100 + 20) / 2: the resumed fit ran 300 s in all

@@ -23,7 +23,7 @@ import numpy as np
 
 from ..errors import DataError
 from ..methods import registry
-from .sweep import Job, SweepContext, changed_recipes, collect, done_record, frames_identity
+from .sweep import Job, SweepContext, changed_recipes, collect, done_record, frames_identity, record_fit_seconds
 
 
 @dataclass(frozen=True)
@@ -57,10 +57,8 @@ class PlanRow:
 def job_seconds(record: dict) -> float | None:
     """A done record's fit (all sittings) plus scoring time (s); None for a record without them
     (a skipped label budget)."""
-    fit = record.get("fit_seconds_total", record.get("fit_seconds"))
-    if fit is None:
-        return None
-    return float(fit) + float(record.get("score_seconds", 0.0))
+    fit = record_fit_seconds(record)
+    return None if fit is None else fit + float(record.get("score_seconds", 0.0))
 
 
 def group_times(records: Iterable[dict]) -> dict[tuple[str, str, str], list[float]]:

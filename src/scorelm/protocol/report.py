@@ -18,7 +18,7 @@ from .metrics import (balanced_accuracy_4, capture_mean_recall, fault_confusion,
                       per_class_recall, summarise)
 from .paper_reference import PAPER_PRIMARY, comparison_markdown
 from .recipes import flat_settings, json_value
-from .sweep import collect, horizon_decisions
+from .sweep import collect, horizon_decisions, record_fit_seconds
 
 PCT = 100.0
 
@@ -100,7 +100,8 @@ def primary_rows(records: list[dict], experiment: str = "primary") -> list[dict]
             row["confusion_10"] = fault_confusion(t, p).tolist()
         n = [r.get("n_params") for r in group if r.get("n_params")]          # incomplete seeds count here too
         row["n_params"] = int(n[0]) if n else None
-        row["fit_seconds"] = float(np.mean([r.get("fit_seconds", np.nan) for r in group]))
+        fits = [record_fit_seconds(r) for r in group]                         # all sittings of a resumed fit
+        row["fit_seconds"] = float(np.mean([np.nan if f is None else f for f in fits]))
         rows.append(row)
     return sorted(rows, key=lambda r: method_order(r["method"]))
 

@@ -377,6 +377,14 @@ def _run_fitted(job: Job, ctx: SweepContext, path: Path, frames: FrameSet, fold:
 ARCHIVED_SUFFIX = ".gz"      # <key>.json.gz: the same record, gzip-compressed (archive.py)
 
 
+def record_fit_seconds(record: dict) -> float | None:
+    """A record's fit time over all its sittings (s): ``fit_seconds_total`` for a resumed fit (its
+    ``fit_seconds`` counts only the last sitting), else ``fit_seconds``; None for a record without a fit
+    (a skipped label budget)."""
+    fit = record.get("fit_seconds_total", record.get("fit_seconds"))
+    return None if fit is None else float(fit)
+
+
 def record_file(path: Path) -> Path | None:
     """The file holding the record at ``path`` (``<key>.json``, else ``<key>.json.gz``), or None."""
     path = Path(path)
