@@ -79,12 +79,12 @@ def plan_sweep(jobs: Sequence[Job], ctx: SweepContext, refit_changed: bool = Fal
 
     Reads the records as the sweep does, so a done record of another profile or of other token
     stores raises the sweep's DataError here too, before any time is spent."""
-    ident = frames_identity(ctx) if jobs else None
-    records = {j: done_record(j, ctx, ident) for j in jobs}
-    changed = set(changed_recipes(records))
     if reference is not None and not (Path(reference) / "jobs").is_dir():
         raise DataError(reference, "no jobs/ folder; expected a run or archive folder of `scorelm evaluate` "
                                    "records to take job times from")
+    ident = frames_identity(ctx) if jobs else None
+    records = {j: done_record(j, ctx, ident) for j in jobs}
+    changed = set(changed_recipes(records))
     ref_times = group_times(collect(reference)) if reference is not None else {}
     groups: dict[tuple[str, str, str], list[Job]] = {}
     for j in jobs:
