@@ -104,33 +104,46 @@ class _Clock:
 
 
 def test_a_resumed_state_adds_the_earlier_sittings_training_seconds(tmp_path):
-    res, clock = ResumeFile(tmp_path / "s.pt", {"job": "clock"}), _Clock()
-    first = TrainingState(res, epochs=3, clock=clock)
+    res, clock, cpu = ResumeFile(tmp_path / "s.pt", {"job": "clock"}), _Clock(), _Clock()
+    first = TrainingState(res, epochs=3, clock=clock, cpu_clock=cpu)
     first.restore()
-    clock.now = 10.0
+    clock.now, cpu.now = 10.0, 6.0
     first.epoch_done(1, [1])
-    clock.now = 25.0
-    first.epoch_done(2, [1, 2])                      # a sitting that stops here spent 25 s on 2 epochs
-    clock.now = 1000.0                               # the pause between sittings is not training time
-    second = TrainingState(res, epochs=3, clock=clock)
-    assert second.restore() == (2, [1, 2]) and second.resumed == resume_mod.Resumed(2, 25.0)
-    clock.now = 1007.0
+    clock.now, cpu.now = 25.0, 15.0
+    first.epoch_done(2, [1, 2])                      # a sitting that stops here spent 25 s (15 CPU s) on 2 epochs
+    clock.now, cpu.now = 1000.0, 40.0                # the pause between sittings is not training time
+    second = TrainingState(res, epochs=3, clock=clock, cpu_clock=cpu)
+    assert second.restore() == (2, [1, 2]) and second.resumed == resume_mod.Resumed(2, 25.0, cpu_seconds=15.0)
+    clock.now, cpu.now = 1007.0, 44.0
     second.save(3, [1, 2, 3])
-    assert TrainingState(res, clock=clock).restore()[0] == 3
-    assert torch.load(res.path, weights_only=True)["seconds"] == 32.0
-    assert TrainingState(None).resumed == resume_mod.Resumed(0, 0.0)
+    assert TrainingState(res, clock=clock, cpu_clock=cpu).restore()[0] == 3
+    state = torch.load(res.path, weights_only=True)
+    assert state["seconds"] == 32.0 and state["cpu_seconds"] == 19.0
+    assert TrainingState(None).resumed == resume_mod.Resumed(0, 0.0, cpu_seconds=0.0)
+
+
+def test_a_paused_sitting_counts_its_wait_in_wall_seconds_but_not_in_cpu_seconds(tmp_path):
+    res, clock, cpu = ResumeFile(tmp_path / "p.pt", {"job": "pause"}), _Clock(), _Clock()
+    state = TrainingState(res, epochs=3, clock=clock, cpu_clock=cpu)
+    state.restore()
+    clock.now, cpu.now = 3600.0 + 30.0, 30.0          # an hour stopped (kill -STOP) inside a 30 s epoch
+    state.epoch_done(1, [1])
+    restored = TrainingState(res, clock=clock, cpu_clock=cpu)
+    restored.restore()
+    assert (restored.resumed.seconds, restored.resumed.cpu_seconds) == (3630.0, 30.0)
 
 
 def test_a_state_written_without_seconds_resumes_with_unknown_earlier_seconds(tmp_path):
     res = ResumeFile(tmp_path / "old.pt", {"job": "old"})
     TrainingState(res).save(1, [0.5])
     state = torch.load(res.path, weights_only=True)
-    del state["seconds"]                              # the layout before the seconds were kept
+    del state["seconds"], state["cpu_seconds"]        # the layout before the seconds were kept
     torch.save(state, res.path)
     restored = TrainingState(res)
-    assert restored.restore() == (1, [0.5]) and restored.resumed == resume_mod.Resumed(1, None)
+    assert restored.restore() == (1, [0.5]) and restored.resumed == resume_mod.Resumed(1, None, cpu_seconds=None)
     restored.save(2, [0.5, 0.4])
-    assert torch.load(res.path, weights_only=True)["seconds"] is None
+    again = torch.load(res.path, weights_only=True)
+    assert again["seconds"] is None and again["cpu_seconds"] is None
 
 
 def test_a_state_keeps_the_devices_of_every_sitting_in_order_of_first_use(tmp_path):

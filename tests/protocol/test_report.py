@@ -400,3 +400,20 @@ def test_the_mean_fit_time_counts_every_sitting_of_a_resumed_fit():
     rows = primary_rows([rec("vibration1", fit_seconds=100.0),
                          rec("blockage1", fit_seconds=20.0, fit_seconds_earlier=280.0, fit_seconds_total=300.0)])
     assert rows[0]["fit_seconds"] == 200.0            # not (100 + 20) / 2: the resumed fit ran 300 s in all
+
+
+def test_the_mean_fit_cpu_time_covers_the_records_that_kept_all_of_it_and_says_how_many():
+    from scorelm.protocol.report import _cpu_cell, primary_rows
+
+    def rec(target, **fit):
+        h = {"true": [1, 1], "pred": [1, 1], "recording": [target] * 2, "scores": [[0.1] * 5] * 2}
+        return {"method_label": "coral", "key": target, "done": True, "n_params": 10, "fit_seconds": 1.0, **fit,
+                "job": {"experiment": "primary", "budget": None, "resample": 0, "seed": 0, "target": target,
+                        "method": "coral", "profile": "quick", "overrides": []},
+                "horizons": {"10": h}}
+    rows = primary_rows([rec("vibration1", fit_cpu_seconds=60.0),
+                         rec("blockage1", fit_cpu_seconds=10.0, fit_resumed_from_epoch=3, fit_cpu_seconds_total=100.0),
+                         rec("vibration2", fit_cpu_seconds=5.0, fit_resumed_from_epoch=3),    # earlier CPU unknown
+                         rec("blockage2")])                                                    # before CPU was kept
+    assert rows[0]["fit_cpu_seconds"] == 80.0 and _cpu_cell(rows[0]) == "80.0 (2)"
+    assert _cpu_cell(primary_rows([rec("vibration1")])[0]) == "n/a"

@@ -225,6 +225,11 @@ def test_an_interrupted_job_resumes_its_fit_from_the_run_folder(ctx, tmp_path, m
     assert seen == [(job.key, 3, 3)]                                           # only the epoch left to run
     assert rec["fit_resumed_from_epoch"] == 2 and not ctx.resume_path(job).exists()
     assert rec["fit_seconds_total"] == rec["fit_seconds"] + rec["fit_seconds_earlier"]   # bookkeeping, not a time bound
+    assert rec["fit_cpu_seconds_total"] == rec["fit_cpu_seconds"] + rec["fit_cpu_seconds_earlier"]
+    assert sweep.record_fit_cpu_seconds(rec) == rec["fit_cpu_seconds_total"]
+    assert sweep.record_fit_cpu_seconds(whole) == whole["fit_cpu_seconds"] and "fit_cpu_seconds_total" not in whole
+    assert sweep.record_fit_cpu_seconds({"fit_cpu_seconds": 5.0, "fit_resumed_from_epoch": 2}) is None   # part only
+    assert sweep.record_fit_cpu_seconds({"fit_seconds": 5.0}) is None                  # a record from before
     assert rec["fit_devices_earlier"] == ["cpu"] and "fit_devices_earlier" not in whole
     assert "fit_resumed_from_epoch" not in whole and "fit_seconds_total" not in whole
     for h in ("1", "10"):

@@ -10,10 +10,12 @@ file calls :meth:`TrainingState.restore` and continues from the last finished ep
 interrupted and resumed fit ends with exactly the weights of an uninterrupted one (CPU; the
 kernels are deterministic). :meth:`TrainingState.finish` removes the file at the end.
 
-The file also keeps the training seconds of the sittings so far (up to their last saved epoch)
-and the devices their modules trained on, so a resumed fit can say what it cost in all and where
-it ran: :attr:`TrainingState.resumed` (a :class:`Resumed`) holds the restored epochs, those
-earlier seconds and devices.
+The file also keeps the training seconds of the sittings so far (up to their last saved epoch),
+both wall (``time.monotonic``) and CPU (``time.process_time``: this process's threads; unlike the
+wall time it leaves out the time a sitting was paused or waited for a core), and the devices their
+modules trained on, so a resumed fit can say what it cost in all and where it ran:
+:attr:`TrainingState.resumed` (a :class:`Resumed`) holds the restored epochs, those earlier seconds
+and devices.
 
 The file carries a fingerprint of the fit it belongs to (JSON-ready: job, configuration, data
 identity, input shapes); a file of another fit, or one that cannot be read, is refused with an
@@ -57,16 +59,17 @@ def json_safe(obj: Any) -> Any:
 
 @dataclass(frozen=True)
 class Resumed:
-    """What a fit restored: finished epochs, the training seconds the earlier sittings spent on them, and
-    the devices their modules' parameters were on ("cpu", "cuda:0"; in order of first use).
+    """What a fit restored: finished epochs, the training seconds the earlier sittings spent on them (wall
+    and CPU), and the devices their modules' parameters were on ("cpu", "cuda:0"; in order of first use).
 
-    ``seconds`` is None, and ``devices`` empty, for a state written before the file kept them. A fresh
-    fit has ``Resumed()`` (0 epochs, 0 s, no devices).
+    ``seconds`` (or ``cpu_seconds``) is None, and ``devices`` empty, for a state written before the file
+    kept them. A fresh fit has ``Resumed()`` (0 epochs, 0 s, no devices).
     """
 
     epochs: int = 0
     seconds: Optional[float] = 0.0
     devices: tuple[str, ...] = ()
+    cpu_seconds: Optional[float] = 0.0
 
 
 @dataclass(frozen=True)
@@ -116,7 +119,8 @@ class TrainingState:
 
     def __init__(self, resume: Optional[ResumeFile], *, modules: dict | None = None, optimizers: dict | None = None,
                  schedulers: dict | None = None, generators: dict | None = None, epochs: Optional[int] = None,
-                 progress: Optional[Callable[[int, int], None]] = None, clock: Callable[[], float] = time.monotonic):
+                 progress: Optional[Callable[[int, int], None]] = None, clock: Callable[[], float] = time.monotonic,
+                 cpu_clock: Callable[[], float] = time.process_time):
         self.resume = resume
         self.epochs = epochs                               # the loop's length (progress; no save after the last)
         self.progress = progress                           # progress(epochs done, epochs) after every epoch
@@ -128,7 +132,8 @@ class TrainingState:
             _generator_state(g)                            # unsupported generator types fail here, not at epoch 1
         self.resumed = Resumed()                           # what the restored file held (a fresh fit: nothing)
         self._clock = clock                                # seconds of this sitting (tests pass a stand-in clock)
-        self._t0 = clock()
+        self._cpu_clock = cpu_clock                        # CPU seconds of this process (likewise)
+        self._t0, self._c0 = clock(), cpu_clock()
 
     @property
     def path(self) -> Optional[Path]:
@@ -140,6 +145,12 @@ class TrainingState:
             return None
         return self.resumed.seconds + (self._clock() - self._t0)
 
+    def _cpu_seconds(self) -> Optional[float]:
+        """CPU seconds of all sittings until now (None when an earlier sitting's are unknown)."""
+        if self.resumed.cpu_seconds is None:
+            return None
+        return self.resumed.cpu_seconds + (self._cpu_clock() - self._c0)
+
     def _devices(self) -> list[str]:
         """The earlier sittings' devices, then those of this sitting's module parameters (each once)."""
         now = [str(p.device) for m in self.modules.values() for p in m.parameters()]
@@ -147,7 +158,7 @@ class TrainingState:
 
     def restore(self) -> tuple[int, list]:
         """(epochs already done, history so far); (0, []) when there is nothing to resume."""
-        self._t0 = self._clock()
+        self._t0, self._c0 = self._clock(), self._cpu_clock()
         if self.resume is None or not self.resume.path.is_file():
             return 0, []
         path = self.resume.path
@@ -175,10 +186,10 @@ class TrainingState:
         for name, g in self.generators.items():
             _set_generator_state(g, state["generators"][name])
         _set_global_rng_state(state["global_rng"])
-        seconds = state.get("seconds")                     # absent in states written before it was kept
+        seconds, cpu = state.get("seconds"), state.get("cpu_seconds")   # absent in states written before they were kept
         self.resumed = Resumed(int(state["epoch"]), None if seconds is None else float(seconds),
-                               tuple(str(d) for d in state.get("devices", ())))
-        self._t0 = self._clock()
+                               tuple(str(d) for d in state.get("devices", ())), None if cpu is None else float(cpu))
+        self._t0, self._c0 = self._clock(), self._cpu_clock()
         return self.resumed.epochs, list(state["history"])
 
     def save(self, epochs_done: int, history: list) -> None:
@@ -192,7 +203,8 @@ class TrainingState:
                  "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
                  "schedulers": {k: s.state_dict() for k, s in self.schedulers.items()},
                  "generators": {k: _generator_state(g) for k, g in self.generators.items()},
-                 "global_rng": _global_rng_state(), "seconds": self._seconds(), "devices": self._devices()}
+                 "global_rng": _global_rng_state(), "seconds": self._seconds(), "cpu_seconds": self._cpu_seconds(),
+                 "devices": self._devices()}
         with atomic_path(self.resume.path, ".part") as tmp:
             torch.save(state, tmp)
 

@@ -18,7 +18,7 @@ from .metrics import (balanced_accuracy_4, capture_mean_recall, fault_confusion,
                       per_class_recall, summarise)
 from .paper_reference import PAPER_PRIMARY, comparison_markdown
 from .recipes import flat_settings, json_value
-from .sweep import collect, horizon_decisions, record_fit_seconds
+from .sweep import collect, horizon_decisions, record_fit_cpu_seconds, record_fit_seconds
 
 PCT = 100.0
 
@@ -102,6 +102,9 @@ def primary_rows(records: list[dict], experiment: str = "primary") -> list[dict]
         row["n_params"] = int(n[0]) if n else None
         fits = [record_fit_seconds(r) for r in group]                         # all sittings of a resumed fit
         row["fit_seconds"] = float(np.mean([np.nan if f is None else f for f in fits]))
+        cpu = [c for c in map(record_fit_cpu_seconds, group) if c is not None]   # the records that know it all
+        row["fit_cpu_seconds"] = float(np.mean(cpu)) if cpu else float("nan")
+        row["fit_cpu_records"] = len(cpu)
         rows.append(row)
     return sorted(rows, key=lambda r: method_order(r["method"]))
 
@@ -436,6 +439,12 @@ def _write_table(out: Path, name: str, header: list[str], rows: list[list], titl
     return "\n".join(md) + "\n"
 
 
+def _cpu_cell(row: dict) -> str:
+    """'412.3 (40)': the mean fit CPU seconds and how many of the row's records it covers; 'n/a' for none."""
+    n = row.get("fit_cpu_records", 0)
+    return f"{row['fit_cpu_seconds']:.1f} ({n})" if n else "n/a"
+
+
 def write_report(run_dir: Path, out: Path | None = None, extra_sections: list[str] | None = None) -> Path:
     """Write tables (report.md + CSVs) and figures for every record under ``run_dir``.
 
@@ -478,9 +487,10 @@ def write_report(run_dir: Path, out: Path | None = None, extra_sections: list[st
         sections.append(_write_table(out, "decisions", ["Method"] + [f"{h}-frame" for h in horizons], dec,
                                      "Decisions per seed"))
         cls = [[r["method"]] + [f"{r.get('class_recall_10', {}).get(c, float('nan')):.1f}" for c in FAULT_NAMES]
-               + [f"{r['fit_seconds']:.1f}"] for r in prim]
-        sections.append(_write_table(out, "class_recall", ["Method", *FAULT_NAMES, "fit s/fold"], cls,
-                                     "Pooled 10-frame per-class recall (%) and mean fit time"))
+               + [f"{r['fit_seconds']:.1f}", _cpu_cell(r)] for r in prim]
+        sections.append(_write_table(out, "class_recall", ["Method", *FAULT_NAMES, "fit s/fold", "fit CPU s/fold"],
+                                     cls, "Pooled 10-frame per-class recall (%) and mean fit time (wall, all "
+                                     "sittings; CPU, of the records that kept all of it: their number)"))
         folds, per_fold = fold_rows(records)
         cells = [[r["method"], r["profile"]]
                  + [f"{r['folds'][t][0]:.1f} ({r['folds'][t][1]})" if t in r["folds"] else "" for t in folds]

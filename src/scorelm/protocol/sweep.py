@@ -339,6 +339,10 @@ def _run_fitted(job: Job, ctx: SweepContext, path: Path, frames: FrameSet, fold:
         if earlier is not None:
             record["fit_seconds_earlier"] = float(earlier)
             record["fit_seconds_total"] = record["fit_seconds"] + float(earlier)
+        cpu_earlier = method.resumed.cpu_seconds        # likewise in CPU seconds (None: not kept then)
+        if cpu_earlier is not None:
+            record["fit_cpu_seconds_earlier"] = float(cpu_earlier)
+            record["fit_cpu_seconds_total"] = record["fit_cpu_seconds"] + float(cpu_earlier)
         if method.resumed.devices:                      # where the earlier sittings trained (fit_device: this one)
             record["fit_devices_earlier"] = list(method.resumed.devices)
     record["config"] = method.config_dict()
@@ -383,6 +387,18 @@ def record_fit_seconds(record: dict) -> float | None:
     (a skipped label budget)."""
     fit = record.get("fit_seconds_total", record.get("fit_seconds"))
     return None if fit is None else float(fit)
+
+
+def record_fit_cpu_seconds(record: dict) -> float | None:
+    """A record's fit CPU time over all its sittings (s; the process's threads, pauses left out):
+    ``fit_cpu_seconds_total`` for a resumed fit, ``fit_cpu_seconds`` for one that ran in one sitting; None
+    when not all of it is known (a record from before CPU time was kept, or a fit resumed from a state
+    that did not keep it)."""
+    if "fit_cpu_seconds_total" in record:
+        return float(record["fit_cpu_seconds_total"])
+    if "fit_resumed_from_epoch" in record or "fit_cpu_seconds" not in record:
+        return None
+    return float(record["fit_cpu_seconds"])
 
 
 def record_file(path: Path) -> Path | None:
