@@ -32,13 +32,20 @@ def open_source(path: str | Path, skip_first_frame: bool | None = None,
     ``radr_keys`` (role -> dataset name, ``io.radr.DEFAULT_KEYS``'s roles) names a Rad-R cache's
     datasets; it is refused for any other input."""
     path = Path(path)
+    if radr_keys and path.is_dir():                  # a Rad-R cache is one file: refused before a folder is read
+        raise DataError(path, f"{_named(radr_keys)} apply to a Rad-R cache only (a training_cache.h5 file); this "
+                              "input is a folder")
     source = _open_source(path, skip_first_frame, radr_keys)
     from .io.radr import RadRCache
 
     if radr_keys and not isinstance(source, RadRCache):
-        raise DataError(path, f"dataset names ({', '.join(f'{k}={v}' for k, v in radr_keys.items())}) apply to a "
-                              f"Rad-R cache only; this input is read as {type(source).__name__}")
+        raise DataError(path, f"{_named(radr_keys)} apply to a Rad-R cache only; this input is read as "
+                              f"{type(source).__name__}")
     return source
+
+
+def _named(radr_keys: Mapping[str, str]) -> str:
+    return f"dataset names ({', '.join(f'{k}={v}' for k, v in radr_keys.items())})"
 
 
 def _open_source(path: Path, skip_first_frame: bool | None, radr_keys: Mapping[str, str] | None) -> FrameSource:

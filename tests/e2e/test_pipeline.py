@@ -78,8 +78,17 @@ def test_open_source_reads_a_rad_r_cache_under_given_dataset_names_and_refuses_t
         open_source(tmp_path / "training_cache.h5")
     cache = open_source(tmp_path / "training_cache.h5", radr_keys={"iq": "cube_data"})
     assert isinstance(cache, RadRCache) and cache.recordings() == ["vibration1"]
-    with pytest.raises(DataError, match="Rad-R cache only.*SimulatedCampaign"):
+    with pytest.raises(DataError, match="Rad-R cache only.*this input is a folder"):
         open_source(ci_campaign, radr_keys={"iq": "cube_data"})
+    (tmp_path / "capture").mkdir()
+    (tmp_path / "capture" / "slave1_0000_data.bin").write_bytes(b"\0" * 7)     # a damaged TI capture
+    with pytest.raises(DataError, match="Rad-R cache only.*this input is a folder"):   # named before it is read
+        open_source(tmp_path / "capture", radr_keys={"iq": "cube_data"})
+    from scorelm.io.stores import write_iq_store
+
+    store = write_iq_store(tmp_path / "vibration1.iq.h5", cache, "vibration1")   # one file, not a Rad-R cache
+    with pytest.raises(DataError, match="Rad-R cache only.*read as IQStore"):
+        open_source(store, radr_keys={"iq": "cube_data"})
 
 
 def test_in_memory_front_end_matches_the_token_store(ci_campaign, ci_tokens):
