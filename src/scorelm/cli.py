@@ -447,14 +447,14 @@ def run_evaluation(methods: list[str], tokens: Path, out: Path, profile: str, se
     from .protocol.folds import make_folds
     from .protocol.sweep import SweepContext, is_done, load_frames, run_sweep
 
+    if times_from is not None and not plan:
+        raise typer.BadParameter("--times-from goes with --plan")
     fit_device()                             # a bad SCORELM_DEVICE is refused before any job starts
     ctx = SweepContext(token_dir=tokens, out_dir=out, iq_factory=_IQFactory(campaign, radr_keys) if campaign else None)
     frames = load_frames(ctx)
     if targets is None:
         targets = [f.target for f in make_folds(frames.recordings())]
     jobs = _jobs(methods, experiments, seeds, profile, targets, budgets, resamples, variants)
-    if times_from is not None and not plan:
-        raise typer.BadParameter("--times-from goes with --plan")
     if plan:
         _print_plan(jobs, ctx, refit_changed, times_from)
         return
@@ -477,23 +477,25 @@ def _print_plan(jobs, ctx, refit_changed: bool, reference: Optional[Path] = None
     (lines rather than a table, so that a log or a narrow terminal keeps every name)."""
     from .protocol.plan import format_duration, plan_sweep, plan_total
 
+    def say(line: str) -> None:
+        console.print(line, markup=False, soft_wrap=True)
+
     rows = plan_sweep(jobs, ctx, refit_changed, reference)
-    profiles = ", ".join(sorted({j.profile for j in jobs}))
-    console.print(f"plan of {len(jobs)} jobs ({profiles} profile) in {ctx.out_dir}; nothing is fitted", markup=False, soft_wrap=True)
+    say(f"plan of {len(jobs)} jobs ({', '.join(sorted({j.profile for j in jobs}))} profile) in {ctx.out_dir}; "
+        "nothing is fitted")
     for r in rows:
         changed = (f", {r.changed} of them ran another recipe ({'refitted' if r.refit else 'reused'})"
                    if r.changed else "")
-        console.print(f"  {r.experiment} {r.method}: {r.jobs} jobs, {r.done} done{changed}, {r.to_run} left "
-                      f"({r.resumable} resumable); median job {format_duration(r.median_job_s)}"
-                      f"{' (--times-from)' if r.timed_from == 'reference' else ''}, time left "
-                      f"{format_duration(r.estimate_s)}", markup=False, soft_wrap=True)
+        source = " (--times-from)" if r.timed_from == "reference" else ""
+        say(f"  {r.experiment} {r.method}: {r.jobs} jobs, {r.done} done{changed}, {r.to_run} left "
+            f"({r.resumable} resumable); median job {format_duration(r.median_job_s)}{source}, time left "
+            f"{format_duration(r.estimate_s)}")
     left, timed, untimed = plan_total(rows)
     more = f", and {untimed} jobs of methods with no timed record here" if untimed else ""
-    console.print(f"{left} jobs to run: about {format_duration(timed)} at the median job times above{more}",
-                  markup=False, soft_wrap=True)
+    say(f"{left} jobs to run: about {format_duration(timed)} at the median job times above{more}")
     raw = sorted({r.method for r in rows if r.reads_raw_iq and r.to_run})
     if raw and ctx.iq_factory is None:
-        console.print(f"note: {', '.join(raw)} read raw IQ frames: the run needs --campaign", markup=False, soft_wrap=True)
+        say(f"note: {', '.join(raw)} read raw IQ frames: the run needs --campaign")
 
 
 class _EpochTasks:

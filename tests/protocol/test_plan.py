@@ -9,19 +9,20 @@ from scorelm.protocol.sweep import Job, SweepContext, run_sweep
 from .test_sweep import FITS   # registers the toy_centroid and toy_raw_iq_centroid methods
 
 
-def _retime(ctx, job, seconds, **extra):
+def _set_recorded_seconds(ctx, job, seconds, **extra):
+    """Write made-up time fields into a done record: the plan only does arithmetic on what records hold."""
     path = ctx.record_path(job)
     rec = json.loads(path.read_text())
     rec.update(fit_seconds=seconds, score_seconds=0.0, **extra)
     path.write_text(json.dumps(rec))
 
 
-def test_the_plan_counts_done_and_left_jobs_per_method_and_estimates_from_the_median_done_job(ctx):
+def test_the_plan_counts_done_and_left_jobs_per_method_and_multiplies_the_median_recorded_job_seconds(ctx):
     targets = ("vibration1", "vibration2", "blockage1", "blockage2")
     jobs = [Job("toy_centroid", t, 0, "ci") for t in targets] + [Job("toy_raw_iq_centroid", "vibration1", 0, "ci")]
     run_sweep(jobs[:3], ctx)
     for job, s in zip(jobs[:3], (10.0, 30.0, 20.0)):
-        _retime(ctx, job, s)
+        _set_recorded_seconds(ctx, job, s)
     FITS.clear()
     before = sorted(p.name for p in ctx.jobs_dir.iterdir())
     rows = plan_sweep(jobs, ctx)
@@ -33,10 +34,10 @@ def test_the_plan_counts_done_and_left_jobs_per_method_and_estimates_from_the_me
     assert plan_total(rows) == (2, 20.0, 1)
 
 
-def test_a_resumed_fit_counts_all_its_sittings_and_a_group_with_nothing_left_needs_no_time(ctx):
+def test_a_resumed_records_total_seconds_are_used_and_a_group_with_nothing_left_needs_no_time(ctx):
     job = Job("toy_centroid", "vibration1", 0, "ci")
     run_sweep([job], ctx)
-    _retime(ctx, job, 5.0, fit_seconds_total=50.0)
+    _set_recorded_seconds(ctx, job, 5.0, fit_seconds_total=50.0)
     (row,) = plan_sweep([job], ctx)
     assert row.median_job_s == 50.0 and row.to_run == 0 and row.estimate_s == 0.0
     assert job_seconds({"skipped": "too few windows", "done": True}) is None
@@ -86,12 +87,12 @@ def test_evaluate_plan_prints_the_plan_and_fits_nothing(ci_tokens, tmp_path):
     assert not out.exists()
 
 
-def test_a_group_without_timed_records_takes_the_median_of_a_reference_run(ctx, tmp_path):
+def test_a_group_without_recorded_seconds_takes_the_median_of_a_reference_runs_records(ctx, tmp_path):
     ref = SweepContext(token_dir=ctx.token_dir, out_dir=tmp_path / "reference", horizons=(1, 10))
     done = [Job("toy_centroid", t, 0, "ci") for t in ("vibration1", "blockage1")]
     run_sweep(done, ref)
     for job, s in zip(done, (40.0, 60.0)):
-        _retime(ref, job, s)
+        _set_recorded_seconds(ref, job, s)
     other_profile = Job("toy_centroid", "vibration1", 0, "quick")      # another group: not timed by ci records
     run_sweep([other_profile], SweepContext(ctx.token_dir, tmp_path / "quick_ref", horizons=(1, 10)))
     jobs = [Job("toy_centroid", t, 1, "ci") for t in ("vibration1", "vibration2", "blockage1")]
@@ -99,7 +100,7 @@ def test_a_group_without_timed_records_takes_the_median_of_a_reference_run(ctx, 
     assert (row.done, row.to_run, row.median_job_s, row.timed_from, row.estimate_s) == (0, 3, 50.0, "reference", 150.0)
     assert plan_sweep(jobs, ctx)[0].timed_from == ""
     run_sweep(jobs[:1], ctx)
-    _retime(ctx, jobs[0], 7.0)
+    _set_recorded_seconds(ctx, jobs[0], 7.0)
     (own,) = plan_sweep(jobs, ctx, reference=ref.out_dir)
     assert (own.median_job_s, own.timed_from) == (7.0, "run")                # the run's own records come first
     (quick,) = plan_sweep([Job("toy_centroid", "blockage1", 0, "quick")], ctx, reference=tmp_path / "quick_ref")

@@ -388,7 +388,7 @@ def test_a_stored_recipe_the_config_class_no_longer_takes_is_compared_as_stored(
     assert "a_removed_setting: 4 (paper None)" in devs and any(d.startswith("epochs: 6 (paper 60)") for d in devs)
 
 
-def test_the_mean_fit_time_counts_every_sitting_of_a_resumed_fit():
+def test_the_mean_fit_time_column_averages_the_recorded_seconds_of_every_sitting_of_a_resumed_fit():
     from scorelm.protocol.report import primary_rows
 
     def rec(target, **fit):
@@ -402,7 +402,7 @@ def test_the_mean_fit_time_counts_every_sitting_of_a_resumed_fit():
     assert rows[0]["fit_seconds"] == 200.0            # not (100 + 20) / 2: the resumed fit ran 300 s in all
 
 
-def test_the_mean_fit_cpu_time_covers_the_records_that_kept_all_of_it_and_says_how_many():
+def test_the_mean_fit_cpu_column_averages_the_records_whose_recorded_cpu_seconds_are_whole_and_counts_them():
     from scorelm.protocol.report import _cpu_cell, primary_rows
 
     def rec(target, **fit):

@@ -225,15 +225,24 @@ def test_an_interrupted_job_resumes_its_fit_from_the_run_folder(ctx, tmp_path, m
     assert seen == [(job.key, 3, 3)]                                           # only the epoch left to run
     assert rec["fit_resumed_from_epoch"] == 2 and not ctx.resume_path(job).exists()
     assert rec["fit_seconds_total"] == rec["fit_seconds"] + rec["fit_seconds_earlier"]   # bookkeeping, not a time bound
-    assert rec["fit_cpu_seconds_total"] == rec["fit_cpu_seconds"] + rec["fit_cpu_seconds_earlier"]
-    assert sweep.record_fit_cpu_seconds(rec) == rec["fit_cpu_seconds_total"]
-    assert sweep.record_fit_cpu_seconds(whole) == whole["fit_cpu_seconds"] and "fit_cpu_seconds_total" not in whole
-    assert sweep.record_fit_cpu_seconds({"fit_cpu_seconds": 5.0, "fit_resumed_from_epoch": 2}) is None   # part only
-    assert sweep.record_fit_cpu_seconds({"fit_seconds": 5.0}) is None                  # a record from before
+    assert rec["fit_cpu_seconds_total"] == rec["fit_cpu_seconds"] + rec["fit_cpu_seconds_earlier"]   # likewise
+    assert "fit_cpu_seconds_total" not in whole
     assert rec["fit_devices_earlier"] == ["cpu"] and "fit_devices_earlier" not in whole
     assert "fit_resumed_from_epoch" not in whole and "fit_seconds_total" not in whole
     for h in ("1", "10"):
         assert rec["horizons"][h]["scores"] == whole["horizons"][h]["scores"]
+
+
+def test_a_records_fit_seconds_over_all_sittings_are_read_from_its_stored_fields():
+    # made-up field values: what is read, not how long anything took
+    one, resumed = {"fit_seconds": 4.0, "fit_cpu_seconds": 3.0}, {"fit_seconds": 1.0, "fit_seconds_total": 9.0,
+                                                                  "fit_cpu_seconds": 1.0, "fit_resumed_from_epoch": 2,
+                                                                  "fit_cpu_seconds_total": 7.0}
+    assert (sweep.record_fit_seconds(one), sweep.record_fit_cpu_seconds(one)) == (4.0, 3.0)
+    assert (sweep.record_fit_seconds(resumed), sweep.record_fit_cpu_seconds(resumed)) == (9.0, 7.0)
+    assert sweep.record_fit_cpu_seconds({"fit_cpu_seconds": 5.0, "fit_resumed_from_epoch": 2}) is None   # part only
+    assert sweep.record_fit_cpu_seconds({"fit_seconds": 5.0}) is None                  # a record from before
+    assert sweep.record_fit_seconds({"skipped": "too few windows"}) is None
 
 
 def test_a_done_record_of_another_profile_is_refused_not_reused(ctx):

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import read_json
 from ..errors import DataError
 from ..frameset import FrameSet
 from ..methods import registry
@@ -112,12 +113,9 @@ def record_path(out: Path, target: str, config: FoldStudyConfig, seed: int) -> P
 
 
 def read_record(path: Path, what: str) -> dict:
-    """One fold record; DataError (a ValueError) naming the file when it is not readable JSON."""
-    try:
-        return json.loads(Path(path).read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise DataError(path, f"not a readable {what} record ({type(exc).__name__}: {exc}); records are written "
-                              "atomically, so this one is damaged: delete it to fit this fold again") from exc
+    """One fold record; DataError (a ValueError) naming the file when it is not a readable JSON object."""
+    return read_json(path, f"a {what} record", "; records are written atomically, so this one is damaged: delete "
+                                               "it to fit this fold again")
 
 
 def reusable(path: Path, config_hash: str, what: str) -> dict | None:
