@@ -183,3 +183,21 @@ def test_a_torn_cached_encoder_is_named_and_not_archived(run, tmp_path):
     with pytest.raises(ValueError, match="b.safetensors"):
         archive_run(run.out_dir, tmp_path / "archive", encoders=True)
     assert not (tmp_path / "archive").exists()
+
+
+def test_another_profile_of_an_archived_job_is_added_beside_it_and_a_sweep_there_reuses_both(run, tmp_path):
+    archive = tmp_path / "archive"
+    archive_run(run.out_dir, archive)                                       # the ci records take the keys
+    other = SweepContext(token_dir=run.token_dir, out_dir=tmp_path / "paper_run", horizons=(1, 10))
+    run_sweep([Job("toy_centroid", t, 0, "paper") for t in TARGETS], other)  # same keys, another recipe
+    s = archive_run(other.out_dir, archive)
+    assert sorted(s.added) == sorted(f"{Job('toy_centroid', t, 0, 'paper').key}__paper" for t in TARGETS)
+    assert not s.replaced
+    assert len(archive_run(other.out_dir, archive).unchanged) == 2 and len(archive_run(run.out_dir, archive).unchanged) == 2
+    assert sorted(r["job"]["profile"] for r in collect(archive)) == ["ci", "ci", "paper", "paper"]
+    FITS.clear()
+    at = SweepContext(token_dir=run.token_dir, out_dir=archive, horizons=(1, 10))
+    run_sweep([Job("toy_centroid", t, 0, p) for t in TARGETS for p in ("ci", "paper")], at)
+    assert FITS == []                                                       # every job found at its own file
+    assert {r["method"]: r["profile"] for r in primary_rows(collect(archive))} == \
+        {"toy_centroid": "paper", "toy_centroid (ci)": "ci"}

@@ -39,6 +39,17 @@ def test_the_section_uses_base_methods_only_and_names_flipped_pairs():
             {"method": "dddg", "seeds": 3, "recall_10": (35.0, 2.0)},
             {"method": "score[variant=no_legacy]", "seeds": 1, "recall_10": (90.0, 0.0)}]
     md = comparison_markdown(rows)
-    assert "no_legacy" not in md and "| rdcnn | 5 | 40.00 | 71.94 | -31.94 | 1 | 2 |" in md
+    assert "no_legacy" not in md and "| rdcnn |  | 5 | 40.00 | 71.94 | -31.94 | 1 | 2 |" in md
     assert "rdcnn > score" in md and "dddg > score" in md and "1 of 3 method pairs" in md
     assert comparison_markdown([{"method": "centroid", "seeds": 1, "recall_10": (1.0, 0.0)}]) == ""
+
+
+def test_a_method_at_two_profiles_enters_the_comparison_once_at_its_paper_recipe_when_that_is_complete():
+    rows = [{"method": "score", "profile": "paper", "seeds": 5, "recall_10": (30.0, 1.0)},
+            {"method": "bdc", "profile": "paper", "seeds": 1, "recall_10": (60.0, 0.0)},
+            {"method": "bdc (quick)", "profile": "quick", "seeds": 5, "recall_10": (20.0, 1.0)},
+            {"method": "dwcn", "profile": "paper", "seeds": 0, "recall_10": (float("nan"), float("nan"))},
+            {"method": "dwcn (quick)", "profile": "quick", "seeds": 5, "recall_10": (10.0, 1.0)}]
+    md = comparison_markdown(rows)
+    assert "| bdc | paper | 1 | 60.00 |" in md and "| dwcn | quick | 5 | 10.00 |" in md
+    assert "(quick)" not in md and md.count("| bdc |") == 1

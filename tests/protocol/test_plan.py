@@ -56,10 +56,13 @@ def test_changed_recipes_are_left_to_run_only_when_refitted_and_saved_fit_states
     assert (refit.changed, refit.to_run, refit.resumable) == (1, 2, 1)
 
 
-def test_the_plan_refuses_a_done_record_of_another_profile_as_the_sweep_would(ctx):
+def test_the_plan_leaves_a_job_to_run_beside_another_profiles_record_as_the_sweep_would(ctx):
     run_sweep([Job("toy_centroid", "vibration1", 0, "ci")], ctx)
-    with pytest.raises(DataError, match="profile 'ci'.*asks for 'quick'"):
-        plan_sweep([Job("toy_centroid", "vibration1", 0, "quick")], ctx)
+    (row,) = plan_sweep([Job("toy_centroid", "vibration1", 0, "quick")], ctx)
+    assert (row.profile, row.done, row.to_run) == ("quick", 0, 1)
+    run_sweep([Job("toy_centroid", "vibration1", 0, "quick")], ctx)
+    (row,) = plan_sweep([Job("toy_centroid", "vibration1", 0, "quick")], ctx)
+    assert (row.done, row.to_run) == (1, 0)
 
 
 def test_durations_read_in_hours_minutes_or_seconds():

@@ -89,3 +89,18 @@ def test_a_job_key_of_another_profile_in_the_reference_is_not_a_replay(tmp_path,
     path.write_text(json.dumps(rec))
     pairs = paired_records(new, ref)
     assert len(pairs) == len(TARGETS) - 1 and all(n["job"]["profile"] == r["job"]["profile"] for n, r in pairs)
+
+
+def test_a_job_beside_another_profiles_record_in_the_reference_is_replayed_against_its_own_file(tmp_path,
+                                                                                                 make_frameset):
+    from scorelm.protocol.replay import paired_records
+
+    ref = _run(tmp_path, "first", make_frameset())                      # ci records hold the keys
+    ctx = SweepContext(token_dir=tmp_path / "tokens_first", out_dir=ref, horizons=(1, 10))
+    run_sweep([Job("toy_centroid", t, 0, "paper") for t in TARGETS], ctx)
+    new = SweepContext(token_dir=tmp_path / "tokens_again", out_dir=tmp_path / "again", horizons=(1, 10))
+    sweep._FRAMES_CACHE[str(new.token_dir.resolve())] = make_frameset()
+    run_sweep([Job("toy_centroid", t, 0, "paper") for t in TARGETS], new)
+    pairs = paired_records(new.out_dir, ref)
+    assert len(pairs) == len(TARGETS) and all(r["job"]["profile"] == "paper" for _, r in pairs)
+    assert all(n["horizons"] == r["horizons"] for n, r in pairs)          # same tokens: the same decisions

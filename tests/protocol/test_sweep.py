@@ -245,12 +245,37 @@ def test_a_records_fit_seconds_over_all_sittings_are_read_from_its_stored_fields
     assert sweep.record_fit_seconds({"skipped": "too few windows"}) is None
 
 
-def test_a_done_record_of_another_profile_is_refused_not_reused(ctx):
+def test_another_profile_of_a_done_job_runs_into_a_file_of_its_own_and_both_are_reused(ctx):
     FITS.clear()
-    run_sweep([Job("toy_centroid", "vibration1", 0, "ci")], ctx)
+    ci, quick = Job("toy_centroid", "vibration1", 0, "ci"), Job("toy_centroid", "vibration1", 0, "quick")
+    run_sweep([ci], ctx)
+    (rec,) = run_sweep([quick], ctx)
+    assert rec["job"]["profile"] == "quick" and len(FITS) == 2                # fitted, not answered by ci's record
+    assert ctx.record_path(ci).name == f"{ci.key}.json"                        # the first profile keeps the key
+    assert ctx.record_path(quick).name == f"{quick.key}__quick.json"
+    assert ctx.resume_path(quick).name == f"{quick.key}__quick.pt"
+    assert [r["job"]["profile"] for r in run_sweep([ci, quick], ctx)] == ["ci", "quick"] and len(FITS) == 2
+    assert sorted(r["job"]["profile"] for r in sweep.collect(ctx.out_dir)) == ["ci", "quick"]
+
+
+def test_a_record_of_another_profile_at_a_jobs_own_file_is_refused_not_reused(ctx):
+    FITS.clear()
+    ci, quick = Job("toy_centroid", "vibration1", 0, "ci"), Job("toy_centroid", "vibration1", 0, "quick")
+    run_sweep([ci], ctx)
+    stem = f"{quick.key}__quick"
+    (ctx.jobs_dir / f"{stem}.json").write_text(ctx.record_path(ci).read_text())   # copied in by hand
     with pytest.raises(DataError, match="profile 'ci'.*asks for 'quick'"):     # the command line's "Error:" line
-        run_sweep([Job("toy_centroid", "vibration1", 0, "quick")], ctx)
+        run_sweep([quick], ctx)
     assert len(FITS) == 1
+
+
+def test_an_unreadable_plain_record_leaves_its_file_to_the_job_that_runs_again(ctx):
+    job = Job("toy_centroid", "vibration1", 0, "quick")
+    ctx.jobs_dir.mkdir(parents=True, exist_ok=True)
+    (ctx.jobs_dir / f"{job.key}.json").write_text('{"job": {"profile": "ci"')     # cut mid-write
+    assert ctx.record_path(job).name == f"{job.key}.json"
+    run_sweep([job], ctx)
+    assert sweep.read_record(ctx.record_path(job))["job"]["profile"] == "quick"
 
 
 def test_a_done_record_of_other_token_stores_is_refused_not_reused(ctx, make_frameset):
@@ -266,15 +291,20 @@ def test_a_done_record_of_other_token_stores_is_refused_not_reused(ctx, make_fra
     assert len(FITS) == 1
 
 
-def test_report_refuses_a_row_that_mixes_profiles(ctx):
+def test_report_gives_each_profile_of_a_method_its_own_row_the_paper_recipe_under_the_bare_label(ctx):
     from scorelm.protocol.report import primary_rows
 
-    recs = run_sweep([Job("toy_centroid", t, 0, "ci") for t in ("vibration1", "blockage1")], ctx)
-    recs[1]["job"]["profile"] = "paper"
-    with pytest.raises(ValueError, match="toy_centroid mix profiles ci, paper"):
-        primary_rows(recs)
-    recs[1]["job"]["profile"] = "ci"
-    assert primary_rows(recs)[0]["profile"] == "ci"
+    targets = ("vibration1", "blockage1")
+    run_sweep([Job("toy_centroid", t, 0, "ci") for t in targets], ctx)
+    run_sweep([Job("toy_centroid", t, s, "paper") for t in targets for s in (0, 1)], ctx)
+    rows = {r["method"]: r for r in primary_rows(sweep.collect(ctx.out_dir))}
+    assert set(rows) == {"toy_centroid", "toy_centroid (ci)"}
+    assert (rows["toy_centroid"]["profile"], rows["toy_centroid"]["seeds"]) == ("paper", 2)
+    assert (rows["toy_centroid (ci)"]["profile"], rows["toy_centroid (ci)"]["seeds"]) == ("ci", 1)
+    ci_only = [r for r in sweep.collect(ctx.out_dir) if r["job"]["profile"] == "ci"]
+    assert [r["method"] for r in primary_rows(ci_only)] == ["toy_centroid"]          # one profile: the bare label
+    text = write_report(ctx.out_dir).read_text()
+    assert "| toy_centroid (ci) | ci | 1 |" in text and "| toy_centroid | paper | 2 |" in text
 
 
 def test_label_budget_trains_on_that_many_windows_per_class_and_skips_short_folds(ctx):
@@ -330,3 +360,15 @@ def test_stores_loaded_without_a_raw_iq_reader_are_loaded_again_for_a_sweep_that
     with_iq = sweep.load_frames(SweepContext(ci_tokens, tmp_path / "b", iq_factory=lambda: load_campaign(ci_campaign)))
     assert with_iq.iq_reader is not None and with_iq.iq(0).ndim == 3
     assert sweep.load_frames(SweepContext(ci_tokens, tmp_path / "c")) is with_iq      # the richer load serves both
+
+
+def test_label_rows_keep_profiles_apart_and_take_the_all_window_point_from_the_same_profile(ctx):
+    from scorelm.protocol.report import label_rows
+
+    targets = ("vibration1", "blockage1")
+    run_sweep([Job("toy_centroid", t, 0, p, budget=2, experiment="labels") for t in targets for p in ("ci", "paper")],
+              ctx)
+    run_sweep([Job("toy_centroid", t, 0, "ci") for t in targets], ctx)          # primary records at ci only
+    rows = {(r["method"], r["budget"]): r for r in label_rows(sweep.collect(ctx.out_dir))}
+    assert set(rows) == {("toy_centroid", "2"), ("toy_centroid (ci)", "2"), ("toy_centroid (ci)", "all (primary)")}
+    assert rows[("toy_centroid", "2")]["seeds"] == [0] and rows[("toy_centroid (ci)", "all (primary)")]["folds"] == 2

@@ -26,7 +26,7 @@ from pathlib import Path
 
 from ..atomic import atomic_path
 from ..numerics import describe
-from .sweep import ARCHIVED_SUFFIX, _safe, collect
+from .sweep import ARCHIVED_SUFFIX, _safe, collect, collect_named, slot_stem
 
 GZIP_LEVEL = 9
 SIDE_FILES = ("label_selections.json",)     # run-level files a later sweep must reuse (budgets.load_or_draw)
@@ -86,9 +86,10 @@ def _one_campaign(archive_dir: Path, records: list[dict]) -> None:
 
 
 def archive_run(run_dir: Path, archive_dir: Path, replace: bool = False, encoders: bool = False) -> ArchiveSummary:
-    """Copy every done record of ``run_dir`` into ``archive_dir/jobs`` as ``<key>.json.gz``.
+    """Copy every done record of ``run_dir`` into ``archive_dir/jobs`` as ``<key>.json.gz`` (or
+    ``<key>__<profile>.json.gz`` where the archive holds that key at another profile).
 
-    A record whose key the archive already holds with different content is a conflict (a rerun
+    A record whose key and profile the archive already holds with different content is a conflict (a rerun
     under changed code or data): without ``replace`` nothing at all is written and ValueError
     lists the conflicting keys. Records of other token stores than the archive's (another
     ``data_identity``) are refused the same way. Each file is written atomically. When
@@ -104,16 +105,26 @@ def archive_run(run_dir: Path, archive_dir: Path, replace: bool = False, encoder
     plan: list[tuple[str, bytes, str]] = []
     summary = ArchiveSummary()
     records = collect(run_dir)
-    held = {r["key"]: r for r in collect(archive_dir)} if jobs.is_dir() else {}
-    _one_campaign(archive_dir, records + list(held.values()))
+    named = collect_named(archive_dir) if jobs.is_dir() else []
+    _one_campaign(archive_dir, records + [r for _, r in named])
+    # one file per (job key, profile): the archive's own name for a job it holds, else the name a
+    # sweep would give it there (the plain key, or <key>__<profile> when the plain file holds
+    # another profile's record, sweep.record_stem)
+    held = {(r["key"], r["job"]["profile"]): (stem, r) for stem, r in named}
+    plain_holds = {stem: r["job"]["profile"] for stem, r in named if stem == _safe(r["key"])}
     for rec in records:
-        key = _safe(rec["key"])
-        if rec["key"] not in held:
-            plan.append((key, record_bytes(rec), "added"))
-        elif held[rec["key"]] == rec:
-            summary.unchanged.append(key)
-        else:
-            plan.append((key, record_bytes(rec), "replaced"))
+        profile = rec["job"]["profile"]
+        if (rec["key"], profile) in held:
+            stem, old = held[(rec["key"], profile)]
+            if old == rec:
+                summary.unchanged.append(stem)
+            else:
+                plan.append((stem, record_bytes(rec), "replaced"))
+            continue
+        stem = slot_stem(rec["key"], profile, plain_holds.get(_safe(rec["key"])))
+        plain_holds.setdefault(_safe(rec["key"]), profile)
+        held[(rec["key"], profile)] = (stem, rec)
+        plan.append((stem, record_bytes(rec), "added"))
     conflicts = [k for k, _, how in plan if how == "replaced"]
     if conflicts and not replace:
         raise ValueError(f"{archive_dir}: {len(conflicts)} archived records differ from the run's "

@@ -66,23 +66,37 @@ def ranking_comparison(means: dict[str, float], metric: str = "recall_10") -> di
     return {"rows": rows, "tau": tau, "agree": agree, "pairs": pairs, "flipped": flipped}
 
 
+def _preference(row: dict) -> tuple[bool, int]:
+    """Which of one method's primary rows the comparison uses: the paper recipe first, then more seeds."""
+    return (row.get("profile") == "paper", int(row["seeds"]))
+
+
 def comparison_markdown(prim_rows: list[dict]) -> str:
-    """Markdown section comparing a report's primary rows (base methods only) with the paper."""
-    means = {r["method"]: r["recall_10"][0] for r in prim_rows
-             if "[" not in r["method"] and r.get("seeds") and "recall_10" in r}
-    cmp = ranking_comparison(means)
+    """Markdown section comparing a report's primary rows (base methods only) with the paper.
+
+    A method with rows at several profiles (``bdc`` and ``bdc (quick)``) enters once: its paper-recipe
+    row when that has a complete seed, else the row with the most complete seeds; the table names
+    the profile used."""
+    chosen: dict[str, dict] = {}
+    for r in prim_rows:
+        name = r["method"].split(" (")[0]
+        if "[" in name or not r.get("seeds") or "recall_10" not in r:
+            continue
+        if name not in chosen or _preference(r) > _preference(chosen[name]):
+            chosen[name] = r
+    cmp = ranking_comparison({m: r["recall_10"][0] for m, r in chosen.items()})
     if not cmp["rows"]:
         return ""
     lines = ["### Against the paper's primary table (10-frame capture-mean recall, %)", "",
              "Ranks are among the methods of this run (1 = best). The paper's values were measured on the "
              "real Rad-R recordings, this run's on its own campaign; they are printed side by side only to "
              "show which of the paper's orderings hold here.", "",
-             "| Method | seeds | this run | paper | difference | rank here | paper rank |", "|---|---|---|---|---|---|---|"]
-    seeds = {r["method"]: r["seeds"] for r in prim_rows}
+             "| Method | profile | seeds | this run | paper | difference | rank here | paper rank |",
+             "|---|---|---|---|---|---|---|---|"]
     for row in cmp["rows"]:
         m = row["method"]
-        lines.append(f"| {m} | {seeds.get(m, '')} | {row['ours']:.2f} | {row['paper']:.2f} | "
-                     f"{row['diff']:+.2f} | {row['rank_ours']} | {row['rank_paper']} |")
+        lines.append(f"| {m} | {chosen[m].get('profile', '')} | {chosen[m]['seeds']} | {row['ours']:.2f} | "
+                     f"{row['paper']:.2f} | {row['diff']:+.2f} | {row['rank_ours']} | {row['rank_paper']} |")
     lines.append("")
     if cmp["pairs"]:
         tau = "n/a (fewer than three methods)" if np.isnan(cmp["tau"]) else f"{cmp['tau']:.2f}"

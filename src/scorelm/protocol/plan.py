@@ -77,8 +77,9 @@ def plan_sweep(jobs: Sequence[Job], ctx: SweepContext, refit_changed: bool = Fal
     """The plan of ``run_sweep(jobs, ctx, refit_changed=...)``, grouped in first-seen job order;
     ``reference``: a run or archive folder whose records time the groups this run has no timed record of.
 
-    Reads the records as the sweep does, so a done record of another profile or of other token
-    stores raises the sweep's DataError here too, before any time is spent."""
+    Reads the records as the sweep does, so a done record of other token stores raises the sweep's
+    DataError here too, before any time is spent (another profile's record has its own file and
+    leaves the job to run)."""
     if reference is not None and not (Path(reference) / "jobs").is_dir():
         raise DataError(reference, "no jobs/ folder; expected a run or archive folder of `scorelm evaluate` "
                                    "records to take job times from")

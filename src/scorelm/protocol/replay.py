@@ -19,7 +19,7 @@ import numpy as np
 from ..atomic import atomic_path, write_json
 from ..numerics import describe
 from .metrics import capture_mean_recall
-from .sweep import _safe, collect, horizon_decisions, read_record, record_file
+from .sweep import collect, horizon_decisions, read_record, record_file, record_stem
 
 PCT = 100.0
 
@@ -27,14 +27,15 @@ PCT = 100.0
 def paired_records(new_dir: Path, reference_dir: Path) -> list[tuple[dict, dict]]:
     """(new, reference) records of every done job key the two runs share with the same profile, in key order.
 
-    Job keys leave the profile out, so one key can name a quick-profile job in one archive and a
-    paper-profile job in the other: those are other recipes, not a replay, and are left out.
-    Only the reference files of the new run's keys are read, so an archive of thousands of
-    records costs what the new run holds.
+    The reference's file of each job is the one a sweep would use there (:func:`sweep.record_stem`:
+    the key, or ``<key>__<profile>`` beside another profile's record), and a reference record of
+    another profile (another recipe, not a replay) is left out. Only the reference files of the new
+    run's jobs are read, so an archive of thousands of records costs what the new run holds.
     """
     pairs = []
+    jobs = Path(reference_dir) / "jobs"
     for rec in collect(new_dir):
-        found = record_file(Path(reference_dir) / "jobs" / f"{_safe(rec['key'])}.json")
+        found = record_file(jobs / f"{record_stem(jobs, rec['key'], rec['job']['profile'])}.json")
         if found is None:
             continue
         ref = read_record(found)

@@ -55,13 +55,33 @@ def complete_seeds(records: list[dict], targets: set[str] | None = None) -> tupl
     return done, sorted(set(all_seeds) - set(done))
 
 
-def primary_groups(records: list[dict], experiment: str = "primary", field: str = "horizons") -> dict[str, list[dict]]:
-    """All-window records of ``experiment`` that hold ``field``, grouped by method label."""
+def row_label(label: str, profile: str, profiles: set[str]) -> str:
+    """A report row's name: the method label, and its profile in parentheses when the label ran at
+    several ``profiles`` (the paper recipe keeps the bare label): a row averages one recipe."""
+    return label if len(profiles) <= 1 or profile == "paper" else f"{label} ({profile})"
+
+
+def base_label(name: str) -> str:
+    """The method label of a report row's name (:func:`row_label`)."""
+    return name.split(" (")[0]
+
+
+def profile_rows(records: list[dict], key) -> dict[str, list[dict]]:
+    """``records`` grouped by :func:`row_label` of (``key(record)``, its profile)."""
+    profiles: dict[str, set[str]] = defaultdict(set)
+    for r in records:
+        profiles[key(r)].add(r["job"].get("profile"))
     groups: dict[str, list[dict]] = defaultdict(list)
     for r in records:
-        if r["job"]["experiment"] == experiment and r["job"]["budget"] is None and field in r:
-            groups[r["method_label"]].append(r)
+        groups[row_label(key(r), r["job"].get("profile"), profiles[key(r)])].append(r)
     return groups
+
+
+def primary_groups(records: list[dict], experiment: str = "primary", field: str = "horizons") -> dict[str, list[dict]]:
+    """All-window records of ``experiment`` that hold ``field``, grouped by method label and profile
+    (:func:`row_label`)."""
+    return profile_rows([r for r in records if r["job"]["experiment"] == experiment and r["job"]["budget"] is None
+                         and field in r], key=lambda r: r["method_label"])
 
 
 def primary_targets(records: list[dict], experiment: str = "primary") -> set[str]:
@@ -70,7 +90,8 @@ def primary_targets(records: list[dict], experiment: str = "primary") -> set[str
 
 
 def primary_rows(records: list[dict], experiment: str = "primary") -> list[dict]:
-    """One row per method label: recall at each horizon, 10-frame BA/F1, mean and population SD over seeds.
+    """One row per method label and profile (:func:`row_label`): recall at each horizon, 10-frame BA/F1,
+    mean and population SD over seeds.
 
     A seed enters the means only if it covers every fold of the run (:func:`primary_targets`).
     """
@@ -78,14 +99,10 @@ def primary_rows(records: list[dict], experiment: str = "primary") -> list[dict]
     folds = primary_targets(records, experiment)
     for label, group in primary_groups(records, experiment).items():
         recs = group
-        profiles = sorted({r["job"]["profile"] for r in recs})
-        if len(profiles) > 1:
-            raise ValueError(f"the {experiment} records of {label} mix profiles {', '.join(profiles)}; "
-                             "a row averages one recipe, so report each profile from its own run folder")
         seeds, incomplete = complete_seeds(recs, folds)
         row: dict = {"method": label, "seeds": len(seeds), "folds": len({r["job"]["target"] for r in recs}),
                      "incomplete_seeds": incomplete,
-                     "profile": profiles[0]}
+                     "profile": recs[0]["job"]["profile"]}
         recs = [r for rs in seeds.values() for r in rs]
         horizons = sorted({h for r in recs for h in r["horizons"]}, key=int)
         for h in horizons:
@@ -124,7 +141,7 @@ def fold_rows(records: list[dict], experiment: str = "primary", horizon: str = "
         for r in group:
             if horizon in r["horizons"]:
                 per_fold[r["job"]["target"]].append(capture_mean_recall(*_pooled([r], horizon)) * PCT)
-        rows.append({"method": label, "profile": "/".join(sorted({r["job"]["profile"] for r in group})),
+        rows.append({"method": label, "profile": group[0]["job"]["profile"],
                      "folds": {t: (float(np.mean(v)), len(v)) for t, v in per_fold.items()}})
     return order, sorted(rows, key=lambda r: method_order(r["method"]))
 
@@ -135,10 +152,11 @@ PAPER_ORDER = tuple(PAPER_PRIMARY)
 
 
 def method_order(label: str) -> tuple:
-    """Sort key of a method label (``name`` or ``name[key=value,...]``) in the paper's row order."""
-    name = label.split("[")[0]
+    """Sort key of a method label (``name`` or ``name[key=value,...]``, either with a `` (profile)``) in
+    the paper's row order."""
+    name = base_label(label).split("[")[0]
     rank = PAPER_ORDER.index(name) if name in PAPER_ORDER else len(PAPER_ORDER)
-    return (label != name, rank, label)
+    return (base_label(label) != name, rank, label)
 
 
 VARIANT_NOTES = {
@@ -154,7 +172,7 @@ VARIANT_NOTES = {
 def variant_notes(labels: list[str]) -> list[str]:
     """One Markdown line per SCORE variant among ``labels`` (``score[variant=...]``), saying what it is."""
     out = []
-    for label in labels:
+    for label in dict.fromkeys(map(base_label, labels)):
         if label.startswith("score[") and "variant=" in label:
             v = label.split("variant=")[1].split(",")[0].rstrip("]")
             if v in VARIANT_NOTES:
@@ -177,7 +195,8 @@ def paired_variant_rows(records: list[dict], horizon: str = "10", base: str = "s
     ties, losses (pairs where the variant's recall is above, equal to, below the full model's).
     """
     groups = primary_groups(records)
-    full = {(r["job"]["target"], int(r["job"]["seed"]), r["job"]["profile"]): r for r in groups.get(base, [])}
+    full = {(r["job"]["target"], int(r["job"]["seed"]), r["job"]["profile"]): r
+            for name, recs in groups.items() if base_label(name) == base for r in recs}
 
     def recall(r: dict) -> float:
         return capture_mean_recall(*_pooled([r], horizon)) * PCT
@@ -293,22 +312,26 @@ def label_rows(records: list[dict]) -> list[dict]:
     Each resample's mean is over the seeds that cover every expected fold; ``seeds`` lists the seeds
     that entered any resample's mean, so rows of methods run at different seed counts say so."""
     groups: dict[tuple[str, str], dict[int, list[dict]]] = defaultdict(lambda: defaultdict(list))
-    for r in records:
-        if r["job"]["experiment"] != "labels":
-            continue
-        b = "all" if r["job"]["budget"] is None else str(r["job"]["budget"])
-        groups[(r["method_label"], b)][int(r["job"]["resample"])].append(r)
+    # one row set per method label and profile (row_label), like the primary table
+    named = profile_rows([r for r in records if r["job"]["experiment"] == "labels"], key=lambda r: r["method_label"])
+    recipe = {}                                  # row name -> (method label, profile)
+    for name, recs in named.items():
+        recipe[name] = (recs[0]["method_label"], recs[0]["job"]["profile"])
+        for r in recs:
+            b = "all" if r["job"]["budget"] is None else str(r["job"]["budget"])
+            groups[(name, b)][int(r["job"]["resample"])].append(r)
     # the all-window endpoint is the primary protocol itself (same windows, same fit); methods whose
-    # label sweep ran without it take it from their primary records, of the seeds the label sweep used
-    label_seeds: dict[str, set] = defaultdict(set)
-    for r in records:
-        if r["job"]["experiment"] == "labels":
-            label_seeds[r["method_label"]].add(int(r["job"]["seed"]))
-    for r in records:
-        j = r["job"]
-        if (j["experiment"] == "primary" and j["budget"] is None and int(j["seed"]) in label_seeds[r["method_label"]]
-                and (r["method_label"], "all") not in groups):
-            groups[(r["method_label"], "all (primary)")][0].append(r)
+    # label sweep ran without it take it from their primary records of the same profile, of the seeds
+    # the label sweep used
+    label_seeds = {name: {int(r["job"]["seed"]) for r in recs} for name, recs in named.items()}
+    for name, (label, profile) in recipe.items():
+        if (name, "all") in groups:
+            continue
+        for r in records:
+            j = r["job"]
+            if (j["experiment"] == "primary" and j["budget"] is None and r["method_label"] == label
+                    and j["profile"] == profile and int(j["seed"]) in label_seeds[name]):
+                groups[(name, "all (primary)")][0].append(r)
     rows = []
     run_folds = primary_targets(records) | {r["job"]["target"] for r in records if r["job"]["experiment"] == "labels"}
     for (label, b), by_res in groups.items():

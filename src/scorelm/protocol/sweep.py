@@ -87,11 +87,58 @@ class SweepContext:
         return Path(self.out_dir) / "jobs"
 
     def record_path(self, job: Job) -> Path:
-        return self.jobs_dir / f"{_safe(job.key)}.json"
+        """``jobs/<stem>.json`` of ``job`` (:func:`record_stem`: the job key, or ``<key>__<profile>`` when
+        the key's plain file holds another profile's record)."""
+        return self.jobs_dir / f"{record_stem(self.jobs_dir, job.key, job.profile)}.json"
 
     def resume_path(self, job: Job) -> Path:
-        """Where the job's fit keeps its per-epoch training state until it finishes (``methods/resume.py``)."""
-        return Path(self.out_dir) / "resume" / f"{_safe(job.key)}.pt"
+        """Where the job's fit keeps its per-epoch training state until it finishes (``methods/resume.py``);
+        named like its record, so two profiles of one job never share a training state."""
+        return Path(self.out_dir) / "resume" / f"{record_stem(self.jobs_dir, job.key, job.profile)}.pt"
+
+
+# --------------------------------------------------------------------------- record names
+def record_stem(jobs_dir: Path, key: str, profile: str) -> str:
+    """File stem of the record of job ``key`` at ``profile`` in ``jobs_dir``.
+
+    Job keys leave the profile out, and the archived records keep those names. So a key's plain
+    file (``<key>.json`` or ``.json.gz``) belongs to the first profile that ran it, and a job of
+    another profile is named ``<key>__<profile>``: one run folder or archive can hold a method's
+    quick and paper recipes side by side (the report gives each its own row). The profiled file,
+    once it exists, is the job's; an unreadable plain file counts as free (the job runs again
+    over it, as before).
+    """
+    plain = _safe(key)
+    profiled = f"{plain}__{_safe(profile)}"
+    if record_file(Path(jobs_dir) / f"{profiled}.json") is not None:
+        return profiled
+    return slot_stem(key, profile, held_profile(Path(jobs_dir) / f"{plain}.json"))
+
+
+def slot_stem(key: str, profile: str, plain_holds: str | None) -> str:
+    """The stem a new record of ``key`` at ``profile`` takes when the key's plain file holds a record of
+    profile ``plain_holds`` (None: no readable record)."""
+    plain = _safe(key)
+    return plain if plain_holds in (None, profile) else f"{plain}__{_safe(profile)}"
+
+
+_HELD_PROFILE: dict[tuple[str, int, int], str | None] = {}
+
+
+def held_profile(path: Path) -> str | None:
+    """The profile of the record at ``path`` (plain or archived), None when there is none or it is
+    unreadable; remembered per file version, as a sweep or plan asks once per job."""
+    found = record_file(path)
+    if found is None:
+        return None
+    st = found.stat()
+    memo = (str(found.resolve()), st.st_mtime_ns, st.st_size)
+    if memo not in _HELD_PROFILE:
+        try:
+            _HELD_PROFILE[memo] = read_record(found).get("job", {}).get("profile")
+        except ValueError:
+            _HELD_PROFILE[memo] = None
+    return _HELD_PROFILE[memo]
 
 
 # --------------------------------------------------------------------------- data per process
@@ -253,11 +300,11 @@ def run_job(job: Job, ctx: SweepContext, force: bool = False, epoch_progress: Ep
 def done_record(job: Job, ctx: SweepContext, identity: str | None = None) -> dict | None:
     """The done record of ``job`` in the run folder, or None when it still has to run.
 
-    Job keys leave the profile and the data out (the archived paper-profile keys stay as they
-    are), so a run folder that holds a method's ``quick`` record, or a record of token stores
-    since re-extracted from another campaign, would otherwise answer the request with it: a done
-    record of another profile, or of another data identity than ``identity`` (when given), raises
-    DataError (a ValueError) naming its file.
+    Job keys leave the data out, so a record of token stores since re-extracted from another
+    campaign would otherwise answer the request with it: a done record of another data identity
+    than ``identity`` (when given) raises DataError (a ValueError) naming its file. Another
+    profile's record has a file of its own (:func:`record_stem`); one found at the job's own
+    name (a file copied in by hand) is refused the same way.
     """
     found = record_file(ctx.record_path(job))
     if found is None:
@@ -493,7 +540,7 @@ def run_sweep(jobs: list[Job], ctx: SweepContext, executor: str = "local", worke
     whose done record ran another recipe than the current one are fitted again and their records replaced
     (each atomically, when its new record is complete)."""
     ident = frames_identity(ctx) if jobs else None
-    # raises on a record of another profile or other token stores
+    # raises on a record of other token stores
     records: dict[Job, dict | None] = {j: done_record(j, ctx, ident) for j in jobs}
     changed = changed_recipes(records) if notice is not None or refit_changed else {}
     if notice is not None:
@@ -564,15 +611,21 @@ def write_results_jsonl(ctx: SweepContext, records: list[dict]) -> Path:
 def collect(out_dir: Path) -> list[dict]:
     """Every done record under ``<out_dir>/jobs``, plain or archived (a plain ``<key>.json`` wins over
     ``<key>.json.gz``). Records are written atomically, so an unreadable file is damage: DataError naming it."""
+    return [r for _, r in collect_named(out_dir)]
+
+
+def collect_named(out_dir: Path) -> list[tuple[str, dict]]:
+    """:func:`collect`'s records with their file stems (``<stem>.json``: the job key, or
+    ``<key>__<profile>``, :func:`record_stem`), in stem order."""
     jobs = Path(out_dir) / "jobs"
-    files = {p.name: p for p in jobs.glob("*.json" + ARCHIVED_SUFFIX)}
-    files.update({p.name + ARCHIVED_SUFFIX: p for p in jobs.glob("*.json")})
-    recs = []
-    for name in sorted(files):
-        r = read_record(files[name])
+    files = {p.name[: -len(".json" + ARCHIVED_SUFFIX)]: p for p in jobs.glob("*.json" + ARCHIVED_SUFFIX)}
+    files.update({p.name[: -len(".json")]: p for p in jobs.glob("*.json")})
+    out = []
+    for stem in sorted(files):
+        r = read_record(files[stem])
         if r.get("done"):
-            recs.append(r)
-    return recs
+            out.append((stem, r))
+    return out
 
 
 def primary_jobs(methods: list[str], targets: list[str], seeds: list[int], profile: str,
