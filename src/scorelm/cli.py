@@ -487,9 +487,11 @@ def _print_plan(jobs, ctx, refit_changed: bool, reference: Optional[Path] = None
         changed = (f", {r.changed} of them ran another recipe ({'refitted' if r.refit else 'reused'})"
                    if r.changed else "")
         source = " (--times-from)" if r.timed_from == "reference" else ""
+        cpu = (f" (CPU {format_duration(r.median_cpu_s)}, left {format_duration(r.estimate_cpu_s)})"
+               if r.median_cpu_s is not None else "")
         say(f"  {r.experiment} {r.method}: {r.jobs} jobs, {r.done} done{changed}, {r.to_run} left "
             f"({r.resumable} resumable); median job {format_duration(r.median_job_s)}{source}, time left "
-            f"{format_duration(r.estimate_s)}")
+            f"{format_duration(r.estimate_s)}{cpu}")
     left, timed, untimed = plan_total(rows)
     more = f", and {untimed} jobs of methods with no timed record here" if untimed else ""
     say(f"{left} jobs to run: about {format_duration(timed)} at the median job times above{more}")

@@ -124,3 +124,18 @@ def test_times_from_needs_plan_and_a_run_folder(ci_tokens, tmp_path):
     missing = CliRunner().invoke(app, base + ["--plan"], env={"COLUMNS": "200"})
     assert isinstance(missing.exception, DataError) and "no jobs/ folder" in str(missing.exception)
     assert not (tmp_path / "run").exists()
+
+
+def test_the_cpu_median_counts_only_records_that_kept_all_their_cpu_seconds(ctx, tmp_path):
+    jobs = [Job("toy_centroid", t, 0, "ci") for t in ("vibration1", "vibration2", "blockage1", "blockage2")]
+    run_sweep(jobs[:3], ctx)
+    _set_recorded_seconds(ctx, jobs[0], 10.0, fit_cpu_seconds=4.0)                      # one sitting
+    _set_recorded_seconds(ctx, jobs[1], 30.0, fit_cpu_seconds=2.0, fit_resumed_from_epoch=3,
+                          fit_cpu_seconds_total=8.0)                                    # resumed, all kept
+    _set_recorded_seconds(ctx, jobs[2], 20.0, fit_cpu_seconds=1.0, fit_resumed_from_epoch=3)   # part only: left out
+    (row,) = plan_sweep(jobs, ctx)
+    assert (row.median_job_s, row.median_cpu_s, row.estimate_s, row.estimate_cpu_s) == (20.0, 6.0, 20.0, 6.0)
+    assert job_seconds({"fit_seconds": 5.0, "score_seconds": 1.0}, cpu=True) is None   # a record from before
+    fresh = SweepContext(ctx.token_dir, tmp_path / "fresh", horizons=(1, 10))
+    (ref,) = plan_sweep(jobs, fresh, reference=ctx.out_dir)                            # the reference's, too
+    assert (ref.timed_from, ref.median_cpu_s, ref.estimate_cpu_s) == ("reference", 6.0, 24.0)

@@ -11,7 +11,9 @@ of the same group's done records in this run folder, times the jobs left. A grou
 record there takes the median of the same group's records in a ``reference`` run or archive when one
 is given (say ``results/paper_regen`` for a new run folder), else has none. The records' times are
 wall times of the machine and sitting that ran them, so the estimate holds for the same machine
-under the same load; a job that resumes a saved fit takes less than its group's median.
+under the same load; a job that resumes a saved fit takes less than its group's median. Beside it,
+the median CPU time of the records that kept all of theirs (``record_fit_cpu_seconds`` plus the
+scoring): what a job takes on a core of its own, whatever else shared the machine when it ran.
 """
 from __future__ import annotations
 
@@ -23,7 +25,8 @@ import numpy as np
 
 from ..errors import DataError
 from ..methods import registry
-from .sweep import Job, SweepContext, changed_recipes, collect, done_record, frames_identity, record_fit_seconds
+from .sweep import (Job, SweepContext, changed_recipes, collect, done_record, frames_identity, record_fit_cpu_seconds,
+                    record_fit_seconds)
 
 
 @dataclass(frozen=True)
@@ -41,6 +44,7 @@ class PlanRow:
     median_job_s: float | None     # of the group's timed done records (seconds); None: none timed
     reads_raw_iq: bool
     timed_from: str = "run"        # whose records gave ``median_job_s``: "run", "reference" or "" (none)
+    median_cpu_s: float | None = None   # CPU time of the same records where all of it was kept; None: none
 
     @property
     def to_run(self) -> int:
@@ -53,19 +57,27 @@ class PlanRow:
             return 0.0
         return None if self.median_job_s is None else self.median_job_s * self.to_run
 
+    @property
+    def estimate_cpu_s(self) -> float | None:
+        """CPU seconds left at the group's median CPU job time; 0 with nothing to run, None when unknown."""
+        if self.to_run == 0:
+            return 0.0
+        return None if self.median_cpu_s is None else self.median_cpu_s * self.to_run
 
-def job_seconds(record: dict) -> float | None:
+
+def job_seconds(record: dict, cpu: bool = False) -> float | None:
     """A done record's fit (all sittings) plus scoring time (s); None for a record without them
-    (a skipped label budget)."""
-    fit = record_fit_seconds(record)
+    (a skipped label budget). ``cpu``: the fit's CPU time instead (None where not all of it was kept);
+    the scoring is timed in wall seconds only and added as it is."""
+    fit = record_fit_cpu_seconds(record) if cpu else record_fit_seconds(record)
     return None if fit is None else fit + float(record.get("score_seconds", 0.0))
 
 
-def group_times(records: Iterable[dict]) -> dict[tuple[str, str, str], list[float]]:
+def group_times(records: Iterable[dict], cpu: bool = False) -> dict[tuple[str, str, str], list[float]]:
     """Job times (s, :func:`job_seconds`) of done records, per (experiment, method label, profile)."""
     out: dict[tuple[str, str, str], list[float]] = {}
     for r in records:
-        t, job = job_seconds(r), r.get("job")
+        t, job = job_seconds(r, cpu), r.get("job")
         if t is not None and r.get("done") and isinstance(job, dict) and "method_label" in r:
             key = (job.get("experiment", "primary"), r["method_label"], job.get("profile", ""))
             out.setdefault(key, []).append(t)
@@ -86,7 +98,8 @@ def plan_sweep(jobs: Sequence[Job], ctx: SweepContext, refit_changed: bool = Fal
     ident = frames_identity(ctx) if jobs else None
     records = {j: done_record(j, ctx, ident) for j in jobs}
     changed = set(changed_recipes(records))
-    ref_times = group_times(collect(reference)) if reference is not None else {}
+    ref = collect(reference) if reference is not None else []
+    ref_times, ref_cpu = group_times(ref), group_times(ref, cpu=True)
     groups: dict[tuple[str, str, str], list[Job]] = {}
     for j in jobs:
         groups.setdefault((j.experiment, j.method_label, j.profile), []).append(j)
@@ -95,12 +108,14 @@ def plan_sweep(jobs: Sequence[Job], ctx: SweepContext, refit_changed: bool = Fal
         done = [records[j] for j in members if records[j] is not None]
         left = [j for j in members if records[j] is None or (refit_changed and j in changed)]
         times, source = [t for t in (job_seconds(r) for r in done) if t is not None], "run"
+        cpu = [t for t in (job_seconds(r, cpu=True) for r in done) if t is not None]
         if not times:
-            times, source = ref_times.get(key, []), "reference"
+            times, cpu, source = ref_times.get(key, []), ref_cpu.get(key, []), "reference"
         rows.append(PlanRow(*key, len(members), len(done), sum(1 for j in members if j in changed), refit_changed,
                             sum(1 for j in left if ctx.resume_path(j).is_file()),
                             float(np.median(times)) if times else None,
-                            registry.get(members[0].method).reads_raw_iq, source if times else ""))
+                            registry.get(members[0].method).reads_raw_iq, source if times else "",
+                            median_cpu_s=float(np.median(cpu)) if cpu else None))
     return rows
 
 
