@@ -372,3 +372,5 @@ def test_label_rows_keep_profiles_apart_and_take_the_all_window_point_from_the_s
     rows = {(r["method"], r["budget"]): r for r in label_rows(sweep.collect(ctx.out_dir))}
     assert set(rows) == {("toy_centroid", "2"), ("toy_centroid (ci)", "2"), ("toy_centroid (ci)", "all (primary)")}
     assert rows[("toy_centroid", "2")]["seeds"] == [0] and rows[("toy_centroid (ci)", "all (primary)")]["folds"] == 2
+    assert rows[("toy_centroid", "2")]["profile"] == "paper" and rows[("toy_centroid (ci)", "2")]["profile"] == "ci"
+    assert "| toy_centroid (ci) | ci | 2 |" in write_report(ctx.out_dir).read_text()     # the labels table says so

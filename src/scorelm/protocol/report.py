@@ -349,7 +349,8 @@ def label_rows(records: list[dict]) -> list[dict]:
             if per_seed:
                 means.append(float(np.mean(per_seed)))
         m, sd = summarise(means)
-        rows.append({"method": label, "budget": b, "recall_10": (m, sd), "resamples": len(means),
+        rows.append({"method": label, "profile": recipe[label][1], "budget": b, "recall_10": (m, sd),
+                     "resamples": len(means),
                      "seeds": sorted(seeds), "folds": len(folds), "skipped_folds": sorted(skipped)})
     order = {"1": 0, "2": 1, "5": 2, "10": 3, "20": 4, "all": 5, "all (primary)": 5}
     return sorted(rows, key=lambda r: (method_order(r["method"]), order.get(r["budget"], 9)))
@@ -535,9 +536,9 @@ def write_report(run_dir: Path, out: Path | None = None, extra_sections: list[st
             sections.append("")
     lab = label_rows(records)
     if lab:
-        sections.append(_write_table(out, "labels", ["Method", "windows/class", "10-frame recall", "resamples", "seeds",
-                                                      "folds", "skipped folds"],
-                                     [[r["method"], r["budget"], r["recall_10"], r["resamples"],
+        sections.append(_write_table(out, "labels", ["Method", "profile", "windows/class", "10-frame recall",
+                                                      "resamples", "seeds", "folds", "skipped folds"],
+                                     [[r["method"], r["profile"], r["budget"], r["recall_10"], r["resamples"],
                                        " ".join(map(str, r["seeds"])) or "-", r["folds"],
                                        " ".join(r["skipped_folds"]) or "-"] for r in lab],
                                      "Label efficiency: mean (SD across resample means)"))
