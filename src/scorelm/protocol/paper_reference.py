@@ -66,6 +66,11 @@ def ranking_comparison(means: dict[str, float], metric: str = "recall_10") -> di
     return {"rows": rows, "tau": tau, "agree": agree, "pairs": pairs, "flipped": flipped}
 
 
+def base_label(name: str) -> str:
+    """The method label of a report row's name (``report.row_label``: ``label`` or ``label (profile)``)."""
+    return name.split(" (")[0]
+
+
 def _preference(row: dict) -> tuple[bool, int]:
     """Which of one method's primary rows the comparison uses: the paper recipe first, then more seeds."""
     return (row.get("profile") == "paper", int(row["seeds"]))
@@ -79,7 +84,7 @@ def comparison_markdown(prim_rows: list[dict]) -> str:
     the profile used."""
     chosen: dict[str, dict] = {}
     for r in prim_rows:
-        name = r["method"].split(" (")[0]
+        name = base_label(r["method"])
         if "[" in name or not r.get("seeds") or "recall_10" not in r:
             continue
         if name not in chosen or _preference(r) > _preference(chosen[name]):

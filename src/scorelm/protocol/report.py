@@ -16,7 +16,7 @@ from ..atomic import atomic_path
 from ..recordings import FAULT_NAMES, FAULT_RECORDINGS, CLASS_NAMES
 from .metrics import (balanced_accuracy_4, capture_mean_recall, fault_confusion, macro_f1_4,
                       per_class_recall, summarise)
-from .paper_reference import PAPER_PRIMARY, comparison_markdown
+from .paper_reference import PAPER_PRIMARY, base_label, comparison_markdown
 from .recipes import flat_settings, json_value
 from .sweep import collect, horizon_decisions, record_fit_cpu_seconds, record_fit_seconds
 
@@ -59,11 +59,6 @@ def row_label(label: str, profile: str, profiles: set[str]) -> str:
     """A report row's name: the method label, and its profile in parentheses when the label ran at
     several ``profiles`` (the paper recipe keeps the bare label): a row averages one recipe."""
     return label if len(profiles) <= 1 or profile == "paper" else f"{label} ({profile})"
-
-
-def base_label(name: str) -> str:
-    """The method label of a report row's name (:func:`row_label`)."""
-    return name.split(" (")[0]
 
 
 def profile_rows(records: list[dict], key) -> dict[str, list[dict]]:
