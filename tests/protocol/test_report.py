@@ -23,6 +23,16 @@ def test_each_score_variant_row_says_what_it_is_and_other_rows_get_no_note():
     assert notes[-1].startswith("- `score[variant=gru]`: beyond the paper")
 
 
+def test_the_centroid_baseline_row_is_named_a_sanity_floor_after_the_variants():
+    from scorelm.methods.registry import available
+    from scorelm.protocol.report import METHOD_NOTES, PAPER_ORDER, variant_notes
+
+    assert set(METHOD_NOTES) == set(available()) - set(PAPER_ORDER)
+    notes = variant_notes(["centroid", "score", "score[variant=gru]", "centroid (quick)"])
+    assert notes[0].startswith("- `score[variant=gru]`")
+    assert notes[1].startswith("- `centroid`: beyond the paper: a sanity floor") and len(notes) == 2
+
+
 def test_a_reduced_profile_lists_each_setting_that_differs_from_the_paper_recipe():
     devs = recipe_deviations([_record("rdcnn", "rdcnn", "quick"), _record("rdcnn", "rdcnn", "quick")])
     assert list(devs) == ["rdcnn (quick)"]

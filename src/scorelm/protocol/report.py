@@ -164,15 +164,25 @@ VARIANT_NOTES = {
 }
 
 
+# registered methods that are not among the paper's nine, by name
+METHOD_NOTES = {
+    "centroid": "beyond the paper: a sanity floor, the nearest source class centre of the window's mean "
+                "standardised raw token (no learned encoder; deterministic, so every seed gives the same decisions)",
+}
+
+
 def variant_notes(labels: list[str]) -> list[str]:
-    """One Markdown line per SCORE variant among ``labels`` (``score[variant=...]``), saying what it is."""
-    out = []
+    """One Markdown line per row among ``labels`` that is not one of the paper's nine methods, saying what
+    it is: each SCORE variant (``score[variant=...]``), then each extra baseline of ``METHOD_NOTES``."""
+    out, extra = [], []
     for label in dict.fromkeys(map(base_label, labels)):
         if label.startswith("score[") and "variant=" in label:
             v = label.split("variant=")[1].split(",")[0].rstrip("]")
             if v in VARIANT_NOTES:
                 out.append(f"- `{label}`: {VARIANT_NOTES[v]}.")
-    return out
+        elif label in METHOD_NOTES:
+            extra.append(f"- `{label}`: {METHOD_NOTES[label]}.")
+    return out + extra
 
 
 def paired_variant_rows(records: list[dict], horizon: str = "10", base: str = "score") -> list[dict]:
@@ -486,7 +496,7 @@ def write_report(run_dir: Path, out: Path | None = None, extra_sections: list[st
                                      "Primary: capture-mean recall (%) and pooled 10-frame BA / macro-F1, mean (population SD)"))
         notes = variant_notes([r["method"] for r in prim])
         if notes:
-            sections += ["SCORE variants:", *notes, ""]
+            sections += ["Rows beyond the paper's nine methods:", *notes, ""]
         paired = paired_variant_rows(records)
         if paired:
             sections.append(_write_table(
