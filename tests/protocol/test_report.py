@@ -23,11 +23,12 @@ def test_each_score_variant_row_says_what_it_is_and_other_rows_get_no_note():
     assert notes[-1].startswith("- `score[variant=gru]`: beyond the paper")
 
 
-def test_the_centroid_baseline_row_is_named_a_sanity_floor_after_the_variants():
-    from scorelm.methods.registry import available
+def test_every_registered_method_beyond_the_papers_nine_has_a_note_and_the_centroid_is_a_sanity_floor():
+    from scorelm.methods.registry import available, get
     from scorelm.protocol.report import METHOD_NOTES, PAPER_ORDER, variant_notes
 
-    assert set(METHOD_NOTES) == set(available()) - set(PAPER_ORDER)
+    ours = {n for n in available() if get(n).__module__.startswith("scorelm.")}    # tests register toy methods
+    assert set(METHOD_NOTES) == ours - set(PAPER_ORDER)
     notes = variant_notes(["centroid", "score", "score[variant=gru]", "centroid (quick)"])
     assert notes[0].startswith("- `score[variant=gru]`")
     assert notes[1].startswith("- `centroid`: beyond the paper: a sanity floor") and len(notes) == 2

@@ -13,7 +13,7 @@ from .base import Method
 _REGISTRY: dict[str, type[Method]] = {}
 
 # Modules imported on first lookup so that registering never needs a manual import.
-_MODULES = ("scorelm.methods.score.method", "scorelm.methods.centroid",
+_MODULES = ("scorelm.methods.score.method", "scorelm.methods.centroid", "scorelm.methods.raw_readout",
             "scorelm.methods.rdcnn", "scorelm.methods.coral", "scorelm.methods.mixstyle",
             "scorelm.methods.darm", "scorelm.methods.dddg", "scorelm.methods.bdc",
             "scorelm.methods.dwcn", "scorelm.methods.radrnet")

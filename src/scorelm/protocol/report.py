@@ -168,6 +168,8 @@ VARIANT_NOTES = {
 METHOD_NOTES = {
     "centroid": "beyond the paper: a sanity floor, the nearest source class centre of the window's mean "
                 "standardised raw token (no learned encoder; deterministic, so every seed gives the same decisions)",
+    "raw_readout": "beyond the paper: SCORE's directional readout on the raw standardised tokens (its t-SNE "
+                   "\"before\" view), no encoder; what the encoder adds over the readout rule (deterministic)",
 }
 
 

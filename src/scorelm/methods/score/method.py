@@ -356,9 +356,7 @@ class ScoreMethod(Method):
     def pooled_inputs(self, frames: FrameSet) -> np.ndarray:
         """(F, W) the frames before encoding: standardised tokens, masked mean over valid peaks."""
         self._check_fitted()
-        x = self.standardiser.transform(frames.tokens)
-        m = frames.mask.astype(np.float32)[..., None]
-        return (x * m).sum(axis=1) / np.maximum(m.sum(axis=1), 1.0)
+        return self.standardiser.pooled(frames.tokens, frames.mask)
 
     def token_layout(self, frames: FrameSet) -> TokenLayout:
         """The token layout of ``frames`` as this method reads it (an explicit ``layout`` override, the

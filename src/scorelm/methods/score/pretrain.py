@@ -92,6 +92,13 @@ class Standardiser:
             raise DataError("tokens", f"last axis must be the token width {self.width}; got {tokens.shape[-1]}")
         return ((np.asarray(tokens, np.float32) - self.mean) / self.scale).astype(np.float32)
 
+    def pooled(self, tokens: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """tokens (F, P, W), mask (F, P) -> (F, W): standardised tokens, masked mean over each frame's
+        valid peaks (0 for a frame with none); SCORE's inputs before encoding."""
+        x = self.transform(tokens)
+        m = np.asarray(mask).astype(np.float32)[..., None]
+        return (x * m).sum(axis=1) / np.maximum(m.sum(axis=1), 1.0)
+
 
 # ----------------------------------------------------------------------------------------
 # Configuration

@@ -1,0 +1,101 @@
+"""The encoder-free control: SCORE's directional readout on the raw standardised tokens."""
+import dataclasses
+
+import numpy as np
+import pytest
+
+from scorelm.errors import DataError
+from scorelm.methods import registry
+from scorelm.methods.base import FitData
+from scorelm.methods.score.pretrain import Standardiser
+
+from .methods_synth import make_fitdata, make_frameset
+
+WIDTH, PEAKS = 6, 3
+
+
+def _token_frames(seed: int = 0, shift: float = 3.0):
+    """Tiny frames whose tokens move along coordinate ``fault`` for fault recordings; the third peak is
+    padding (masked, holding a large value that must not count)."""
+    fs = make_frameset(n_frames=12, seed=seed)
+    rng = np.random.default_rng(seed)
+    tokens = rng.normal(0.0, 1.0, size=(len(fs), PEAKS, WIDTH)).astype(np.float32) * [1, 2, 3, 1, 1, 0.5]
+    for f, fault in enumerate(fs.labels):
+        if fault:
+            tokens[f, :, fault] += shift
+    mask = np.ones((len(fs), PEAKS), bool)
+    mask[:, 2] = False
+    tokens[:, 2] = 1e3
+    return dataclasses.replace(fs, tokens=tokens.astype(np.float32), mask=mask,
+                               peaks=np.zeros((len(fs), PEAKS, 2), np.int16))
+
+
+def _by_hand(data: FitData, frames, windows):
+    """The readout spelled out: standardise, pool valid peaks, window means, healthy-relative cosines."""
+    valid = data.frames.tokens[data.frames.mask].astype(np.float64)
+    std = valid.std(axis=0)
+    mean, scale = valid.mean(axis=0), np.where(std > 1e-6, std, 1.0)
+
+    def windows_z(fs, wins):
+        x = (fs.tokens.astype(np.float64) - mean) / scale
+        pooled = np.array([x[f][fs.mask[f]].mean(axis=0) for f in range(len(fs))])
+        return np.array([pooled[w].mean(axis=0) for w in wins])
+
+    z, labels = windows_z(data.frames, data.windows), data.window_labels
+    mu0 = z[labels == 0].mean(axis=0)
+    d = np.array([z[labels == c].mean(axis=0) - mu0 for c in (1, 2, 3, 4)])
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    v = windows_z(frames, windows) - mu0
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    return v @ d.T
+
+
+def test_scores_are_the_healthy_relative_cosines_of_pooled_standardised_tokens():
+    frames = _token_frames()
+    source = frames.subset(np.flatnonzero(frames.recording != "vibration2"))
+    target = frames.subset(np.flatnonzero(frames.recording == "vibration2"))
+    data = make_fitdata(source)
+    m = registry.create("raw_readout", profile="ci").fit(data, seed=0)
+    wins = make_fitdata(target).windows
+    got = m.scores(target, wins)
+    assert got.shape == (len(wins), 4) and m.classes == (1, 2, 3, 4)
+    np.testing.assert_allclose(got, _by_hand(data, target, wins), rtol=1e-5, atol=1e-6)
+    assert np.all(m.predict(target, wins) == 1)          # the held-out vibration capture points to vibration
+
+
+def test_pooled_inputs_ignore_padded_peaks_and_a_frame_without_peaks_pools_to_zero():
+    frames = _token_frames()
+    st = Standardiser.fit(frames.tokens, frames.mask)
+    mask = frames.mask.copy()
+    mask[0] = False
+    pooled = st.pooled(frames.tokens, mask)
+    x = st.transform(frames.tokens)
+    np.testing.assert_allclose(pooled[1], x[1, :2].mean(axis=0), rtol=1e-6)
+    assert np.all(pooled[0] == 0)
+
+
+def test_the_fit_is_the_same_at_every_seed_and_counts_five_rows_of_coefficients():
+    frames = _token_frames()
+    data = make_fitdata(frames)
+    a = registry.create("raw_readout").fit(data, seed=0)
+    b = registry.create("raw_readout").fit(data, seed=7)
+    np.testing.assert_array_equal(a.scores(frames, data.windows), b.scores(frames, data.windows))
+    assert a.n_inference_params() == 5 * WIDTH
+
+
+def test_scoring_before_fitting_and_a_source_without_healthy_windows_are_refused():
+    frames = _token_frames()
+    m = registry.create("raw_readout")
+    with pytest.raises(RuntimeError, match="call fit"):
+        m.scores(frames, make_fitdata(frames).windows)
+    no_healthy = frames.subset(np.flatnonzero(frames.labels != 0))
+    with pytest.raises(DataError, match="none for classes \\[0\\]"):
+        m.fit(make_fitdata(no_healthy), seed=0)
+
+
+def test_tokens_of_another_width_are_refused_by_name():
+    frames = _token_frames()
+    m = registry.create("raw_readout").fit(make_fitdata(frames), seed=0)
+    narrow = dataclasses.replace(frames, tokens=frames.tokens[..., :4])
+    with pytest.raises(DataError, match="token width 6; got 4"):
+        m.scores(narrow, make_fitdata(narrow).windows)
