@@ -1,4 +1,4 @@
-"""The one method registry: the nine compared methods (and the centroid baseline) by name."""
+"""The one method registry: the nine compared methods (and the centroid and raw-readout controls) by name."""
 import pytest
 
 from scorelm.methods import registry
