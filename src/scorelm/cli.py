@@ -357,7 +357,8 @@ MIXER_ABLATIONS = ("non_selective", "gru")     # beyond the paper: the temporal 
 def _jobs(methods: list[str], experiments: list[str], seeds: list[int], profile: str, targets: list[str],
           budgets: tuple | None = None, resamples: int | None = None, variants: tuple = ABLATIONS):
     """Jobs of the experiments; ``budgets`` / ``resamples`` restrict the label-budget grid (default: the
-    paper's 1/2/5/10/20/all windows per class, five resamples), ``variants`` the ablations (default: all three)."""
+    paper's 1/2/5/10/20/all windows per class, five resamples), ``variants`` the ablations (default: all three) of
+    SCORE and of the raw readout (which reads the same input sets, without an encoder; no mixer swaps)."""
     from .protocol.budgets import BUDGETS, N_RESAMPLES
     from .protocol.sweep import Job, primary_jobs
 
@@ -370,9 +371,11 @@ def _jobs(methods: list[str], experiments: list[str], seeds: list[int], profile:
                 for r in range((N_RESAMPLES if resamples is None else resamples) if b is not None else 1):
                     jobs += [Job(m, t, s, profile, budget=b, resample=r, experiment="labels")
                              for t in targets for s in seeds]
-    if "ablations" in experiments and "score" in methods:
-        for variant in variants:
-            jobs += [Job("score", t, s, profile, overrides=(("variant", variant),)) for t in targets for s in seeds]
+    if "ablations" in experiments:
+        for m in methods:
+            # SCORE takes every variant; the encoder-free raw readout the paper's three input sets only
+            ran = variants if m == "score" else [v for v in variants if v in ABLATIONS] if m == "raw_readout" else []
+            jobs += [Job(m, t, s, profile, overrides=(("variant", v),)) for v in ran for t in targets for s in seeds]
     return jobs
 
 
@@ -393,7 +396,8 @@ def evaluate(methods: str = typer.Option("score", help="comma-separated register
              resamples: int = typer.Option(5, help="label-budget resamples (of the five stored selections)"),
              variants: str = typer.Option(",".join(ABLATIONS), help="SCORE variants of the ablations experiment: the paper's "
                                           f"{', '.join(ABLATIONS)} (default), and the alternative temporal mixers "
-                                          f"{', '.join(MIXER_ABLATIONS)}"),
+                                          f"{', '.join(MIXER_ABLATIONS)}; with --methods raw_readout, the "
+                                          "paper's three input sets without an encoder"),
              refit_changed: bool = typer.Option(False, "--refit-changed", help="fit again the jobs whose done "
                                                 "record ran another recipe than the current one (by default "
                                                 "they are reused, and named)"),

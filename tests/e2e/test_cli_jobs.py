@@ -140,3 +140,10 @@ def test_fold_names_are_taken_in_any_spelling_the_label_table_knows():
 
     assert _fold_targets("all") is None
     assert _fold_targets("yaw1, degrade1,blockage2") == ["misalignment1", "degradation2", "blockage2"]
+
+
+def test_the_raw_readout_takes_the_papers_input_set_ablations_and_no_mixer_swap():
+    jobs = _jobs(["score", "raw_readout"], ["ablations"], [0], "ci", TARGETS, variants=("gru", "physical_only"))
+    got = [(j.method, dict(j.overrides)["variant"]) for j in jobs]
+    assert got == [("score", "gru")] * 2 + [("score", "physical_only")] * 2 + [("raw_readout", "physical_only")] * 2
+    assert jobs[-1].method_label == "raw_readout[variant=physical_only]"

@@ -8,21 +8,25 @@ from scorelm.errors import DataError
 from scorelm.methods import registry
 from scorelm.methods.base import FitData
 from scorelm.methods.score.pretrain import Standardiser
+from scorelm.radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE, TokenLayout
 
 from .methods_synth import make_fitdata, make_frameset
 
-WIDTH, PEAKS = 6, 3
+LAYOUT = TokenLayout.for_radar(DEFAULT_PROFILE, DEFAULT_GEOMETRY)
+WIDTH, PEAKS = LAYOUT.token_width, 3          # 566: 512 loop coordinates, then 54 descriptors
+T = LAYOUT.temporal_width
 
 
-def _token_frames(seed: int = 0, shift: float = 3.0):
-    """Tiny frames whose tokens move along coordinate ``fault`` for fault recordings; the third peak is
-    padding (masked, holding a large value that must not count)."""
+def _token_frames(seed: int = 0, shift: float = 40.0, where: int = 0):
+    """Small frames of full-width tokens that move along coordinate ``where + fault`` for fault
+    recordings; the third peak is padding (masked, holding a large value that must not count)."""
     fs = make_frameset(n_frames=12, seed=seed)
     rng = np.random.default_rng(seed)
-    tokens = rng.normal(0.0, 1.0, size=(len(fs), PEAKS, WIDTH)).astype(np.float32) * [1, 2, 3, 1, 1, 0.5]
+    tokens = rng.normal(0.0, 1.0, size=(len(fs), PEAKS, WIDTH)).astype(np.float32)
+    tokens *= rng.uniform(0.5, 3.0, size=WIDTH).astype(np.float32)
     for f, fault in enumerate(fs.labels):
         if fault:
-            tokens[f, :, fault] += shift
+            tokens[f, :, where + fault] += shift
     mask = np.ones((len(fs), PEAKS), bool)
     mask[:, 2] = False
     tokens[:, 2] = 1e3
@@ -30,7 +34,7 @@ def _token_frames(seed: int = 0, shift: float = 3.0):
                                peaks=np.zeros((len(fs), PEAKS, 2), np.int16))
 
 
-def _by_hand(data: FitData, frames, windows):
+def _by_hand(data: FitData, frames, windows, columns=slice(None)):
     """The readout spelled out: standardise, pool valid peaks, window means, healthy-relative cosines."""
     valid = data.frames.tokens[data.frames.mask].astype(np.float64)
     std = valid.std(axis=0)
@@ -39,7 +43,7 @@ def _by_hand(data: FitData, frames, windows):
     def windows_z(fs, wins):
         x = (fs.tokens.astype(np.float64) - mean) / scale
         pooled = np.array([x[f][fs.mask[f]].mean(axis=0) for f in range(len(fs))])
-        return np.array([pooled[w].mean(axis=0) for w in wins])
+        return np.array([pooled[w].mean(axis=0) for w in wins])[:, columns]
 
     z, labels = windows_z(data.frames, data.windows), data.window_labels
     mu0 = z[labels == 0].mean(axis=0)
@@ -61,6 +65,27 @@ def test_scores_are_the_healthy_relative_cosines_of_pooled_standardised_tokens()
     assert got.shape == (len(wins), 4) and m.classes == (1, 2, 3, 4)
     np.testing.assert_allclose(got, _by_hand(data, target, wins), rtol=1e-5, atol=1e-6)
     assert np.all(m.predict(target, wins) == 1)          # the held-out vibration capture points to vibration
+
+
+@pytest.mark.parametrize("variant, columns", [("physical_only", slice(T, WIDTH)), ("temporal_only", slice(0, T)),
+                                              ("no_legacy", slice(0, WIDTH - LAYOUT.n_legacy))])
+def test_a_variant_reads_the_input_coordinates_of_scores_ablation_of_that_name(variant, columns):
+    frames = _token_frames(where=T)                      # the faults move descriptor coordinates 1-4
+    data = make_fitdata(frames)
+    m = registry.create("raw_readout", variant=variant).fit(data, seed=0)
+    np.testing.assert_allclose(m.scores(frames, data.windows), _by_hand(data, frames, data.windows, columns),
+                               rtol=1e-5, atol=1e-6)
+    assert m.n_inference_params() == 5 * len(range(WIDTH)[columns])
+    assert m.config_dict()["variant"] == variant
+
+
+def test_an_unknown_variant_and_tokens_that_fit_no_layout_are_refused():
+    with pytest.raises(ValueError, match="variant must be one of.*'gru'"):
+        registry.create("raw_readout", variant="gru")
+    frames = _token_frames()
+    narrow = dataclasses.replace(frames, tokens=frames.tokens[..., :100])
+    with pytest.raises(DataError, match="token width 100 does not match the layout's 566"):
+        registry.create("raw_readout").fit(make_fitdata(narrow), seed=0)
 
 
 def test_pooled_inputs_ignore_padded_peaks_and_a_frame_without_peaks_pools_to_zero():
@@ -97,5 +122,5 @@ def test_tokens_of_another_width_are_refused_by_name():
     frames = _token_frames()
     m = registry.create("raw_readout").fit(make_fitdata(frames), seed=0)
     narrow = dataclasses.replace(frames, tokens=frames.tokens[..., :4])
-    with pytest.raises(DataError, match="token width 6; got 4"):
+    with pytest.raises(DataError, match="token width 566; got 4"):
         m.scores(narrow, make_fitdata(narrow).windows)

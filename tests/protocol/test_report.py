@@ -29,9 +29,12 @@ def test_every_registered_method_beyond_the_papers_nine_has_a_note_and_the_centr
 
     ours = {n for n in available() if get(n).__module__.startswith("scorelm.")}    # tests register toy methods
     assert set(METHOD_NOTES) == ours - set(PAPER_ORDER)
-    notes = variant_notes(["centroid", "score", "score[variant=gru]", "centroid (quick)"])
+    notes = variant_notes(["centroid", "score", "score[variant=gru]", "centroid (quick)",
+                           "raw_readout[variant=physical_only]"])
     assert notes[0].startswith("- `score[variant=gru]`")
-    assert notes[1].startswith("- `centroid`: beyond the paper: a sanity floor") and len(notes) == 2
+    assert notes[1].startswith("- `centroid`: beyond the paper: a sanity floor")
+    assert notes[2] == ("- `raw_readout[variant=physical_only]`: beyond the paper: the raw readout on the input "
+                        "coordinates of SCORE's `physical_only` ablation, no encoder.") and len(notes) == 3
 
 
 def test_a_reduced_profile_lists_each_setting_that_differs_from_the_paper_recipe():
@@ -260,6 +263,22 @@ def test_a_variant_is_paired_with_full_score_only_on_the_folds_and_seeds_both_ra
     assert (row["wins"], row["ties"], row["losses"]) == (1, 1, 1)
     assert row["variant"] == 125 / 3 and row["full"] == 50.0
     assert row["difference"][0] == (-50 + 0 + 25) / 3
+
+
+def test_a_raw_readout_variant_is_paired_with_the_full_raw_readout_not_with_score():
+    from scorelm.protocol.report import paired_variant_rows
+
+    def raw(label, pred):
+        r = _variant_rec(label, 0, "vibration1", pred)
+        r["job"]["method"] = "raw_readout"
+        return r
+
+    records = [_variant_rec("score", 0, "vibration1", [1, 1, 1, 1]), raw("raw_readout", [1, 1, 2, 2]),
+               raw("raw_readout[variant=physical_only]", [1, 1, 1, 2])]
+    assert paired_variant_rows(records) == []
+    (row,) = paired_variant_rows(records, base="raw_readout")
+    assert (row["method"], row["variant"], row["full"], row["wins"]) == ("raw_readout[variant=physical_only]", 75.0,
+                                                                        50.0, 1)
 
 
 def test_over_complete_seeds_the_paired_difference_equals_the_difference_of_the_primary_rows():

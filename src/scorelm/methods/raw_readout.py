@@ -13,6 +13,12 @@ fault directions from the labelled source windows, four cosines per window, no H
 fitted coefficients are the centre and the directions, 5 x W (2,830 at the default W = 566); the
 standardiser's statistics are excluded, as the paper's size count excludes scaler statistics. There
 is nothing to train, so every seed gives the same decisions.
+
+``variant`` (an override, as for SCORE; ``evaluate --experiments ablations`` sets it) restricts the
+readout to the input coordinates of one of SCORE's paper ablations: ``physical_only`` the 54
+descriptor coordinates, ``temporal_only`` the 512 loop coordinates, ``no_legacy`` all but the three
+legacy-geometry coordinates (``EncoderConfig.input_index``). Standardisation is per coordinate, so this
+is the full readout's pooled inputs restricted to those columns; 5 x k coefficients.
 """
 from __future__ import annotations
 
@@ -20,10 +26,12 @@ from typing import Optional
 
 import numpy as np
 
+from ..errors import DataError
 from ..frameset import FrameSet
 from .base import FitData, Method
 from .registry import register
-from .score.method import ScoreConfig
+from .score.encoder import PAPER_VARIANTS, EncoderConfig
+from .score.method import ScoreConfig, _layout_from
 from .score.pretrain import Standardiser
 from .score.readout import FAULT_CLASSES, DirectionalReadout, window_means
 
@@ -31,23 +39,37 @@ from .score.readout import FAULT_CLASSES, DirectionalReadout, window_means
 class RawReadoutMethod(Method):
     classes = FAULT_CLASSES
 
-    def __init__(self, profile: str = "quick", **overrides):
-        super().__init__(profile, **overrides)
+    def __init__(self, profile: str = "quick", variant: str = "full", **overrides):
+        if variant not in PAPER_VARIANTS:
+            raise ValueError(f"raw_readout: variant must be one of {PAPER_VARIANTS} (the input sets of SCORE's "
+                             f"paper ablations); got {variant!r}")
+        super().__init__(profile, **({"variant": variant} if variant != "full" else {}), **overrides)
+        self.variant = variant
         self.standardiser: Optional[Standardiser] = None
+        self.columns: Optional[np.ndarray] = None
         self.readout: Optional[DirectionalReadout] = None
+
+    def _window_inputs(self, frames: FrameSet, windows: list[np.ndarray]) -> np.ndarray:
+        """(n_windows, k) window means of the pooled standardised tokens, the variant's columns."""
+        return window_means(self.standardiser.pooled(frames.tokens, frames.mask)[:, self.columns], windows)
 
     def fit(self, data: FitData, seed: int) -> "RawReadoutMethod":
         frames = data.frames
         self.standardiser = Standardiser.fit(frames.tokens, frames.mask, ScoreConfig().std_floor)   # SCORE's floor
-        z = window_means(self.standardiser.pooled(frames.tokens, frames.mask), data.windows)
-        self.readout = DirectionalReadout.fit(z, np.asarray(data.window_labels), classes=self.classes)
+        layout = _layout_from(frames, None)
+        if layout.token_width != frames.tokens.shape[2]:
+            raise DataError("frames.tokens", f"token width {frames.tokens.shape[2]} does not match the layout's "
+                                             f"{layout.token_width} (loops x devices + descriptors)")
+        self.columns = EncoderConfig.from_layout(layout, variant=self.variant).input_index().numpy()
+        self.readout = DirectionalReadout.fit(self._window_inputs(frames, data.windows),
+                                              np.asarray(data.window_labels), classes=self.classes)
         return self
 
     def scores(self, frames: FrameSet, windows: list[np.ndarray]) -> np.ndarray:
         """(n_windows, 4) cosines r_{w,c} in ``classes`` order."""
         if self.standardiser is None or self.readout is None:
             raise RuntimeError("RawReadoutMethod: call fit() before scoring")
-        return self.readout.scores(window_means(self.standardiser.pooled(frames.tokens, frames.mask), windows))
+        return self.readout.scores(self._window_inputs(frames, windows))
 
     def n_inference_params(self) -> int:
         if self.readout is None:

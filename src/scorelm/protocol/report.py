@@ -178,10 +178,13 @@ def variant_notes(labels: list[str]) -> list[str]:
     it is: each SCORE variant (``score[variant=...]``), then each extra baseline of ``METHOD_NOTES``."""
     out, extra = [], []
     for label in dict.fromkeys(map(base_label, labels)):
-        if label.startswith("score[") and "variant=" in label:
-            v = label.split("variant=")[1].split(",")[0].rstrip("]")
-            if v in VARIANT_NOTES:
-                out.append(f"- `{label}`: {VARIANT_NOTES[v]}.")
+        name = label.split("[")[0]
+        v = label.split("variant=")[1].split(",")[0].rstrip("]") if "variant=" in label else None
+        if name == "score" and v in VARIANT_NOTES:
+            out.append(f"- `{label}`: {VARIANT_NOTES[v]}.")
+        elif name == "raw_readout" and v in VARIANT_NOTES:
+            extra.append(f"- `{label}`: beyond the paper: the raw readout on the input coordinates of SCORE's "
+                         f"`{v}` ablation, no encoder.")
         elif label in METHOD_NOTES:
             extra.append(f"- `{label}`: {METHOD_NOTES[label]}.")
     return out + extra
@@ -499,7 +502,7 @@ def write_report(run_dir: Path, out: Path | None = None, extra_sections: list[st
         notes = variant_notes([r["method"] for r in prim])
         if notes:
             sections += ["Rows beyond the paper's nine methods:", *notes, ""]
-        paired = paired_variant_rows(records)
+        paired = paired_variant_rows(records) + paired_variant_rows(records, base="raw_readout")
         if paired:
             sections.append(_write_table(
                 out, "variants_paired", ["Variant", "profile", "pairs", "seeds", "folds", "variant recall",
@@ -509,7 +512,8 @@ def write_report(run_dir: Path, out: Path | None = None, extra_sections: list[st
                  for r in paired],
                 "SCORE variants against full SCORE, paired by held-out capture and seed (10-frame recall, %)"))
             sections.append("Each pair is one fold at one seed that both ran (incomplete seeds included); the "
-                            "difference is variant minus full, mean (population SD) over pairs. Folds of one seed "
+                            "difference is variant minus full (a raw-readout variant against the full raw readout), "
+                            "mean (population SD) over pairs. Folds of one seed "
                             "share most source data, so the pairs are descriptive, not independent trials.\n")
         partial = [f"{r['method']} (seeds {', '.join(map(str, r['incomplete_seeds']))})" for r in prim if r["incomplete_seeds"]]
         if partial:
