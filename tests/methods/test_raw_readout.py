@@ -76,6 +76,7 @@ def test_a_variant_reads_the_input_coordinates_of_scores_ablation_of_that_name(v
     np.testing.assert_allclose(m.scores(frames, data.windows), _by_hand(data, frames, data.windows, columns),
                                rtol=1e-5, atol=1e-6)
     assert m.n_inference_params() == 5 * len(range(WIDTH)[columns])
+    assert registry.create("raw_readout", variant=variant).n_inference_params() == m.n_inference_params()   # unfitted
     assert m.config_dict()["variant"] == variant
 
 

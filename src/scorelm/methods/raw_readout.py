@@ -28,6 +28,7 @@ import numpy as np
 
 from ..errors import DataError
 from ..frameset import FrameSet
+from ..radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE, TokenLayout
 from .base import FitData, Method
 from .registry import register
 from .score.encoder import PAPER_VARIANTS, EncoderConfig
@@ -72,6 +73,9 @@ class RawReadoutMethod(Method):
         return self.readout.scores(self._window_inputs(frames, windows))
 
     def n_inference_params(self) -> int:
+        """The healthy centre and the four directions, 5 x k; before fitting, k of the MMWCAS layout."""
         if self.readout is None:
-            raise RuntimeError("RawReadoutMethod: call fit() before counting coefficients")
+            layout = TokenLayout.for_radar(DEFAULT_PROFILE, DEFAULT_GEOMETRY)
+            k = len(EncoderConfig.from_layout(layout, variant=self.variant).input_index())
+            return (1 + len(self.classes)) * k
         return self.readout.n_coefficients
