@@ -3,8 +3,8 @@
 What SCORE's encoder adds over its readout rule. The inputs are exactly those of SCORE's t-SNE
 "before" view (``Standardiser.pooled``, ``ScoreMethod.pooled_inputs``):
 
-    x   = (tokens - mean) / scale          Standardiser fitted on the valid tokens of all source frames,
-                                           as SCORE fits it     (F, P, W)
+    x   = (tokens - mean) / scale          Standardiser fitted on the valid tokens of all
+                                           source frames, as SCORE fits it    (F, P, W)
     p_f = masked mean of x over the frame's valid peaks                       (F, W)
     z_w = mean of p_f over the window's frames                                (n_windows, W)
 
@@ -32,9 +32,10 @@ from ..radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE, TokenLayout
 from .base import FitData, Method
 from .registry import register
 from .score.encoder import PAPER_VARIANTS, EncoderConfig
-from .score.method import ScoreConfig, _layout_from
+from .score.method import ScoreConfig, layout_of
 from .score.pretrain import Standardiser
 from .score.readout import FAULT_CLASSES, DirectionalReadout, window_means
+
 
 @register("raw_readout")
 class RawReadoutMethod(Method):
@@ -57,7 +58,7 @@ class RawReadoutMethod(Method):
     def fit(self, data: FitData, seed: int) -> "RawReadoutMethod":
         frames = data.frames
         self.standardiser = Standardiser.fit(frames.tokens, frames.mask, ScoreConfig().std_floor)   # SCORE's floor
-        layout = _layout_from(frames, None)
+        layout = layout_of(frames, None)
         if layout.token_width != frames.tokens.shape[2]:
             raise DataError("frames.tokens", f"token width {frames.tokens.shape[2]} does not match the layout's "
                                              f"{layout.token_width} (loops x devices + descriptors)")

@@ -510,7 +510,8 @@ def write_report(run_dir: Path, out: Path | None = None, extra_sections: list[st
                 [[r["method"], r["profile"], r["pairs"], " ".join(map(str, r["seeds"])), r["folds"],
                   f"{r['variant']:.2f}", f"{r['full']:.2f}", r["difference"], f"{r['wins']} / {r['ties']} / {r['losses']}"]
                  for r in paired],
-                "SCORE variants against full SCORE, paired by held-out capture and seed (10-frame recall, %)"))
+                "Variants against their full model (SCORE, or the raw readout), paired by held-out capture and seed "
+                "(10-frame recall, %)"))
             sections.append("Each pair is one fold at one seed that both ran (incomplete seeds included); the "
                             "difference is variant minus full (a raw-readout variant against the full raw readout), "
                             "mean (population SD) over pairs. Folds of one seed "

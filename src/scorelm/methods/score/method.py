@@ -81,7 +81,7 @@ class ScoreConfig:
         return cls(pretrain=PretrainConfig(**d.pop("pretrain")), **d)
 
 
-def _layout_from(frames: FrameSet, override: Any) -> TokenLayout:
+def layout_of(frames: FrameSet, override: Any) -> TokenLayout:
     """Token layout of ``frames``: an explicit override, the store's meta, or the MMWCAS default."""
     if isinstance(override, TokenLayout):
         return override
@@ -361,7 +361,7 @@ class ScoreMethod(Method):
     def token_layout(self, frames: FrameSet) -> TokenLayout:
         """The token layout of ``frames`` as this method reads it (an explicit ``layout`` override, the
         store's meta, or the MMWCAS default)."""
-        return _layout_from(frames, self._layout_override)
+        return layout_of(frames, self._layout_override)
 
     def input_coordinates(self) -> np.ndarray:
         """(k,) ascending token coordinates the fitted encoder reads: all W for the full encoder, the 54
