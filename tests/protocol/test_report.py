@@ -447,3 +447,17 @@ def test_the_mean_fit_cpu_column_averages_the_records_whose_recorded_cpu_seconds
                          rec("blockage2")])                                                    # before CPU was kept
     assert rows[0]["fit_cpu_seconds"] == 80.0 and _cpu_cell(rows[0]) == "80.0 (2)"
     assert _cpu_cell(primary_rows([rec("vibration1")])[0]) == "n/a"
+
+
+def test_the_size_figures_split_the_papers_nine_from_the_variants_and_controls():
+    from scorelm.protocol.report import size_points
+
+    def row(method, n=1000):
+        return {"method": method, "n_params": n, "recall_10": (50.0, 1.0)}
+
+    rows = [row("rdcnn"), row("bdc (quick)"), row("score"), row("score[variant=gru]"), row("raw_readout"),
+            row("centroid"), {"method": "coral", "n_params": 5}]           # coral: no complete seed, not drawn
+    assert [r["method"] for r in size_points(rows)] == ["rdcnn", "bdc (quick)", "score"]
+    assert [r["method"] for r in size_points(rows, beyond=True)] == ["score", "score[variant=gru]", "raw_readout",
+                                                                      "centroid"]
+    assert size_points(rows[:3], beyond=True) == []                          # nothing beyond the paper: no figure

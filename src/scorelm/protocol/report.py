@@ -541,6 +541,7 @@ def write_report(run_dir: Path, out: Path | None = None, extra_sections: list[st
         sections.append(comparison_markdown(prim))
         _confusion_figure(prim, out / "confusion.png")
         _size_figure(prim, out / "size_vs_accuracy.png")
+        _size_figure(prim, out / "size_vs_accuracy_beyond.png", beyond=True)
         devs = recipe_deviations(records)
         if devs:
             sections.append("### Recipe deviations of the profiles used, against each method's paper recipe\n")
@@ -631,9 +632,27 @@ def _confusion_figure(rows: list[dict], path: Path) -> None:
     _save(fig, path)
 
 
-def _size_figure(rows: list[dict], path: Path) -> None:
-    plt = _plt()
+def is_paper_row(label: str) -> bool:
+    """A row of one of the paper's nine methods as the paper ran it (any profile; no variant)."""
+    return base_label(label) in PAPER_ORDER
+
+
+def size_points(rows: list[dict], beyond: bool = False) -> list[dict]:
+    """The primary rows of a size-versus-accuracy figure: those of the paper's nine methods, or
+    (``beyond``) every row beyond them (SCORE's variants, the controls) with full SCORE as their
+    reference; empty when there is nothing of that kind to draw. Rows need a count and a 10-frame mean."""
     pts = [r for r in rows if r.get("n_params") and "recall_10" in r]
+    if not beyond:
+        return [r for r in pts if is_paper_row(r["method"])]
+    extra = [r for r in pts if not is_paper_row(r["method"])]
+    return [r for r in pts if r["method"] == "score"] + extra if extra else []
+
+
+def _size_figure(rows: list[dict], path: Path, beyond: bool = False) -> None:
+    """Recall against inference coefficients (:func:`size_points`): two figures, so that neither the
+    paper's comparison nor the variants and controls crowd the other."""
+    plt = _plt()
+    pts = size_points(rows, beyond)
     if not pts:
         return
     fig, ax = plt.subplots(figsize=(5, 3.6))
