@@ -26,7 +26,7 @@ def test_method_fits_on_source_and_scores_the_target_windows(name, ci_campaign, 
     assert set(h["recording"]) == {"vibration1"}
     assert np.all(np.isfinite(np.asarray(h["scores"])))
     assert set(h["pred"]) <= set(rec["classes"])
-    if name == "score":                  # the only method whose source-window scores are read
+    if registry.get(name).scores_source_windows:     # SCORE and the raw readout: selective prediction reads them
         assert rec["source_windows"]["recording"] and "vibration1" not in set(rec["source_windows"]["recording"])
     else:
         assert "source_windows" not in rec

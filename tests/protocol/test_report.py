@@ -198,9 +198,28 @@ def test_selective_and_gap_tables_leave_out_a_seed_that_misses_folds_like_the_pr
     records = [_score_rec(0, "vibration1", [1, 1]), _score_rec(0, "yaw1", [2, 2]),   # seed 0 complete: recall 50 %
                _score_rec(1, "vibration1", [1, 1])]                                 # seed 1 has one fold only
     assert [r["seed"] for r in selective_rows(records)] == [0]
+    assert selective_rows(records, method="raw_readout") == []
     rows = gap_rows(records)
     assert [(r["gap"], r["recall_10"], r["decisions_per_seed"]) for r in rows] == [(0.0, (50.0, 0.0), 4.0),
                                                                                   (25.0, (50.0, 0.0), 4.0)]
+
+
+def test_selective_prediction_runs_for_the_raw_readout_and_skips_a_seed_without_source_window_scores():
+    from scorelm.protocol.report import selective_rows
+
+    def raw(seed, target, pred, keep=True):
+        r = _score_rec(seed, target, pred)
+        r["method_label"] = r["job"]["method"] = "raw_readout"
+        if not keep:
+            del r["source_windows"]
+        return r
+
+    records = [raw(0, "vibration1", [1, 1]), raw(0, "yaw1", [2, 2]), raw(1, "vibration1", [1, 1]),
+               raw(1, "yaw1", [2, 2], keep=False), _score_rec(0, "vibration1", [1, 1]), _score_rec(0, "yaw1", [2, 2])]
+    (row,) = selective_rows(records, method="raw_readout")
+    assert (row["method"], row["seed"], row["coverage"], row["recordings_accepted"]) == ("raw_readout", 0, 100.0, 2)
+    assert row["selective_recall"] == 50.0
+    assert [r["method"] for r in selective_rows(records)] == ["score"]
 
 
 def test_label_curve_means_leave_out_a_seed_that_misses_folds():

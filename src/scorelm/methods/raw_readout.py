@@ -40,6 +40,7 @@ from .score.readout import FAULT_CLASSES, DirectionalReadout, window_means
 @register("raw_readout")
 class RawReadoutMethod(Method):
     classes = FAULT_CLASSES
+    scores_source_windows = True          # the selective-prediction threshold, as for SCORE
 
     def __init__(self, profile: str = "quick", variant: str = "full", **overrides):
         if variant not in PAPER_VARIANTS:

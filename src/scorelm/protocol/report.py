@@ -366,17 +366,22 @@ def label_rows(records: list[dict]) -> list[dict]:
     return sorted(rows, key=lambda r: (method_order(r["method"]), order.get(r["budget"], 9)))
 
 
-def selective_rows(records: list[dict], coverage: float = 0.90) -> list[dict]:
-    """Maximum-softmax selective prediction over the four cosines (temperature 1).
+def selective_rows(records: list[dict], coverage: float = 0.90, method: str = "score") -> list[dict]:
+    """Maximum-softmax selective prediction over the four cosines (temperature 1), for ``method``'s
+    primary row (SCORE's, or beyond the paper the raw readout's, whose records keep their source-window
+    scores too).
 
     The threshold is the (1 - coverage) quantile of the source fault windows' maximum
     softmax, so that 90% of source fault windows are accepted; target coverage is the
     mean per-recording accepted fraction; selective recall averages only recordings
-    with accepted windows. Seeds that do not cover every fold are left out (``complete_seeds``).
+    with accepted windows. Seeds that do not cover every fold are left out (``complete_seeds``), and so
+    are seeds with a record that kept no source-window scores (written before the method kept them).
     """
     rows = []
-    seeds, _ = complete_seeds(primary_groups(records).get("score", []), primary_targets(records))
+    seeds, _ = complete_seeds(primary_groups(records).get(method, []), primary_targets(records))
     for seed, recs in seeds.items():
+        if any("source_windows" not in r for r in recs):
+            continue
         covs, recalls = [], []
         for r in recs:
             src = np.asarray(r["source_windows"]["scores"])
@@ -387,7 +392,7 @@ def selective_rows(records: list[dict], coverage: float = 0.90) -> list[dict]:
             covs.append(acc.mean() if len(acc) else np.nan)
             if acc.any():
                 recalls.append(np.mean(np.asarray(h["pred"])[acc] == np.asarray(h["true"])[acc]))
-        rows.append({"seed": seed, "coverage": float(np.nanmean(covs)) * PCT,
+        rows.append({"method": method, "seed": seed, "coverage": float(np.nanmean(covs)) * PCT,
                      "selective_recall": float(np.mean(recalls)) * PCT if recalls else float("nan"),
                      "recordings_accepted": len(recalls)})
     return rows
@@ -556,13 +561,14 @@ def write_report(run_dir: Path, out: Path | None = None, extra_sections: list[st
                                        " ".join(r["skipped_folds"]) or "-"] for r in lab],
                                      "Label efficiency: mean (SD across resample means)"))
         _label_figure(lab, out / "labels.png")
-    sel = selective_rows(records)
+    sel = selective_rows(records) + selective_rows(records, method="raw_readout")
     if sel:
-        sections.append(_write_table(out, "selective", ["seed", "target coverage %", "selective recall %",
+        sections.append(_write_table(out, "selective", ["method", "seed", "target coverage %", "selective recall %",
                                                          "recordings accepted"],
-                                     [[r["seed"], f"{r['coverage']:.2f}", f"{r['selective_recall']:.2f}",
+                                     [[r["method"], r["seed"], f"{r['coverage']:.2f}", f"{r['selective_recall']:.2f}",
                                        r["recordings_accepted"]] for r in sel],
-                                     "SCORE selective prediction (max softmax, 90% source coverage)"))
+                                     "SCORE selective prediction (max softmax, 90% source coverage; beyond the "
+                                     "paper, the raw readout's too)"))
     gaps = gap_rows(records)
     if gaps:
         sections.append(_write_table(out, "gaps", ["Method", "central gap %", "10-frame recall", "decisions/seed"],
