@@ -29,3 +29,8 @@ def test_a_second_class_cannot_take_a_registered_name():
 def test_create_passes_the_profile_to_the_method():
     m = registry.create("coral", profile="ci")
     assert m.profile == "ci"
+
+
+def test_only_score_and_the_raw_readout_keep_their_source_window_scores():
+    ours = [n for n in registry.available() if registry.get(n).__module__.startswith("scorelm.")]
+    assert {n for n in ours if registry.get(n).scores_source_windows} == {"score", "raw_readout"}
