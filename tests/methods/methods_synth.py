@@ -6,9 +6,15 @@ has its own offset in dB (a "domain" shift).
 """
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 from scorelm.frameset import FrameSet
 from scorelm.methods.base import FitData
+from scorelm.radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE, TokenLayout
+
+LAYOUT = TokenLayout.for_radar(DEFAULT_PROFILE, DEFAULT_GEOMETRY)   # full-width tokens (566)
+TOKEN_PEAKS = 3
 
 # (recording name, fault id, severity): one healthy, two recordings per fault
 TINY_RECORDINGS = (("healthy", 0, 0), ("vibration1", 1, 1), ("vibration2", 1, 2), ("yaw1", 2, 1), ("yaw2", 2, 2),
@@ -59,3 +65,19 @@ def make_fitdata(frames: FrameSet, length: int = 4) -> FitData:
     wins, labs = windows_of(frames, length)
     return FitData(frames=frames, windows=wins, window_labels=labs)
 
+
+def make_token_frameset(seed: int = 0, shift: float = 40.0, where: int = 0):
+    """Small frames of full-width tokens that move along coordinate ``where + fault`` for fault
+    recordings; the third peak is padding (masked, holding a large value that must not count)."""
+    fs = make_frameset(n_frames=12, seed=seed)
+    rng = np.random.default_rng(seed)
+    tokens = rng.normal(0.0, 1.0, size=(len(fs), TOKEN_PEAKS, LAYOUT.token_width)).astype(np.float32)
+    tokens *= rng.uniform(0.5, 3.0, size=LAYOUT.token_width).astype(np.float32)
+    for f, fault in enumerate(fs.labels):
+        if fault:
+            tokens[f, :, where + fault] += shift
+    mask = np.ones((len(fs), TOKEN_PEAKS), bool)
+    mask[:, 2] = False
+    tokens[:, 2] = 1e3
+    return dataclasses.replace(fs, tokens=tokens.astype(np.float32), mask=mask,
+                               peaks=np.zeros((len(fs), TOKEN_PEAKS, 2), np.int16))

@@ -8,30 +8,11 @@ from scorelm.errors import DataError
 from scorelm.methods import registry
 from scorelm.methods.base import FitData
 from scorelm.methods.score.pretrain import Standardiser
-from scorelm.radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE, TokenLayout
 
-from .methods_synth import make_fitdata, make_frameset
+from .methods_synth import LAYOUT, make_fitdata, make_token_frameset as _token_frames
 
-LAYOUT = TokenLayout.for_radar(DEFAULT_PROFILE, DEFAULT_GEOMETRY)
-WIDTH, PEAKS = LAYOUT.token_width, 3          # 566: 512 loop coordinates, then 54 descriptors
+WIDTH = LAYOUT.token_width                    # 566: 512 loop coordinates, then 54 descriptors
 T = LAYOUT.temporal_width
-
-
-def _token_frames(seed: int = 0, shift: float = 40.0, where: int = 0):
-    """Small frames of full-width tokens that move along coordinate ``where + fault`` for fault
-    recordings; the third peak is padding (masked, holding a large value that must not count)."""
-    fs = make_frameset(n_frames=12, seed=seed)
-    rng = np.random.default_rng(seed)
-    tokens = rng.normal(0.0, 1.0, size=(len(fs), PEAKS, WIDTH)).astype(np.float32)
-    tokens *= rng.uniform(0.5, 3.0, size=WIDTH).astype(np.float32)
-    for f, fault in enumerate(fs.labels):
-        if fault:
-            tokens[f, :, where + fault] += shift
-    mask = np.ones((len(fs), PEAKS), bool)
-    mask[:, 2] = False
-    tokens[:, 2] = 1e3
-    return dataclasses.replace(fs, tokens=tokens.astype(np.float32), mask=mask,
-                               peaks=np.zeros((len(fs), PEAKS, 2), np.int16))
 
 
 def _by_hand(data: FitData, frames, windows, columns=slice(None)):

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..frameset import FrameSet
+from ..radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE, TokenLayout
 from .base import FitData, Method
 from .registry import register
 
@@ -40,4 +41,7 @@ class CentroidMethod(Method):
         return -((z[:, None, :] - self.centres_[None]) ** 2).sum(axis=-1)
 
     def n_inference_params(self) -> int:
+        """The class centres, 5 x W; before fitting, W of the MMWCAS layout."""
+        if not hasattr(self, "centres_"):
+            return len(self.classes) * TokenLayout.for_radar(DEFAULT_PROFILE, DEFAULT_GEOMETRY).token_width
         return int(self.centres_.size)
