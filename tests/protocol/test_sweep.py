@@ -159,7 +159,7 @@ def test_refit_changed_fits_again_only_the_jobs_whose_record_ran_another_recipe(
     notes = []
     recs = run_sweep(jobs, ctx, notice=notes.append, refit_changed=True)
     assert len(FITS) == 1 and "vibration1" not in FITS[0][0]        # only the stale job is fitted, source-only
-    assert recs[0]["config"] == first[0]["config"] and recs[0]["fit_seconds"] >= 0   # its record replaced
+    assert recs[0]["config"] == first[0]["config"] and recs[0]["fit_seconds"] != stale["fit_seconds"]   # its record replaced
     assert recs[1] == first[1]                                       # the current one reused as it was
     assert json.loads(ctx.record_path(jobs[0]).read_text())["config"] == first[0]["config"]
     assert notes == ["toy_centroid (ci): 1 done record ran another recipe than the current one "
