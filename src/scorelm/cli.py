@@ -359,6 +359,7 @@ def _jobs(methods: list[str], experiments: list[str], seeds: list[int], profile:
     """Jobs of the experiments; ``budgets`` / ``resamples`` restrict the label-budget grid (default: the
     paper's 1/2/5/10/20/all windows per class, five resamples), ``variants`` the ablations (default: all three) of
     SCORE and of the raw readout (which reads the same input sets, without an encoder; no mixer swaps)."""
+    from .methods import registry
     from .protocol.budgets import BUDGETS, N_RESAMPLES
     from .protocol.sweep import Job, primary_jobs
 
@@ -373,8 +374,7 @@ def _jobs(methods: list[str], experiments: list[str], seeds: list[int], profile:
                              for t in targets for s in seeds]
     if "ablations" in experiments:
         for m in methods:
-            # SCORE takes every variant; the encoder-free raw readout the paper's three input sets only
-            ran = variants if m == "score" else [v for v in variants if v in ABLATIONS] if m == "raw_readout" else []
+            ran = [v for v in variants if v in registry.get(m).variants]      # the variants each method has
             jobs += [Job(m, t, s, profile, overrides=(("variant", v),)) for v in ran for t in targets for s in seeds]
     return jobs
 

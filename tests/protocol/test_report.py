@@ -294,8 +294,8 @@ def test_a_raw_readout_variant_is_paired_with_the_full_raw_readout_not_with_scor
 
     records = [_variant_rec("score", 0, "vibration1", [1, 1, 1, 1]), raw("raw_readout", [1, 1, 2, 2]),
                raw("raw_readout[variant=physical_only]", [1, 1, 1, 2])]
-    assert paired_variant_rows(records) == []
-    (row,) = paired_variant_rows(records, base="raw_readout")
+    assert paired_variant_rows(records, base="score") == []
+    (row,) = paired_variant_rows(records)
     assert (row["method"], row["variant"], row["full"], row["wins"]) == ("raw_readout[variant=physical_only]", 75.0,
                                                                         50.0, 1)
 

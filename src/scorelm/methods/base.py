@@ -56,11 +56,13 @@ class Method(ABC):
     device that pretrained it; None where that was not stored), and the sweep records that device;
     the other methods always train on the CPU. ``reads_raw_iq``: fit and scores read raw IQ frames
     (``FrameSet.iq``; RadrNet-DS-CI), so a sweep needs a raw-IQ source besides the token stores.
+    ``variants``: the ``variant`` overrides ``evaluate --experiments ablations`` runs for the method.
     """
 
     name: str = "method"
     classes: tuple[int, ...] = tuple(int(f) for f in Fault)
     scores_source_windows: bool = False
+    variants: tuple[str, ...] = ()         # the ``variant`` overrides the ablations experiment may run
     trains_on_fit_device: bool = False
     reads_raw_iq: bool = False
 

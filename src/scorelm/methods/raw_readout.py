@@ -41,6 +41,7 @@ from .score.readout import FAULT_CLASSES, DirectionalReadout, window_means
 class RawReadoutMethod(Method):
     classes = FAULT_CLASSES
     scores_source_windows = True          # the selective-prediction threshold, as for SCORE
+    variants = tuple(v for v in PAPER_VARIANTS if v != "full")   # the input sets; no mixer to swap
 
     def __init__(self, profile: str = "quick", variant: str = "full", **overrides):
         if variant not in PAPER_VARIANTS:

@@ -190,8 +190,10 @@ def variant_notes(labels: list[str]) -> list[str]:
     return out + extra
 
 
-def paired_variant_rows(records: list[dict], horizon: str = "10", base: str = "score") -> list[dict]:
-    """Each variant of ``base`` against ``base`` itself on the (held-out capture, seed) jobs both ran.
+def paired_variant_rows(records: list[dict], horizon: str = "10", base: str | None = None) -> list[dict]:
+    """Each variant (``name[variant=...]``) against its own method ``name`` on the (held-out capture, seed)
+    jobs both ran: SCORE's variants against SCORE, the raw readout's input sets against the raw readout.
+    ``base`` restricts the rows to one method's variants.
 
     A pair is one fold at one seed with the same profile, scored by the recall (%) of the held-out
     capture at ``horizon`` frames. Pairs need no complete seed, so a variant that is still running
@@ -205,19 +207,24 @@ def paired_variant_rows(records: list[dict], horizon: str = "10", base: str = "s
     ties, losses (pairs where the variant's recall is above, equal to, below the full model's).
     """
     groups = primary_groups(records)
-    full = {(r["job"]["target"], int(r["job"]["seed"]), r["job"]["profile"]): r
-            for name, recs in groups.items() if base_label(name) == base for r in recs}
+    full: dict[str, dict] = {}
+    for name, recs in groups.items():
+        if "[" not in base_label(name):
+            full.setdefault(base_label(name), {}).update(
+                {(r["job"]["target"], int(r["job"]["seed"]), r["job"]["profile"]): r for r in recs})
 
     def recall(r: dict) -> float:
         return capture_mean_recall(*_pooled([r], horizon)) * PCT
 
     rows = []
     for label, recs in groups.items():
-        if not label.startswith(base + "["):
+        method = label.split("[")[0]
+        if "[" not in label or (base is not None and method != base):
             continue
+        full_of = full.get(method, {})
         keyed = [((r["job"]["target"], int(r["job"]["seed"]), r["job"]["profile"]), r) for r in recs]
-        pairs = [(k, recall(r), recall(full[k])) for k, r in keyed if k in full and horizon in r["horizons"]
-                 and horizon in full[k]["horizons"]]
+        pairs = [(k, recall(r), recall(full_of[k])) for k, r in keyed if k in full_of and horizon in r["horizons"]
+                 and horizon in full_of[k]["horizons"]]
         if not pairs:
             continue
         v = np.array([p[1] for p in pairs])
@@ -507,7 +514,7 @@ def write_report(run_dir: Path, out: Path | None = None, extra_sections: list[st
         notes = variant_notes([r["method"] for r in prim])
         if notes:
             sections += ["Rows beyond the paper's nine methods:", *notes, ""]
-        paired = paired_variant_rows(records) + paired_variant_rows(records, base="raw_readout")
+        paired = paired_variant_rows(records)
         if paired:
             sections.append(_write_table(
                 out, "variants_paired", ["Variant", "profile", "pairs", "seeds", "folds", "variant recall",

@@ -218,6 +218,7 @@ class ScoreMethod(Method):
     classes = FAULT_CLASSES
     trains_on_fit_device = True
     scores_source_windows = True          # selective prediction and the language interface read them
+    variants = tuple(v for v in VARIANTS if v != "full")   # the paper's ablations, then the mixer swaps
 
     def __init__(self, profile: str = "quick", **overrides: Any):
         super().__init__(profile, **overrides)
