@@ -397,7 +397,8 @@ def evaluate(methods: str = typer.Option("score", help="comma-separated register
              variants: str = typer.Option(",".join(ABLATIONS), help="SCORE variants of the ablations experiment: the paper's "
                                           f"{', '.join(ABLATIONS)} (default), and the alternative temporal mixers "
                                           f"{', '.join(MIXER_ABLATIONS)}; with --methods raw_readout, the "
-                                          "paper's three input sets without an encoder"),
+                                          "paper's three input sets without an encoder, or single coordinate "
+                                          "groups (only_loop_iq, only_device_amplitudes, ...)"),
              refit_changed: bool = typer.Option(False, "--refit-changed", help="fit again the jobs whose done "
                                                 "record ran another recipe than the current one (by default "
                                                 "they are reused, and named)"),
@@ -429,8 +430,9 @@ def evaluate(methods: str = typer.Option("score", help="comma-separated register
     if any(b not in BUDGETS for b in grid) or not 1 <= resamples <= N_RESAMPLES:
         raise typer.BadParameter(f"--budgets must be among {BUDGETS} and --resamples in 1..{N_RESAMPLES}")
     ablations = tuple(v.strip() for v in variants.split(","))
-    if not ablations or any(v not in ABLATIONS + MIXER_ABLATIONS for v in ablations):
-        raise typer.BadParameter(f"--variants must be among {ABLATIONS + MIXER_ABLATIONS}; got {variants!r}")
+    offered = tuple(dict.fromkeys(v for m in known for v in registry.get(m).variants))   # every method's variants
+    if not ablations or any(v not in offered for v in ablations):
+        raise typer.BadParameter(f"--variants must be among {offered}; got {variants!r}")
     run_evaluation(names, tokens, out, profile, _int_list(seeds, "--seeds"), exps,
                    _fold_targets(folds), executor=executor, workers=workers,
                    address=address, campaign=campaign, budgets=grid, resamples=resamples,

@@ -44,6 +44,23 @@ def test_evaluate_rejects_an_unknown_ablation_variant(tmp_path):
     assert not (tmp_path / "run").exists()
 
 
+def test_a_raw_readout_coordinate_group_runs_only_for_the_raw_readout_and_only_when_named(tmp_path):
+    from typer.testing import CliRunner
+
+    from scorelm.cli import app
+
+    jobs = _jobs(["score", "raw_readout"], ["ablations"], [0], "ci", TARGETS,
+                 variants=("physical_only", "only_device_amplitudes"))
+    assert [(j.method, dict(j.overrides)["variant"]) for j in jobs] == (
+        [("score", "physical_only")] * 2 + [("raw_readout", "physical_only")] * 2
+        + [("raw_readout", "only_device_amplitudes")] * 2)
+    assert not any(dict(j.overrides)["variant"].startswith("only_")
+                   for j in _jobs(["raw_readout"], ["ablations"], [0], "ci", TARGETS))
+    res = CliRunner().invoke(app, ["evaluate", "--experiments", "ablations", "--variants", "only_radome",
+                                   "--tokens", str(tmp_path), "--out", str(tmp_path / "run")])
+    assert res.exit_code != 0 and "only_device_amplitudes" in res.output and not (tmp_path / "run").exists()
+
+
 def test_the_ablation_lists_are_the_encoders_variants_other_than_full():
     from scorelm.cli import ABLATIONS, MIXER_ABLATIONS
     from scorelm.methods.score.encoder import MIXER_VARIANTS, PAPER_VARIANTS, VARIANTS

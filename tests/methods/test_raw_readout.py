@@ -61,6 +61,28 @@ def test_a_variant_reads_the_input_coordinates_of_scores_ablation_of_that_name(v
     assert m.config_dict()["variant"] == variant
 
 
+@pytest.mark.parametrize("group", ["loop_iq", "range_response", "device_amplitudes", "device_snr"])
+def test_a_group_variant_reads_exactly_that_coordinate_group_of_the_token(group):
+    columns = LAYOUT.token_slices[group]
+    frames = _token_frames(where=columns.start - 1)      # faults 1-4 move the group's first four coordinates
+    data = make_fitdata(frames)
+    m = registry.create("raw_readout", variant=f"only_{group}").fit(data, seed=0)
+    np.testing.assert_allclose(m.scores(frames, data.windows), _by_hand(data, frames, data.windows, columns),
+                               rtol=1e-5, atol=1e-6)
+    assert m.n_inference_params() == 5 * (columns.stop - columns.start)
+    assert registry.create("raw_readout", variant=f"only_{group}").n_inference_params() == m.n_inference_params()
+
+
+def test_a_group_variant_tokens_lack_is_refused_by_name_and_every_group_is_offered_to_the_ablation_grid():
+    from scorelm.methods.raw_readout import GROUP_VARIANTS, RawReadoutMethod
+
+    with pytest.raises(DataError, match="no 'rx_spread' coordinates; their groups are loop_iq, range_response"):
+        registry.create("raw_readout", variant="only_rx_spread").fit(make_fitdata(_token_frames()), seed=0)
+    assert registry.create("raw_readout", variant="only_rx_spread").n_inference_params() == 5 * LAYOUT.n_devices
+    assert set(GROUP_VARIANTS) == {f"only_{g}" for g in (*LAYOUT.token_slices, "rx_spread", "tx_spread")}
+    assert set(GROUP_VARIANTS) <= set(RawReadoutMethod.variants)
+
+
 def test_an_unknown_variant_and_tokens_that_fit_no_layout_are_refused():
     with pytest.raises(ValueError, match="variant must be one of.*'gru'"):
         registry.create("raw_readout", variant="gru")

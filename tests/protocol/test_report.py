@@ -300,6 +300,49 @@ def test_a_raw_readout_variant_is_paired_with_the_full_raw_readout_not_with_scor
                                                                         50.0, 1)
 
 
+def test_the_encoder_contrast_pairs_each_input_set_with_the_raw_readout_on_the_same_coordinates_by_fault():
+    from scorelm.protocol.report import encoder_contrast_rows
+
+    def rec(label, seed, target, true, pred):
+        r = _variant_rec(label, seed, target, pred)
+        r["job"]["method"] = label.split("[")[0]
+        r["horizons"] = _h([true] * len(pred), pred, target)
+        return r
+
+    records = [rec("score", 0, "vibration1", 1, [1, 1, 1, 1]), rec("raw_readout", 0, "vibration1", 1, [1, 1, 2, 2]),
+               rec("score", 0, "degradation2", 4, [3, 3, 3, 3]), rec("raw_readout", 0, "degradation2", 4, [4, 4, 4, 3]),
+               rec("raw_readout", 1, "degradation2", 4, [4, 4, 4, 4]),              # no SCORE seed 1: unpaired
+               rec("score[variant=physical_only]", 0, "yaw1", 2, [2, 2, 1, 1]),
+               rec("raw_readout[variant=physical_only]", 0, "yaw1", 2, [2, 2, 2, 2]),
+               rec("score[variant=gru]", 0, "vibration1", 1, [1, 1, 1, 1]),          # no raw-readout twin
+               rec("score[variant=temporal_only]", 0, "vibration1", 1, [1, 1, 1, 1])]   # its twin never ran
+    full, phys = encoder_contrast_rows(records)
+    assert (full["variant"], full["pairs"], full["seeds"], full["encoder"], full["control"]) == ("full", 2, [0], 50.0,
+                                                                                                 62.5)
+    assert full["by_fault"] == {"vibration": (100.0, 50.0, 1), "degradation": (0.0, 75.0, 1)}
+    assert (full["wins"], full["ties"], full["losses"]) == (1, 0, 1) and full["difference"][0] == -12.5
+    assert (phys["variant"], phys["pairs"], phys["by_fault"]) == ("physical_only", 1, {"misalignment": (50.0, 100.0, 1)})
+
+
+def test_the_report_prints_the_encoder_contrast_table_when_score_and_the_raw_readout_share_jobs(tmp_path):
+    import json
+
+    from scorelm.protocol.report import write_report
+
+    jobs = tmp_path / "run" / "jobs"
+    jobs.mkdir(parents=True)
+    for i, (label, pred) in enumerate([("score", [1, 1, 1, 1]), ("raw_readout", [1, 1, 2, 2])]):
+        r = _variant_rec(label, 0, "vibration1", pred)
+        r["job"]["method"] = label
+        r.update({"done": True, "key": f"k{i}", "classes": [1, 2, 3, 4], "fit_seconds": 1.0})
+        (jobs / f"k{i}.json").write_text(json.dumps(r))
+    text = write_report(tmp_path / "run", tmp_path / "out").read_text()
+    assert "the encoder against its own inputs" in text
+    line = next(x for x in text.splitlines() if x.startswith("| all coordinates"))
+    assert "100.00" in line and "50.00" in line and "100.0 / 50.0 (1)" in line
+    assert (tmp_path / "out" / "encoder_contrast.csv").exists()
+
+
 def test_over_complete_seeds_the_paired_difference_equals_the_difference_of_the_primary_rows():
     from scorelm.protocol.report import paired_variant_rows, primary_rows
 

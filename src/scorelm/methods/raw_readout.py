@@ -19,6 +19,14 @@ readout to the input coordinates of one of SCORE's paper ablations: ``physical_o
 descriptor coordinates, ``temporal_only`` the 512 loop coordinates, ``no_legacy`` all but the three
 legacy-geometry coordinates (``EncoderConfig.input_index``). Standardisation is per coordinate, so this
 is the full readout's pooled inputs restricted to those columns; 5 x k coefficients.
+
+The group variants ``only_<group>`` (:data:`GROUP_VARIANTS`; beyond the ablations, run only when
+``--variants`` names them) restrict it instead to one coordinate group of the token,
+``TokenLayout.token_slices``: the loop IQ (``only_loop_iq``, the 512 coordinates of ``temporal_only``)
+or one descriptor group (``only_device_amplitudes``, ``only_rx_phasors``, ...). Where a fault's evidence
+lies, and whether it transfers from one severity to the other, can so be read group by group: a
+group whose readout gets a held-out capture right carries a source-severity direction that the
+other severity shares.
 """
 from __future__ import annotations
 
@@ -37,16 +45,35 @@ from .score.pretrain import Standardiser
 from .score.readout import FAULT_CLASSES, DirectionalReadout, window_means
 
 
+GROUP_PREFIX = "only_"
+# one coordinate group of the MMWCAS token each (TokenLayout.token_slices; the spread descriptors, in stores
+# that hold them, are groups too: only_rx_spread, only_tx_spread)
+GROUP_VARIANTS: tuple[str, ...] = tuple(GROUP_PREFIX + g for g in TokenLayout.for_radar(
+    DEFAULT_PROFILE, DEFAULT_GEOMETRY, rx_spread=True, tx_spread=True).token_slices)
+
+
+def group_columns(layout: TokenLayout, variant: str) -> np.ndarray:
+    """Token columns of group variant ``only_<group>`` under ``layout``, ascending; DataError when the
+    layout has no such group (a spread descriptor the token stores were extracted without)."""
+    group = variant[len(GROUP_PREFIX):]
+    slices = layout.token_slices
+    if group not in slices:
+        raise DataError("frames.tokens", f"raw_readout variant {variant!r}: these tokens have no {group!r} "
+                                         f"coordinates; their groups are {', '.join(slices)}")
+    return np.arange(slices[group].start, slices[group].stop)
+
+
 @register("raw_readout")
 class RawReadoutMethod(Method):
     classes = FAULT_CLASSES
     scores_source_windows = True          # the selective-prediction threshold, as for SCORE
-    variants = tuple(v for v in PAPER_VARIANTS if v != "full")   # the input sets; no mixer to swap
+    # the input sets of SCORE's ablations, then the single groups; no mixer to swap
+    variants = tuple(v for v in PAPER_VARIANTS if v != "full") + GROUP_VARIANTS
 
     def __init__(self, profile: str = "quick", variant: str = "full", **overrides):
-        if variant not in PAPER_VARIANTS:
+        if variant not in PAPER_VARIANTS + GROUP_VARIANTS:
             raise ValueError(f"raw_readout: variant must be one of {PAPER_VARIANTS} (the input sets of SCORE's "
-                             f"paper ablations); got {variant!r}")
+                             f"paper ablations) or {GROUP_VARIANTS} (one coordinate group); got {variant!r}")
         super().__init__(profile, **({"variant": variant} if variant != "full" else {}), **overrides)
         self.variant = variant
         self.standardiser: Optional[Standardiser] = None
@@ -64,10 +91,16 @@ class RawReadoutMethod(Method):
         if layout.token_width != frames.tokens.shape[2]:
             raise DataError("frames.tokens", f"token width {frames.tokens.shape[2]} does not match the layout's "
                                              f"{layout.token_width} (loops x devices + descriptors)")
-        self.columns = EncoderConfig.from_layout(layout, variant=self.variant).input_index().numpy()
+        self.columns = self.input_columns(layout)
         self.readout = DirectionalReadout.fit(self._window_inputs(frames, data.windows),
                                               np.asarray(data.window_labels), classes=self.classes)
         return self
+
+    def input_columns(self, layout: TokenLayout) -> np.ndarray:
+        """The token columns the variant reads under ``layout``, ascending."""
+        if self.variant.startswith(GROUP_PREFIX):
+            return group_columns(layout, self.variant)
+        return EncoderConfig.from_layout(layout, variant=self.variant).input_index().numpy()
 
     def scores(self, frames: FrameSet, windows: list[np.ndarray]) -> np.ndarray:
         """(n_windows, 4) cosines r_{w,c} in ``classes`` order."""
@@ -78,7 +111,7 @@ class RawReadoutMethod(Method):
     def n_inference_params(self) -> int:
         """The healthy centre and the four directions, 5 x k; before fitting, k of the MMWCAS layout."""
         if self.readout is None:
-            layout = TokenLayout.for_radar(DEFAULT_PROFILE, DEFAULT_GEOMETRY)
-            k = len(EncoderConfig.from_layout(layout, variant=self.variant).input_index())
-            return (1 + len(self.classes)) * k
+            spread = self.variant in (GROUP_PREFIX + "rx_spread", GROUP_PREFIX + "tx_spread")   # not in the default
+            layout = TokenLayout.for_radar(DEFAULT_PROFILE, DEFAULT_GEOMETRY, rx_spread=spread, tx_spread=spread)
+            return (1 + len(self.classes)) * len(self.input_columns(layout))
         return self.readout.n_coefficients

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import atomic_path
-from ..recordings import FAULT_NAMES, FAULT_RECORDINGS, CLASS_NAMES
+from ..recordings import FAULT_NAMES, FAULT_RECORDINGS, CLASS_NAMES, recording_spec
 from .metrics import (balanced_accuracy_4, capture_mean_recall, fault_confusion, macro_f1_4,
                       per_class_recall, summarise)
 from .paper_reference import PAPER_PRIMARY, base_label, comparison_markdown
@@ -185,9 +185,41 @@ def variant_notes(labels: list[str]) -> list[str]:
         elif name == "raw_readout" and v in VARIANT_NOTES:
             extra.append(f"- `{label}`: beyond the paper: the raw readout on the input coordinates of SCORE's "
                          f"`{v}` ablation, no encoder.")
+        elif name == "raw_readout" and v is not None and v.startswith("only_"):
+            extra.append(f"- `{label}`: beyond the paper: the raw readout on one coordinate group of the token, "
+                         f"`{v[len('only_'):]}`, no encoder.")
         elif label in METHOD_NOTES:
             extra.append(f"- `{label}`: {METHOD_NOTES[label]}.")
     return out + extra
+
+
+def _job_key(r: dict) -> tuple[str, int, str]:
+    """A record's (held-out capture, seed, profile): what two methods' records are paired on."""
+    return r["job"]["target"], int(r["job"]["seed"]), r["job"]["profile"]
+
+
+def _capture_recall(r: dict, horizon: str) -> float:
+    """The held-out capture's recall (%) of one primary record at ``horizon`` frames."""
+    return capture_mean_recall(*_pooled([r], horizon)) * PCT
+
+
+def _pairs(recs: list[dict], other: dict[tuple, dict], horizon: str) -> list[tuple[tuple, float, float]]:
+    """(job key, recall of ``recs``' record, recall of ``other``'s record) for every job key both hold at
+    ``horizon``."""
+    return [(k, _capture_recall(r, horizon), _capture_recall(other[k], horizon))
+            for k, r in ((_job_key(r), r) for r in recs)
+            if k in other and horizon in r["horizons"] and horizon in other[k]["horizons"]]
+
+
+def _pair_summary(pairs: list[tuple[tuple, float, float]]) -> dict:
+    """Profiles, counts, both means, the difference (first minus second) and its wins / ties / losses."""
+    a = np.array([p[1] for p in pairs])
+    b = np.array([p[2] for p in pairs])
+    d = a - b
+    return {"profile": ", ".join(sorted({k[2] for k, _, _ in pairs})), "pairs": len(pairs),
+            "seeds": sorted({k[1] for k, _, _ in pairs}), "folds": len({k[0] for k, _, _ in pairs}),
+            "first": float(a.mean()), "second": float(b.mean()), "difference": summarise(list(d)),
+            "wins": int((d > 0).sum()), "ties": int((d == 0).sum()), "losses": int((d < 0).sum())}
 
 
 def paired_variant_rows(records: list[dict], horizon: str = "10", base: str | None = None) -> list[dict]:
@@ -210,31 +242,61 @@ def paired_variant_rows(records: list[dict], horizon: str = "10", base: str | No
     full: dict[str, dict] = {}
     for name, recs in groups.items():
         if "[" not in base_label(name):
-            full.setdefault(base_label(name), {}).update(
-                {(r["job"]["target"], int(r["job"]["seed"]), r["job"]["profile"]): r for r in recs})
-
-    def recall(r: dict) -> float:
-        return capture_mean_recall(*_pooled([r], horizon)) * PCT
-
+            full.setdefault(base_label(name), {}).update({_job_key(r): r for r in recs})
     rows = []
     for label, recs in groups.items():
         method = label.split("[")[0]
         if "[" not in label or (base is not None and method != base):
             continue
-        full_of = full.get(method, {})
-        keyed = [((r["job"]["target"], int(r["job"]["seed"]), r["job"]["profile"]), r) for r in recs]
-        pairs = [(k, recall(r), recall(full_of[k])) for k, r in keyed if k in full_of and horizon in r["horizons"]
-                 and horizon in full_of[k]["horizons"]]
+        pairs = _pairs(recs, full.get(method, {}), horizon)
+        if pairs:
+            row = _pair_summary(pairs)
+            v, f = row.pop("first"), row.pop("second")
+            rows.append({"method": label, **row, "variant": v, "full": f})
+    return sorted(rows, key=lambda r: method_order(r["method"]))
+
+
+# SCORE's input sets: the full token and the coordinates of its three paper ablations
+INPUT_SETS = (("all coordinates", None), ("descriptors (54)", "physical_only"),
+              ("loop coordinates (512)", "temporal_only"), ("all but legacy geometry", "no_legacy"))
+
+
+def encoder_contrast_rows(records: list[dict], horizon: str = "10", encoder: str = "score",
+                          control: str = "raw_readout") -> list[dict]:
+    """Beyond the paper: what the learned encoder adds over its own inputs, input set by input set.
+
+    For each of SCORE's input sets (:data:`INPUT_SETS`), the encoder model on that set (``score`` or
+    ``score[variant=v]``) against the same directional readout on the same raw standardised
+    coordinates without an encoder (``raw_readout`` or ``raw_readout[variant=v]``), paired by
+    (held-out capture, seed, profile) as in :func:`paired_variant_rows`, with the mean held-out recall
+    (%) of each fault's captures beside the overall mean. An input set neither method ran at a common
+    job is left out.
+
+    Returns one dict per input set: inputs, variant, profile, pairs, seeds, folds, encoder / control
+    (mean recall over the pairs), difference (encoder minus control, (mean, population SD)), wins,
+    ties, losses, and by_fault: {fault: (encoder mean, control mean, pairs)} for the faults it covers.
+    """
+    groups = {base_label(k): v for k, v in primary_groups(records).items()}
+
+    def label(method: str, variant: str | None) -> str:
+        return method if variant is None else f"{method}[variant={variant}]"
+
+    rows = []
+    for inputs, variant in INPUT_SETS:
+        pairs = _pairs(groups.get(label(encoder, variant), []),
+                       {_job_key(r): r for r in groups.get(label(control, variant), [])}, horizon)
         if not pairs:
             continue
-        v = np.array([p[1] for p in pairs])
-        f = np.array([p[2] for p in pairs])
-        d = v - f
-        rows.append({"method": label, "profile": ", ".join(sorted({k[2] for k, _, _ in pairs})), "pairs": len(pairs),
-                     "seeds": sorted({k[1] for k, _, _ in pairs}), "folds": len({k[0] for k, _, _ in pairs}),
-                     "variant": float(v.mean()), "full": float(f.mean()), "difference": summarise(list(d)),
-                     "wins": int((d > 0).sum()), "ties": int((d == 0).sum()), "losses": int((d < 0).sum())})
-    return sorted(rows, key=lambda r: method_order(r["method"]))
+        row = _pair_summary(pairs)
+        enc, ctrl = row.pop("first"), row.pop("second")
+        by_fault = {}
+        for fault in FAULT_NAMES:
+            of = [p for p in pairs if recording_spec(p[0][0]).fault.label == fault]
+            if of:
+                by_fault[fault] = (float(np.mean([p[1] for p in of])), float(np.mean([p[2] for p in of])), len(of))
+        rows.append({"inputs": inputs, "variant": variant or "full", **row, "encoder": enc, "control": ctrl,
+                     "by_fault": by_fault})
+    return rows
 
 
 def _settings(cfg) -> dict:
@@ -528,6 +590,22 @@ def write_report(run_dir: Path, out: Path | None = None, extra_sections: list[st
                             "difference is variant minus full (a raw-readout variant against the full raw readout), "
                             "mean (population SD) over pairs. Folds of one seed "
                             "share most source data, so the pairs are descriptive, not independent trials.\n")
+        contrast = encoder_contrast_rows(records)
+        if contrast:
+            sections.append(_write_table(
+                out, "encoder_contrast", ["Input set", "profile", "pairs", "seeds", "encoder recall", "raw readout recall",
+                                          "difference", "wins / ties / losses",
+                                          *(f"{f} (encoder / raw)" for f in FAULT_NAMES)],
+                [[r["inputs"], r["profile"], r["pairs"], " ".join(map(str, r["seeds"])), f"{r['encoder']:.2f}",
+                  f"{r['control']:.2f}", r["difference"], f"{r['wins']} / {r['ties']} / {r['losses']}",
+                  *(f"{r['by_fault'][f][0]:.1f} / {r['by_fault'][f][1]:.1f} ({r['by_fault'][f][2]})"
+                    if f in r["by_fault"] else "" for f in FAULT_NAMES)] for r in contrast],
+                "Beyond the paper: the encoder against its own inputs, by input set (10-frame recall, %)"))
+            sections.append("Each input set's SCORE model (the full encoder or one of the paper's ablations) against "
+                            "SCORE's directional readout applied to the same standardised coordinates with no encoder "
+                            "(`raw_readout`), paired by held-out capture and seed; a fault's cell is the mean recall of "
+                            "its held-out captures over the pairs (their number). The difference is encoder minus raw "
+                            "readout, mean (population SD) over pairs.\n")
         partial = [f"{r['method']} (seeds {', '.join(map(str, r['incomplete_seeds']))})" for r in prim if r["incomplete_seeds"]]
         if partial:
             sections.append("Seeds that do not cover every fold are left out of the means: " + "; ".join(partial) + ".\n")
