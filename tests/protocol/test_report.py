@@ -324,6 +324,20 @@ def test_the_encoder_contrast_pairs_each_input_set_with_the_raw_readout_on_the_s
     assert (phys["variant"], phys["pairs"], phys["by_fault"]) == ("physical_only", 1, {"misalignment": (50.0, 100.0, 1)})
 
 
+def test_the_encoder_contrast_pairs_within_a_profile_when_a_method_ran_two():
+    from scorelm.protocol.report import encoder_contrast_rows
+
+    def rec(label, profile, pred):
+        r = _variant_rec(label, 0, "vibration1", pred, profile)
+        r["job"]["method"] = label
+        return r
+
+    records = [rec("score", "quick", [1, 1, 2, 2]), rec("score", "paper", [1, 1, 1, 1]),
+               rec("raw_readout", "quick", [2, 2, 2, 2])]
+    (row,) = encoder_contrast_rows(records)           # the quick SCORE row pairs with the quick raw readout
+    assert (row["profile"], row["pairs"], row["encoder"], row["control"]) == ("quick", 1, 50.0, 0.0)
+
+
 def test_the_report_prints_the_encoder_contrast_table_when_score_and_the_raw_readout_share_jobs(tmp_path):
     import json
 

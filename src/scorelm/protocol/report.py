@@ -257,8 +257,8 @@ def paired_variant_rows(records: list[dict], horizon: str = "10", base: str | No
 
 
 # SCORE's input sets: the full token and the coordinates of its three paper ablations
-INPUT_SETS = (("all coordinates", None), ("descriptors (54)", "physical_only"),
-              ("loop coordinates (512)", "temporal_only"), ("all but legacy geometry", "no_legacy"))
+INPUT_SETS = (("all coordinates", None), ("descriptors", "physical_only"), ("loop IQ", "temporal_only"),
+              ("all but legacy geometry", "no_legacy"))
 
 
 def encoder_contrast_rows(records: list[dict], horizon: str = "10", encoder: str = "score",
@@ -269,14 +269,16 @@ def encoder_contrast_rows(records: list[dict], horizon: str = "10", encoder: str
     ``score[variant=v]``) against the same directional readout on the same raw standardised
     coordinates without an encoder (``raw_readout`` or ``raw_readout[variant=v]``), paired by
     (held-out capture, seed, profile) as in :func:`paired_variant_rows`, with the mean held-out recall
-    (%) of each fault's captures beside the overall mean. An input set neither method ran at a common
-    job is left out.
+    (%) of each fault's captures beside the overall mean. An input set the two share no job of is left
+    out.
 
     Returns one dict per input set: inputs, variant, profile, pairs, seeds, folds, encoder / control
     (mean recall over the pairs), difference (encoder minus control, (mean, population SD)), wins,
     ties, losses, and by_fault: {fault: (encoder mean, control mean, pairs)} for the faults it covers.
     """
-    groups = {base_label(k): v for k, v in primary_groups(records).items()}
+    groups: dict[str, list[dict]] = defaultdict(list)
+    for k, v in primary_groups(records).items():       # every profile of a label: pairs keep to one profile
+        groups[base_label(k)] += v
 
     def label(method: str, variant: str | None) -> str:
         return method if variant is None else f"{method}[variant={variant}]"
