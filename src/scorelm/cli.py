@@ -629,6 +629,9 @@ def sessions(tokens: Path = typer.Option(Path("runs/tokens"), help="main-session
                                                                       "are studied (the session stores are shared)"),
              variant: str = typer.Option("full", help="SCORE variant of the fold models (e.g. physical_only; its "
                                                       "encoders are reused from that variant's evaluation run)"),
+             method: str = typer.Option("score", help="fold models: score, or raw_readout (beyond the paper: the "
+                                                      "readout on the raw tokens, no encoder; --variant then names "
+                                                      "its input set or coordinate group)"),
              n_sessions: int = typer.Option(2, "--sessions", help="independent sessions K (campaign seeds 1..K)"),
              folds: str = typer.Option("all", help="comma-separated target recordings, or 'all'"),
              quantile: float = typer.Option(0.95, help="gate threshold quantile q (false-alarm budget 1 - q)"),
@@ -644,9 +647,13 @@ def sessions(tokens: Path = typer.Option(Path("runs/tokens"), help="main-session
 
     _check_profile(profile)
     seed_list = _int_list(seeds, "--seeds")
-    cfg = SessionsConfig(profile=profile, seed=seed_list[0], variant=variant, sessions=n_sessions,
-                         folds=None if folds == "all" else tuple(_fold_targets(folds)),
-                         gate=GateConfig(quantile), workers=_workers(workers), commission_windows=commission)
+    try:
+        cfg = SessionsConfig(profile=profile, seed=seed_list[0], variant=variant, sessions=n_sessions,
+                             folds=None if folds == "all" else tuple(_fold_targets(folds)),
+                             gate=GateConfig(quantile), workers=_workers(workers), commission_windows=commission,
+                             method=method)
+    except ValueError as e:
+        raise typer.BadParameter(str(e))
     paths = SessionPaths(tokens=tokens, out=out, run=run)
     err_console.print(f"encoder cache: {paths.encoder_cache}")
     with _progress(to_stderr=True) as p:

@@ -244,6 +244,41 @@ def test_a_variant_study_over_several_seeds_keeps_its_own_records_beside_the_ful
         SessionsConfig(profile="ci", variant="no_such_variant")
 
 
+def test_a_raw_readout_study_scores_the_sessions_with_the_encoder_free_fold_model_beside_scores_records(study):
+    from scorelm.methods import registry
+    from scorelm.methods.score.readout import window_means
+    from scorelm.protocol.folds import get_fold
+    from scorelm.protocol.sweep import source_fit_data
+    from scorelm.protocol.windows import make_windows
+
+    paths, full_path = study["paths"], study["paths"].record_path(TARGET, 0)
+    before = full_path.read_bytes()
+    cfg = SessionsConfig(profile="ci", seed=0, sessions=1, folds=(TARGET,), commission_windows=1,
+                         method="raw_readout", variant="only_device_amplitudes")
+    assert cfg.to_dict()["method"] == "raw_readout" and "method" not in study["cfg"].to_dict()
+    run_sessions(cfg, paths)
+    assert full_path.read_bytes() == before
+    rec = json.loads(paths.record_path(TARGET, 0, "only_device_amplitudes", "raw_readout").read_text())
+    assert rec["key"] == f"sessions__raw_readout[variant=only_device_amplitudes]__{TARGET}__s0"
+    assert rec["encoder_cache"]["hit"] is False
+    # the target entry is the readout the primary protocol fits on the same fold, window for window
+    main = load_frameset(paths.tokens)
+    data, _, _ = source_fit_data(main, get_fold(TARGET, main.recordings()))
+    model = registry.create("raw_readout", profile="ci", variant="only_device_amplitudes").fit(data, seed=0)
+    target = main.subset(main.of_recording(TARGET))
+    wins = make_windows(target, cfg.window)
+    (entry,) = [e for e in rec["entries"] if e["role"] == "target"]
+    np.testing.assert_allclose(entry["scores"], model.scores(target, wins), atol=1e-6)
+    assert model.embed(target).shape == (len(target), 4)
+    assert np.allclose(window_means(model.embed(target), wins), model._window_inputs(target, wins))
+    section = (paths.out / "sessions.section.md").read_text()
+    assert "The raw readout (no encoder) (only-device-amplitudes variant)" in section and "no encoder:" in section
+    with pytest.raises(ValueError, match="variant must be one of"):
+        SessionsConfig(profile="ci", method="raw_readout", variant="gru")
+    with pytest.raises(ValueError, match="method must be one of"):
+        SessionsConfig(profile="ci", method="coral")
+
+
 def test_cli_sessions_names_a_malformed_seed_list():
     from typer.testing import CliRunner
 
@@ -251,6 +286,8 @@ def test_cli_sessions_names_a_malformed_seed_list():
 
     res = CliRunner().invoke(app, ["sessions", "--seeds", "0,x"])
     assert res.exit_code == 2 and "--seeds" in res.output
+    res = CliRunner().invoke(app, ["sessions", "--method", "coral"])
+    assert res.exit_code == 2 and "method must be one of" in res.output
 
 
 def test_summary_keeps_each_folds_recall_per_session_and_averages_it_over_seeds():

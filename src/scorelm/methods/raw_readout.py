@@ -80,9 +80,18 @@ class RawReadoutMethod(Method):
         self.columns: Optional[np.ndarray] = None
         self.readout: Optional[DirectionalReadout] = None
 
+    encoder_from_cache = False            # there is no encoder (what the sessions study records of a fold model)
+
+    def embed(self, frames: FrameSet) -> np.ndarray:
+        """(F, k) the frames' pooled standardised tokens over the variant's columns: what the readout's
+        window means average (SCORE's frame embeddings z_f take this place in SCORE)."""
+        if self.standardiser is None or self.columns is None:
+            raise RuntimeError("RawReadoutMethod: call fit() before embedding")
+        return self.standardiser.pooled(frames.tokens, frames.mask)[:, self.columns]
+
     def _window_inputs(self, frames: FrameSet, windows: list[np.ndarray]) -> np.ndarray:
         """(n_windows, k) window means of the pooled standardised tokens, the variant's columns."""
-        return window_means(self.standardiser.pooled(frames.tokens, frames.mask)[:, self.columns], windows)
+        return window_means(self.embed(frames), windows)
 
     def fit(self, data: FitData, seed: int) -> "RawReadoutMethod":
         frames = data.frames

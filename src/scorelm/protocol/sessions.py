@@ -19,6 +19,10 @@ Per fold (leave-one-fault-recording-out, ``folds.py``) and SCORE seed:
 4. commissioning (beyond the paper's limitation): re-centre the gate and the readout on the first
    K healthy windows of each independent session and score the rest of that session again.
 
+``SessionsConfig.method = "raw_readout"`` studies the encoder-free control instead: the same readout rule
+on the pooled standardised raw tokens (``methods/raw_readout.py``), whose frame vectors also take the
+embeddings' place in the gate; nothing is pretrained, so there is no encoder cache to reuse.
+
 Layout under the output folder (every file atomic; reruns reuse what is complete):
 
     campaigns/seed<k>/campaign.json        session manifest (frames regenerate from it)
@@ -42,7 +46,6 @@ from ..errors import DataError
 from ..frameset import FrameSet
 from ..io.stores import load_frameset
 from ..methods import registry
-from ..methods.score.encoder import VARIANTS
 from ..methods.score.healthy_gate import GateConfig, HealthyGate
 from ..methods.score.readout import DirectionalReadout, window_means
 from ..profiles import check_profile
@@ -52,6 +55,7 @@ from .folds import Fold, get_fold, make_folds
 from .sweep import data_identity, encoder_cache, set_job_threads, source_fit_data
 from .windows import CENTRE_WINDOW, make_windows, window_labels
 
+STUDIED_METHODS = ("score", "raw_readout")      # fold models with frame embeddings (``embed``) and a directional readout
 StoreProgress = Callable[[str, int, int], None]   # (session/recording, frames done, frames total)
 FoldProgress = Callable[[str, str], None]         # (target recording, what happened)
 
@@ -62,7 +66,8 @@ class SessionsConfig:
 
     profile: str = "quick"                   # campaign size and SCORE settings (ci | quick | paper)
     seed: int = 0                            # SCORE seed: the primary protocol's first seed
-    variant: str = "full"                    # SCORE variant whose fold models are studied (VARIANTS of encoder.py)
+    variant: str = "full"                    # variant whose fold models are studied (VARIANTS of encoder.py; for the
+                                             # raw readout its input sets and coordinate groups)
     sessions: int = 2                        # K independent sessions, campaign seeds 1..K; two give a spread
                                              # across sessions at the cost of 2 x 9 simulated recordings
     folds: tuple[str, ...] | None = None     # target recordings; None = all eight folds
@@ -72,6 +77,8 @@ class SessionsConfig:
     commission_windows: int = 3              # K: the first K healthy windows of a session (30 frames at the
                                              # ten-frame window, a few seconds of driving after installation)
                                              # re-centre the gate and the readout; 0 = no commissioning
+    method: str = "score"                    # the fold models: SCORE, or (beyond the paper) the encoder-free
+                                             # raw readout, whose gate and readout read the pooled raw tokens
 
     def __post_init__(self) -> None:
         check_profile(self.profile)
@@ -81,8 +88,11 @@ class SessionsConfig:
             raise ValueError("SessionsConfig: window and workers must be >= 1")
         if self.commission_windows < 0:
             raise ValueError(f"SessionsConfig.commission_windows must be >= 0; got {self.commission_windows}")
-        if self.variant not in VARIANTS:
-            raise ValueError(f"SessionsConfig.variant must be one of {VARIANTS}; got {self.variant!r}")
+        if self.method not in STUDIED_METHODS:
+            raise ValueError(f"SessionsConfig.method must be one of {STUDIED_METHODS}; got {self.method!r}")
+        offered = ("full", *registry.get(self.method).variants)
+        if self.variant not in offered:
+            raise ValueError(f"SessionsConfig.variant must be one of {offered} for {self.method}; got {self.variant!r}")
 
     @property
     def session_seeds(self) -> tuple[int, ...]:
@@ -94,7 +104,14 @@ class SessionsConfig:
              "quantile": self.gate.quantile, "window": self.window, "commission_windows": self.commission_windows}
         if self.variant != "full":          # added later: full-SCORE studies keep their configuration hashes
             d["variant"] = self.variant
+        if self.method != "score":          # likewise
+            d["method"] = self.method
         return d
+
+    @property
+    def method_label(self) -> str:
+        """``score``, ``score[variant=v]``, ``raw_readout``, ... as the sweep's records name the fold models."""
+        return self.method if self.variant == "full" else f"{self.method}[variant={self.variant}]"
 
     def method_overrides(self) -> dict:
         """Keyword overrides of the fold models' SCORE configuration."""
@@ -119,8 +136,8 @@ class SessionPaths:
     def session_tokens(self, campaign_seed: int) -> Path:
         return self.campaign_dir(campaign_seed) / "tokens"
 
-    def record_path(self, target: str, seed: int, variant: str = "full") -> Path:
-        tail = "" if variant == "full" else f"__{variant}"
+    def record_path(self, target: str, seed: int, variant: str = "full", method: str = "score") -> Path:
+        tail = ("" if variant == "full" else f"__{variant}") + ("" if method == "score" else f"__{method}")
         return Path(self.out) / "folds" / f"{target}__s{seed}{tail}.json"
 
 
@@ -200,7 +217,7 @@ def _entry(method, gate: HealthyGate, frames: FrameSet, session: str, role: str,
     zw = window_means(z, windows)
     s = readout.scores(zw)
     if not np.all(np.isfinite(s)):
-        raise FloatingPointError(f"SCORE scores of {session}/{rec} are not finite")
+        raise FloatingPointError(f"fold-model scores of {session}/{rec} are not finite")
     t = gate.statistic(zw)
     return {**base, "true": window_labels(frames, windows).tolist(),
             "start_index": [int(frames.index[w[0]]) for w in windows],
@@ -228,8 +245,8 @@ def run_fold(fold: Fold, main: FrameSet, sessions: dict[int, FrameSet], config: 
     Returns (record, whether this call computed it); a complete record with the same configuration
     hash is returned as it is unless ``force``.
     """
-    path = paths.record_path(fold.target, config.seed, config.variant)
-    method = registry.create("score", profile=config.profile, **config.method_overrides())
+    path = paths.record_path(fold.target, config.seed, config.variant, config.method)
+    method = registry.create(config.method, profile=config.profile, **config.method_overrides())
     main_ident = data_identity(main)
     # identities of just the recordings this fold scores, so adding folds to a study keeps done records current
     session_idents = {str(s): {"data_identity": data_identity(_recordings(f, ["healthy", fold.target])),
@@ -254,8 +271,7 @@ def run_fold(fold: Fold, main: FrameSet, sessions: dict[int, FrameSet], config: 
                _entry(method, gate, _recording(main, fold.target), "main", "target", config.window)]
     for s, frames in sessions.items():
         entries += _session_entries(method, gate, frames, fold.target, f"seed{s}", config)
-    label = "score" if config.variant == "full" else f"score[variant={config.variant}]"
-    record = {"key": f"sessions__{label}__{fold.target}__s{config.seed}", "target": fold.target,
+    record = {"key": f"sessions__{config.method_label}__{fold.target}__s{config.seed}", "target": fold.target,
               "source": list(fold.source), "config": config.to_dict(), "config_hash": chash,
               "score_config": method.config_dict(), "classes": list(method.classes),
               "main_identity": main_ident, "main_config_hash": str(main.meta.get("config_hash", "")),

@@ -145,19 +145,23 @@ def section_markdown(summary: dict) -> str:
     score_seeds = cfg.get("seeds") or [cfg.get("seed")]
     several = len(score_seeds) > 1
     variant = cfg.get("variant", "full")
-    what = "SCORE" if variant == "full" else f"SCORE ({variant.replace('_', '-')} variant)"
+    name = {"score": "SCORE", "raw_readout": "The raw readout (no encoder)"}.get(cfg.get("method", "score"), cfg.get("method"))
+    what = name if variant == "full" else f"{name} ({variant.replace('_', '-')} variant)"
+    raw = cfg.get("method", "score") == "raw_readout"
+    encoders = ("no encoder: the readout reads the pooled standardised tokens" if raw else
+                f"{summary['encoder_cache_hits']}/{summary['n_folds']} fold encoders reused from the run's encoder cache")
+    vector = "the window's mean pooled standardised token" if raw else "z_w"
     lines = [
         "### Independent sessions: fault-present gate and cross-session transfer", "",
         f"{what} seed{'s' if several else ''} {', '.join(str(s) for s in score_seeds)}, profile {cfg.get('profile')}, "
         f"{cfg.get('window')}-frame windows; fold models "
-        f"fitted on the main session's source recordings ({summary['encoder_cache_hits']}/{summary['n_folds']} "
-        f"fold encoders reused from the run's encoder cache). Independent sessions: campaign seeds {seeds} (own "
+        f"fitted on the main session's source recordings ({encoders}). Independent sessions: campaign seeds {seeds} (own "
         "board calibration, site and scenes, ego tracks, mounting micro-offsets). Gate: Euclidean distance of "
-        "z_w from the source healthy centre in units of the RMS leave-one-out distance of the source healthy "
+        f"{vector} from the source healthy centre in units of the RMS leave-one-out distance of the source healthy "
         f"windows; threshold the ceil((n+1)q)-th smallest leave-one-out statistic (q = {cfg.get('quantile')}), "
         "capped at the largest. FA: false alarms of the gate on healthy windows; Det: gate detections on "
         "fault windows; nominal FA: the rank bound (n+1-k)/(n+1) for exchangeable healthy windows; AUC: "
-        "P(fault window's statistic > healthy window's); Recall: SCORE decisions equal to the window's fault. "
+        "P(fault window's statistic > healthy window's); Recall: the fold model's decisions equal to the window's fault. "
         "All in %.", "",
         "| Fold | src healthy windows | threshold | nominal FA | FA src in-sample | FA sessions | Det target | "
         "Det sessions | AUC in-session | AUC sessions | Recall target | Recall sessions | Gated recall sessions |",
