@@ -342,6 +342,7 @@ def run_sessions(config: SessionsConfig, paths: SessionPaths, store_progress: St
             rec, ran = run_fold(fold, main, sessions, seed_config, paths, force=force)
             records.append(rec)
             if fold_progress:
-                how = "encoder from cache" if rec["encoder_cache"]["hit"] else "encoder pretrained"
+                how = ("no encoder" if config.method != "score" else
+                       "encoder from cache" if rec["encoder_cache"]["hit"] else "encoder pretrained")
                 fold_progress(name, f"done ({how})" if ran else "already done")
     return write_summary(paths.out, records, placements=session_placements(paths, config, needed))
