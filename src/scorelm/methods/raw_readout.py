@@ -48,8 +48,8 @@ from .score.readout import FAULT_CLASSES, DirectionalReadout, window_means
 GROUP_PREFIX = "only_"
 # one coordinate group of the MMWCAS token each (TokenLayout.token_slices; the spread descriptors, in stores
 # that hold them, are groups too: only_rx_spread, only_tx_spread)
-GROUP_VARIANTS: tuple[str, ...] = tuple(GROUP_PREFIX + g for g in TokenLayout.for_radar(
-    DEFAULT_PROFILE, DEFAULT_GEOMETRY, rx_spread=True, tx_spread=True).token_slices)
+_EVERY_GROUP = TokenLayout.for_radar(DEFAULT_PROFILE, DEFAULT_GEOMETRY, rx_spread=True, tx_spread=True)
+GROUP_VARIANTS: tuple[str, ...] = tuple(GROUP_PREFIX + g for g in _EVERY_GROUP.token_slices)
 
 
 def group_columns(layout: TokenLayout, variant: str) -> np.ndarray:
@@ -118,9 +118,11 @@ class RawReadoutMethod(Method):
         return self.readout.scores(self._window_inputs(frames, windows))
 
     def n_inference_params(self) -> int:
-        """The healthy centre and the four directions, 5 x k; before fitting, k of the MMWCAS layout."""
+        """The healthy centre and the four directions, 5 x k; before fitting, k of the MMWCAS layout (for a group
+        variant, the group's width, spread groups included)."""
         if self.readout is None:
-            spread = self.variant in (GROUP_PREFIX + "rx_spread", GROUP_PREFIX + "tx_spread")   # not in the default
-            layout = TokenLayout.for_radar(DEFAULT_PROFILE, DEFAULT_GEOMETRY, rx_spread=spread, tx_spread=spread)
+            # a group's width does not depend on which optional groups the layout holds
+            grouped = self.variant.startswith(GROUP_PREFIX)
+            layout = _EVERY_GROUP if grouped else TokenLayout.for_radar(DEFAULT_PROFILE, DEFAULT_GEOMETRY)
             return (1 + len(self.classes)) * len(self.input_columns(layout))
         return self.readout.n_coefficients

@@ -23,7 +23,7 @@ from ..methods import registry
 from ..profiles import check_profile
 from ..recordings import FAULT_NAMES, FAULT_RECORDINGS, Fault, recording_spec
 from .folds import Fold, get_fold
-from .sweep import _safe, data_identity, encoder_cache, set_job_threads, source_fit_data
+from .sweep import _safe, data_identity, encoder_cache, set_job_threads, source_fit_data, variant_label
 from .windows import CENTRE_WINDOW
 
 
@@ -46,7 +46,7 @@ class FoldStudyConfig:
 
     @property
     def method_label(self) -> str:
-        return "score" if self.variant is None else f"score[variant={self.variant}]"
+        return variant_label("score", self.variant)
 
 
 @dataclass

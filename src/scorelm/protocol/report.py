@@ -13,12 +13,13 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import atomic_path
+from ..methods.raw_readout import GROUP_PREFIX
 from ..recordings import FAULT_NAMES, FAULT_RECORDINGS, CLASS_NAMES, recording_spec
 from .metrics import (balanced_accuracy_4, capture_mean_recall, fault_confusion, macro_f1_4,
                       per_class_recall, summarise)
 from .paper_reference import PAPER_PRIMARY, base_label, comparison_markdown
 from .recipes import flat_settings, json_value
-from .sweep import collect, horizon_decisions, record_fit_cpu_seconds, record_fit_seconds
+from .sweep import collect, horizon_decisions, record_fit_cpu_seconds, record_fit_seconds, variant_label
 
 PCT = 100.0
 
@@ -185,9 +186,9 @@ def variant_notes(labels: list[str]) -> list[str]:
         elif name == "raw_readout" and v in VARIANT_NOTES:
             extra.append(f"- `{label}`: beyond the paper: the raw readout on the input coordinates of SCORE's "
                          f"`{v}` ablation, no encoder.")
-        elif name == "raw_readout" and v is not None and v.startswith("only_"):
+        elif name == "raw_readout" and v is not None and v.startswith(GROUP_PREFIX):
             extra.append(f"- `{label}`: beyond the paper: the raw readout on one coordinate group of the token, "
-                         f"`{v[len('only_'):]}`, no encoder.")
+                         f"`{v[len(GROUP_PREFIX):]}`, no encoder.")
         elif label in METHOD_NOTES:
             extra.append(f"- `{label}`: {METHOD_NOTES[label]}.")
     return out + extra
@@ -280,13 +281,10 @@ def encoder_contrast_rows(records: list[dict], horizon: str = "10", encoder: str
     for k, v in primary_groups(records).items():       # every profile of a label: pairs keep to one profile
         groups[base_label(k)] += v
 
-    def label(method: str, variant: str | None) -> str:
-        return method if variant is None else f"{method}[variant={variant}]"
-
     rows = []
     for inputs, variant in INPUT_SETS:
-        pairs = _pairs(groups.get(label(encoder, variant), []),
-                       {_job_key(r): r for r in groups.get(label(control, variant), [])}, horizon)
+        pairs = _pairs(groups.get(variant_label(encoder, variant), []),
+                       {_job_key(r): r for r in groups.get(variant_label(control, variant), [])}, horizon)
         if not pairs:
             continue
         row = _pair_summary(pairs)

@@ -52,7 +52,7 @@ from ..profiles import check_profile
 from ..recordings import RECORDING_NAMES
 from .fold_study import reusable
 from .folds import Fold, get_fold, make_folds
-from .sweep import data_identity, encoder_cache, set_job_threads, source_fit_data
+from .sweep import data_identity, encoder_cache, set_job_threads, source_fit_data, variant_label
 from .windows import CENTRE_WINDOW, make_windows, window_labels
 
 STUDIED_METHODS = ("score", "raw_readout")      # fold models with frame embeddings (``embed``) and a directional readout
@@ -111,7 +111,7 @@ class SessionsConfig:
     @property
     def method_label(self) -> str:
         """``score``, ``score[variant=v]``, ``raw_readout``, ... as the sweep's records name the fold models."""
-        return self.method if self.variant == "full" else f"{self.method}[variant={self.variant}]"
+        return variant_label(self.method, self.variant)
 
     def method_overrides(self) -> dict:
         """Keyword overrides of the fold models' SCORE configuration."""

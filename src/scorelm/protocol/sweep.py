@@ -72,6 +72,12 @@ class Job:
         return d
 
 
+def variant_label(method: str, variant: str | None = None) -> str:
+    """The label a sweep's records give ``method`` run with the ``variant`` override (None or ``full``: the
+    bare name), e.g. ``score[variant=physical_only]``."""
+    return Job(method, "", 0, overrides=() if variant in (None, "full") else (("variant", variant),)).method_label
+
+
 @dataclass
 class SweepContext:
     """Where a sweep reads and writes."""
