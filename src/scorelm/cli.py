@@ -782,6 +782,33 @@ def detector_study(entry: list[str] = typer.Option(..., "--entry", help="NAME=RU
     _emit_section(section_markdown(summary["rows"], method), report_dir, "detector.section.md")
 
 
+@app.command(name="session-ranking")
+def session_ranking(entry: list[str] = typer.Option(..., "--entry", help="NAME=RUN_DIR, repeatable, at least two: "
+                                                     "one evaluate run or archive per independent session"),
+                    seeds: str = typer.Option("0", help="comma-separated seeds; a method enters a session's column "
+                                                        "only when every one of them covers every fold there"),
+                    out: Path = typer.Option(Path("runs/session_ranking"), help="folder for session_ranking.json "
+                                                                              "and session_ranking.section.md"),
+                    report_dir: Optional[Path] = typer.Option(None, help="also copy session_ranking.section.md "
+                                                                         "here")) -> None:
+    """Rankings across sessions beyond the paper: each method's 10-frame recall on independent sessions, its
+    spread over sessions beside its spread over seeds, and how far the sessions agree on the order."""
+    from .errors import DataError
+    from .protocol.session_ranking import run_session_ranking, section_markdown
+
+    entries = []
+    for item in entry:
+        name, eq, run_dir = item.partition("=")
+        if not (eq and name.strip() and run_dir):
+            raise typer.BadParameter(f"--entry takes NAME=RUN_DIR; got {item!r}")
+        entries.append((name.strip(), Path(run_dir)))
+    try:
+        summary = run_session_ranking(entries, _int_list(seeds, "--seeds"), out)
+    except (DataError, ValueError) as exc:
+        raise typer.BadParameter(str(exc))
+    _emit_section(section_markdown(summary), report_dir, "session_ranking.section.md")
+
+
 @app.command()
 def antennas(input: Path = typer.Option(..., "--input", help="raw input with a 'healthy' recording: campaign "
                                                               "folder, IQ store, TI capture folder"),

@@ -97,7 +97,7 @@ def primary_rows(records: list[dict], experiment: str = "primary") -> list[dict]
         recs = group
         seeds, incomplete = complete_seeds(recs, folds)
         row: dict = {"method": label, "seeds": len(seeds), "folds": len({r["job"]["target"] for r in recs}),
-                     "incomplete_seeds": incomplete,
+                     "complete_seeds": sorted(seeds), "incomplete_seeds": incomplete,
                      "profile": recs[0]["job"]["profile"]}
         recs = [r for rs in seeds.values() for r in rs]
         horizons = sorted({h for r in recs for h in r["horizons"]}, key=int)
