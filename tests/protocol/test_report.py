@@ -25,10 +25,10 @@ def test_each_score_variant_row_says_what_it_is_and_other_rows_get_no_note():
 
 def test_every_registered_method_beyond_the_papers_nine_has_a_note_and_the_centroid_is_a_sanity_floor():
     from scorelm.methods.registry import available, get
-    from scorelm.protocol.report import METHOD_NOTES, PAPER_ORDER, variant_notes
+    from scorelm.protocol.report import PAPER_ORDER, variant_notes
 
     ours = {n for n in available() if get(n).__module__.startswith("scorelm.")}    # tests register toy methods
-    assert set(METHOD_NOTES) == ours - set(PAPER_ORDER)
+    assert {n for n in ours if get(n).note} == ours - set(PAPER_ORDER)
     notes = variant_notes(["centroid", "score", "score[variant=gru]", "centroid (quick)",
                            "raw_readout[variant=physical_only]"])
     assert notes[0].startswith("- `score[variant=gru]`")
@@ -537,3 +537,28 @@ def test_the_size_figures_split_the_papers_nine_from_the_variants_and_controls()
     assert [r["method"] for r in size_points(rows, beyond=True)] == ["score", "score[variant=gru]", "raw_readout",
                                                                       "centroid"]
     assert size_points(rows[:3], beyond=True) == []                          # nothing beyond the paper: no figure
+
+
+def test_every_variant_a_method_runs_has_a_note_and_an_unregistered_or_undescribed_row_gets_none():
+    from scorelm.methods.registry import available, get
+    from scorelm.protocol.report import row_note
+
+    for name in available():
+        for v in get(name).variants:
+            assert row_note(f"{name}[variant={v}] (quick)"), (name, v)
+    assert row_note("score") is None and row_note("score[variant=nope]") is None
+    assert row_note("gone_method[variant=gru]") is None
+    assert row_note("raw_readout[variant=only_rx_spread]").endswith("`rx_spread`, no encoder")
+
+
+def test_a_method_label_parses_back_into_its_name_and_overrides():
+    import pytest
+
+    from scorelm.protocol.sweep import Job, parse_label
+
+    job = Job("score", "vibration1", 0, overrides=(("variant", "gru"), ("epochs", 3)))
+    assert parse_label(job.method_label) == ("score", {"variant": "gru", "epochs": "3"})
+    assert parse_label("coral") == ("coral", {})
+    for bad in ("score[variant=gru", "score[gru]", "score[=x]"):
+        with pytest.raises(ValueError, match="not a method label"):
+            parse_label(bad)

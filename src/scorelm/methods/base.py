@@ -57,6 +57,8 @@ class Method(ABC):
     the other methods always train on the CPU. ``reads_raw_iq``: fit and scores read raw IQ frames
     (``FrameSet.iq``; RadrNet-DS-CI), so a sweep needs a raw-IQ source besides the token stores.
     ``variants``: the ``variant`` overrides ``evaluate --experiments ablations`` runs for the method.
+    ``note``: what a report row of the method is, for a method beyond the paper's nine (None for those);
+    :meth:`variant_note` says the same of a row run with one of its variants.
     """
 
     name: str = "method"
@@ -65,6 +67,13 @@ class Method(ABC):
     variants: tuple[str, ...] = ()         # the ``variant`` overrides the ablations experiment may run
     trains_on_fit_device: bool = False
     reads_raw_iq: bool = False
+    note: str | None = None
+
+    @classmethod
+    def variant_note(cls, variant: str) -> str | None:
+        """What a report row of the method run with ``variant`` is (one clause, no final stop); None for
+        a variant the method does not describe."""
+        return None
 
     def __init__(self, profile: str = "quick", **overrides: Any):
         self.profile = profile

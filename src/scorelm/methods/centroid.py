@@ -23,6 +23,9 @@ def pooled_tokens(frames: FrameSet, positions: np.ndarray) -> np.ndarray:
 
 @register("centroid")
 class CentroidMethod(Method):
+    note = ("beyond the paper: a sanity floor, the nearest source class centre of the window's mean standardised "
+            "raw token (no learned encoder; deterministic, so every seed gives the same decisions)")
+
     def fit(self, data: FitData, seed: int) -> "CentroidMethod":
         valid = np.flatnonzero(data.frames.quality)
         z = pooled_tokens(data.frames, valid)

@@ -69,6 +69,17 @@ class RawReadoutMethod(Method):
     scores_source_windows = True          # the selective-prediction threshold, as for SCORE
     # the input sets of SCORE's ablations, then the single groups; no mixer to swap
     variants = tuple(v for v in PAPER_VARIANTS if v != "full") + GROUP_VARIANTS
+    note = ("beyond the paper: SCORE's directional readout on the raw standardised tokens (its t-SNE \"before\" "
+            "view), no encoder; what the encoder adds over the readout rule (deterministic)")
+
+    @classmethod
+    def variant_note(cls, variant: str) -> str | None:
+        if variant in PAPER_VARIANTS and variant != "full":
+            return f"beyond the paper: the raw readout on the input coordinates of SCORE's `{variant}` ablation, no encoder"
+        if variant in GROUP_VARIANTS:
+            return (f"beyond the paper: the raw readout on one coordinate group of the token, "
+                    f"`{variant[len(GROUP_PREFIX):]}`, no encoder")
+        return None
 
     def __init__(self, profile: str = "quick", variant: str = "full", **overrides):
         if variant not in PAPER_VARIANTS + GROUP_VARIANTS:

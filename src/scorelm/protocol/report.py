@@ -13,13 +13,14 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import atomic_path
-from ..methods.raw_readout import GROUP_PREFIX
+from ..methods.registry import available, get
 from ..recordings import FAULT_NAMES, FAULT_RECORDINGS, CLASS_NAMES, recording_spec
 from .metrics import (balanced_accuracy_4, capture_mean_recall, fault_confusion, macro_f1_4,
                       per_class_recall, summarise)
 from .paper_reference import PAPER_PRIMARY, base_label, comparison_markdown
 from .recipes import flat_settings, json_value
-from .sweep import collect, horizon_decisions, record_fit_cpu_seconds, record_fit_seconds, variant_label
+from .sweep import (collect, horizon_decisions, parse_label, record_fit_cpu_seconds, record_fit_seconds,
+                    variant_label)
 
 PCT = 100.0
 
@@ -155,43 +156,23 @@ def method_order(label: str) -> tuple:
     return (base_label(label) != name, rank, label)
 
 
-VARIANT_NOTES = {
-    "physical_only": "the paper's ablation: descriptor branch only, no IQ/SSM path",
-    "temporal_only": "the paper's ablation: IQ/SSM branch only, no descriptor MLP",
-    "no_legacy": "the paper's ablation: the three legacy-geometry descriptor coordinates removed",
-    "non_selective": "beyond the paper: the selective scan with Delta, B and C as learned constants (a "
-                     "time-invariant SSM), every other layer unchanged",
-    "gru": "beyond the paper: the selective-SSM mixer replaced by a GRU of matched size, every other layer unchanged",
-}
-
-
-# registered methods that are not among the paper's nine, by name
-METHOD_NOTES = {
-    "centroid": "beyond the paper: a sanity floor, the nearest source class centre of the window's mean "
-                "standardised raw token (no learned encoder; deterministic, so every seed gives the same decisions)",
-    "raw_readout": "beyond the paper: SCORE's directional readout on the raw standardised tokens (its t-SNE "
-                   "\"before\" view), no encoder; what the encoder adds over the readout rule (deterministic)",
-}
+def row_note(label: str) -> str | None:
+    """What the row ``label`` (a method label, with or without `` (profile)``) is, from its method's
+    ``note`` or ``variant_note``; None for the paper's nine methods as published and for methods no
+    longer registered."""
+    name, overrides = parse_label(base_label(label))
+    if name not in available():
+        return None
+    method = get(name)
+    return method.variant_note(overrides["variant"]) if "variant" in overrides else method.note
 
 
 def variant_notes(labels: list[str]) -> list[str]:
     """One Markdown line per row among ``labels`` that is not one of the paper's nine methods, saying what
-    it is: each SCORE variant (``score[variant=...]``), then each extra baseline of ``METHOD_NOTES``."""
-    out, extra = [], []
-    for label in dict.fromkeys(map(base_label, labels)):
-        name = label.split("[")[0]
-        v = label.split("variant=")[1].split(",")[0].rstrip("]") if "variant=" in label else None
-        if name == "score" and v in VARIANT_NOTES:
-            out.append(f"- `{label}`: {VARIANT_NOTES[v]}.")
-        elif name == "raw_readout" and v in VARIANT_NOTES:
-            extra.append(f"- `{label}`: beyond the paper: the raw readout on the input coordinates of SCORE's "
-                         f"`{v}` ablation, no encoder.")
-        elif name == "raw_readout" and v is not None and v.startswith(GROUP_PREFIX):
-            extra.append(f"- `{label}`: beyond the paper: the raw readout on one coordinate group of the token, "
-                         f"`{v[len(GROUP_PREFIX):]}`, no encoder.")
-        elif label in METHOD_NOTES:
-            extra.append(f"- `{label}`: {METHOD_NOTES[label]}.")
-    return out + extra
+    it is (:func:`row_note`): the variants of the paper's methods first, then the methods beyond them."""
+    noted = [(label, row_note(label)) for label in dict.fromkeys(map(base_label, labels))]
+    lines = [(parse_label(label)[0] not in PAPER_ORDER, f"- `{label}`: {note}.") for label, note in noted if note]
+    return [line for _, line in sorted(lines, key=lambda x: x[0])]
 
 
 def _job_key(r: dict) -> tuple[str, int, str]:

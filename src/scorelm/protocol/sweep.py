@@ -72,6 +72,19 @@ class Job:
         return d
 
 
+def parse_label(label: str) -> tuple[str, dict[str, str]]:
+    """:attr:`Job.method_label`'s inverse: ``name[k=v,...]`` -> (name, {k: v}), values as written."""
+    name, bracket, rest = label.partition("[")
+    if not bracket:
+        return label, {}
+    if not rest.endswith("]"):
+        raise ValueError(f"not a method label: {label!r} (expected name or name[key=value,...])")
+    pairs = [kv.partition("=") for kv in rest[:-1].split(",")]
+    if any(not eq or not k for k, eq, _ in pairs):
+        raise ValueError(f"not a method label: {label!r} (expected name or name[key=value,...])")
+    return name, {k: v for k, _, v in pairs}
+
+
 def variant_label(method: str, variant: str | None = None) -> str:
     """The label a sweep's records give ``method`` run with the ``variant`` override (None or ``full``: the
     bare name), e.g. ``score[variant=physical_only]``."""

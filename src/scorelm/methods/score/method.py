@@ -211,6 +211,16 @@ def _memo_put(key: tuple[str, str], z: np.ndarray) -> None:
         _EMBED_MEMO.popitem(last=False)
 
 
+VARIANT_NOTES = {
+    "physical_only": "the paper's ablation: descriptor branch only, no IQ/SSM path",
+    "temporal_only": "the paper's ablation: IQ/SSM branch only, no descriptor MLP",
+    "no_legacy": "the paper's ablation: the three legacy-geometry descriptor coordinates removed",
+    "non_selective": "beyond the paper: the selective scan with Delta, B and C as learned constants (a "
+                     "time-invariant SSM), every other layer unchanged",
+    "gru": "beyond the paper: the selective-SSM mixer replaced by a GRU of matched size, every other layer unchanged",
+}
+
+
 @register("score")
 class ScoreMethod(Method):
     """SCORE: shared peak encoder + source-only SSL + directional readout."""
@@ -219,6 +229,10 @@ class ScoreMethod(Method):
     trains_on_fit_device = True
     scores_source_windows = True          # selective prediction and the language interface read them
     variants = tuple(v for v in VARIANTS if v != "full")   # the paper's ablations, then the mixer swaps
+
+    @classmethod
+    def variant_note(cls, variant: str) -> str | None:
+        return VARIANT_NOTES.get(variant)
 
     def __init__(self, profile: str = "quick", **overrides: Any):
         super().__init__(profile, **overrides)
