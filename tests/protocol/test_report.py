@@ -548,6 +548,7 @@ def test_every_variant_a_method_runs_has_a_note_and_an_unregistered_or_undescrib
             assert row_note(f"{name}[variant={v}] (quick)"), (name, v)
     assert row_note("score") is None and row_note("score[variant=nope]") is None
     assert row_note("gone_method[variant=gru]") is None
+    assert row_note("score[variant=gru,channels=(16, 32)]") is None          # an override value with a comma
     assert row_note("raw_readout[variant=only_rx_spread]").endswith("`rx_spread`, no encoder")
 
 

@@ -28,7 +28,7 @@ PAPER_PRIMARY: dict[str, dict[str, float]] = {
 }
 
 
-def _ranks(values: dict[str, float]) -> dict[str, int]:
+def competition_ranks(values: dict[str, float]) -> dict[str, int]:
     """1 = highest; ties share the better rank."""
     ordered = sorted(values.values(), reverse=True)
     return {k: 1 + ordered.index(v) for k, v in values.items()}
@@ -47,7 +47,7 @@ def ranking_comparison(means: dict[str, float], metric: str = "recall_10") -> di
 
     ours = {m: float(v) for m, v in means.items() if m in PAPER_PRIMARY and v == v}
     paper = {m: PAPER_PRIMARY[m][metric] for m in ours}
-    r_ours, r_paper = _ranks(ours), _ranks(paper)
+    r_ours, r_paper = competition_ranks(ours), competition_ranks(paper)
     names = sorted(ours, key=lambda m: (-ours[m], m))
     rows = [{"method": m, "ours": ours[m], "paper": paper[m], "diff": ours[m] - paper[m],
              "rank_ours": r_ours[m], "rank_paper": r_paper[m]} for m in names]

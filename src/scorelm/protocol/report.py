@@ -158,9 +158,12 @@ def method_order(label: str) -> tuple:
 
 def row_note(label: str) -> str | None:
     """What the row ``label`` (a method label, with or without `` (profile)``) is, from its method's
-    ``note`` or ``variant_note``; None for the paper's nine methods as published and for methods no
-    longer registered."""
-    name, overrides = parse_label(base_label(label))
+    ``note`` or ``variant_note``; None for the paper's nine methods as published, for methods no
+    longer registered and for a label that does not parse (an override value holding a comma)."""
+    try:
+        name, overrides = parse_label(base_label(label))
+    except ValueError:
+        return None
     if name not in available():
         return None
     method = get(name)
@@ -171,7 +174,7 @@ def variant_notes(labels: list[str]) -> list[str]:
     """One Markdown line per row among ``labels`` that is not one of the paper's nine methods, saying what
     it is (:func:`row_note`): the variants of the paper's methods first, then the methods beyond them."""
     noted = [(label, row_note(label)) for label in dict.fromkeys(map(base_label, labels))]
-    lines = [(parse_label(label)[0] not in PAPER_ORDER, f"- `{label}`: {note}.") for label, note in noted if note]
+    lines = [(label.split("[")[0] not in PAPER_ORDER, f"- `{label}`: {note}.") for label, note in noted if note]
     return [line for _, line in sorted(lines, key=lambda x: x[0])]
 
 

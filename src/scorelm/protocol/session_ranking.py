@@ -31,7 +31,7 @@ import numpy as np
 from ..atomic import atomic_path, write_json
 from ..errors import DataError
 from ..recordings import FAULT_NAMES
-from .paper_reference import _ranks
+from .paper_reference import base_label, competition_ranks
 from .report import primary_rows
 from .sweep import collect
 
@@ -42,7 +42,7 @@ METRIC = "recall_10"
 def _row_key(row: dict) -> str:
     """A method's name across sessions: its label, with the profile unless it is the paper recipe (a method
     run at another recipe in one session is another row, not the same method)."""
-    label = row["method"].split(" (")[0]
+    label = base_label(row["method"])
     return label if row["profile"] == "paper" else f"{label} ({row['profile']})"
 
 
@@ -88,7 +88,7 @@ def ranking_summary(sessions: list[dict]) -> dict:
     every = set.union(*(set(s["methods"]) for s in sessions)) if sessions else set()
     common = sorted(m for m in every if all(m in s["methods"] for s in sessions))
     absent = {m: [s["name"] for s in sessions if m not in s["methods"]] for m in sorted(every - set(common))}
-    ranks = [_ranks({m: s["methods"][m][METRIC][0] for m in common}) for s in sessions]
+    ranks = [competition_ranks({m: s["methods"][m][METRIC][0] for m in common}) for s in sessions]
     rows = []
     for m in common:
         cells = [s["methods"][m] for s in sessions]
