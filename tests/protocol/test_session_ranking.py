@@ -78,7 +78,12 @@ def test_the_seed_spread_is_the_mean_within_session_sd_and_is_compared_with_seve
     (row,) = s["rows"]
     assert row["per_session"] == {"s0": 75.0, "s1": 75.0} and row["session_sd"] == 0.0
     assert row["seed_sd"] == 12.5                                        # mean of 25 (session 0) and 0
-    assert "0 of 1 methods spread more over sessions than over seeds." in section_markdown(s)
+    assert ("Of the 1 methods whose decisions change with the seed, 0 spread more over sessions than over seeds "
+            "(mean SD over sessions 0.00, over seeds 12.50)." in section_markdown(s))
+    steady = _session(tmp_path, "steady", "id2", {"a": 4}, seeds=(0, 1))
+    other = _session(tmp_path, "other", "id3", {"a": 2}, seeds=(0, 1))
+    same = run_session_ranking([("steady", steady), ("other", other)], [0, 1], tmp_path / "out2")
+    assert "change with the seed" not in section_markdown(same)          # a deterministic row: no seed spread
 
 
 def test_the_same_session_twice_a_mixed_run_or_an_empty_one_is_refused_before_anything_is_written(tmp_path):

@@ -141,9 +141,13 @@ def section_markdown(summary: dict) -> str:
         for p in summary["pairs"]:
             lines.append(f"| {p['sessions'][0]} / {p['sessions'][1]} | {p['methods']} | "
                          f"{p['tau']:.2f} | {p['agree']} of {p['pairs']} |")
-        if len(summary["seeds"]) > 1:
-            spread = [r for r in rows if r["session_sd"] > r["seed_sd"]]
-            lines += ["", f"{len(spread)} of {len(rows)} methods spread more over sessions than over seeds."]
+        varying = [r for r in rows if r["seed_sd"] > 0]       # a deterministic method's seeds agree exactly
+        if len(summary["seeds"]) > 1 and varying:
+            spread = [r for r in varying if r["session_sd"] > r["seed_sd"]]
+            lines += ["", f"Of the {len(varying)} methods whose decisions change with the seed, {len(spread)} spread "
+                          "more over sessions than over seeds (mean SD over sessions "
+                          f"{np.mean([r['session_sd'] for r in varying]):.2f}, over seeds "
+                          f"{np.mean([r['seed_sd'] for r in varying]):.2f})."]
     else:
         lines.append("No method has a complete row in every session at these seeds.")
     if summary["absent"]:
