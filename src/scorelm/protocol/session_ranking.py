@@ -141,7 +141,7 @@ def section_markdown(summary: dict) -> str:
         for p in summary["pairs"]:
             lines.append(f"| {p['sessions'][0]} / {p['sessions'][1]} | {p['methods']} | "
                          f"{p['tau']:.2f} | {p['agree']} of {p['pairs']} |")
-        varying = [r for r in rows if r["seed_sd"] > 0]       # a deterministic method's seeds agree exactly
+        varying = [r for r in rows if r["seed_sd"] > 1e-9]    # a deterministic method's seeds agree (to rounding)
         if len(summary["seeds"]) > 1 and varying:
             spread = [r for r in varying if r["session_sd"] > r["seed_sd"]]
             lines += ["", f"Of the {len(varying)} methods whose decisions change with the seed, {len(spread)} spread "
