@@ -71,7 +71,7 @@ def session_rows(name: str, run_dir: Path, seeds: list[int]) -> dict:
         if missing:
             partial[key] = missing
         else:
-            methods[key] = {"recall_10": row[METRIC], "class_recall_10": row.get("class_recall_10", {}),
+            methods[key] = {METRIC: row[METRIC], "class_recall_10": row.get("class_recall_10", {}),
                             "seeds": row["seeds"], "folds": row["folds"]}
     return {"name": name, "run": str(run_dir), "data_identity": idents[0], "methods": methods, "partial": partial}
 
