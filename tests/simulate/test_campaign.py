@@ -51,6 +51,32 @@ def test_recordings_draw_their_own_scene_and_seeds_are_stable():
     assert c.state("healthy").mount.yaw_rad != c.state("vibration1").mount.yaw_rad
 
 
+def test_shared_drive_replays_one_drive_and_keeps_the_rest_per_recording():
+    from dataclasses import replace
+
+    own = SimulatedCampaign(_tiny(frames_per_recording=60), seed=3)
+    shared = SimulatedCampaign(replace(own.config, shared_drive=True), seed=3)
+    names = shared.recordings()
+    t0 = shared.state(names[0]).track
+    for rec in names[1:]:
+        t = shared.state(rec).track
+        assert np.array_equal(t.speed_m_s, t0.speed_m_s) and np.array_equal(t.position_m, t0.position_m)
+        assert np.array_equal(t.stream_m_s, t0.stream_m_s, equal_nan=True)
+    assert not np.array_equal(own.state("healthy").track.speed_m_s, own.state("vibration1").track.speed_m_s)
+    # the lot's changes, the mounting and the fault are still each recording's own
+    assert shared.state("healthy").mount.yaw_rad != shared.state("vibration1").mount.yaw_rad
+    assert shared.state("misalignment2").fault.yaw_rad == own.state("misalignment2").fault.yaw_rad
+    assert shared.identity() != own.identity()
+    assert not np.array_equal(SimulatedCampaign(shared.config, seed=4).state("healthy").track.speed_m_s,
+                              t0.speed_m_s)
+
+
+def test_fields_added_later_leave_the_archived_identities_unchanged():
+    # identities written before ``shared_drive`` existed (e.g. results/paper/antennas/antennas.json)
+    assert SimulatedCampaign(CampaignConfig.for_profile("paper"), seed=0).identity() == "simulated:ea9ccab57ee39f39"
+    assert SimulatedCampaign(CampaignConfig.for_profile("paper"), seed=3).identity() == "simulated:60326bb52dccb1c2"
+
+
 def test_recording_subset_and_bad_names_fail_clearly():
     c = SimulatedCampaign(_tiny(recording_names=("healthy", "yaw2")), seed=0)
     assert c.recordings() == ["healthy", "misalignment2"]

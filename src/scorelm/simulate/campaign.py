@@ -49,6 +49,11 @@ class CampaignConfig:
     faults: FaultConfig = field(default_factory=FaultConfig)
     exact_noise: bool = False                # True: Generator.standard_normal noise (reference twin)
     shared_site: bool = True                 # one lot for all captures (Rad-R is a single-session dataset)
+    # A controlled session beyond Rad-R: every capture replays one drive (the same creep/stop speed
+    # profile and speed record, as on a test track driven to a script), so the recordings differ only
+    # by the fault, the lot's changes, mounting micro-offsets, calibration drift and noise. Rad-R's
+    # captures were driven separately (False).
+    shared_drive: bool = False
 
     def __post_init__(self) -> None:
         if self.frames_per_recording < 1:
@@ -80,6 +85,11 @@ class CampaignConfig:
             base = dict(frames_per_recording=200)
         base.update(overrides)
         return cls(**base)
+
+
+# Fields added after campaigns had been archived under their identities: they enter the identity only
+# when set away from their defaults.
+_LATER_FIELDS: tuple[str, ...] = ("shared_drive",)
 
 
 @dataclass
@@ -120,6 +130,9 @@ class SimulatedCampaign:
         from dataclasses import asdict, replace
 
         cfg = asdict(replace(self.config, recording_names=RECORDING_NAMES))
+        for name in _LATER_FIELDS:      # at their defaults they leave earlier campaigns' identities as they were
+            if cfg[name] == getattr(CampaignConfig, name):
+                del cfg[name]
         blob = repr(sorted(cfg.items())) + f"|seed={self.seed}"
         return "simulated:" + hashlib.sha256(blob.encode()).hexdigest()[:16]
 
@@ -150,7 +163,8 @@ class SimulatedCampaign:
             spec = recording_spec(name)
             # independent streams per component, so adding a draw to one leaves the others unchanged
             sub = lambda tag: np.random.default_rng([seed, tag])  # noqa: E731
-            track = draw_ego_track(cfg.scene, cfg.frames_per_recording, cfg.frame_interval_s, sub(1))
+            drive = np.random.default_rng([stable_seed("drive", self.seed)]) if cfg.shared_drive else sub(1)
+            track = draw_ego_track(cfg.scene, cfg.frames_per_recording, cfg.frame_interval_s, drive)
             site = np.random.default_rng([stable_seed("site", self.seed)]) if cfg.shared_site else None
             world = draw_world(cfg.scene, track, sub(2), site_rng=site)
             micro = draw_mount_offsets(sub(3))
