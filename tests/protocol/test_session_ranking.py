@@ -46,12 +46,15 @@ def test_each_method_gets_one_cell_per_session_with_its_spread_and_ranks(tmp_pat
     assert rows["b"]["mean"] == 87.5 and rows["b"]["session_sd"] == 12.5
     assert rows["a"]["ranks"] == {"s0": 1, "s1": 2} and rows["b"]["ranks"] == {"s0": 2, "s1": 1}
     assert rows["a"]["class_recall_10"]["vibration"] == 75.0
+    assert rows["a"]["class_recall_by_session"]["s1"]["vibration"] == 50.0
+    assert rows["c"]["class_recall_by_session"]["s0"]["blockage"] == 50.0
     (pair,) = s["pairs"]
     assert pair["sessions"] == ["s0", "s1"] and pair["methods"] == 3
     assert (pair["agree"], pair["pairs"]) == (2, 3)                     # a>c and b>c kept, a>b flipped
     assert pair["tau"] == pytest.approx(1 / 3)
     section = (tmp_path / "out" / "session_ranking.section.md").read_text()
     assert STUDY_TITLE in section and "| `a` | 100.00 | 50.00 | 75.00 | 25.00 | one seed | 1 / 2 |" in section
+    assert "| `c` | 50 / - / 50 / - | 25 / - / 25 / - |" in section   # faults without a fold here read '-'
     assert json.loads((tmp_path / "out" / "session_ranking.json").read_text())["sessions"][1]["data_identity"] == "id1"
 
 

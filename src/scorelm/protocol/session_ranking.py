@@ -98,7 +98,9 @@ def ranking_summary(sessions: list[dict]) -> dict:
                      "mean": float(values.mean()), "session_sd": float(values.std(ddof=0)),
                      "seed_sd": float(np.mean([c[METRIC][1] for c in cells])), "seeds": int(cells[0]["seeds"]),
                      "ranks": dict(zip(names, (r[m] for r in ranks))),
-                     "mean_rank": float(np.mean([r[m] for r in ranks])), "class_recall_10": per_fault})
+                     "mean_rank": float(np.mean([r[m] for r in ranks])), "class_recall_10": per_fault,
+                     "class_recall_by_session": {n: {f: float(c["class_recall_10"].get(f, np.nan))
+                                                     for f in FAULT_NAMES} for n, c in zip(names, cells)}})
     rows.sort(key=lambda r: (-r["mean"], r["method"]))
     pairs = []
     for (i, a), (j, b) in combinations(enumerate(sessions), 2):
@@ -114,6 +116,10 @@ def ranking_summary(sessions: list[dict]) -> dict:
         pairs.append({"sessions": [a["name"], b["name"]], "tau": tau, "agree": agree, "pairs": total,
                       "methods": len(common)})
     return {"rows": rows, "pairs": pairs, "absent": absent}
+
+
+def _pct(v: float) -> str:
+    return "-" if not np.isfinite(v) else f"{v:.0f}"
 
 
 def section_markdown(summary: dict) -> str:
@@ -137,6 +143,13 @@ def section_markdown(summary: dict) -> str:
             seed_sd = f"{r['seed_sd']:.2f}" if len(summary["seeds"]) > 1 else "one seed"
             lines.append(f"| `{r['method']}` | {cells} | {r['mean']:.2f} | {r['session_sd']:.2f} | {seed_sd} | "
                          f"{ranks} | {r['mean_rank']:.2f} | {faults} |")
+        lines += ["", "Per fault and session: pooled 10-frame recall of the fault's windows (%, vib / mis / blk / deg); "
+                      "a fault that moves between sessions while the mean stays shows what the mean hides.", "",
+                  "| method | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+        for r in rows:
+            cells = " | ".join(" / ".join(_pct(r["class_recall_by_session"][n][f]) for f in FAULT_NAMES)
+                               for n in names)
+            lines.append(f"| `{r['method']}` | {cells} |")
         lines += ["", "| sessions | methods | Kendall's tau-b | pairs ordered alike |", "|---|---|---|---|"]
         for p in summary["pairs"]:
             lines.append(f"| {p['sessions'][0]} / {p['sessions'][1]} | {p['methods']} | "
