@@ -71,6 +71,26 @@ def test_shared_drive_replays_one_drive_and_keeps_the_rest_per_recording():
                               t0.speed_m_s)
 
 
+def test_nested_placements_make_the_larger_severity_cover_the_smaller_and_change_nothing_else():
+    from dataclasses import replace
+
+    base = _tiny()
+    for seed in range(6):
+        own = SimulatedCampaign(base, seed=seed)
+        nest = SimulatedCampaign(replace(base, faults=replace(base.faults, nested_placements=True)), seed=seed)
+        b1, b2 = nest.state("blockage1").fault, nest.state("blockage2").fault
+        assert np.all(b2.covered_rx >= b1.covered_rx) and np.all(b2.covered_tx >= b1.covered_tx)
+        assert set(nest.state("degradation1").fault.foil_rx) <= set(nest.state("degradation2").fault.foil_rx)
+        assert nest.identity() != own.identity()
+        for rec in ("vibration2", "misalignment1", "healthy"):
+            a, b = own.state(rec), nest.state(rec)
+            assert a.mount == b.mount and np.array_equal(a.track.speed_m_s, b.track.speed_m_s)
+            assert np.array_equal(a.fault.radome_phase, b.fault.radome_phase)
+        # the layer's losses are still the recording's own draws (same count of covered antennas)
+        assert np.array_equal(np.abs(own.state("degradation2").fault.rx_loss[list(own.state("degradation2").fault.foil_rx)]),
+                              np.abs(nest.state("degradation2").fault.rx_loss[list(nest.state("degradation2").fault.foil_rx)]))
+
+
 def test_fields_added_later_leave_the_archived_identities_unchanged():
     # identities written before ``shared_drive`` existed (e.g. results/paper/antennas/antennas.json)
     assert SimulatedCampaign(CampaignConfig.for_profile("paper"), seed=0).identity() == "simulated:ea9ccab57ee39f39"

@@ -7,7 +7,7 @@ from scorelm.radar import CascadeGeometry
 from scorelm.recordings import Fault
 from scorelm.simulate import (FaultConfig, FMCWSynthesizer, LinkBudget, MountState, SceneConfig, WorldScene,
                               draw_fault_state, observe)
-from scorelm.simulate.faults import aperture_cover, foil_receivers
+from scorelm.simulate.faults import aperture_cover, foil_receivers, nested_foil_receivers
 
 from simulate_helpers import SMALL_PROFILE, rd_map
 
@@ -119,6 +119,30 @@ def test_foil_receivers_are_deterministic_and_adjacent_in_the_aperture():
     order = list(np.argsort(np.asarray(g.rx_az, float), kind="stable"))
     ranks = sorted(order.index(r) for r in a)
     assert ranks == list(range(ranks[0], ranks[0] + 6))
+
+
+def test_nested_foils_lie_inside_each_other_and_stay_adjacent_for_every_draw():
+    g = CascadeGeometry.mmwcas()
+    order = list(np.argsort(np.asarray(g.rx_az, float), kind="stable"))
+    starts = set()
+    for seed in range(40):
+        small, large = (nested_foil_receivers(g, (6, 10), sev, np.random.default_rng(seed)) for sev in (1, 2))
+        assert len(small) == 6 and len(large) == 10 and set(small) <= set(large)
+        for strip in (small, large):
+            ranks = sorted(order.index(r) for r in strip)
+            assert ranks == list(range(ranks[0], ranks[0] + len(strip)))
+        starts.add(min(order.index(r) for r in small))
+    assert len(starts) > 3                        # the inner strip still moves inside the outer one
+    # the order of the counts does not matter: severity 1 may be the larger foil
+    assert nested_foil_receivers(g, (10, 6), 2, np.random.default_rng(1)) == \
+        nested_foil_receivers(g, (6, 10), 1, np.random.default_rng(1))
+
+
+def test_nesting_without_the_placement_generator_is_refused():
+    g = CascadeGeometry.mmwcas()
+    with pytest.raises(ValueError, match="placement generator"):
+        draw_fault_state(Fault.DEGRADATION, 1, "degradation1", g, 10, FaultConfig(nested_placements=True),
+                         np.random.default_rng(0))
 
 
 def test_misalignment_shifts_azimuth_but_not_doppler_of_a_static_scatterer(chip):

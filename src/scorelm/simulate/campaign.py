@@ -89,7 +89,7 @@ class CampaignConfig:
 
 # Fields added after campaigns had been archived under their identities: they enter the identity only
 # when set away from their defaults.
-_LATER_FIELDS: tuple[str, ...] = ("shared_drive",)
+_LATER_FIELDS: tuple[str, ...] = ("shared_drive", "faults.nested_placements")
 
 
 @dataclass
@@ -130,9 +130,13 @@ class SimulatedCampaign:
         from dataclasses import asdict, replace
 
         cfg = asdict(replace(self.config, recording_names=RECORDING_NAMES))
-        for name in _LATER_FIELDS:      # at their defaults they leave earlier campaigns' identities as they were
-            if cfg[name] == getattr(CampaignConfig, name):
-                del cfg[name]
+        for path in _LATER_FIELDS:      # at their defaults they leave earlier campaigns' identities as they were
+            *sections, name = path.split(".")
+            node, default = cfg, CampaignConfig()
+            for sec in sections:
+                node, default = node[sec], getattr(default, sec)
+            if node[name] == getattr(default, name):
+                del node[name]
         blob = repr(sorted(cfg.items())) + f"|seed={self.seed}"
         return "simulated:" + hashlib.sha256(blob.encode()).hexdigest()[:16]
 
@@ -169,8 +173,11 @@ class SimulatedCampaign:
             world = draw_world(cfg.scene, track, sub(2), site_rng=site)
             micro = draw_mount_offsets(sub(3))
             calib = draw_calibration_drift(self.board, cfg.geometry, sub(4))
+            # the fault's own placement stream, shared by its severities (FaultConfig.nested_placements)
+            placement = (np.random.default_rng([stable_seed("placement", self.seed, spec.fault.name)])
+                         if cfg.faults.nested_placements else None)
             fault = draw_fault_state(spec.fault, spec.severity, name, cfg.geometry, cfg.frames_per_recording,
-                                     cfg.faults, sub(5))
+                                     cfg.faults, sub(5), placement=placement)
             mount = replace(micro, yaw_rad=micro.yaw_rad + fault.yaw_rad)
             self._states[name] = RecordingState(name, seed, track, world, mount, calib, fault)
         return self._states[name]

@@ -72,6 +72,11 @@ class FaultConfig:
     # which blockage capture; it is placed in blockage2 here, at a seed-chosen start and device.
     zero_device_frames: int = 10
     zero_device_recording: str = "blockage2"
+    # Placement of the two severities of blockage and degradation. Rad-R does not say where each
+    # layer or foil sat; drawn per recording (False), the two severities may share few antennas. True:
+    # the larger severity extends the smaller one, as a person adding more dirt or foil would (the
+    # blockage strip grows from the same edge, the 6-RX foil lies inside the 10-RX foil).
+    nested_placements: bool = False
 
     def __post_init__(self) -> None:
         for name in ("blockage_fraction",):
@@ -153,9 +158,36 @@ def foil_receivers(geometry: CascadeGeometry, n_covered: int, rng: np.random.Gen
     return tuple(sorted(int(r) for r in order[start:start + n_covered]))
 
 
+def nested_foil_receivers(geometry: CascadeGeometry, counts: tuple[int, ...], severity: int,
+                          placement: np.random.Generator) -> tuple[int, ...]:
+    """RX under the foil of ``severity`` (1-based) when every smaller foil lies inside every larger one.
+
+    ``placement`` is the fault's own stream, the same for all its severities: it draws where the
+    largest strip starts (aperture order), then where each smaller strip sits inside it, so the same
+    stream gives nested strips whichever severity asks.
+    """
+    order = np.argsort(np.asarray(geometry.rx_az, float), kind="stable")
+    sizes = sorted({min(int(n), geometry.n_rx) for n in counts}, reverse=True)
+    start = int(placement.integers(0, geometry.n_rx - sizes[0] + 1))
+    strips = {sizes[0]: start}
+    for outer, n in zip(sizes, sizes[1:]):          # each strip inside the next larger one
+        strips[n] = strips[outer] + int(placement.integers(0, outer - n + 1))
+    n = min(int(counts[severity - 1]), geometry.n_rx)
+    a = strips[n]
+    return tuple(sorted(int(r) for r in order[a:a + n]))
+
+
 def draw_fault_state(fault: Fault, severity: int, recording: str, geometry: CascadeGeometry, n_frames: int,
-                     cfg: FaultConfig, rng: np.random.Generator) -> FaultState:
-    """Draw one recording's fault state. ``severity`` 1 or 2 picks the acquisition setting."""
+                     cfg: FaultConfig, rng: np.random.Generator,
+                     placement: np.random.Generator | None = None) -> FaultState:
+    """Draw one recording's fault state. ``severity`` 1 or 2 picks the acquisition setting.
+
+    ``placement``: the fault's own generator, shared by its severities, for ``cfg.nested_placements``
+    (the blockage edge and the foil strips come from it; ``rng`` still makes its usual draws, so
+    everything else about the recording is as without nesting). Required when nesting is on.
+    """
+    if cfg.nested_placements and placement is None and fault in (Fault.BLOCKAGE, Fault.DEGRADATION):
+        raise ValueError("draw_fault_state: FaultConfig.nested_placements needs the fault's placement generator")
     n_tx, n_rx, C = len(geometry.tx_az), geometry.n_rx, geometry.n_channels
     st = FaultState(Fault(fault), int(severity), radome_coupling_db=cfg.healthy_radome_coupling_db)
     st.tx_loss, st.rx_loss = np.ones(n_tx, complex), np.ones(n_rx, complex)
@@ -168,7 +200,10 @@ def draw_fault_state(fault: Fault, severity: int, recording: str, geometry: Casc
     elif fault == Fault.MISALIGNMENT:
         st.yaw_rad = float(np.deg2rad(cfg.yaw_deg[s]))
     elif fault == Fault.BLOCKAGE:
-        ctx, crx = aperture_cover(geometry, cfg.blockage_fraction[s], bool(rng.random() < 0.5))
+        from_left = bool(rng.random() < 0.5)
+        if cfg.nested_placements:           # one edge for both severities: the larger strip covers the smaller
+            from_left = bool(placement.random() < 0.5)
+        ctx, crx = aperture_cover(geometry, cfg.blockage_fraction[s], from_left)
         st.covered_tx, st.covered_rx = ctx, crx
         for mask, loss in ((ctx, st.tx_loss), (crx, st.rx_loss)):
             k = int(mask.sum())
@@ -178,6 +213,8 @@ def draw_fault_state(fault: Fault, severity: int, recording: str, geometry: Casc
         st.radome_coupling_db = cfg.radome_coupling_db
     elif fault == Fault.DEGRADATION:
         st.foil_rx = foil_receivers(geometry, cfg.degraded_rx[s], rng)
+        if cfg.nested_placements:
+            st.foil_rx = nested_foil_receivers(geometry, cfg.degraded_rx, int(severity), placement)
         idx = np.array(st.foil_rx, int)
         st.covered_rx[idx] = True
         st.rx_loss[idx] = 10 ** (-rng.uniform(*cfg.foil_loss_db, idx.size) / 20) * np.exp(
