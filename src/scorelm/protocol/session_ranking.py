@@ -35,7 +35,7 @@ from .paper_reference import base_label, competition_ranks
 from .report import primary_rows
 from .sweep import collect
 
-STUDY_TITLE = "Rankings across independent sessions (beyond the paper)"
+STUDY_TITLE = "Rankings across sessions (beyond the paper)"
 METRIC = "recall_10"
 
 
@@ -128,9 +128,9 @@ def section_markdown(summary: dict) -> str:
     seeds = ", ".join(map(str, summary["seeds"]))
     where = ", ".join(f"`{s['name']}`: `{s['run']}`, data identity `{s['data_identity']}`" for s in summary["sessions"])
     lines = [f"## {STUDY_TITLE}", "",
-             f"10-frame capture-mean recall (%) under the capture-excluded protocol on {len(names)} independent "
-             f"sessions ({where}), seeds {seeds} in every cell. Between sessions the data change (placements, site, scenes, calibration); "
-             "between seeds only the fit does.", ""]
+             f"10-frame capture-mean recall (%) under the capture-excluded protocol on {len(names)} sessions "
+             f"({where}), seeds {seeds} in every cell. Between sessions the data change (each entry is its own "
+             "campaign: an independent draw, or a controlled variant of one); between seeds only the fit does.", ""]
     rows = summary["rows"]
     if rows:
         lines += ["| method | " + " | ".join(names) + " | mean over sessions | SD over sessions | mean SD over seeds | "
