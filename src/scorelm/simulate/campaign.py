@@ -2,7 +2,9 @@
 
 Randomness is layered so that any frame can be regenerated alone:
 
-- campaign seed -> the board's own calibration (shared: all captures used one radar);
+- campaign seed -> the board's own calibration (shared: all captures used one radar), the lot's
+  static layout (``shared_site``), the one drive every capture replays (``shared_drive``) and each
+  fault's placement of its severities (``faults.nested_placements``);
 - (campaign seed, recording name) -> recording seed by a stable hash -> scene, ego track,
   speed stream, mounting micro-offsets, calibration drift, fault state;
 - (recording seed, position) -> the frame's own generator -> thermal noise, scintillation,
