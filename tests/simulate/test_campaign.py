@@ -86,9 +86,9 @@ def test_nested_placements_make_the_larger_severity_cover_the_smaller_and_change
             a, b = own.state(rec), nest.state(rec)
             assert a.mount == b.mount and np.array_equal(a.track.speed_m_s, b.track.speed_m_s)
             assert np.array_equal(a.fault.radome_phase, b.fault.radome_phase)
-        # the layer's losses are still the recording's own draws (same count of covered antennas)
-        assert np.array_equal(np.abs(own.state("degradation2").fault.rx_loss[list(own.state("degradation2").fault.foil_rx)]),
-                              np.abs(nest.state("degradation2").fault.rx_loss[list(nest.state("degradation2").fault.foil_rx)]))
+        # the foil's losses are still the recording's own draws (same count of covered receivers)
+        f_own, f_nest = own.state("degradation2").fault, nest.state("degradation2").fault
+        assert np.array_equal(np.abs(f_own.rx_loss[list(f_own.foil_rx)]), np.abs(f_nest.rx_loss[list(f_nest.foil_rx)]))
 
 
 def test_fields_added_later_leave_the_archived_identities_unchanged():
