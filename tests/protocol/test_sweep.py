@@ -153,13 +153,13 @@ def test_a_reused_done_record_that_ran_another_recipe_is_named_before_any_job_ru
 def test_refit_changed_fits_again_only_the_jobs_whose_record_ran_another_recipe(ctx):
     jobs = [Job("toy_centroid", t, 0, "ci") for t in ("vibration1", "blockage1")]
     first = run_sweep(jobs, ctx)
-    stale = {**first[0], "config": {**first[0]["config"], "profile": "an earlier ci"}, "fit_seconds": -1.0}
+    stale = {**first[0], "config": {**first[0]["config"], "profile": "an earlier ci"}, "stale_marker": True}
     ctx.record_path(jobs[0]).write_text(json.dumps(stale))
     FITS.clear()
     notes = []
     recs = run_sweep(jobs, ctx, notice=notes.append, refit_changed=True)
     assert len(FITS) == 1 and "vibration1" not in FITS[0][0]        # only the stale job is fitted, source-only
-    assert recs[0]["config"] == first[0]["config"] and recs[0]["fit_seconds"] != stale["fit_seconds"]   # its record replaced
+    assert recs[0]["config"] == first[0]["config"] and "stale_marker" not in recs[0]   # its record replaced
     assert recs[1] == first[1]                                       # the current one reused as it was
     assert json.loads(ctx.record_path(jobs[0]).read_text())["config"] == first[0]["config"]
     assert notes == ["toy_centroid (ci): 1 done record ran another recipe than the current one "

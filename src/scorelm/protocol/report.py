@@ -19,7 +19,7 @@ from .metrics import (balanced_accuracy_4, capture_mean_recall, fault_confusion,
                       per_class_recall, summarise)
 from .paper_reference import PAPER_PRIMARY, base_label, comparison_markdown
 from .recipes import flat_settings, json_value
-from .sweep import (collect, horizon_decisions, parse_label, record_fit_cpu_seconds, record_fit_seconds,
+from .sweep import (collect, horizon_decisions, label_name, parse_label, record_fit_cpu_seconds, record_fit_seconds,
                     variant_label)
 
 PCT = 100.0
@@ -151,7 +151,7 @@ PAPER_ORDER = tuple(PAPER_PRIMARY)
 def method_order(label: str) -> tuple:
     """Sort key of a method label (``name`` or ``name[key=value,...]``, either with a `` (profile)``) in
     the paper's row order."""
-    name = base_label(label).split("[")[0]
+    name = label_name(base_label(label))
     rank = PAPER_ORDER.index(name) if name in PAPER_ORDER else len(PAPER_ORDER)
     return (base_label(label) != name, rank, label)
 
@@ -174,7 +174,7 @@ def variant_notes(labels: list[str]) -> list[str]:
     """One Markdown line per row among ``labels`` that is not one of the paper's nine methods, saying what
     it is (:func:`row_note`): the variants of the paper's methods first, then the methods beyond them."""
     noted = [(label, row_note(label)) for label in dict.fromkeys(map(base_label, labels))]
-    lines = [(label.split("[")[0] not in PAPER_ORDER, f"- `{label}`: {note}.") for label, note in noted if note]
+    lines = [(label_name(label) not in PAPER_ORDER, f"- `{label}`: {note}.") for label, note in noted if note]
     return [line for _, line in sorted(lines, key=lambda x: x[0])]
 
 
@@ -230,7 +230,7 @@ def paired_variant_rows(records: list[dict], horizon: str = "10", base: str | No
             full.setdefault(base_label(name), {}).update({_job_key(r): r for r in recs})
     rows = []
     for label, recs in groups.items():
-        method = label.split("[")[0]
+        method = label_name(label)
         if "[" not in label or (base is not None and method != base):
             continue
         pairs = _pairs(recs, full.get(method, {}), horizon)

@@ -72,6 +72,11 @@ class Job:
         return d
 
 
+def label_name(label: str) -> str:
+    """The registered method name of a label: ``name[k=v,...]`` -> ``name`` (never raises)."""
+    return label.partition("[")[0]
+
+
 def parse_label(label: str) -> tuple[str, dict[str, str]]:
     """:attr:`Job.method_label`'s inverse: ``name[k=v,...]`` -> (name, {k: v}), values as written."""
     name, bracket, rest = label.partition("[")
