@@ -9,6 +9,7 @@
     scorelm sessions --tokens runs/tokens --run runs/eval --out runs/sessions
     scorelm severity --tokens runs/tokens --run runs/eval --out runs/severity
     scorelm geometry --tokens runs/tokens --run runs/eval --out runs/geometry
+    scorelm scaling --tokens runs/tokens --run runs/eval --out runs/scaling
     scorelm compound --tokens runs/tokens --run runs/eval --out runs/compound
     scorelm antennas --input runs/campaign --out runs/antennas
     scorelm train --recordings runs/tokens --out bundle
@@ -723,6 +724,30 @@ def geometry(tokens: Path = typer.Option(Path("runs/tokens"), help="token-store 
     from .protocol.geometry import run_geometry
 
     _fold_study(run_geometry, "geometry", tokens, run, out, profile, seeds, variants, folds, report_dir)
+
+
+@app.command()
+def scaling(tokens: Path = typer.Option(Path("runs/tokens"), help="token-store folder of the evaluation campaign"),
+            run: Path = typer.Option(Path("runs/eval"), help="evaluation run folder whose encoder_cache holds the "
+                                                           "fold encoders (a fold without one is pretrained)"),
+            out: Path = typer.Option(Path("runs/scaling"), help="study folder (fold records, summary)"),
+            profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | paper (SCORE's recipe)"),
+            seeds: str = typer.Option("0", help="comma-separated SCORE seeds"),
+            variants: str = typer.Option("full", help="comma-separated: full, or SCORE variants such as physical_only"),
+            folds: str = typer.Option("all", help="comma-separated held-out fault recordings, or 'all'"),
+            scales: Optional[str] = typer.Option(None, help="comma-separated lengths, in units of the twin's input "
+                                                            "displacement (default 0.5,0.75,1,1.25,1.5,2)"),
+            report_dir: Optional[Path] = typer.Option(None, help="also copy scaling.section.md here (e.g. "
+                                                                 "RUN/report) so `scorelm report` includes it")) -> None:
+    """Length against direction beyond the paper: does the encoder keep a fault's direction when its input displacement is scaled?"""
+    from .protocol.scaling import ScalingConfig, run_scaling
+
+    try:
+        kw = {} if scales is None else {"scales": tuple(float(a) for a in scales.split(","))}
+    except ValueError:
+        raise typer.BadParameter(f"--scales must be comma-separated numbers; got {scales!r}")
+    _fold_study(run_scaling, "scaling", tokens, run, out, profile, seeds, variants, folds, report_dir,
+                config_cls=ScalingConfig, config_kw=kw)
 
 
 @app.command()

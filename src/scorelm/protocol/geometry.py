@@ -119,7 +119,7 @@ def fold_geometry(cos: dict[str, dict[str, float]], target: str) -> dict:
             "source_other": float(np.mean(other)) if other else None}
 
 
-def _centres(z_of, fit, target_frames: FrameSet, target: str, window: int) -> tuple[dict, np.ndarray]:
+def capture_centres(z_of, fit, target_frames: FrameSet, target: str, window: int) -> tuple[dict, np.ndarray]:
     """Capture centres of every source fault capture and the target, and the healthy centre."""
     src = fit.data.frames
     centres, healthy = {}, None
@@ -157,7 +157,7 @@ def run_fold(frames: FrameSet, target: str, seed: int, config: GeometryConfig, o
     for space, z_of in zip(SPACES, (method.embed, method.pooled_inputs, method.pooled_variant_inputs)):
         if space == "variant inputs" and reads_all:         # the same as "input tokens"
             continue
-        centres, healthy = _centres(z_of, fit, tgt, spec.name, config.window)
+        centres, healthy = capture_centres(z_of, fit, tgt, spec.name, config.window)
         table = displacement_cosines(centres, healthy)
         spaces[space] = {**table, **fold_geometry(table["cosine"], spec.name)}
         if space == "input tokens":
@@ -256,6 +256,14 @@ def section_markdown(summary: dict, records: list[dict] | None = None) -> str:
     return "\n".join(lines)
 
 
+def in_token_order(groups) -> list[str]:
+    """Coordinate-group names in the token's order (loop IQ, then the descriptor groups; names the
+    MMWCAS layout lacks last, sorted): records are JSON with sorted keys, so they lose that order."""
+    every = TokenLayout.for_radar(DEFAULT_PROFILE, DEFAULT_GEOMETRY, rx_spread=True, tx_spread=True).token_slices
+    seen = set(groups)
+    return [g for g in every if g in seen] + sorted(seen - set(every))
+
+
 def share_lines(records: list[dict]) -> list[str]:
     """The table of displacement shares per coordinate group (input tokens): one block per held-out
     capture (its latest-seed record; no seed enters), rows for it, its twin and its nearest other-fault
@@ -263,9 +271,7 @@ def share_lines(records: list[dict]) -> list[str]:
     recs = one_per_capture([r for r in records if "group_share" in r.get("spaces", {}).get("input tokens", {})])
     if not recs:
         return []
-    every = TokenLayout.for_radar(DEFAULT_PROFILE, DEFAULT_GEOMETRY, rx_spread=True, tx_spread=True).token_slices
-    seen = set(next(iter(recs[0]["spaces"]["input tokens"]["group_share"].values())))
-    groups = [g for g in every if g in seen] + sorted(seen - set(every))      # the token's order (JSON sorts keys)
+    groups = in_token_order(next(iter(recs[0]["spaces"]["input tokens"]["group_share"].values())))
     lines = ["", "Where each displacement lies (input tokens): share of |c_r - h|^2 per coordinate group, %, and "
              "|c_r - h| in standardised units; per held-out capture, the fold's view of it, its twin and its "
              "nearest capture of another fault.", "",

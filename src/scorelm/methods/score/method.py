@@ -339,6 +339,20 @@ class ScoreMethod(Method):
             raise DataError("frames.tokens", f"token width must be {self.standardiser.width}; got {frames.tokens.shape[2]}")
         return self._embed_standardised(self.standardiser.transform(frames.tokens), frames.mask)
 
+    def embed_shifted(self, frames: FrameSet, shift: np.ndarray) -> np.ndarray:
+        """z_f: (F, 128) embeddings of ``frames`` with every valid peak's standardised token moved by
+        ``shift`` (W,), in standardised units. The frames' pooled inputs (:meth:`pooled_inputs`) move by
+        exactly ``shift`` (a frame without valid peaks does not move); a probe of how the encoder maps a
+        displacement of its inputs (``protocol.scaling``)."""
+        self._check_fitted()
+        x = self.standardiser.transform(frames.tokens)
+        shift = np.asarray(shift, np.float32)
+        if shift.shape != (x.shape[2],) or not np.all(np.isfinite(shift)):
+            raise DataError("shift", f"need a finite ({x.shape[2]},) shift in standardised token units; "
+                                     f"got shape {shift.shape}")
+        mask = np.asarray(frames.mask, bool)
+        return self._embed_standardised((x + mask[..., None] * shift).astype(np.float32), mask)
+
     def window_scores(self, frame_z: np.ndarray, windows: list[np.ndarray]) -> np.ndarray:
         """r_w: frame embeddings (F, 128) and windows (positions) -> (n_windows, 4)."""
         self._check_fitted()
