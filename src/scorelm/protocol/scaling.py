@@ -55,7 +55,7 @@ import numpy as np
 from ..atomic import atomic_path, write_json
 from ..frameset import FrameSet
 from ..methods.score.readout import window_means
-from ..recordings import FAULT_NAMES, other_severity, recording_spec
+from ..recordings import FAULT_NAMES, other_severity
 from .fold_study import FoldStudyConfig, fit_fold, fold_record, read_record, run_folds, study_records
 from .geometry import capture_centres, in_token_order
 from .sweep import data_identity
