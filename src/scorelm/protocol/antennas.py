@@ -39,6 +39,7 @@ from ..dsp.antennas import DEFAULT_BINS, DEFAULT_THRESHOLD_DB, LEVELS_VERSION, S
 from ..errors import DataError
 from ..radar import DEFAULT_GEOMETRY
 from ..recordings import RECORDING_NAMES, Fault, FrameSource
+from .cells import cell
 from .windows import CENTRE_WINDOW, consecutive_runs, split_windows
 
 STUDY_VERSION = 4                # 2: Hann range window; 3: scene offset = median of the clear antennas; 4: periodic Hann
@@ -265,21 +266,14 @@ def headline(result: dict) -> str:
     for side, name in (("rx", "receivers"), ("tx", "transmitters")):
         hit = [r[side] for r in rows if r["truth"][side]]
         if hit:
-            parts.append(f"covered {name} found in {_pct(np.mean([h['recall'] for h in hit]))} % "
-                         f"(precision {_pct(np.mean([h['precision'] or 0.0 for h in hit]))} %) over {len(hit)} recordings")
+            recall = cell(np.mean([h['recall'] for h in hit]), 1, 100)
+            precision = cell(np.mean([h['precision'] or 0.0 for h in hit]), 1, 100)
+            parts.append(f"covered {name} found in {recall} % (precision {precision} %) over {len(hit)} recordings")
     clean = [r for r in rows if not r["truth"]["rx"] and not r["truth"]["tx"]]
     if clean:
         worst = max(r["rx"]["false_flags_per_window"] + r["tx"]["false_flags_per_window"] for r in clean)
         parts.append(f"at most {worst:.2f} false flags per window on {len(clean)} recordings without covered antennas")
     return "antenna evidence: " + ("; ".join(parts) if parts else "no ground truth to score against")
-
-
-def _pct(v) -> str:
-    return "-" if v is None else f"{100 * v:.1f}"
-
-
-def _db(v) -> str:
-    return "-" if v is None else f"{v:.1f}"
 
 
 def _truth(t: list[int] | None) -> str:
@@ -303,12 +297,13 @@ def section_markdown(result: dict) -> str:
         for i, side in enumerate(SIDES):
             s = r.get(side, {})
             truth = None if r["truth"] is None else r["truth"][side]
-            head = [name, str(r["windows"]), _pct(r.get("exact"))] if i == 0 else ["", "", ""]
+            head = [name, str(r["windows"]), cell(r.get("exact"), 1, 100)] if i == 0 else ["", "", ""]
             flagged = f"{sum(r[f'flag_counts_{side}']) / r['windows']:.2f}" if r["windows"] else "-"
-            lines.append("| " + " | ".join(head + [side.upper(), flagged, _truth(truth), _pct(s.get("precision")),
-                                                   _pct(s.get("recall")), _db(s.get("false_flags_per_window")),
-                                                   _db(s.get("truth_deficit_db")),
-                                                   f"{_db(s.get('other_deficit_db'))} ({_db(s.get('other_max_deficit_db'))})"])
+            other = f"{cell(s.get('other_deficit_db'), 1)} ({cell(s.get('other_max_deficit_db'), 1)})"
+            lines.append("| " + " | ".join(head + [side.upper(), flagged, _truth(truth),
+                                                   cell(s.get("precision"), 1, 100), cell(s.get("recall"), 1, 100),
+                                                   cell(s.get("false_flags_per_window"), 1),
+                                                   cell(s.get("truth_deficit_db"), 1), other])
                          + " |")
     ext = result.get("extent_ordering") or {}
     if ext:

@@ -45,6 +45,7 @@ from ..frameset import FrameSet
 from ..methods.score.readout import window_means
 from ..recordings import FAULT_NAMES, FAULT_RECORDINGS, recording_spec
 from ..simulate.compound import BASE, compound_name, components_of
+from .cells import cell
 from .fold_study import FoldStudyConfig, fit_fold, fold_record, run_folds, study_records
 from .sweep import data_identity
 from .windows import make_windows
@@ -395,10 +396,6 @@ def guidance_names_both(records: list[dict], evidence: dict) -> dict:
     return out
 
 
-def _ratio(x: float | None) -> str:
-    return "-" if x is None else f"{100 * x:.0f}"
-
-
 def evidence_markdown(evidence: dict) -> str:
     """The evidence channel's table on the counterfactual session."""
     lines = ["#### The antenna evidence channel on the same counterfactual recordings", "",
@@ -412,10 +409,11 @@ def evidence_markdown(evidence: dict) -> str:
         row = evidence["rows"][name]
         t = row.get("truth") or {"rx": [], "tx": []}
         rx, tx = row.get("rx", {}), row.get("tx", {})
-        lines.append(f"| {name} | {len(t['rx'])} / {len(t['tx'])} | {row['windows']} | {_ratio(row.get('exact'))} | "
-                     f"{_ratio(rx.get('recall'))} | {_ratio(rx.get('precision'))} | "
-                     f"{rx.get('false_flags_per_window', 0):.2f} | {_ratio(tx.get('recall'))} | "
-                     f"{_ratio(tx.get('precision'))} | {tx.get('false_flags_per_window', 0):.2f} |")
+        lines.append(f"| {name} | {len(t['rx'])} / {len(t['tx'])} | {row['windows']} | "
+                     f"{cell(row.get('exact'), 0, 100)} | "
+                     f"{cell(rx.get('recall'), 0, 100)} | {cell(rx.get('precision'), 0, 100)} | "
+                     f"{rx.get('false_flags_per_window', 0):.2f} | {cell(tx.get('recall'), 0, 100)} | "
+                     f"{cell(tx.get('precision'), 0, 100)} | {tx.get('false_flags_per_window', 0):.2f} |")
     lines.append("")
     return "\n".join(lines)
 

@@ -54,6 +54,7 @@ from ..frameset import FrameSet
 from ..methods.score.readout import window_means
 from ..radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE, TokenLayout
 from ..recordings import FAULT_NAMES, Fault, other_severity, recording_spec
+from .cells import cell
 from .fold_study import FoldStudyConfig, fit_fold, fold_record, one_per_capture, run_folds, study_records
 from .sweep import data_identity
 from .windows import make_windows
@@ -210,13 +211,9 @@ def headline(summary: dict, label: str = "score") -> str:
     for space in SPACES:
         e = summary.get(f"{label} | {space}")
         if e:
-            parts.append(f"{space} {e['nearest_is_twin']}/{e['records']} (margin {_f(e['margin'])}, source "
-                         f"same-fault pairs {_f(e['source_same'])} vs {_f(e['source_other'])})")
+            parts.append(f"{space} {e['nearest_is_twin']}/{e['records']} (margin {cell(e['margin'], 2)}, source "
+                         f"same-fault pairs {cell(e['source_same'], 2)} vs {cell(e['source_other'], 2)})")
     return "capture geometry: held-out capture nearest its source twin, " + "; ".join(parts)
-
-
-def _f(x: float | None) -> str:
-    return "-" if x is None else f"{x:.2f}"
 
 
 def section_markdown(summary: dict, records: list[dict] | None = None) -> str:
@@ -235,12 +232,12 @@ def section_markdown(summary: dict, records: list[dict] | None = None) -> str:
               "source pairs: same fault", "different fault", *(f"twin - other: {f}" for f in FAULT_NAMES)]
     lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for e in summary.values():
-        per = [f"{_f(p['margin'])} ({p['nearest_is_twin']}/{p['records']})" if (p := e["per_fault"].get(f)) else "-"
+        per = [f"{cell(p['margin'], 2)} ({p['nearest_is_twin']}/{p['records']})" if (p := e["per_fault"].get(f)) else "-"
                for f in FAULT_NAMES]
         lines.append("| " + " | ".join([e["method"], e["representation"], ",".join(map(str, e["seeds"])),
-                                        _f(e["twin"]), _f(e["nearest_other_cos"]), _f(e["margin"]),
-                                        f"{e['nearest_is_twin']}/{e['records']}", _f(e["source_same"]),
-                                        _f(e["source_other"]), *per]) + " |")
+                                        cell(e["twin"], 2), cell(e["nearest_other_cos"], 2), cell(e["margin"], 2),
+                                        f"{e['nearest_is_twin']}/{e['records']}", cell(e["source_same"], 2),
+                                        cell(e["source_other"], 2), *per]) + " |")
     full = [r for r in records or [] if r["method_label"] == "score"] or list(records or [])
     if full:
         shown = [sp for sp in SPACES if any(sp in r["spaces"] for r in full)]
@@ -248,7 +245,7 @@ def section_markdown(summary: dict, records: list[dict] | None = None) -> str:
                   "twin cosine, and the nearest capture of another fault (cosine).", "",
                   "| Method | seed | held-out | " + " | ".join(shown) + " |", "|---|---|---|" + "---|" * len(shown)]
         for r in sorted(full, key=lambda r: (r["method_label"], r["seed"], r["target"])):
-            cells = [f"{_f(s['twin'])} vs {s['nearest_other']} {_f(s['nearest_other_cos'])}" if s else "-"
+            cells = [f"{cell(s['twin'], 2)} vs {s['nearest_other']} {cell(s['nearest_other_cos'], 2)}" if s else "-"
                      for s in (r["spaces"].get(sp) for sp in shown)]
             lines.append(f"| {r['method_label']} | {r['seed']} | {r['target']} | " + " | ".join(cells) + " |")
     lines += share_lines(records or [])

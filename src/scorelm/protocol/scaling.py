@@ -56,6 +56,7 @@ from ..atomic import atomic_path, write_json
 from ..frameset import FrameSet
 from ..methods.score.readout import window_means
 from ..recordings import FAULT_NAMES, other_severity
+from .cells import cell
 from .fold_study import FoldStudyConfig, fit_fold, fold_record, read_record, run_folds, study_records
 from .geometry import capture_centres, in_token_order
 from .sweep import data_identity
@@ -193,25 +194,19 @@ def summarise(records: list[dict]) -> dict:
     return out
 
 
-def _p(x: float | None) -> str:
-    return "-" if x is None else f"{100 * x:.0f}"
-
-
-def _f(x: float | None) -> str:
-    return "-" if x is None else f"{x:.2f}"
-
-
 def headline(summary: dict, label: str = "score") -> str:
     """One line: the twin at the held-out capture's length, and the held-out capture at its twin's."""
     e = summary.get(label)
     if not e:
         return f"scaling: no records of {label}"
     a = e["all"]
+    pct = {k: cell(a[k], 0, 100) for k in ("twin_at_ratio", "held_out_as_is", "held_out_at_twin_length",
+                                           "held_out_at_twin_centre")}
     return (f"scaling ({label}, {a['records']} folds): the source twin moved to the held-out capture's length "
-            f"(x{_f(a['length_ratio'])}) is called its own fault in {_p(a['twin_at_ratio'])} % of windows "
-            f"(encoded turn cos {_f(a['turn_at_ratio'])}); the held-out capture is called right in "
-            f"{_p(a['held_out_as_is'])} % as it is, {_p(a['held_out_at_twin_length'])} % at its twin's length, "
-            f"{_p(a['held_out_at_twin_centre'])} % on its twin's centre")
+            f"(x{cell(a['length_ratio'], 2)}) is called its own fault in {pct['twin_at_ratio']} % of windows "
+            f"(encoded turn cos {cell(a['turn_at_ratio'], 2)}); the held-out capture is called right in "
+            f"{pct['held_out_as_is']} % as it is, {pct['held_out_at_twin_length']} % at its twin's length, "
+            f"{pct['held_out_at_twin_centre']} % on its twin's centre")
 
 
 def section_markdown(summary: dict, records: list[dict] | None = None) -> str:
@@ -232,11 +227,11 @@ def section_markdown(summary: dict, records: list[dict] | None = None) -> str:
         lines += [f"Seeds {','.join(map(str, e['seeds']))}.", "", "| " + " | ".join(header) + " |",
                   "|" + "---|" * len(header)]
         for name, row in [*e["per_fault"].items(), ("all", e["all"])]:
-            lines.append("| " + " | ".join([e["method"], name, str(row["records"]), _f(row["length_ratio"]),
-                                            _f(row["input_cosine"]), *(_p(row["twin"][repr(a)]) for a in scales),
-                                            _p(row["twin_at_ratio"]), _f(row["turn_at_ratio"]),
-                                            _p(row["held_out_as_is"]), _p(row["held_out_at_twin_length"]),
-                                            _p(row["held_out_at_twin_centre"])]) + " |")
+            shares = [row["twin"][repr(a)] for a in scales] + [row["twin_at_ratio"]]
+            held = [row["held_out_as_is"], row["held_out_at_twin_length"], row["held_out_at_twin_centre"]]
+            lines.append("| " + " | ".join([e["method"], name, str(row["records"]), cell(row["length_ratio"], 2),
+                                            cell(row["input_cosine"], 2), *(cell(x, 0, 100) for x in shares),
+                                            cell(row["turn_at_ratio"], 2), *(cell(x, 0, 100) for x in held)]) + " |")
         lines.append("")
     if records:
         lines += ["Per fold: the twin at the held-out capture's length, what the readout calls it (largest share), "
@@ -248,10 +243,10 @@ def section_markdown(summary: dict, records: list[dict] | None = None) -> str:
             at = r["twin_at_ratio"]["calls"]
             h = r["held_out"]
             moved, placed = h["calls_at_twin_length"], h["calls_at_twin_centre"]
-            lines.append(f"| {r['method_label']} | {r['seed']} | {r['target']} | {_f(r['length_ratio'])} | "
-                         f"{_p(r['twin_at_ratio']['own'])} | {max(at, key=at.get)} | {_p(h['as_is'])} | "
-                         f"{_p(h['at_twin_length'])} | {max(moved, key=moved.get)} | {_p(h['at_twin_centre'])} | "
-                         f"{max(placed, key=placed.get)} |")
+            cells = [cell(r["length_ratio"], 2), cell(r["twin_at_ratio"]["own"], 0, 100), max(at, key=at.get),
+                     cell(h["as_is"], 0, 100), cell(h["at_twin_length"], 0, 100), max(moved, key=moved.get),
+                     cell(h["at_twin_centre"], 0, 100), max(placed, key=placed.get)]
+            lines.append(f"| {r['method_label']} | {r['seed']} | {r['target']} | " + " | ".join(cells) + " |")
         lines += group_lines(records)
         lines.append("")
     return "\n".join(lines)
@@ -270,7 +265,8 @@ def group_lines(records: list[dict]) -> list[str]:
              "| Method | seed | held-out | " + " | ".join(groups) + " |", "|---|---|---|" + "---|" * len(groups)]
     for r in sorted(recs, key=lambda r: (r["method_label"], r["seed"], r["target"])):
         by = r["held_out"]["at_twin_centre_in_group"]
-        cells = [f"{_p(by[g]['own'])} ({_p(by[g]['residual_share'])})" if g in by else "-" for g in groups]
+        cells = [f"{cell(by[g]['own'], 0, 100)} ({cell(by[g]['residual_share'], 0, 100)})" if g in by else "-"
+                 for g in groups]
         lines.append(f"| {r['method_label']} | {r['seed']} | {r['target']} | " + " | ".join(cells) + " |")
     return lines
 

@@ -31,6 +31,7 @@ import numpy as np
 from ..atomic import atomic_path, write_json
 from ..errors import DataError
 from ..recordings import FAULT_NAMES
+from .cells import cell
 from .paper_reference import base_label, competition_ranks
 from .report import primary_rows
 from .sweep import collect
@@ -118,10 +119,6 @@ def ranking_summary(sessions: list[dict]) -> dict:
     return {"rows": rows, "pairs": pairs, "absent": absent}
 
 
-def _pct(v: float) -> str:
-    return "-" if not np.isfinite(v) else f"{v:.0f}"
-
-
 def section_markdown(summary: dict) -> str:
     """The study's report section: the per-session table, the pairwise rank agreement, the absent methods."""
     names = [s["name"] for s in summary["sessions"]]
@@ -147,7 +144,7 @@ def section_markdown(summary: dict) -> str:
                       "a fault that moves between sessions while the mean stays shows what the mean hides.", "",
                   "| method | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
         for r in rows:
-            cells = " | ".join(" / ".join(_pct(r["class_recall_by_session"][n][f]) for f in FAULT_NAMES)
+            cells = " | ".join(" / ".join(cell(r["class_recall_by_session"][n][f], 0) for f in FAULT_NAMES)
                                for n in names)
             lines.append(f"| `{r['method']}` | {cells} |")
         lines += ["", "| sessions | methods | Kendall's tau-b | pairs ordered alike |", "|---|---|---|---|"]

@@ -27,6 +27,7 @@ import numpy as np
 
 from ..atomic import atomic_path, write_json
 from ..recordings import FAULT_NAMES
+from .cells import cell
 
 RATES = ("nominal_false_alarm", "fa_source_in_sample", "fa_source_loo", "fa_sessions", "det_target", "det_sessions",
          "auc_in_session", "auc_sessions", "recall_target", "recall_sessions", "gated_recall_target",
@@ -134,10 +135,6 @@ def summarise(records: list[dict]) -> dict:
             "encoder_cache_hits": sum(f["encoder_cache_hit"] for f in folds), "n_folds": len(folds)}
 
 
-def _p(v: float) -> str:
-    return "-" if not np.isfinite(v) else f"{v:.1f}"
-
-
 def section_markdown(summary: dict) -> str:
     """The report section (``*.section.md`` files are appended to ``report.md`` by ``write_report``)."""
     cfg = summary["config"]
@@ -170,9 +167,9 @@ def section_markdown(summary: dict) -> str:
             "auc_in_session", "auc_sessions", "recall_target", "recall_sessions", "gated_recall_sessions")
     for f in summary["folds"]:
         lines.append(f"| {_fold_label(f, several)} | {f['n_source_healthy']} | {f['gate_threshold']:.2f} | "
-                     + " | ".join(_p(f[k]) for k in cols) + " |")
+                     + " | ".join(cell(f[k], 1) for k in cols) + " |")
     m = summary["mean"]
-    lines.append("| **mean** | | | " + " | ".join(_p(m[k]) for k in cols) + " |")
+    lines.append("| **mean** | | | " + " | ".join(cell(m[k], 1) for k in cols) + " |")
     med = summary["mean_median_statistic"]
     lines += ["", "Median gate statistic (units of the source healthy spread; fold mean): "
               + ", ".join(f"{r.replace('_', ' ')} {med[r]:.2f}" for r in ROLES if np.isfinite(med.get(r, np.nan)))
@@ -180,7 +177,7 @@ def section_markdown(summary: dict) -> str:
     lines += ["", "| Session | FA healthy | Det fault | AUC fault vs healthy (same session) | Recall fault |",
               "|---|---|---|---|---|"]
     for s, d in summary["by_session"].items():
-        lines.append(f"| {s} | {_p(d['fa'])} | {_p(d['det'])} | {_p(d['auc'])} | {_p(d['recall'])} |")
+        lines.append(f"| {s} | {cell(d['fa'], 1)} | {cell(d['det'], 1)} | {cell(d['auc'], 1)} | {cell(d['recall'], 1)} |")
     lines += ["", "Fold means over the folds listed; session columns pool the windows of every session.", ""]
     by_ts = summary.get("recall_by_target_session", {})
     names = list(summary["by_session"])
@@ -189,14 +186,14 @@ def section_markdown(summary: dict) -> str:
                   + (f", mean over the {len(score_seeds)} SCORE seeds" if several else "") + "):", "",
                   "| Fold | " + " | ".join(names) + " |", "|" + "---|" * (len(names) + 1)]
         for t, d in by_ts.items():
-            lines.append(f"| {t} | " + " | ".join(_p(d.get(n, float('nan'))) for n in names) + " |")
+            lines.append(f"| {t} | " + " | ".join(cell(d.get(n, float('nan')), 1) for n in names) + " |")
         lines.append("")
     if several:
         lines += [f"Each fold averaged over the {len(score_seeds)} SCORE seeds (%):", "",
                   "| Fold | Recall target | Recall sessions | Recall sessions, commissioned | Det sessions | FA sessions |",
                   "|" + "---|" * 6]
         for t, d in summary["by_target"].items():
-            lines.append(f"| {t} | " + " | ".join(_p(d[k]) for k in BY_TARGET) + " |")
+            lines.append(f"| {t} | " + " | ".join(cell(d[k], 1) for k in BY_TARGET) + " |")
         lines.append("")
     lines += _placement_lines(summary.get("fault_placements") or {})
     k = cfg.get("commission_windows", 0)
@@ -211,8 +208,8 @@ def section_markdown(summary: dict) -> str:
         ccols = ("fa_commissioned", "det_commissioned", "auc_commissioned", "recall_commissioned",
                  "gated_recall_commissioned")
         for f in summary["folds"]:
-            lines.append(f"| {_fold_label(f, several)} | " + " | ".join(_p(f[c]) for c in ccols) + " |")
-        lines += ["| **mean** | " + " | ".join(_p(m[c]) for c in ccols) + " |", ""]
+            lines.append(f"| {_fold_label(f, several)} | " + " | ".join(cell(f[c], 1) for c in ccols) + " |")
+        lines += ["| **mean** | " + " | ".join(cell(m[c], 1) for c in ccols) + " |", ""]
     return "\n".join(lines)
 
 
@@ -243,8 +240,8 @@ def _placement_lines(placements: dict) -> list[str]:
             if p is None:
                 cells.append("-")
                 continue
-            cell = f"RX {_runs(p['covered_rx'])} (devices {_runs(p['devices'])})"
-            cells.append(cell + (f"; TX {_runs(p['covered_tx'])}" if p["covered_tx"] else ""))
+            text = f"RX {_runs(p['covered_rx'])} (devices {_runs(p['devices'])})"
+            cells.append(text + (f"; TX {_runs(p['covered_tx'])}" if p["covered_tx"] else ""))
         lines.append(f"| {r} | " + " | ".join(cells) + " |")
     return lines + [""]
 
