@@ -71,6 +71,26 @@ def test_shared_drive_replays_one_drive_and_keeps_the_rest_per_recording():
                               t0.speed_m_s)
 
 
+def test_shared_setup_keeps_one_mount_and_calibration_and_leaves_drive_scene_and_fault_per_recording():
+    from dataclasses import replace
+
+    own = SimulatedCampaign(_tiny(frames_per_recording=60), seed=3)
+    shared = SimulatedCampaign(replace(own.config, shared_setup=True), seed=3)
+    h, v, m = (shared.state(r) for r in ("healthy", "vibration1", "misalignment2"))
+    assert h.mount == v.mount and np.array_equal(h.calibration.rx_gain, v.calibration.rx_gain)
+    assert np.array_equal(h.calibration.dc_offset, v.calibration.dc_offset)
+    assert own.state("healthy").mount != own.state("vibration1").mount
+    assert not np.array_equal(own.state("healthy").calibration.rx_gain, own.state("vibration1").calibration.rx_gain)
+    # the fault's yaw adds to the one shared mount; drive, scene and fault are the recording's own draws
+    assert m.mount.yaw_rad == pytest.approx(h.mount.yaw_rad + own.state("misalignment2").fault.yaw_rad)
+    for rec in ("vibration1", "blockage2"):
+        a, b = own.state(rec), shared.state(rec)
+        assert np.array_equal(a.track.speed_m_s, b.track.speed_m_s) and np.array_equal(a.world.points, b.world.points)
+        assert np.array_equal(a.fault.radome_phase, b.fault.radome_phase) and a.fault.vibration_hz == b.fault.vibration_hz
+    assert shared.identity() != own.identity()
+    assert SimulatedCampaign(shared.config, seed=4).state("healthy").mount != h.mount
+
+
 def test_nested_placements_make_the_larger_severity_cover_the_smaller_and_change_nothing_else():
     from dataclasses import replace
 

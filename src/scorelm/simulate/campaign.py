@@ -3,8 +3,9 @@
 Randomness is layered so that any frame can be regenerated alone:
 
 - campaign seed -> the board's own calibration (shared: all captures used one radar), the lot's
-  static layout (``shared_site``), the one drive every capture replays (``shared_drive``) and each
-  fault's placement of its severities (``faults.nested_placements``);
+  static layout (``shared_site``), the one drive every capture replays (``shared_drive``), the one
+  mounting and calibration drift every capture keeps (``shared_setup``) and each fault's placement
+  of its severities (``faults.nested_placements``);
 - (campaign seed, recording name) -> recording seed by a stable hash -> scene, ego track,
   speed stream, mounting micro-offsets, calibration drift, fault state;
 - (recording seed, position) -> the frame's own generator -> thermal noise, scintillation,
@@ -56,6 +57,12 @@ class CampaignConfig:
     # by the fault, the lot's changes, mounting micro-offsets, calibration drift and noise. Rad-R's
     # captures were driven separately (False).
     shared_drive: bool = False
+    # A controlled session beyond Rad-R: the sensor is neither re-mounted nor re-powered between
+    # captures, so every capture keeps one mounting micro-offset (yaw and pitch, 0.3 deg sigma) and one
+    # calibration drift (RX/TX gains 0.3/0.2 dB, phases 6 deg per antenna plus 10 deg per device, DC
+    # offsets, noise figure), drawn once from the campaign seed. A misalignment fault's yaw still adds
+    # to the shared mount. Rad-R's captures each have their own (False).
+    shared_setup: bool = False
 
     def __post_init__(self) -> None:
         if self.frames_per_recording < 1:
@@ -91,7 +98,7 @@ class CampaignConfig:
 
 # Fields added after campaigns had been archived under their identities: they enter the identity only
 # when set away from their defaults.
-_LATER_FIELDS: tuple[str, ...] = ("shared_drive", "faults.nested_placements")
+_LATER_FIELDS: tuple[str, ...] = ("shared_drive", "faults.nested_placements", "shared_setup")
 
 
 @dataclass
@@ -173,8 +180,10 @@ class SimulatedCampaign:
             track = draw_ego_track(cfg.scene, cfg.frames_per_recording, cfg.frame_interval_s, drive)
             site = np.random.default_rng([stable_seed("site", self.seed)]) if cfg.shared_site else None
             world = draw_world(cfg.scene, track, sub(2), site_rng=site)
-            micro = draw_mount_offsets(sub(3))
-            calib = draw_calibration_drift(self.board, cfg.geometry, sub(4))
+            setup = ((lambda tag: np.random.default_rng([stable_seed("setup", self.seed), tag]))  # noqa: E731
+                     if cfg.shared_setup else sub)
+            micro = draw_mount_offsets(setup(3))
+            calib = draw_calibration_drift(self.board, cfg.geometry, setup(4))
             # the fault's own placement stream, shared by its severities (FaultConfig.nested_placements)
             placement = (np.random.default_rng([stable_seed("placement", self.seed, spec.fault.name)])
                          if cfg.faults.nested_placements else None)
