@@ -121,7 +121,10 @@ def fold_geometry(cos: dict[str, dict[str, float]], target: str) -> dict:
 
 
 def capture_centres(z_of, fit, target_frames: FrameSet, target: str, window: int) -> tuple[dict, np.ndarray]:
-    """Capture centres of every source fault capture and the target, and the healthy centre."""
+    """Capture centres of every source fault capture and the target, and the healthy centre.
+
+    z_of(frames) -> (F, d) per-frame representation; a centre is the mean of the capture's ``window``-frame
+    window means. Returns ({capture: (d,) centre}, (d,) healthy centre)."""
     src = fit.data.frames
     centres, healthy = {}, None
     for rec in src.recordings():
