@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import read_json
+from ..atomic import atomic_path, read_json, write_json
 from ..errors import DataError
 from ..frameset import FrameSet
 from ..methods import registry
@@ -160,3 +160,19 @@ def run_folds(run_fold, frames: FrameSet, configs: list[FoldStudyConfig], seeds:
 def one_per_capture(records: list[dict]) -> list[dict]:
     """One record per held-out capture (its highest seed): for measures in which no seed enters."""
     return list({r["target"]: r for r in sorted(records, key=lambda r: r["seed"], reverse=True)}.values())
+
+
+def run_study(what: str, run_fold, summarise, section, frames: FrameSet, configs: list[FoldStudyConfig],
+              seeds: list[int], out: Path, cache: Path, targets: list[str] | None = None, progress=None) -> dict:
+    """A whole study: every (config, seed, target) record (:func:`run_folds`), then one summary over all the
+    folder's records (:func:`study_records`), written as ``<what>.json`` and ``<what>.section.md`` under ``out``
+    (atomic). ``summarise(records) -> summary``; ``section(summary, records) -> Markdown``. Returns the summary."""
+    run_folds(run_fold, frames, configs, seeds, out, cache, targets, progress)
+    ident = data_identity(frames)
+    records = study_records(out, ident, what)
+    summary = summarise(records)
+    write_json(Path(out) / f"{what}.json", {"data_identity": ident, "records": sorted(r["key"] for r in records),
+                                            "summary": summary})
+    with atomic_path(Path(out) / f"{what}.section.md", ".md.part") as tmp:
+        tmp.write_text(section(summary, records))
+    return summary

@@ -49,14 +49,13 @@ from typing import Callable
 
 import numpy as np
 
-from ..atomic import atomic_path, write_json
+from ..atomic import write_json
 from ..frameset import FrameSet
 from ..methods.score.readout import window_means
 from ..radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE, TokenLayout
 from ..recordings import FAULT_NAMES, Fault, other_severity, recording_spec
 from .cells import cell
-from .fold_study import FoldStudyConfig, fit_fold, fold_record, one_per_capture, run_folds, study_records
-from .sweep import data_identity
+from .fold_study import FoldStudyConfig, fit_fold, fold_record, one_per_capture, run_study
 from .windows import make_windows
 
 STUDY_VERSION = 2      # 2: "variant inputs" and the displacement shares per coordinate group (a rerun recomputes v1 records)
@@ -293,12 +292,5 @@ def run_geometry(frames: FrameSet, configs: list[GeometryConfig], seeds: list[in
                  progress: Callable[[str, str, int, bool], None] | None = None) -> dict:
     """Every (config, seed, target) record, then one summary (geometry.json, geometry.section.md) under ``out``
     over all the folder's records. ``progress(method label, target, seed, computed)`` after each record."""
-    run_folds(run_fold, frames, configs, seeds, out, cache, targets, progress)
-    ident = data_identity(frames)
-    records = study_records(out, ident, "geometry")
-    summary = summarise(records)
-    write_json(Path(out) / "geometry.json", {"data_identity": ident, "records": sorted(r["key"] for r in records),
-                                             "summary": summary})
-    with atomic_path(Path(out) / "geometry.section.md", ".md.part") as tmp:
-        tmp.write_text(section_markdown(summary, records))
-    return summary
+    return run_study("geometry", run_fold, summarise, section_markdown, frames, configs, seeds, out, cache, targets,
+                     progress)

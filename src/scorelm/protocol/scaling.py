@@ -52,14 +52,13 @@ from typing import Callable
 
 import numpy as np
 
-from ..atomic import atomic_path, write_json
+from ..atomic import write_json
 from ..frameset import FrameSet
 from ..methods.score.readout import window_means
 from ..recordings import FAULT_NAMES, other_severity
 from .cells import cell
-from .fold_study import FoldStudyConfig, fit_fold, fold_record, read_record, run_folds, study_records
+from .fold_study import FoldStudyConfig, fit_fold, fold_record, read_record, run_study
 from .geometry import capture_centres, in_token_order
-from .sweep import data_identity
 from .windows import make_windows
 
 STUDY_VERSION = 1
@@ -276,12 +275,5 @@ def run_scaling(frames: FrameSet, configs: list[ScalingConfig], seeds: list[int]
                 progress: Callable[[str, str, int, bool], None] | None = None) -> dict:
     """Every (config, seed, target) record, then one summary (scaling.json, scaling.section.md) under ``out``
     over all the folder's records. ``progress(method label, target, seed, computed)`` after each record."""
-    run_folds(run_fold, frames, configs, seeds, out, cache, targets, progress)
-    ident = data_identity(frames)
-    records = study_records(out, ident, "scaling")
-    summary = summarise(records)
-    write_json(Path(out) / "scaling.json", {"data_identity": ident, "records": sorted(r["key"] for r in records),
-                                            "summary": summary})
-    with atomic_path(Path(out) / "scaling.section.md", ".md.part") as tmp:
-        tmp.write_text(section_markdown(summary, records))
-    return summary
+    return run_study("scaling", run_fold, summarise, section_markdown, frames, configs, seeds, out, cache, targets,
+                     progress)

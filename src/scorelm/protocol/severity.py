@@ -45,12 +45,11 @@ from typing import Callable
 
 import numpy as np
 
-from ..atomic import atomic_path, write_json
+from ..atomic import write_json
 from ..frameset import FrameSet
 from ..methods.score.readout import DirectionalReadout, window_means
 from ..recordings import FAULT_NAMES, other_severity, recording_spec
-from .fold_study import FoldStudyConfig, fit_fold, fold_record, one_per_capture, run_folds, study_records
-from .sweep import data_identity
+from .fold_study import FoldStudyConfig, fit_fold, fold_record, one_per_capture, run_study
 from .windows import make_windows
 
 MEASURES = ("projection", "distance")
@@ -211,11 +210,5 @@ def run_severity(frames: FrameSet, configs: list[SeverityConfig], seeds: list[in
     over all the folder's records (:func:`study_records`). ``progress(method label, target, seed, computed)``
     after each record.
     """
-    run_folds(run_fold, frames, configs, seeds, out, cache, targets, progress)
-    records = study_records(out, data_identity(frames), "severity")
-    summary = summarise(records)
-    write_json(Path(out) / "severity.json", {"data_identity": data_identity(frames),
-                                             "records": sorted(r["key"] for r in records), "summary": summary})
-    with atomic_path(Path(out) / "severity.section.md", ".md.part") as tmp:
-        tmp.write_text(section_markdown(summary))
-    return summary
+    return run_study("severity", run_fold, summarise, lambda summary, records: section_markdown(summary), frames,
+                     configs, seeds, out, cache, targets, progress)
