@@ -115,6 +115,8 @@ def run_fold(frames: FrameSet, target: str, seed: int, config: ScalingConfig, ou
     src = fit.data.frames
     twin_frames = src.subset(src.of_recording(twin))
     centres, healthy = capture_centres(method.pooled_inputs, fit, tgt, spec.name, config.window)
+    if twin not in centres:
+        raise ValueError(f"fold {spec.name}: its source twin {twin} has no {config.window}-frame window to scale")
     read = np.zeros(frames.tokens.shape[-1], bool)
     read[method.input_coordinates()] = True
     d_twin = np.where(read, centres[twin] - healthy, 0.0)
@@ -138,14 +140,14 @@ def run_fold(frames: FrameSet, target: str, seed: int, config: ScalingConfig, ou
                                               for i, f in enumerate(FAULT_NAMES)}}
     moved = probe(method, tgt, out_windows, (1.0 / rho - 1.0) * d_out)
     placed = probe(method, tgt, out_windows, d_twin - d_out)
-    by_group = {}
+    by_group, gap = {}, float((d_twin - d_out) @ (d_twin - d_out))
     for g, sl in method.token_layout(frames).token_slices.items():
         if not read[sl].any():
             continue
         shift = np.zeros_like(d_out)
         shift[sl] = (d_twin - d_out)[sl]
-        residual = float(shift @ shift) / float((d_twin - d_out) @ (d_twin - d_out))
-        by_group[g] = {"own": probe(method, tgt, out_windows, shift)["calls"][fault], "residual_share": residual}
+        by_group[g] = {"own": probe(method, tgt, out_windows, shift)["calls"][fault],
+                       "residual_share": float(shift @ shift) / gap if gap > 0 else 0.0}
     record = {**key.header(config, seed), "twin": twin, "length_ratio": rho,
               "input_cosine": _cos(d_out, d_twin), "input_length": {"twin": float(np.linalg.norm(d_twin)),
                                                                      "held_out": float(np.linalg.norm(d_out))},
