@@ -157,6 +157,12 @@ def run_folds(run_fold, frames: FrameSet, configs: list[FoldStudyConfig], seeds:
                     progress(config.method_label, t, seed, computed)
 
 
+def mean_or_none(values) -> float | None:
+    """Mean of the values that are numbers (None and non-finite values left out); None when none is."""
+    v = [x for x in values if x is not None and np.isfinite(x)]
+    return float(np.mean(v)) if v else None
+
+
 def one_per_capture(records: list[dict]) -> list[dict]:
     """One record per held-out capture (its highest seed): for measures in which no seed enters."""
     return list({r["target"]: r for r in sorted(records, key=lambda r: r["seed"], reverse=True)}.values())

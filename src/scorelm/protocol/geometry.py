@@ -55,7 +55,7 @@ from ..methods.score.readout import window_means
 from ..radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE, TokenLayout
 from ..recordings import FAULT_NAMES, Fault, other_severity, recording_spec
 from .cells import cell
-from .fold_study import FoldStudyConfig, fit_fold, fold_record, one_per_capture, run_study
+from .fold_study import FoldStudyConfig, fit_fold, fold_record, mean_or_none, one_per_capture, run_study
 from .windows import make_windows
 
 STUDY_VERSION = 2      # 2: "variant inputs" and the displacement shares per coordinate group (a rerun recomputes v1 records)
@@ -171,11 +171,6 @@ def run_fold(frames: FrameSet, target: str, seed: int, config: GeometryConfig, o
     return record, True
 
 
-def _mean(values) -> float | None:
-    v = [x for x in values if x is not None]
-    return float(np.mean(v)) if v else None
-
-
 def summarise(records: list[dict]) -> dict:
     """Per method label and representation: mean per-fold numbers over captures (and seeds for "encoded").
 
@@ -194,15 +189,18 @@ def summarise(records: list[dict]) -> dict:
             for f in FAULT_NAMES:
                 fr = [r["spaces"][space] for r in recs if r["fault"] == f]
                 if fr:
-                    per_fault[f] = {"twin": _mean(x["twin"] for x in fr), "margin": _mean(x["margin"] for x in fr),
+                    per_fault[f] = {"twin": mean_or_none(x["twin"] for x in fr),
+                                    "margin": mean_or_none(x["margin"] for x in fr),
                                     "nearest_is_twin": sum(bool(x["nearest_is_twin"]) for x in fr), "records": len(fr)}
             out[f"{label} | {space}"] = {
                 "method": label, "representation": space,
                 "seeds": sorted({r["seed"] for r in recs}) if space == "encoded" else ["any"], "records": len(recs),
-                "twin": _mean(x["twin"] for x in g), "nearest_other_cos": _mean(x["nearest_other_cos"] for x in g),
-                "margin": _mean(x["margin"] for x in g),
+                "twin": mean_or_none(x["twin"] for x in g),
+                "nearest_other_cos": mean_or_none(x["nearest_other_cos"] for x in g),
+                "margin": mean_or_none(x["margin"] for x in g),
                 "nearest_is_twin": sum(bool(x["nearest_is_twin"]) for x in g),
-                "source_same": _mean(x["source_same"] for x in g), "source_other": _mean(x["source_other"] for x in g),
+                "source_same": mean_or_none(x["source_same"] for x in g),
+                "source_other": mean_or_none(x["source_other"] for x in g),
                 "per_fault": per_fault}
     return out
 

@@ -57,7 +57,7 @@ from ..frameset import FrameSet
 from ..methods.score.readout import window_means
 from ..recordings import FAULT_NAMES, other_severity
 from .cells import cell
-from .fold_study import FoldStudyConfig, fit_fold, fold_record, read_record, run_study
+from .fold_study import FoldStudyConfig, fit_fold, fold_record, mean_or_none, read_record, run_study
 from .geometry import capture_centres, in_token_order
 from .windows import make_windows
 
@@ -163,21 +163,16 @@ def run_fold(frames: FrameSet, target: str, seed: int, config: ScalingConfig, ou
     return read_record(key.path, "scaling"), True      # as a rerun reads it (the config's tuples as lists)
 
 
-def _mean(values) -> float | None:
-    v = [x for x in values if x is not None and np.isfinite(x)]
-    return float(np.mean(v)) if v else None
-
-
 def _row(recs: list[dict], scales: list[float]) -> dict:
-    return {"records": len(recs), "length_ratio": _mean(r["length_ratio"] for r in recs),
-            "input_cosine": _mean(r["input_cosine"] for r in recs),
-            "twin": {repr(a): _mean(r["twin_scaled"][repr(a)]["own"] for r in recs if repr(a) in r["twin_scaled"])
+    return {"records": len(recs), "length_ratio": mean_or_none(r["length_ratio"] for r in recs),
+            "input_cosine": mean_or_none(r["input_cosine"] for r in recs),
+            "twin": {repr(a): mean_or_none(r["twin_scaled"][repr(a)]["own"] for r in recs if repr(a) in r["twin_scaled"])
                      for a in scales},
-            "twin_at_ratio": _mean(r["twin_at_ratio"]["own"] for r in recs),
-            "turn_at_ratio": _mean(r["twin_at_ratio"]["turn"] for r in recs),
-            "held_out_as_is": _mean(r["held_out"]["as_is"] for r in recs),
-            "held_out_at_twin_length": _mean(r["held_out"]["at_twin_length"] for r in recs),
-            "held_out_at_twin_centre": _mean(r["held_out"]["at_twin_centre"] for r in recs)}
+            "twin_at_ratio": mean_or_none(r["twin_at_ratio"]["own"] for r in recs),
+            "turn_at_ratio": mean_or_none(r["twin_at_ratio"]["turn"] for r in recs),
+            "held_out_as_is": mean_or_none(r["held_out"]["as_is"] for r in recs),
+            "held_out_at_twin_length": mean_or_none(r["held_out"]["at_twin_length"] for r in recs),
+            "held_out_at_twin_centre": mean_or_none(r["held_out"]["at_twin_centre"] for r in recs)}
 
 
 def summarise(records: list[dict]) -> dict:
