@@ -24,7 +24,7 @@ import json
 import os
 import time
 from pathlib import Path
-from typing import Optional
+from typing import Annotated, Optional
 
 import typer
 from rich.console import Console
@@ -665,17 +665,24 @@ def sessions(tokens: Path = typer.Option(Path("runs/tokens"), help="main-session
     console.print(f"records in [bold]{out / 'folds'}[/bold]; summary [bold]{out / 'sessions.json'}[/bold]")
 
 
+# The options every per-fold study (severity, geometry, scaling, compound) takes, declared once.
+StudyTokens = Annotated[Path, typer.Option(help="token-store folder of the evaluation campaign")]
+StudyRun = Annotated[Path, typer.Option(help="evaluation run folder whose encoder_cache holds the fold encoders "
+                                             "(a fold without one is pretrained)")]
+StudyOut = Annotated[Path, typer.Option(help="study folder (fold records, summary)")]
+StudyProfile = Annotated[str, typer.Option(help="ci | quick | paper (SCORE's recipe)")]
+StudySeeds = Annotated[str, typer.Option(help="comma-separated SCORE seeds")]
+StudyVariants = Annotated[str, typer.Option(help="comma-separated: full, or SCORE variants such as physical_only")]
+StudyFolds = Annotated[str, typer.Option(help="comma-separated held-out fault recordings, or 'all'")]
+StudyReportDir = Annotated[Optional[Path], typer.Option(help="also copy the study's section (COMMAND.section.md) "
+                                                             "here, e.g. RUN/report, so `scorelm report` includes it")]
+
+
 @app.command()
-def severity(tokens: Path = typer.Option(Path("runs/tokens"), help="token-store folder of the evaluation campaign"),
-             run: Path = typer.Option(Path("runs/eval"), help="evaluation run folder whose encoder_cache holds the "
-                                                            "fold encoders (a fold without one is pretrained)"),
-             out: Path = typer.Option(Path("runs/severity"), help="study folder (fold records, summary)"),
-             profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | paper (SCORE's recipe)"),
-             seeds: str = typer.Option("0", help="comma-separated SCORE seeds"),
-             variants: str = typer.Option("full", help="comma-separated: full, or SCORE variants such as physical_only"),
-             folds: str = typer.Option("all", help="comma-separated held-out fault recordings, or 'all'"),
-             report_dir: Optional[Path] = typer.Option(None, help="also copy severity.section.md here (e.g. "
-                                                                  "RUN/report) so `scorelm report` includes it")) -> None:
+def severity(tokens: StudyTokens = Path("runs/tokens"), run: StudyRun = Path("runs/eval"),
+             out: StudyOut = Path("runs/severity"), profile: StudyProfile = DEFAULT_PROFILE_NAME,
+             seeds: StudySeeds = "0", variants: StudyVariants = "full", folds: StudyFolds = "all",
+             report_dir: StudyReportDir = None) -> None:
     """Severity ordering beyond the paper: is each held-out capture more or less severe than its source twin?"""
     from .protocol.severity import run_severity
 
@@ -710,16 +717,10 @@ def _fold_study(run_study, name: str, tokens: Path, run: Path, out: Path, profil
 
 
 @app.command()
-def geometry(tokens: Path = typer.Option(Path("runs/tokens"), help="token-store folder of the evaluation campaign"),
-             run: Path = typer.Option(Path("runs/eval"), help="evaluation run folder whose encoder_cache holds the "
-                                                            "fold encoders (a fold without one is pretrained)"),
-             out: Path = typer.Option(Path("runs/geometry"), help="study folder (fold records, summary)"),
-             profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | paper (SCORE's recipe)"),
-             seeds: str = typer.Option("0", help="comma-separated SCORE seeds"),
-             variants: str = typer.Option("full", help="comma-separated: full, or SCORE variants such as physical_only"),
-             folds: str = typer.Option("all", help="comma-separated held-out fault recordings, or 'all'"),
-             report_dir: Optional[Path] = typer.Option(None, help="also copy geometry.section.md here (e.g. "
-                                                                  "RUN/report) so `scorelm report` includes it")) -> None:
+def geometry(tokens: StudyTokens = Path("runs/tokens"), run: StudyRun = Path("runs/eval"),
+             out: StudyOut = Path("runs/geometry"), profile: StudyProfile = DEFAULT_PROFILE_NAME,
+             seeds: StudySeeds = "0", variants: StudyVariants = "full", folds: StudyFolds = "all",
+             report_dir: StudyReportDir = None) -> None:
     """Capture geometry beyond the paper: does each held-out capture point towards its source twin, before and after encoding?"""
     from .protocol.geometry import run_geometry
 
@@ -727,18 +728,12 @@ def geometry(tokens: Path = typer.Option(Path("runs/tokens"), help="token-store 
 
 
 @app.command()
-def scaling(tokens: Path = typer.Option(Path("runs/tokens"), help="token-store folder of the evaluation campaign"),
-            run: Path = typer.Option(Path("runs/eval"), help="evaluation run folder whose encoder_cache holds the "
-                                                           "fold encoders (a fold without one is pretrained)"),
-            out: Path = typer.Option(Path("runs/scaling"), help="study folder (fold records, summary)"),
-            profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | paper (SCORE's recipe)"),
-            seeds: str = typer.Option("0", help="comma-separated SCORE seeds"),
-            variants: str = typer.Option("full", help="comma-separated: full, or SCORE variants such as physical_only"),
-            folds: str = typer.Option("all", help="comma-separated held-out fault recordings, or 'all'"),
+def scaling(tokens: StudyTokens = Path("runs/tokens"), run: StudyRun = Path("runs/eval"),
+            out: StudyOut = Path("runs/scaling"), profile: StudyProfile = DEFAULT_PROFILE_NAME,
+            seeds: StudySeeds = "0", variants: StudyVariants = "full", folds: StudyFolds = "all",
             scales: Optional[str] = typer.Option(None, help="comma-separated lengths, in units of the twin's input "
                                                             "displacement (default 0.5,0.75,1,1.25,1.5,2)"),
-            report_dir: Optional[Path] = typer.Option(None, help="also copy scaling.section.md here (e.g. "
-                                                                 "RUN/report) so `scorelm report` includes it")) -> None:
+            report_dir: StudyReportDir = None) -> None:
     """Length against direction beyond the paper: does the encoder keep a fault's direction when its input displacement is scaled?"""
     from .protocol.scaling import ScalingConfig, run_scaling
 
@@ -751,14 +746,10 @@ def scaling(tokens: Path = typer.Option(Path("runs/tokens"), help="token-store f
 
 
 @app.command()
-def compound(tokens: Path = typer.Option(Path("runs/tokens"), help="token-store folder of the evaluation campaign"),
-             run: Path = typer.Option(Path("runs/eval"), help="evaluation run folder whose encoder_cache holds the "
-                                                            "fold encoders (a fold without one is pretrained)"),
+def compound(tokens: StudyTokens = Path("runs/tokens"), run: StudyRun = Path("runs/eval"),
              out: Path = typer.Option(Path("runs/compound"), help="study folder (session stores, fold records, summary)"),
              profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | paper (SCORE's recipe, session size)"),
-             seeds: str = typer.Option("0", help="comma-separated SCORE seeds"),
-             variants: str = typer.Option("full", help="comma-separated: full, or SCORE variants such as physical_only"),
-             folds: str = typer.Option("all", help="comma-separated held-out fault recordings, or 'all'"),
+             seeds: StudySeeds = "0", variants: StudyVariants = "full", folds: StudyFolds = "all",
              session_seed: int = typer.Option(1, help="campaign seed of the independent session (not 0)"),
              severity: int = typer.Option(1, help="acquisition setting of the fault pairs (1 or 2)"),
              pairs: Optional[str] = typer.Option(None, help="only these pairs, e.g. 'blockage1+degradation1,"
@@ -767,8 +758,7 @@ def compound(tokens: Path = typer.Option(Path("runs/tokens"), help="token-store 
              frames: Optional[int] = typer.Option(None, help="frames per counterfactual recording (default: the "
                                                               "profile's)"),
              workers: int = typer.Option(0, help="front-end processes (0 = all cores)"),
-             report_dir: Optional[Path] = typer.Option(None, help="also copy compound.section.md here (e.g. "
-                                                                  "RUN/report) so `scorelm report` includes it")) -> None:
+             report_dir: StudyReportDir = None) -> None:
     """Simultaneous faults beyond the paper: SCORE's fold models on one fault and on two faults at once."""
     from .protocol.compound import CompoundConfig, run_compound
 
