@@ -46,7 +46,7 @@ from ..methods.score.readout import window_means
 from ..recordings import FAULT_NAMES, FAULT_RECORDINGS, recording_spec
 from ..simulate.compound import BASE, compound_name, components_of
 from .cells import cell
-from .fold_study import FoldStudyConfig, fit_fold, fold_record, run_folds, study_records
+from .fold_study import FoldStudyConfig, fold_record, run_folds, study_records
 from .sweep import data_identity
 from .windows import make_windows
 
@@ -219,7 +219,7 @@ def run_fold(frames: FrameSet, session: FrameSet, target: str, seed: int, config
     ident = data_identity(session) if session_identity is None else session_identity
     if key.done is not None and key.done.get("session_identity") == ident:
         return key.done, False
-    fit = fit_fold(frames, key.spec.name, seed, key.method, cache)
+    fit = key.fit(frames, seed, cache)
     scored = score_session(fit.method, session, config)
     record = {**key.header(config, seed), "session_identity": ident,
               "readouts": {r: scored[r] for r in READOUTS}, "session_offset": scored["session_offset"], "done": True}

@@ -51,13 +51,14 @@ class FoldStudyConfig:
 
 @dataclass
 class FoldFit:
-    """A fitted fold: the SCORE method, its source fit data and labelled source windows."""
+    """A fitted fold: the SCORE method, its source fit data, labelled source windows and the held-out frames."""
 
     method: object                      # a fitted ScoreMethod
     fold: Fold
     data: object                        # FitData (source frames, windows, labels)
     windows: list[np.ndarray]           # labelled source windows (positions into data.frames)
     labels: np.ndarray                  # (n_windows,) their Fault ids
+    held_out: FrameSet                  # the held-out fault recording's frames (read by no fit)
 
 
 @dataclass
@@ -77,6 +78,10 @@ class FoldRecord:
                 "seed": int(seed), "method_label": config.method_label, "config": asdict(config),
                 "config_hash": self.config_hash, "data_identity": self.identity,
                 "encoder_from_cache": bool(self.method.encoder_from_cache)}
+
+    def fit(self, frames: FrameSet, seed: int, cache: Path) -> FoldFit:
+        """:func:`fit_fold` of this record's method on its held-out recording's fold."""
+        return fit_fold(frames, self.spec.name, seed, self.method, cache)
 
 
 def fold_record(frames: FrameSet, target: str, seed: int, config: FoldStudyConfig, out: Path, version: int,
@@ -100,7 +105,8 @@ def fit_fold(frames: FrameSet, target: str, seed: int, method, cache: Path) -> F
     data, src_windows, src_labels = source_fit_data(frames, fold)
     with encoder_cache(Path(cache)):
         method.fit(data, seed)
-    return FoldFit(method, fold, data, src_windows, np.asarray(src_labels))
+    held_out = frames.subset(frames.of_recording(fold.target))
+    return FoldFit(method, fold, data, src_windows, np.asarray(src_labels), held_out)
 
 
 def record_hash(version: int, config: FoldStudyConfig, target: str, seed: int, ident: str, method_cfg: dict) -> str:

@@ -55,7 +55,7 @@ from ..methods.score.readout import window_means
 from ..radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE, TokenLayout
 from ..recordings import FAULT_NAMES, Fault, other_severity, recording_spec
 from .cells import cell
-from .fold_study import FoldStudyConfig, fit_fold, fold_record, mean_or_none, one_per_capture, run_study
+from .fold_study import FoldStudyConfig, fold_record, mean_or_none, one_per_capture, run_study
 from .windows import make_windows
 
 STUDY_VERSION = 2      # 2: "variant inputs" and the displacement shares per coordinate group (a rerun recomputes v1 records)
@@ -153,8 +153,8 @@ def run_fold(frames: FrameSet, target: str, seed: int, config: GeometryConfig, o
     if key.done is not None:
         return key.done, False
     spec, method, path = key.spec, key.method, key.path
-    fit = fit_fold(frames, spec.name, seed, method, cache)
-    tgt = frames.subset(frames.of_recording(spec.name))
+    fit = key.fit(frames, seed, cache)
+    tgt = fit.held_out
     spaces = {}
     reads_all = len(method.input_coordinates()) == frames.tokens.shape[-1]
     for space, z_of in zip(SPACES, (method.embed, method.pooled_inputs, method.pooled_variant_inputs)):

@@ -57,7 +57,7 @@ from ..frameset import FrameSet
 from ..methods.score.readout import window_means
 from ..recordings import FAULT_NAMES, other_severity
 from .cells import cell
-from .fold_study import FoldStudyConfig, fit_fold, fold_record, mean_or_none, read_record, run_study
+from .fold_study import FoldStudyConfig, fold_record, mean_or_none, read_record, run_study
 from .geometry import capture_centres, in_token_order
 from .windows import make_windows
 
@@ -109,9 +109,9 @@ def run_fold(frames: FrameSet, target: str, seed: int, config: ScalingConfig, ou
     if key.done is not None:
         return key.done, False
     spec, method = key.spec, key.method
-    fit = fit_fold(frames, spec.name, seed, method, cache)
+    fit = key.fit(frames, seed, cache)
     twin = other_severity(spec.name)
-    tgt = frames.subset(frames.of_recording(spec.name))
+    tgt = fit.held_out
     src = fit.data.frames
     twin_frames = src.subset(src.of_recording(twin))
     centres, healthy = capture_centres(method.pooled_inputs, fit, tgt, spec.name, config.window)

@@ -49,7 +49,7 @@ from ..atomic import write_json
 from ..frameset import FrameSet
 from ..methods.score.readout import DirectionalReadout, window_means
 from ..recordings import FAULT_NAMES, other_severity, recording_spec
-from .fold_study import FoldStudyConfig, fit_fold, fold_record, one_per_capture, run_study
+from .fold_study import FoldStudyConfig, fold_record, one_per_capture, run_study
 from .windows import make_windows
 
 MEASURES = ("projection", "distance")
@@ -100,12 +100,12 @@ def run_fold(frames: FrameSet, target: str, seed: int, config: SeverityConfig, o
     if key.done is not None:
         return key.done, False
     spec, method = key.spec, key.method
-    fit = fit_fold(frames, spec.name, seed, method, cache)
+    fit = key.fit(frames, seed, cache)
     data, src_windows, src_labels = fit.data, fit.windows, fit.labels
     fault = int(spec.fault)
     src_z = method.embed(data.frames)
     src_fault = [w for w, y in zip(src_windows, src_labels) if int(y) == fault]
-    tgt = frames.subset(frames.of_recording(spec.name))
+    tgt = fit.held_out
     tgt_windows = make_windows(tgt, config.window)
     tgt_means = window_means(method.embed(tgt), tgt_windows)
     source_name = other_severity(spec.name)
