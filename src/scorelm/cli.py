@@ -293,7 +293,8 @@ def extract(input: Path = typer.Option(..., "--input", help="campaign folder, IQ
                                                "KEY=VALUE of the front end, repeatable, e.g. threshold_db=15, "
                                                "neighbourhood=5, device_order=fixed, rx_spread=true (four more descriptors: each "
                                                "device's receiver spread; widens the token to 570) or tx_spread=true (one more: "
-                                               "the transmitter spread); sensitivity studies, recorded in the stores, "
+                                               "the transmitter spread), rx_phase_reference=strongest_peak (the RX phasors relative to the "
+                                               "frame's strongest peak: receiver calibration phases cancel); sensitivity studies, recorded in the stores, "
                                                "and the tokens' data identity changes with them"),
             radr_key: list[str] = typer.Option([], "--radr-key", help=RADR_KEY_HELP)) -> None:
     """Run SCORE's fixed front end once and write one token store per recording (resumable)."""

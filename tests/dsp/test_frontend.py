@@ -43,11 +43,12 @@ def test_fast_front_end_matches_the_reference_on_an_mmwcas_frame():
 
 _CASE_SETTINGS = {"fixed_device_order": {"device_order": "fixed"}, "rx_spread": {"rx_spread": True},
                   "rx_spread_zero_device": {"rx_spread": True}, "tx_spread": {"rx_spread": True, "tx_spread": True},
-                  "tx_spread_zero_tx": {"tx_spread": True}}
+                  "tx_spread_zero_tx": {"tx_spread": True}, "strongest_peak_phase": {"rx_phase_reference": "strongest_peak"}}
 
 
 @pytest.mark.parametrize("case", ["fallback", "zero_device", "single_chip", "nan_speed", "fixed_device_order",
-                                  "rx_spread", "rx_spread_zero_device", "tx_spread", "tx_spread_zero_tx"])
+                                  "rx_spread", "rx_spread_zero_device", "tx_spread", "tx_spread_zero_tx",
+                                  "strongest_peak_phase"])
 def test_fast_front_end_matches_the_reference_on_small_frames(small_profile, mmwcas, case):
     geo = CascadeGeometry.single_chip(3) if case == "single_chip" else mmwcas
     cfg = FrontEndConfig.for_radar(small_profile, **_CASE_SETTINGS.get(case, {}))
@@ -105,6 +106,11 @@ def test_config_defaults_hash_and_validation():
                 FrontEndConfig(rx_spread=True, tx_spread=True).config_hash(), cfg.config_hash()}) == 4
     with pytest.raises(ValueError, match="tx_spread"):
         FrontEndConfig(tx_spread=1)
+    assert "rx_phase_reference" not in cfg.to_dict()
+    relative = FrontEndConfig(rx_phase_reference="strongest_peak")
+    assert relative.to_dict()["rx_phase_reference"] == "strongest_peak" and relative.config_hash() != cfg.config_hash()
+    with pytest.raises(ValueError, match="rx_phase_reference must be one of"):
+        FrontEndConfig(rx_phase_reference="reference")
     with pytest.raises(ValueError):
         FrontEndConfig(range_bin_lo=130, range_bin_hi=128)
     with pytest.raises(ValueError):

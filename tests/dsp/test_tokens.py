@@ -120,6 +120,35 @@ def test_rx_phasors_and_phase_summary_encode_the_adjacent_receiver_phase(small_f
     assert g[1] == pytest.approx(sin_az, abs=1e-3)
 
 
+def test_strongest_peak_reference_cancels_receiver_calibration_phases_and_keeps_relative_azimuth(small_profile, mmwcas):
+    sin_a, sin_b = 0.3, -0.2
+    scene = [Scatterer(12, 1, 10.0, sin_az=sin_a), Scatterer(30, -3, 4.0, sin_az=sin_b)]
+    frame = make_frame(small_profile, mmwcas, scene, 0.01)
+    calib = np.exp(1j * np.random.default_rng(5).uniform(-0.5, 0.5, mmwcas.n_rx))    # a capture's RX phases, rad
+    drifted = (frame * calib[mmwcas.channel_rx][None, None, :]).astype(frame.dtype)
+    paper = FrontEnd(small_profile, mmwcas, FrontEndConfig.for_radar(small_profile))
+    rel = FrontEnd(small_profile, mmwcas, FrontEndConfig.for_radar(small_profile, rx_phase_reference="strongest_peak"))
+    shape = (mmwcas.n_devices, mmwcas.rx_per_device - 1, 2)
+    before, after = rel.process(frame), rel.process(drifted)
+    assert before.peaks[:2].tolist() == after.peaks[:2].tolist() and before.mask[:2].all()
+    for k in range(2):
+        np.testing.assert_allclose(_desc(rel, after.tokens, k, "rx_phasors"), _desc(rel, before.tokens, k, "rx_phasors"),
+                                   atol=1e-3)                               # the calibration phases cancel
+    np.testing.assert_allclose(_desc(rel, before.tokens, 0, "rx_phasors").reshape(shape), [1, 0] * np.ones(shape),
+                               atol=1e-3)                                   # the reference against itself
+    ph = _desc(rel, before.tokens, 1, "rx_phasors").reshape(shape)
+    np.testing.assert_allclose(ph[..., 0], np.cos(np.pi * (sin_b - sin_a)), atol=2e-3)
+    np.testing.assert_allclose(ph[..., 1], np.sin(np.pi * (sin_b - sin_a)), atol=2e-3)
+    assert _desc(rel, before.tokens, 1, "legacy_geometry")[1] == pytest.approx(sin_b - sin_a, abs=2e-3)
+    moved = np.abs(_desc(paper, paper.process(drifted).tokens, 0, "rx_phasors")
+                   - _desc(paper, paper.process(frame).tokens, 0, "rx_phasors")).max()
+    assert moved > 0.05                                                     # the paper's absolute phasors move
+    w = rel.layout.temporal_width
+    others = [s for name, s in rel.layout.descriptor_slices.items() if name not in ("rx_phasors", "legacy_geometry")]
+    for s in others:
+        np.testing.assert_array_equal(before.tokens[:, w:][:, s], paper.process(frame).tokens[:, w:][:, s])
+
+
 def test_device_amplitudes_and_snrs_are_sorted_and_relative(small_frontend, small_profile, mmwcas):
     frame = make_frame(small_profile, mmwcas, [Scatterer(12, 0, 10.0)], 0.01)
     frame[:, :, mmwcas.device_channels(1)] *= 0.5

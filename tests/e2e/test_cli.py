@@ -211,7 +211,9 @@ def test_extract_with_a_detector_setting_records_it_and_gives_other_tokens(tmp_p
 
 
 @pytest.mark.parametrize("settings,field,value,paper", [(("device_order=fixed",), "device_order", "fixed", "sorted"),
-                                                        (("rx_spread=true", "tx_spread=true"), "rx_spread", True, False)])
+                                                        (("rx_spread=true", "tx_spread=true"), "rx_spread", True, False),
+                                                        (("rx_phase_reference=strongest_peak",), "rx_phase_reference",
+                                                         "strongest_peak", "absolute")])
 def test_a_bundle_keeps_its_front_end_settings_and_diagnose_refuses_stores_of_other_settings(ci_campaign, ci_tokens,
                                                                                              tmp_path, settings, field,
                                                                                              value, paper):

@@ -34,8 +34,10 @@ FRONTEND_VERSION = 1
 
 #: Orders of the per-device descriptors (``FrontEndConfig.device_order``); the first is the paper's.
 DEVICE_ORDERS: tuple[str, ...] = ("sorted", "fixed")
+#: References of the adjacent-receiver phasors (``FrontEndConfig.rx_phase_reference``); the first is the paper's.
+RX_PHASE_REFERENCES: tuple[str, ...] = ("absolute", "strongest_peak")
 #: Settings added after FRONTEND_VERSION 1 (left out of ``to_dict`` at the paper's value, the field's default).
-LATER_SETTINGS: tuple[str, ...] = ("device_order", "rx_spread", "tx_spread")
+LATER_SETTINGS: tuple[str, ...] = ("device_order", "rx_spread", "tx_spread", "rx_phase_reference")
 #: Settings that only move coordinates within a token (invisible to a sum of the token values);
 #: ``protocol.sweep.data_identity`` adds them to the hash when they differ from the paper's.
 REORDERING_SETTINGS: tuple[str, ...] = ("device_order",)
@@ -74,6 +76,16 @@ class FrontEndConfig:
     # over receivers only; the measured cost is in dsp/tokens.py). Widens the token by one coordinate
     # (TokenLayout.n_tx_spread).
     tx_spread: bool = False
+    # Beyond the paper: what the adjacent-receiver phasors are measured against. "absolute" is the paper's
+    # (each peak's phasor as measured). "strongest_peak" multiplies every peak's phasors by the conjugate of
+    # the frame's strongest valid peak's (the detector's first), so each is the phase of its scatterer
+    # relative to that one. A receiver's calibration phase (board calibration plus a capture's drift, several
+    # degrees per antenna) multiplies every peak's phasor of that receiver pair alike and cancels; a mounting
+    # yaw of delta rad moves each relative phase by only about pi delta (cos theta_k - cos theta_ref)
+    # instead of pi delta cos theta_k. The legacy g2 summary is computed from the same phasors. The token
+    # width is unchanged (the reference peak's own phasors become 1). A test of whether the phasors carry
+    # the capture's calibration rather than its fault (dsp/tokens.py).
+    rx_phase_reference: str = "absolute"
 
     def __post_init__(self) -> None:
         if not 0 <= self.range_bin_lo < self.range_bin_hi:
@@ -95,6 +107,9 @@ class FrontEndConfig:
                 raise ValueError(f"FrontEndConfig.{name} must be true or false; got {getattr(self, name)!r}")
         if self.device_order not in DEVICE_ORDERS:
             raise ValueError(f"FrontEndConfig.device_order must be one of {DEVICE_ORDERS}; got {self.device_order!r}")
+        if self.rx_phase_reference not in RX_PHASE_REFERENCES:
+            raise ValueError(f"FrontEndConfig.rx_phase_reference must be one of {RX_PHASE_REFERENCES}; "
+                             f"got {self.rx_phase_reference!r}")
 
     @classmethod
     def for_profile(cls, name: str) -> "FrontEndConfig":

@@ -100,6 +100,19 @@ def reference_process(frame: np.ndarray, ego_speed_m_s: float, profile: ChirpPro
     kd_all = np.array([b - n_l // 2 for b in valid_rows], float)
     gate = bool(np.isfinite(ego_speed_m_s) and abs(ego_speed_m_s) <= profile.max_speed_m_s(n_tx))
 
+    def unit_phasors(cell):
+        """Adjacent-receiver unit phasors of one peak cell (C,), device by device, receiver pair by pair."""
+        units = []
+        for d in range(n_dev):
+            for i in range(rpd - 1):
+                c = 0j
+                for t in range(n_tx):
+                    c += cell[geometry.channel(t, d * rpd + i + 1)] * np.conj(cell[geometry.channel(t, d * rpd + i)])
+                units.append(c / abs(c) if abs(c) > 0 else 0j)
+        return units
+
+    ref_units = unit_phasors(doppler[int(peaks[0, 0]), int(peaks[0, 1]), :]) if mask.any() else []
+
     tokens = np.zeros((config.max_peaks, layout.token_width), np.float32)
     for k in range(config.max_peaks):
         if not mask[k]:
@@ -129,14 +142,11 @@ def reference_process(frame: np.ndarray, ego_speed_m_s: float, profile: ChirpPro
         p[sl["doppler_response"]] = dop_resp
         cell = doppler[b, r, :]
         phasors, unit_sum = [], 0j
-        for d in range(n_dev):
-            for i in range(rpd - 1):
-                c = 0j
-                for t in range(n_tx):
-                    c += cell[geometry.channel(t, d * rpd + i + 1)] * np.conj(cell[geometry.channel(t, d * rpd + i)])
-                u = c / abs(c) if abs(c) > 0 else 0j
-                unit_sum += u
-                phasors += [u.real, u.imag]
+        for j, u in enumerate(unit_phasors(cell)):
+            if config.rx_phase_reference == "strongest_peak":       # the first valid peak is the strongest
+                u = u * np.conj(ref_units[j])
+            unit_sum += u
+            phasors += [u.real, u.imag]
         p[sl["rx_phasors"]] = phasors
         amps = device_mag[:, b, r]
         rel = amps / amps.max() if amps.max() > 0 else np.zeros(n_dev)

@@ -31,7 +31,14 @@ this implementation's, with units:
   Doppler-FFT value at the peak cell for each TX slot and RX of the device. Summing the
   cross products over TX slots is coherent accumulation that cancels each slot's
   common TX phase. Stored (re, im) pair by pair, device by device. Dimensionless;
-  0 when ``c`` is exactly 0.
+  0 when ``c`` is exactly 0. With ``FrontEndConfig.rx_phase_reference="strongest_peak"`` (beyond
+  the paper) every peak's ``u[d,i]`` is multiplied by ``conj(u_ref[d,i])`` of the frame's strongest
+  valid peak (the detector's first). Physics: for a point scatterer at azimuth theta the cross
+  product is ``|g_i g_{i+1}| exp(j (phi_{i+1} - phi_i)) exp(j pi sin theta)`` (half-wavelength
+  spacing), ``g, phi`` the receivers' complex calibration gains; the calibration factor is common
+  to every peak of the frame and cancels in the product, leaving ``exp(j pi (sin theta_k - sin
+  theta_ref))``, dimensionless. A mounting yaw (all azimuths shifted by delta) survives only to
+  first order in the spread of cos theta over the two peaks.
 * ``device_amplitudes`` (D): per-device channel-averaged magnitude at the peak cell,
   divided by the largest device's, sorted descending (first is 1; all 0 if all are 0), as the
   paper's "sorted relative device amplitudes". ``FrontEndConfig.device_order="fixed"`` (beyond
@@ -214,6 +221,8 @@ def peak_descriptors(spectra: Spectra, detection: Detection, ego_speed_m_s: floa
     p[:, sl["doppler_response"]] = dop
     cells = peak_cells(spectra.doppler_cube, rows, cols, geometry)                # (n, n_tx, D, rpd)
     unit = rx_cross_phasors(cells)                                                # (n, D, rpd-1)
+    if config.rx_phase_reference == "strongest_peak":                            # beyond the paper (frontend.py)
+        unit = unit * np.conj(unit[0])[None]
     p[:, sl["rx_phasors"]] = np.stack([unit.real, unit.imag], axis=-1).reshape(n, -1)
     amp = spectra.device_mag[:, rows, cols].T.astype(np.float64)                  # (n, D)
     top = amp.max(axis=1, keepdims=True)
