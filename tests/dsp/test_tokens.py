@@ -130,6 +130,7 @@ def test_strongest_peak_reference_cancels_receiver_calibration_phases_and_keeps_
     rel = FrontEnd(small_profile, mmwcas, FrontEndConfig.for_radar(small_profile, rx_phase_reference="strongest_peak"))
     shape = (mmwcas.n_devices, mmwcas.rx_per_device - 1, 2)
     before, after = rel.process(frame), rel.process(drifted)
+    paper_before, paper_after = paper.process(frame), paper.process(drifted)
     assert before.peaks[:2].tolist() == after.peaks[:2].tolist() and before.mask[:2].all()
     for k in range(2):
         np.testing.assert_allclose(_desc(rel, after.tokens, k, "rx_phasors"), _desc(rel, before.tokens, k, "rx_phasors"),
@@ -140,13 +141,12 @@ def test_strongest_peak_reference_cancels_receiver_calibration_phases_and_keeps_
     np.testing.assert_allclose(ph[..., 0], np.cos(np.pi * (sin_b - sin_a)), atol=2e-3)
     np.testing.assert_allclose(ph[..., 1], np.sin(np.pi * (sin_b - sin_a)), atol=2e-3)
     assert _desc(rel, before.tokens, 1, "legacy_geometry")[1] == pytest.approx(sin_b - sin_a, abs=2e-3)
-    moved = np.abs(_desc(paper, paper.process(drifted).tokens, 0, "rx_phasors")
-                   - _desc(paper, paper.process(frame).tokens, 0, "rx_phasors")).max()
+    moved = np.abs(_desc(paper, paper_after.tokens, 0, "rx_phasors") - _desc(paper, paper_before.tokens, 0, "rx_phasors")).max()
     assert moved > 0.05                                                     # the paper's absolute phasors move
     w = rel.layout.temporal_width
     others = [s for name, s in rel.layout.descriptor_slices.items() if name not in ("rx_phasors", "legacy_geometry")]
     for s in others:
-        np.testing.assert_array_equal(before.tokens[:, w:][:, s], paper.process(frame).tokens[:, w:][:, s])
+        np.testing.assert_array_equal(before.tokens[:, w:][:, s], paper_before.tokens[:, w:][:, s])
 
 
 def test_device_amplitudes_and_snrs_are_sorted_and_relative(small_frontend, small_profile, mmwcas):

@@ -125,11 +125,11 @@ def test_a_record_names_the_device_that_trained_the_weights_not_the_current_sett
 
 
 def test_records_hold_the_fits_process_cpu_time_beside_its_wall_time(ctx, monkeypatch):
-    ticks = iter([10.0, 12.5])                       # a stand-in CPU clock: the fit spans 2.5 CPU seconds
-    real = sweep.time.process_time
-    monkeypatch.setattr(sweep.time, "process_time", lambda: next(ticks, None) or real())
+    # stand-in clocks, so the record's fields are exact readings: which clock goes into which field
+    monkeypatch.setattr(sweep, "cpu_clock", iter([10.0, 12.5]).__next__)
+    monkeypatch.setattr(sweep, "wall_clock", iter([100.0, 104.0, 104.0, 105.0]).__next__)   # fit, then scoring
     rec = run_sweep([Job("toy_centroid", "misalignment1", 4, "ci")], ctx)[0]
-    assert rec["fit_cpu_seconds"] == 2.5 and "fit_seconds" in rec       # bookkeeping, not a time bound
+    assert (rec["fit_cpu_seconds"], rec["fit_seconds"], rec["score_seconds"]) == (2.5, 4.0, 1.0)
 
 
 def test_a_reused_done_record_that_ran_another_recipe_is_named_before_any_job_runs(ctx):

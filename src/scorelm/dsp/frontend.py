@@ -105,11 +105,9 @@ class FrontEndConfig:
         for name in ("rx_spread", "tx_spread"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"FrontEndConfig.{name} must be true or false; got {getattr(self, name)!r}")
-        if self.device_order not in DEVICE_ORDERS:
-            raise ValueError(f"FrontEndConfig.device_order must be one of {DEVICE_ORDERS}; got {self.device_order!r}")
-        if self.rx_phase_reference not in RX_PHASE_REFERENCES:
-            raise ValueError(f"FrontEndConfig.rx_phase_reference must be one of {RX_PHASE_REFERENCES}; "
-                             f"got {self.rx_phase_reference!r}")
+        for name, choices in (("device_order", DEVICE_ORDERS), ("rx_phase_reference", RX_PHASE_REFERENCES)):
+            if getattr(self, name) not in choices:
+                raise ValueError(f"FrontEndConfig.{name} must be one of {choices}; got {getattr(self, name)!r}")
 
     @classmethod
     def for_profile(cls, name: str) -> "FrontEndConfig":

@@ -380,6 +380,12 @@ def encoder_cache(folder: Path):
             os.environ[key] = old
 
 
+#: The clocks a record's ``fit_seconds``/``score_seconds`` (wall) and ``fit_cpu_seconds`` (this process's
+#: CPU) are read from, seconds; module attributes so a test can stand in clocks of its own.
+wall_clock: Callable[[], float] = time.perf_counter
+cpu_clock: Callable[[], float] = time.process_time
+
+
 def _run_fitted(job: Job, ctx: SweepContext, path: Path, frames: FrameSet, fold: Fold, built, ident: str,
                 method) -> dict:
     record: dict = {"job": job.to_dict(), "key": job.key, "method_label": job.method_label,
@@ -396,12 +402,12 @@ def _run_fitted(job: Job, ctx: SweepContext, path: Path, frames: FrameSet, fold:
     data, src_windows, src_labels = built
     method.resume = ResumeFile(ctx.resume_path(job), {"job": job.to_dict(), "config": method.config_dict(),
                                                       "data_identity": ident})
-    t0, c0 = time.perf_counter(), time.process_time()
+    t0, c0 = wall_clock(), cpu_clock()
     method.fit(data, job.seed)
-    record["fit_seconds"] = time.perf_counter() - t0
+    record["fit_seconds"] = wall_clock() - t0
     # CPU time of this process during the fit (all its threads, this sitting): unlike the wall time,
     # it leaves out time the job was paused or waiting for a core, so fits on a shared machine compare
-    record["fit_cpu_seconds"] = time.process_time() - c0
+    record["fit_cpu_seconds"] = cpu_clock() - c0
     if method.trains_on_fit_device:                 # the device that trained the weights (a cached encoder's own; None: not stored)
         record["fit_device"] = method.fitted_on
     if method.resumed.epochs:                          # fit_seconds then covers only this sitting
@@ -425,9 +431,9 @@ def _run_fitted(job: Job, ctx: SweepContext, path: Path, frames: FrameSet, fold:
     except NotImplementedError:
         record["n_params"] = None
     tgt = frames.subset(frames.of_recording(fold.target))
-    t0 = time.perf_counter()
+    t0 = wall_clock()
     record["horizons"] = {str(h): _score_windows(method, tgt, make_windows(tgt, h)) for h in ctx.horizons}
-    record["score_seconds"] = time.perf_counter() - t0
+    record["score_seconds"] = wall_clock() - t0
     if method.scores_source_windows:
         fault_src = [w for w, y in zip(src_windows, src_labels) if y != 0]
         record["source_windows"] = _score_windows(method, data.frames, fault_src)
