@@ -82,6 +82,22 @@ def test_the_label_curve_takes_its_all_window_endpoint_from_primary_records_when
     assert set(rows) == {"1", "all"} and rows["all"]["recall_10"][0] == 0.0
 
 
+def test_the_label_legend_names_the_seeds_and_resamples_each_method_averages():
+    from scorelm.protocol.report import label_legend, label_rows
+
+    def rec(method, budget, resample, seed, pred):
+        return {"method_label": method, "job": {"experiment": "labels", "budget": budget, "resample": resample,
+                                                "seed": seed, "target": "vibration1", "method": method,
+                                                "profile": "paper", "overrides": []},
+                "horizons": _h([1, 1], pred, "vibration1")}
+
+    records = [rec("coral", 1, r, s, [1, 2]) for r in range(3) for s in (0, 1)] + [rec("rdcnn", 1, 0, 0, [1, 1]),
+                                                                                 rec("rdcnn", None, 0, 0, [1, 1])]
+    rows = label_rows(records)
+    assert label_legend("coral", rows) == "coral (2 seeds, 3 resamples)"
+    assert label_legend("rdcnn", rows) == "rdcnn (1 seed, 1 resample)"
+
+
 def test_the_report_appends_the_language_tables_of_the_run(tmp_path):
     from scorelm.protocol.report import write_report
 

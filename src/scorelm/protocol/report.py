@@ -741,6 +741,21 @@ def _size_figure(rows: list[dict], path: Path, beyond: bool = False) -> None:
     _save(fig, path)
 
 
+def _count(n: int, noun: str) -> str:
+    """'1 seed', '5 seeds'."""
+    return f"{n} {noun}{'s' if n != 1 else ''}"
+
+
+def label_legend(method: str, rows: list[dict]) -> str:
+    """The low-label figure's legend entry of ``method`` (rows of :func:`label_rows`): its seeds and the
+    label resamples its budget points average (the all-window endpoint has one), e.g. 'rdcnn (1 seed, 1 resample)',
+    so a method swept at fewer resamples than another says so."""
+    own = [r for r in rows if r["method"] == method]
+    n_seeds = len(set().union(*(r["seeds"] for r in own)))
+    n_res = max((r["resamples"] for r in own if not r["budget"].startswith("all")), default=1)
+    return f"{method} ({_count(n_seeds, 'seed')}, {_count(n_res, 'resample')})"
+
+
 def _label_figure(rows: list[dict], path: Path) -> None:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(5, 3.6))
@@ -748,9 +763,8 @@ def _label_figure(rows: list[dict], path: Path) -> None:
     for method in sorted({r["method"] for r in rows}, key=method_order):
         rs = {("all" if r["budget"] == "all (primary)" else r["budget"]): r for r in rows if r["method"] == method}
         xs = [i for i, b in enumerate(order) if b in rs]
-        n_seeds = len(set().union(*(r["seeds"] for r in rs.values())))
         ax.errorbar(xs, [rs[order[i]]["recall_10"][0] for i in xs], yerr=[rs[order[i]]["recall_10"][1] for i in xs],
-                    marker="o", capsize=3, label=f"{method} ({n_seeds} seed{'s' if n_seeds != 1 else ''})")
+                    marker="o", capsize=3, label=label_legend(method, rows))
     ax.set_xticks(range(len(order)), order)
     ax.set_xlabel("labelled source windows per class")
     ax.set_ylabel("10-frame recall (%)")
