@@ -20,6 +20,7 @@
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import time
@@ -357,10 +358,12 @@ MIXER_ABLATIONS = ("non_selective", "gru")     # beyond the paper: the temporal 
 
 
 def _jobs(methods: list[str], experiments: list[str], seeds: list[int], profile: str, targets: list[str],
-          budgets: tuple | None = None, resamples: int | None = None, variants: tuple = ABLATIONS):
+          budgets: tuple | None = None, resamples: int | None = None, variants: tuple = ABLATIONS,
+          recipe: tuple = ()):
     """Jobs of the experiments; ``budgets`` / ``resamples`` restrict the label-budget grid (default: the
     paper's 1/2/5/10/20/all windows per class, five resamples), ``variants`` the ablations (default: all three) of
-    SCORE and of the raw readout (which reads the same input sets, without an encoder; no mixer swaps)."""
+    SCORE and of the raw readout (which reads the same input sets, without an encoder; no mixer swaps);
+    ``recipe`` (``registry.recipe_overrides``) is added to every job's overrides, after its variant."""
     from .methods import registry
     from .protocol.budgets import BUDGETS, N_RESAMPLES
     from .protocol.sweep import Job, primary_jobs
@@ -378,7 +381,7 @@ def _jobs(methods: list[str], experiments: list[str], seeds: list[int], profile:
         for m in methods:
             ran = [v for v in variants if v in registry.get(m).variants]      # the variants each method has
             jobs += [Job(m, t, s, profile, overrides=(("variant", v),)) for v in ran for t in targets for s in seeds]
-    return jobs
+    return [dataclasses.replace(j, overrides=j.overrides + tuple(recipe)) for j in jobs] if recipe else jobs
 
 
 @app.command()
@@ -406,6 +409,11 @@ def evaluate(methods: str = typer.Option("score", help="comma-separated register
                                                 "they are reused, and named)"),
              radr_key: list[str] = typer.Option([], "--radr-key", help="with a Rad-R cache as --campaign: "
                                                 + RADR_KEY_HELP),
+             recipe: list[str] = typer.Option([], "--recipe", help="KEY=VALUE: a recipe setting changed for every "
+                                              "job of this run (beyond the paper: a recipe-sensitivity study), "
+                                              "e.g. ssl_weight=0 for SCORE's pretraining; the jobs' labels name "
+                                              "it (score[ssl_weight=0.0]), so they sit beside the paper "
+                                              "recipe's; repeatable"),
              plan: bool = typer.Option(False, "--plan", help="fit nothing: print, per method, the jobs done, "
                                        "left and resumable in --out and the time left at the median of its done "
                                        "jobs"),
@@ -439,18 +447,34 @@ def evaluate(methods: str = typer.Option("score", help="comma-separated register
                    _fold_targets(folds), executor=executor, workers=workers,
                    address=address, campaign=campaign, budgets=grid, resamples=resamples,
                    variants=ablations, refit_changed=refit_changed, radr_keys=_radr_keys(radr_key), plan=plan,
-                   times_from=times_from)
+                   times_from=times_from, recipe=_recipe(recipe, names, profile))
+
+
+def _recipe(items: list[str], methods: list[str], profile: str) -> tuple:
+    """``--recipe`` items as job overrides (``registry.recipe_overrides``), each method built once with
+    them so an out-of-range value is refused before any job starts."""
+    from .methods import registry
+    from .overrides import parse_assignments
+
+    try:
+        recipe = registry.recipe_overrides(methods, parse_assignments(items, "--recipe"))
+        for m in methods:
+            registry.create(m, profile=profile, **dict(recipe))
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc))
+    return recipe
 
 
 def run_evaluation(methods: list[str], tokens: Path, out: Path, profile: str, seeds: list[int], experiments: list[str],
                    targets: Optional[list[str]] = None, executor: str = "local", workers: int = 1,
                    address: Optional[str] = None, campaign: Optional[Path] = None, budgets: tuple | None = None,
                    resamples: int | None = None, variants: tuple = ABLATIONS, refit_changed: bool = False,
-                   radr_keys: Optional[dict] = None, plan: bool = False, times_from: Optional[Path] = None) -> None:
+                   radr_keys: Optional[dict] = None, plan: bool = False, times_from: Optional[Path] = None,
+                   recipe: tuple = ()) -> None:
     """The sweep behind ``scorelm evaluate`` (validated arguments); ``targets=None`` runs every fold;
     ``refit_changed``: see :func:`protocol.sweep.run_sweep`; ``radr_keys``: the Rad-R dataset names of
     ``campaign`` (:func:`pipeline.open_source`); ``plan``: print :func:`protocol.plan.plan_sweep` instead
-    of running (``times_from``: its ``reference``)."""
+    of running (``times_from``: its ``reference``); ``recipe``: recipe overrides of every job (:func:`_recipe`)."""
     from .methods.fit_device import fit_device
     from .protocol.folds import make_folds
     from .protocol.sweep import SweepContext, is_done, load_frames, run_sweep
@@ -462,7 +486,7 @@ def run_evaluation(methods: list[str], tokens: Path, out: Path, profile: str, se
     frames = load_frames(ctx)
     if targets is None:
         targets = [f.target for f in make_folds(frames.recordings())]
-    jobs = _jobs(methods, experiments, seeds, profile, targets, budgets, resamples, variants)
+    jobs = _jobs(methods, experiments, seeds, profile, targets, budgets, resamples, variants, recipe)
     if plan:
         _print_plan(jobs, ctx, refit_changed, times_from)
         return

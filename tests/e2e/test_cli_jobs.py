@@ -164,3 +164,19 @@ def test_the_raw_readout_takes_the_papers_input_set_ablations_and_no_mixer_swap(
     got = [(j.method, dict(j.overrides)["variant"]) for j in jobs]
     assert got == [("score", "gru")] * 2 + [("score", "physical_only")] * 2 + [("raw_readout", "physical_only")] * 2
     assert jobs[-1].method_label == "raw_readout[variant=physical_only]"
+
+
+def test_a_recipe_setting_follows_the_variant_in_every_jobs_label_and_a_bad_one_stops_before_any_job(tmp_path):
+    from typer.testing import CliRunner
+
+    from scorelm.cli import app
+
+    jobs = _jobs(["score"], ["primary", "ablations"], [0], "ci", ["vibration1"], variants=("physical_only",),
+                 recipe=(("ssl_weight", 0.0),))
+    assert [j.method_label for j in jobs] == ["score[ssl_weight=0.0]", "score[variant=physical_only,ssl_weight=0.0]"]
+    for bad, says in ((["--recipe", "ssl_weight=-1"], "ssl_weight must be >= 0"),
+                      (["--methods", "score,rdcnn", "--recipe", "ssl_weight=0"], "'rdcnn' has no such recipe"),
+                      (["--recipe", "ssl_weight"], "KEY=VALUE")):
+        res = CliRunner().invoke(app, ["evaluate", *bad, "--tokens", str(tmp_path), "--out", str(tmp_path / "run")])
+        assert res.exit_code != 0 and says in res.output, res.output
+    assert not (tmp_path / "run").exists()

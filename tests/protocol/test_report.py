@@ -579,3 +579,12 @@ def test_a_method_label_parses_back_into_its_name_and_overrides():
     for bad in ("score[variant=gru", "score[gru]", "score[=x]"):
         with pytest.raises(ValueError, match="not a method label"):
             parse_label(bad)
+
+
+def test_a_row_run_with_a_changed_recipe_says_which_setting_and_the_papers_value():
+    from scorelm.protocol.report import row_note
+
+    assert row_note("score[ssl_weight=0.0]") == "beyond the paper: the recipe changed to ssl_weight=0.0 (paper 0.1)"
+    note = row_note("score[variant=physical_only,ssl_weight=0.0] (paper)")
+    assert note.endswith("; beyond the paper: the recipe changed to ssl_weight=0.0 (paper 0.1)")
+    assert note.startswith(row_note("score[variant=physical_only]"))

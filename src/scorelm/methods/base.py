@@ -75,6 +75,12 @@ class Method(ABC):
         a variant the method does not describe."""
         return None
 
+    @classmethod
+    def recipe_fields(cls) -> dict[str, object]:
+        """The recipe settings ``evaluate --recipe KEY=VALUE`` may change for this method, each with its
+        paper value (whose type a given value must have); empty for a method that takes none."""
+        return {}
+
     def __init__(self, profile: str = "quick", **overrides: Any):
         self.profile = profile
         self.overrides = overrides

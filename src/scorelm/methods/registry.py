@@ -52,3 +52,32 @@ def get(name: str) -> type[Method]:
 
 def create(name: str, profile: str = "quick", **overrides) -> Method:
     return get(name)(profile=profile, **overrides)
+
+
+def recipe_overrides(methods: list[str], assignments: dict[str, str]) -> tuple[tuple[str, object], ...]:
+    """``evaluate --recipe``'s settings as job overrides, sorted by key: {"ssl_weight": "0"} -> (("ssl_weight", 0.0),).
+
+    Every method of ``methods`` must offer every key (``Method.recipe_fields``); a value is parsed as
+    JSON and must have the type of the key's paper value (an integer is accepted for a float). Raises
+    ValueError naming the method, the key and what it takes.
+    """
+    from ..overrides import parse_value
+
+    out = []
+    for key in sorted(assignments):
+        if key == "variant":
+            raise ValueError("--recipe variant: choose variants with --experiments ablations --variants")
+        value = parse_value(assignments[key])
+        for name in methods:
+            fields = get(name).recipe_fields()
+            if key not in fields:
+                offered = ", ".join(sorted(fields)) if fields else "none"
+                raise ValueError(f"--recipe {key}: method {name!r} has no such recipe setting (it takes: {offered})")
+            paper = fields[key]
+            if isinstance(paper, float) and isinstance(value, int) and not isinstance(value, bool):
+                value = float(value)
+            if type(value) is not type(paper):
+                raise ValueError(f"--recipe {key}={assignments[key]}: {name!r} needs a {type(paper).__name__} "
+                                 f"(paper value {paper!r})")
+        out.append((key, value))
+    return tuple(out)

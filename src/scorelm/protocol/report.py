@@ -167,7 +167,13 @@ def row_note(label: str) -> str | None:
     if name not in available():
         return None
     method = get(name)
-    return method.variant_note(overrides["variant"]) if "variant" in overrides else method.note
+    note = method.variant_note(overrides["variant"]) if "variant" in overrides else method.note
+    recipe = {k: v for k, v in overrides.items() if k != "variant"}      # evaluate --recipe settings
+    if not recipe:
+        return note
+    paper = method.recipe_fields()
+    changed = ", ".join(f"{k}={v} (paper {paper[k]!r})" if k in paper else f"{k}={v}" for k, v in recipe.items())
+    return f"{note}; " * bool(note) + f"beyond the paper: the recipe changed to {changed}"
 
 
 def variant_notes(labels: list[str]) -> list[str]:

@@ -234,6 +234,14 @@ class ScoreMethod(Method):
     def variant_note(cls, variant: str) -> str | None:
         return VARIANT_NOTES.get(variant)
 
+    @classmethod
+    def recipe_fields(cls) -> dict[str, object]:
+        """The pretraining recipe (``PretrainConfig``: epochs, learning rates, corruption, loss weights) and
+        the standardiser's floor, at the paper's values."""
+        paper = PretrainConfig.for_profile("paper")
+        return {**{f: getattr(paper, f) for f in PretrainConfig.__dataclass_fields__},
+                "std_floor": ScoreConfig.__dataclass_fields__["std_floor"].default}
+
     def __init__(self, profile: str = "quick", **overrides: Any):
         super().__init__(profile, **overrides)
         self.config = ScoreConfig.for_profile(profile, **overrides)
