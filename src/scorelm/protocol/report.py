@@ -173,7 +173,8 @@ def row_note(label: str) -> str | None:
         return note
     paper = method.recipe_fields()
     changed = ", ".join(f"{k}={v} (paper {paper[k]!r})" if k in paper else f"{k}={v}" for k, v in recipe.items())
-    return f"{note}; " * bool(note) + f"beyond the paper: the recipe changed to {changed}"
+    prefix = f"{note}; " if note else ""
+    return f"{prefix}beyond the paper: the recipe changed to {changed}"
 
 
 def variant_notes(labels: list[str]) -> list[str]:
