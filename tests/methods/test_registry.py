@@ -48,7 +48,7 @@ def test_recipe_overrides_are_typed_by_the_paper_value_sorted_and_refused_where_
                   ).config.pretrain.ssl_weight == 0.0
     with pytest.raises(ValueError, match="'rdcnn' has no such recipe setting"):
         recipe_overrides(["score", "rdcnn"], {"ssl_weight": "0"})
-    with pytest.raises(ValueError, match="needs a int"):
+    with pytest.raises(ValueError, match="needs a value of type int"):
         recipe_overrides(["score"], {"epochs": "2.5"})
     with pytest.raises(ValueError, match="no such recipe setting"):
         recipe_overrides(["score"], {"sssl_weight": "0"})
