@@ -77,7 +77,7 @@ def recipe_overrides(methods: list[str], assignments: dict[str, str]) -> tuple[t
             if isinstance(paper, float) and isinstance(value, int) and not isinstance(value, bool):
                 value = float(value)
             if type(value) is not type(paper):
-                raise ValueError(f"--recipe {key}={assignments[key]}: {name!r} needs a value of type {type(paper).__name__} "
-                                 f"(paper value {paper!r})")
+                raise ValueError(f"--recipe {key}={assignments[key]}: {name!r} needs a value of type "
+                                 f"{type(paper).__name__} (paper value {paper!r})")
         out.append((key, value))
     return tuple(out)
