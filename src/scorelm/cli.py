@@ -411,7 +411,8 @@ def evaluate(methods: str = typer.Option("score", help="comma-separated register
                                                 + RADR_KEY_HELP),
              recipe: list[str] = typer.Option([], "--recipe", help="KEY=VALUE: a recipe setting changed for every "
                                               "job of this run (beyond the paper: a recipe-sensitivity study), "
-                                              "e.g. ssl_weight=0 for SCORE's pretraining; the jobs' labels name "
+                                              "e.g. ssl_weight=0 for SCORE's pretraining, epochs=20 or lr=1e-4 for a "
+                                              "competitor (its training recipe, never its architecture); the jobs' labels name "
                                               "it (score[ssl_weight=0.0]), so they sit beside the paper "
                                               "recipe's; repeatable"),
              plan: bool = typer.Option(False, "--plan", help="fit nothing: print, per method, the jobs done, "

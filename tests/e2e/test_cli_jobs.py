@@ -180,3 +180,27 @@ def test_a_recipe_setting_follows_the_variant_in_every_jobs_label_and_a_bad_one_
         res = CliRunner().invoke(app, ["evaluate", *bad, "--tokens", str(tmp_path), "--out", str(tmp_path / "run")])
         assert res.exit_code != 0 and says in res.output, res.output
     assert not (tmp_path / "run").exists()
+
+
+def test_a_competitor_recipe_setting_trains_that_recipe_and_its_record_and_label_carry_it(ci_tokens, tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from scorelm.cli import app
+
+    out = tmp_path / "run"
+    res = CliRunner().invoke(app, ["evaluate", "--methods", "rdcnn", "--tokens", str(ci_tokens), "--out", str(out),
+                                   "--profile", "ci", "--folds", "vibration1", "--recipe", "epochs=2",
+                                   "--recipe", "lr=0.002"])
+    assert res.exit_code == 0, res.output
+    (path,) = (out / "jobs").glob("*.json")
+    rec = json.loads(path.read_text())
+    assert rec["method_label"] == "rdcnn[epochs=2,lr=0.002]"
+    assert rec["config"]["epochs"] == 2 and rec["config"]["lr"] == 0.002
+    said = " ".join(res.output.split())
+    assert "2/2 fit rdcnn[epochs=2,lr=0.002] vibration1 s0: epoch" in said and "3/3 fit" not in said   # two epochs ran
+    bad = CliRunner().invoke(app, ["evaluate", "--methods", "bdc", "--tokens", str(ci_tokens), "--out",
+                                   str(tmp_path / "bad"), "--profile", "ci", "--recipe", "cov_weight=-1"])
+    assert bad.exit_code != 0 and "cov_weight must be >= 0" in bad.output
+    assert not (tmp_path / "bad").exists()

@@ -54,3 +54,56 @@ def test_recipe_overrides_are_typed_by_the_paper_value_sorted_and_refused_where_
         recipe_overrides(["score"], {"sssl_weight": "0"})
     with pytest.raises(ValueError, match="--variants"):
         recipe_overrides(["score"], {"variant": "gru"})
+
+
+COMPETITORS = ("rdcnn", "coral", "mixstyle", "darm", "dddg", "bdc", "dwcn", "radrnet")
+
+
+def _changed(value):
+    """A different value of the same type that every recipe check still accepts."""
+    if isinstance(value, bool):
+        return not value
+    if isinstance(value, int):
+        return value + 1
+    return value * 0.5 if value else 0.5
+
+
+def test_every_competitor_offers_its_training_recipe_at_the_paper_values_and_never_its_architecture():
+    from dataclasses import asdict
+
+    for name in COMPETITORS:
+        cls = registry.get(name)
+        fields = cls.recipe_fields()
+        paper = asdict(cls.config_cls.for_profile("paper"))
+        assert {"epochs", "lr", "weight_decay"} <= set(fields), name
+        assert all(paper[k] == v for k, v in fields.items()), name
+        assert not set(fields) & set(cls.config_cls.NOT_RECIPE), name
+        assert "score_batch" not in fields, name
+    assert "channels" not in registry.get("bdc").recipe_fields() and "hidden" not in registry.get("bdc").recipe_fields()
+    assert "d_model" not in registry.get("radrnet").recipe_fields() and "dropout" in registry.get("radrnet").recipe_fields()
+    assert registry.get("centroid").recipe_fields() == {} and registry.get("raw_readout").recipe_fields() == {}
+
+
+def test_each_competitor_recipe_setting_reaches_its_config_and_changes_no_other_setting():
+    from dataclasses import asdict
+
+    for name in COMPETITORS:
+        base = asdict(registry.create(name, profile="ci").config)
+        for key, paper in registry.get(name).recipe_fields().items():
+            value = _changed(base[key])
+            (got,) = registry.recipe_overrides([name], {key: str(value).lower() if isinstance(value, bool) else str(value)})
+            cfg = asdict(registry.create(name, profile="ci", **dict([got])).config)
+            assert cfg[key] == value, (name, key)
+            assert {k: v for k, v in cfg.items() if k != key} == {k: v for k, v in base.items() if k != key}, (name, key)
+
+
+def test_a_negative_competitor_loss_weight_or_a_setting_outside_the_recipe_is_refused_by_name():
+    for name, key in (("bdc", "cov_weight"), ("dwcn", "gram_weight"), ("dddg", "dc_weight"),
+                      ("radrnet", "severity_weight"), ("coral", "coral_weight"), ("darm", "pp_weight")):
+        with pytest.raises(ValueError, match=f"{key} must be >= 0"):
+            registry.create(name, profile="ci", **{key: -1.0})
+    with pytest.raises(ValueError, match="'bdc' has no such recipe setting"):
+        registry.recipe_overrides(["bdc"], {"channels": "[8, 16]"})
+    with pytest.raises(ValueError, match="'radrnet' has no such recipe setting"):
+        registry.recipe_overrides(["radrnet"], {"frames_per_epoch": "64"})     # None in the paper recipe: not offered
+    assert registry.recipe_overrides(["rdcnn", "bdc", "score"], {"epochs": "3"}) == (("epochs", 3),)

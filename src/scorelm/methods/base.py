@@ -7,7 +7,7 @@ target frames, and maps score columns to class ids through ``classes``.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any, Callable, Optional
 
 import numpy as np
@@ -42,6 +42,23 @@ class FitData:
             raise ValueError(f"FitData: {len(self.windows)} windows but {len(self.window_labels)} labels")
 
 
+def recipe_of(config: Any) -> dict[str, object]:
+    """{setting: value} of a recipe dataclass's training settings: its bool, int and float fields less the
+    names its class lists in ``NOT_RECIPE`` (architecture, which would change the parameter count, and
+    memory-only batch sizes). Settings whose value is None or a tuple (per-stage widths) are left out."""
+    skip = set(getattr(type(config), "NOT_RECIPE", ()))
+    return {f.name: getattr(config, f.name) for f in fields(config)
+            if f.name not in skip and type(getattr(config, f.name)) in (bool, int, float)}
+
+
+def check_non_negative(config: Any, *names: str) -> None:
+    """Raise ValueError naming the first of ``config``'s settings ``names`` (loss weights, weight decay) below 0."""
+    for name in names:
+        value = getattr(config, name)
+        if not value >= 0:
+            raise ValueError(f"{type(config).__name__}.{name} must be >= 0; got {value}")
+
+
 class Method(ABC):
     """A diagnosis method: fit on source data, score windows of frames.
 
@@ -68,6 +85,9 @@ class Method(ABC):
     trains_on_fit_device: bool = False
     reads_raw_iq: bool = False
     note: str | None = None
+    # the frozen dataclass of the method's recipe, built by ``config_cls.for_profile(profile, ...)``; None
+    # for a method without one
+    config_cls: Optional[type] = None
 
     @classmethod
     def variant_note(cls, variant: str) -> str | None:
@@ -78,8 +98,12 @@ class Method(ABC):
     @classmethod
     def recipe_fields(cls) -> dict[str, object]:
         """The recipe settings ``evaluate --recipe KEY=VALUE`` may change for this method, each with its
-        paper value (whose type a given value must have); empty for a method that takes none."""
-        return {}
+        paper value (whose type a given value must have); empty for a method that takes none.
+
+        By default the training recipe of ``config_cls`` at the paper profile (:func:`recipe_of`)."""
+        if cls.config_cls is None:
+            return {}
+        return recipe_of(cls.config_cls.for_profile("paper"))
 
     def __init__(self, profile: str = "quick", **overrides: Any):
         self.profile = profile

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Optional
+from typing import ClassVar, Optional
 
 import numpy as np
 import torch
@@ -43,7 +43,7 @@ from torch import nn
 from ..errors import DataError
 from ..profiles import check_profile
 from ..radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE
-from .base import FitData
+from .base import FitData, check_non_negative
 from .batch_norm import InstanceNorm1d
 from .common import N_CLASSES, RDStandardizer, count_params, seed_everything
 from .pooling import ReLUMaxPool1d
@@ -59,6 +59,9 @@ PAPER_INPUT = (DEFAULT_GEOMETRY.n_devices, DEFAULT_PROFILE.n_loops, DEFAULT_PROF
 # --------------------------------------------------------------------------- configuration
 @dataclass(frozen=True)
 class BDCConfig:
+    # the encoders' architecture and the memory-only scoring batch; the rest is the training recipe
+    NOT_RECIPE: ClassVar[tuple[str, ...]] = ("channels", "first_kernel", "kernel", "pools", "hidden", "cov_stage",
+                                             "score_batch")
     # Paper "Classifier competitors": Adam 5e-4, weight decay 5e-5, 100 epochs, FP32.
     epochs: int = 100
     lr: float = 5e-4
@@ -95,6 +98,7 @@ class BDCConfig:
             raise ValueError("BDCConfig: channels and pools must have equal length and cov_stage must name a stage")
         if self.lr <= 0 or self.supcon_temperature <= 0:
             raise ValueError("BDCConfig: lr and supcon_temperature must be positive")
+        check_non_negative(self, "weight_decay", "cov_weight", "whiten_weight", "supcon_weight", "coral_weight")
 
     @classmethod
     def for_profile(cls, name: str) -> "BDCConfig":

@@ -47,7 +47,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass
-from typing import Any, Optional
+from typing import Any, ClassVar, Optional
 
 import numpy as np
 import torch
@@ -57,7 +57,7 @@ from torch import nn
 from ..frameset import FrameSet
 from ..profiles import check_profile
 from ..radar import CascadeGeometry
-from .base import FitData, Method
+from .base import FitData, Method, check_non_negative
 from .batch_norm import BatchNorm2d
 from .common import (N_CLASSES, RDStandardizer, TrainingExamples, count_params, minibatches, seed_everything,
                      standardised_rd, standardised_training_frames, window_mean_logits)
@@ -216,6 +216,7 @@ def club_bound(mu: torch.Tensor, logvar: torch.Tensor, y: torch.Tensor, perm: to
 
 @dataclass(frozen=True)
 class DDDGConfig:
+    NOT_RECIPE: ClassVar[tuple[str, ...]] = ("score_batch",)    # memory only
     epochs: int = 100             # spec/competitors.md, DDDG: 100 epochs
     lr: float = 5e-4              # upstream Adam 5e-4
     weight_decay: float = 5e-5    # upstream weight decay 5e-5
@@ -237,6 +238,9 @@ class DDDGConfig:
             raise ValueError(f"warmup_fraction must lie in [0, 1); got {self.warmup_fraction}")
         if self.gumbel_steps < 1:
             raise ValueError(f"gumbel_steps must be >= 1; got {self.gumbel_steps}")
+        if not self.mask_tau > 0:
+            raise ValueError(f"mask_tau must be > 0; got {self.mask_tau}")
+        check_non_negative(self, "dc_weight")
 
     @property
     def warmup_epochs(self) -> int:
@@ -278,11 +282,12 @@ class DDDGNetworks(nn.Module):
 class DDDG(Method):
     """DDDG (adapted); window score = mean over the window's frames of the fault-path logits."""
 
+    config_cls = DDDGConfig
     classes = tuple(range(N_CLASSES))
 
     def __init__(self, profile: str = "quick", **overrides: Any):
         super().__init__(profile, **overrides)
-        self.config = DDDGConfig.for_profile(profile, **overrides)
+        self.config = self.config_cls.for_profile(profile, **overrides)
         self.scaler: Optional[RDStandardizer] = None
         self.nets: Optional[DDDGNetworks] = None
         self.examples: Optional[TrainingExamples] = None

@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Optional
+from typing import ClassVar, Optional
 
 import numpy as np
 import pywt
@@ -55,7 +55,7 @@ from torch import nn
 
 from ..errors import DataError
 from ..profiles import check_profile
-from .base import FitData
+from .base import FitData, check_non_negative
 from .bdc import PAPER_INPUT
 from .batch_norm import BatchNorm1d
 from .common import N_CLASSES, RDStandardizer, count_params, seed_everything
@@ -68,6 +68,8 @@ from .windowed import RDSequenceMethod, training_windows, window_mean
 # --------------------------------------------------------------------------- configuration
 @dataclass(frozen=True)
 class DWCNConfig:
+    # the networks' architecture and the memory-only scoring batch; the rest is the training recipe
+    NOT_RECIPE: ClassVar[tuple[str, ...]] = ("wavelet", "channels", "kernel", "noise_dim", "score_batch")
     # Paper "Classifier competitors": Adam 0.01, zero weight decay, 100 epochs, FP32.
     epochs: int = 100
     lr: float = 0.01
@@ -99,6 +101,9 @@ class DWCNConfig:
             raise ValueError(f"DWCNConfig.wavelet must be a PyWavelets discrete wavelet; got {self.wavelet!r}")
         if self.lr <= 0 or self.kl_temperature <= 0 or self.sim_temperature <= 0:
             raise ValueError("DWCNConfig: lr and temperatures must be positive")
+        check_non_negative(self, "weight_decay", "kl_weight", "isl_weight", "gram_weight")
+        if not 0.0 <= self.wavelet_dropout < 1.0:
+            raise ValueError(f"DWCNConfig.wavelet_dropout must lie in [0, 1); got {self.wavelet_dropout}")
 
     @classmethod
     def for_profile(cls, name: str) -> "DWCNConfig":

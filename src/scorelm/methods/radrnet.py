@@ -44,7 +44,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import asdict, dataclass, fields, replace
-from typing import Any, Optional
+from typing import Any, ClassVar, Optional
 
 import numpy as np
 import torch
@@ -55,7 +55,7 @@ from ..errors import DataError
 from ..frameset import FrameSet
 from ..profiles import check_profile
 from ..radar import DEFAULT_GEOMETRY, DEFAULT_PROFILE
-from .base import FitData, Method
+from .base import FitData, Method, check_non_negative
 from .common import N_CLASSES, balanced_order, count_params, seed_everything, training_examples
 from .fit_device import fit_device
 from .resume import TrainingState
@@ -72,6 +72,10 @@ N_SEVERITY = 3          # severity 0 (healthy), 1, 2 (label table)
 # --------------------------------------------------------------------------- configuration
 @dataclass(frozen=True)
 class RadrNetConfig:
+    # the architecture (token and model sizes, RD branch) and the memory-only scoring batch
+    NOT_RECIPE: ClassVar[tuple[str, ...]] = ("d_model", "patch", "kept_samples", "blocks_per_stage", "d_state",
+                                             "d_conv", "expand", "position_embedding", "rd_size", "rd_channels",
+                                             "score_batch")
     # Rad-R / SCORE paper "Classifier competitors": patch 8 -> 2,048 tokens of width 256.
     d_model: int = 256
     patch: int = 8
@@ -113,6 +117,7 @@ class RadrNetConfig:
             raise ValueError("RadrNetConfig.frames_per_epoch must be >= 2 or None")
         if self.lr <= 0 or self.clip <= 0:
             raise ValueError("RadrNetConfig: lr and clip must be positive")
+        check_non_negative(self, "weight_decay", "severity_weight")
 
     @classmethod
     def for_profile(cls, name: str) -> "RadrNetConfig":
@@ -379,12 +384,13 @@ def read_iq(frames: FrameSet, positions: np.ndarray) -> torch.Tensor:
 class RadrNetDSCI(Method):
     """RadrNet-DS-CI on raw IQ frames; native five-class window scores (severity head for training only)."""
 
+    config_cls = RadrNetConfig
     trains_on_fit_device = True
     reads_raw_iq = True
 
     def __init__(self, profile: str = "quick", **overrides: Any):
         super().__init__(profile, **overrides)
-        self.config = replace(RadrNetConfig.for_profile(profile), **overrides)
+        self.config = replace(self.config_cls.for_profile(profile), **overrides)
         self.model: Optional[RadrNet] = None
         self.history: list[float] = []
         self.fit_seconds: float = 0.0

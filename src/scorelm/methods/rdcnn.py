@@ -34,7 +34,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass
-from typing import Any, Optional
+from typing import Any, ClassVar, Optional
 
 import numpy as np
 import torch
@@ -108,6 +108,7 @@ class RDMapCNN(nn.Module):
 class RDCNNConfig:
     """Training recipe of the RD-map CNN family."""
 
+    NOT_RECIPE: ClassVar[tuple[str, ...]] = ("score_batch",)    # memory only (the CNN itself has no settings)
     epochs: int = 60            # paper, "Classifier competitors": primary RD recipe, 60 epochs
     lr: float = 1e-3            # Adam default step; the paper names no rate for the RD recipe
     weight_decay: float = 0.0   # plain ERM recipe: no weight decay

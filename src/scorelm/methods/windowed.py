@@ -204,8 +204,6 @@ class RDSequenceMethod(Method):
     ``self.scaler`` is the source-only RD standardiser fitted in ``fit``.
     """
 
-    config_cls: type = object
-
     def __init__(self, profile: str = "quick", **overrides):
         from dataclasses import replace
 
