@@ -105,5 +105,20 @@ def test_a_negative_competitor_loss_weight_or_a_setting_outside_the_recipe_is_re
     with pytest.raises(ValueError, match="'bdc' has no such recipe setting"):
         registry.recipe_overrides(["bdc"], {"channels": "[8, 16]"})
     with pytest.raises(ValueError, match="'radrnet' has no such recipe setting"):
-        registry.recipe_overrides(["radrnet"], {"frames_per_epoch": "64"})     # None in the paper recipe: not offered
+        registry.recipe_overrides(["radrnet"], {"kept_samples": "64"})     # architecture (None: all samples)
     assert registry.recipe_overrides(["rdcnn", "bdc", "score"], {"epochs": "3"}) == (("epochs", 3),)
+
+
+def test_an_optional_competitor_setting_whose_paper_value_is_all_takes_an_integer_or_null_and_nothing_else():
+    for name, key in (("bdc", "max_frames_per_window"), ("dwcn", "max_frames_per_window"),
+                      ("radrnet", "frames_per_epoch")):
+        cls = registry.get(name)
+        assert cls.recipe_fields()[key] is None and cls.recipe_type(key) is int, (name, key)
+        assert registry.recipe_overrides([name], {key: "4"}) == ((key, 4),)
+        assert registry.recipe_overrides([name], {key: "null"}) == ((key, None),)
+        assert registry.create(name, profile="ci", **{key: None}).config.__getattribute__(key) is None
+        with pytest.raises(ValueError, match=f"{key}=2.5: '{name}' needs a value of type int or null"):
+            registry.recipe_overrides([name], {key: "2.5"})
+    with pytest.raises(ValueError, match="max_frames_per_window must be >= 1 or None; got 0"):
+        registry.create("bdc", profile="ci", max_frames_per_window=0)
+    assert registry.get("bdc").recipe_type("lr") is float and registry.get("rdcnn").recipe_type("epochs") is int

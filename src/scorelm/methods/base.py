@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, fields
-from typing import Any, Callable, Optional
+from typing import Any, Callable, Optional, get_args, get_type_hints
 
 import numpy as np
 
@@ -42,13 +42,29 @@ class FitData:
             raise ValueError(f"FitData: {len(self.windows)} windows but {len(self.window_labels)} labels")
 
 
+def optional_number_type(config_cls: type, name: str) -> Optional[type]:
+    """int or float for a field of ``config_cls`` declared ``Optional[int]`` / ``Optional[float]`` (None
+    meaning "all", as BDC's ``max_frames_per_window``); None for any other field."""
+    args = set(get_args(get_type_hints(config_cls).get(name)))
+    numbers = args - {type(None)}
+    if type(None) in args and len(numbers) == 1 and next(iter(numbers)) in (int, float):
+        return next(iter(numbers))
+    return None
+
+
 def recipe_of(config: Any) -> dict[str, object]:
-    """{setting: value} of a recipe dataclass's training settings: its bool, int and float fields less the
-    names its class lists in ``NOT_RECIPE`` (architecture, which would change the parameter count, and
-    memory-only batch sizes). Settings whose value is None or a tuple (per-stage widths) are left out."""
+    """{setting: value} of a recipe dataclass's training settings: its bool, int and float fields, and its
+    optional numbers (``Optional[int]``, e.g. frames sampled per window, whose paper value None means all),
+    less the names its class lists in ``NOT_RECIPE`` (architecture, which would change the parameter
+    count, and memory-only batch sizes). Tuple-valued settings (per-stage widths) are left out."""
     skip = set(getattr(type(config), "NOT_RECIPE", ()))
-    return {f.name: getattr(config, f.name) for f in fields(config)
-            if f.name not in skip and type(getattr(config, f.name)) in (bool, int, float)}
+    out = {}
+    for f in fields(config):
+        value = getattr(config, f.name)
+        if f.name not in skip and (type(value) in (bool, int, float)
+                                   or (value is None and optional_number_type(type(config), f.name))):
+            out[f.name] = value
+    return out
 
 
 def check_non_negative(config: Any, *names: str) -> None:
@@ -104,6 +120,16 @@ class Method(ABC):
         if cls.config_cls is None:
             return {}
         return recipe_of(cls.config_cls.for_profile("paper"))
+
+    @classmethod
+    def recipe_type(cls, key: str) -> type:
+        """The type a ``--recipe`` value of ``key`` (a key of :meth:`recipe_fields`) must have: its paper
+        value's, or for a setting whose paper value is None (all frames, every frame once) the number
+        type it is declared with; such a setting also takes ``null``, the paper value."""
+        paper = cls.recipe_fields()[key]
+        if paper is None and cls.config_cls is not None:
+            return optional_number_type(cls.config_cls, key) or type(None)
+        return type(paper)
 
     def __init__(self, profile: str = "quick", **overrides: Any):
         self.profile = profile

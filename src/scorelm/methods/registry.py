@@ -58,8 +58,9 @@ def recipe_overrides(methods: list[str], assignments: dict[str, str]) -> tuple[t
     """``evaluate --recipe``'s settings as job overrides, sorted by key: {"ssl_weight": "0"} -> (("ssl_weight", 0.0),).
 
     Every method of ``methods`` must offer every key (``Method.recipe_fields``); a value is parsed as
-    JSON and must have the type of the key's paper value (an integer is accepted for a float). Raises
-    ValueError naming the method, the key and what it takes.
+    JSON and must have the type of the key's paper value (an integer is accepted for a float); a setting
+    whose paper value is None (``max_frames_per_window``: all frames) takes a number of its declared type
+    (``Method.recipe_type``) or ``null``. Raises ValueError naming the method, the key and what it takes.
     """
     from ..overrides import parse_value
 
@@ -73,11 +74,14 @@ def recipe_overrides(methods: list[str], assignments: dict[str, str]) -> tuple[t
             if key not in fields:
                 offered = ", ".join(sorted(fields)) if fields else "none"
                 raise ValueError(f"--recipe {key}: method {name!r} has no such recipe setting (it takes: {offered})")
-            paper = fields[key]
-            if isinstance(paper, float) and isinstance(value, int) and not isinstance(value, bool):
+            paper, wanted = fields[key], get(name).recipe_type(key)
+            if value is None and paper is None:
+                continue                               # null: the paper value of an optional setting
+            if wanted is float and isinstance(value, int) and not isinstance(value, bool):
                 value = float(value)
-            if type(value) is not type(paper):
+            if type(value) is not wanted:
+                also = " or null" if paper is None else ""
                 raise ValueError(f"--recipe {key}={assignments[key]}: {name!r} needs a value of type "
-                                 f"{type(paper).__name__} (paper value {paper!r})")
+                                 f"{wanted.__name__}{also} (paper value {paper!r})")
         out.append((key, value))
     return tuple(out)
