@@ -588,3 +588,14 @@ def test_a_row_run_with_a_changed_recipe_says_which_setting_and_the_papers_value
     note = row_note("score[variant=physical_only,ssl_weight=0.0] (paper)")
     assert note.endswith("; beyond the paper: the recipe changed to ssl_weight=0.0 (paper 0.1)")
     assert note.startswith(row_note("score[variant=physical_only]"))
+
+
+def test_the_label_legend_names_a_reduced_profile_unless_the_row_name_already_does():
+    from scorelm.protocol.report import label_legend
+
+    rows = [{"method": "dwcn", "profile": "quick", "budget": "1", "resamples": 5, "seeds": [0]},
+            {"method": "bdc (quick)", "profile": "quick", "budget": "1", "resamples": 1, "seeds": [0]},
+            {"method": "bdc", "profile": "paper", "budget": "1", "resamples": 1, "seeds": [0, 1]}]
+    assert label_legend("dwcn", rows) == "dwcn (quick; 1 seed, 5 resamples)"
+    assert label_legend("bdc (quick)", rows) == "bdc (quick) (1 seed, 1 resample)"
+    assert label_legend("bdc", rows) == "bdc (2 seeds, 1 resample)"

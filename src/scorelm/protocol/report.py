@@ -754,13 +754,16 @@ def _count(n: int, noun: str) -> str:
 
 
 def label_legend(method: str, rows: list[dict]) -> str:
-    """The low-label figure's legend entry of ``method`` (rows of :func:`label_rows`): its seeds and the
+    """The low-label figure's legend entry of ``method`` (a row name of :func:`label_rows`): its seeds and the
     label resamples its budget points average (the all-window endpoint has one), e.g. 'rdcnn (1 seed, 1 resample)',
-    so a method swept at fewer resamples than another says so."""
+    so a method swept at fewer resamples than another says so; a row of another recipe than the paper's
+    names its profile first when the row name does not ('dwcn (quick; 1 seed, 5 resamples)')."""
     own = [r for r in rows if r["method"] == method]
     n_seeds = len(set().union(*(r["seeds"] for r in own)))
     n_res = max((r["resamples"] for r in own if not r["budget"].startswith("all")), default=1)
-    return f"{method} ({_count(n_seeds, 'seed')}, {_count(n_res, 'resample')})"
+    profile = own[0]["profile"] if own else "paper"
+    recipe = "" if profile == "paper" or method.endswith(f"({profile})") else f"{profile}; "
+    return f"{method} ({recipe}{_count(n_seeds, 'seed')}, {_count(n_res, 'resample')})"
 
 
 def _label_figure(rows: list[dict], path: Path) -> None:
@@ -775,7 +778,8 @@ def _label_figure(rows: list[dict], path: Path) -> None:
     ax.set_xticks(range(len(order)), order)
     ax.set_xlabel("labelled source windows per class")
     ax.set_ylabel("10-frame recall (%)")
-    ax.legend(fontsize=7)
+    # beside the axes, not over the curves (nine methods and the controls fill the plot)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)
     _save(fig, path)
 
 
