@@ -599,3 +599,11 @@ def test_the_label_legend_names_a_reduced_profile_unless_the_row_name_already_do
     assert label_legend("dwcn", rows) == "dwcn (quick; 1 seed, 5 resamples)"
     assert label_legend("bdc (quick)", rows) == "bdc (quick) (1 seed, 1 resample)"
     assert label_legend("bdc", rows) == "bdc (2 seeds, 1 resample)"
+
+
+def test_a_figure_names_a_reduced_profile_row_by_its_profile_and_the_paper_recipe_bare():
+    from scorelm.protocol.report import recipe_name
+
+    assert recipe_name({"method": "dwcn", "profile": "quick"}) == "dwcn (quick)"
+    assert recipe_name({"method": "bdc (quick)", "profile": "quick"}) == "bdc (quick)"
+    assert recipe_name({"method": "score", "profile": "paper"}) == "score"

@@ -696,7 +696,7 @@ def _confusion_figure(rows: list[dict], path: Path) -> None:
     n = len(rows)
     cols = min(n, 3)
     fig, axes = plt.subplots((n + cols - 1) // cols, cols, figsize=(4 * cols, 3.4 * ((n + cols - 1) // cols)),
-                             squeeze=False)
+                             squeeze=False, layout="constrained")     # the title stays by the panels
     for ax, r in zip(axes.flat, rows):
         cm = np.asarray(r["confusion_10"], float)
         pct = cm / np.maximum(cm.sum(axis=1, keepdims=True), 1) * 100
@@ -707,11 +707,19 @@ def _confusion_figure(rows: list[dict], path: Path) -> None:
                         color="white" if pct[i, j] > 60 else "black")
         ax.set_xticks(range(5), [c[:5] for c in CLASS_NAMES], fontsize=7)
         ax.set_yticks(range(4), [c[:5] for c in FAULT_NAMES], fontsize=7)
-        ax.set_title(r["method"], fontsize=9)
+        ax.set_title(recipe_name(r), fontsize=9)
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
     fig.suptitle("10-frame confusion, row %, pooled over seeds")
     _save(fig, path)
+
+
+def recipe_name(row: dict) -> str:
+    """A primary row's name in a figure: its row name, with its profile in parentheses when it ran another
+    recipe than the paper's and the name does not already say so ('dwcn (quick)'), so a reduced profile's
+    point is never read as the paper recipe's."""
+    name, profile = row["method"], row.get("profile") or "paper"
+    return name if profile == "paper" or name.endswith(f"({profile})") else f"{name} ({profile})"
 
 
 def is_paper_row(label: str) -> bool:
@@ -738,10 +746,12 @@ def _size_figure(rows: list[dict], path: Path, beyond: bool = False) -> None:
     if not pts:
         return
     fig, ax = plt.subplots(figsize=(5, 3.6))
+    most = max(r.get("seeds", 0) for r in pts)
     for r in pts:
         m, sd = r["recall_10"]
         ax.errorbar(r["n_params"], m, yerr=sd, fmt="o", capsize=3)
-        ax.annotate(r["method"], (r["n_params"], m), fontsize=7, xytext=(3, 3), textcoords="offset points")
+        seeds = "" if r.get("seeds", 0) == most else f", {_count(r.get('seeds', 0), 'seed')}"   # fewer than the rest
+        ax.annotate(recipe_name(r) + seeds, (r["n_params"], m), fontsize=7, xytext=(3, 3), textcoords="offset points")
     ax.set_xscale("log")
     ax.set_xlabel("inference coefficients")
     ax.set_ylabel("10-frame capture-mean recall (%)")
