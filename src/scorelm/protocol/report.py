@@ -17,6 +17,7 @@ from ..methods.registry import available, get
 from ..recordings import FAULT_NAMES, FAULT_RECORDINGS, CLASS_NAMES, recording_spec
 from .metrics import (balanced_accuracy_4, capture_mean_recall, fault_confusion, macro_f1_4,
                       per_class_recall, summarise)
+from .fusion import FUSIONS, fused_records
 from .paper_reference import PAPER_PRIMARY, base_label, comparison_markdown
 from .recipes import flat_settings, json_value
 from .sweep import (collect, horizon_decisions, label_name, parse_label, record_fit_cpu_seconds, record_fit_seconds,
@@ -86,14 +87,15 @@ def primary_targets(records: list[dict], experiment: str = "primary") -> set[str
     return {r["job"]["target"] for recs in primary_groups(records, experiment).values() for r in recs}
 
 
-def primary_rows(records: list[dict], experiment: str = "primary") -> list[dict]:
+def primary_rows(records: list[dict], experiment: str = "primary", folds: set[str] | None = None) -> list[dict]:
     """One row per method label and profile (:func:`row_label`): recall at each horizon, 10-frame BA/F1,
     mean and population SD over seeds.
 
-    A seed enters the means only if it covers every fold of the run (:func:`primary_targets`).
+    A seed enters the means only if it covers every fold of the run (:func:`primary_targets` of
+    ``records``, or the given ``folds``).
     """
     rows = []
-    folds = primary_targets(records, experiment)
+    folds = primary_targets(records, experiment) if folds is None else set(folds)
     for label, group in primary_groups(records, experiment).items():
         recs = group
         seeds, incomplete = complete_seeds(recs, folds)
@@ -288,6 +290,32 @@ def encoder_contrast_rows(records: list[dict], horizon: str = "10", encoder: str
         rows.append({"inputs": inputs, "variant": variant or "full", **row, "encoder": enc, "control": ctrl,
                      "by_fault": by_fault})
     return rows
+
+
+def fusion_rows(records: list[dict], fusions=FUSIONS) -> list[dict]:
+    """Beyond the paper: the late fusions of :mod:`.fusion` (the mean of two readouts' cosines), as
+    primary rows, with each part's row over the same jobs.
+
+    Returns one dict per fused pair and profile with a seed that covers every fold of the run: the fused
+    :func:`primary_rows` row plus ``parts``, the two parts' rows over exactly the jobs fused (so the three
+    means cover the same folds and seeds).
+    """
+    out = []
+    run_folds = primary_targets(records)              # a seed counts only where it covers the run's folds
+    for first, second in fusions:
+        fused = fused_records(records, [(first, second)])
+        if not fused:
+            continue
+        keys = {(r["job"]["target"], int(r["job"]["seed"]), r["job"]["profile"]) for r in fused}
+        used = [r for r in records if r["job"]["experiment"] == "primary" and r["job"]["budget"] is None
+                and r["method_label"] in (first, second) and "horizons" in r
+                and (r["job"]["target"], int(r["job"]["seed"]), r["job"]["profile"]) in keys]
+        parts = {(r["method"].split(" (")[0], r["profile"]): r for r in primary_rows(used, folds=run_folds)}
+        for row in primary_rows(fused, folds=run_folds):
+            if "recall_10" not in row:
+                continue
+            out.append({**row, "parts": [parts.get((m, row["profile"])) for m in (first, second)]})
+    return out
 
 
 def _settings(cfg) -> dict:
@@ -597,6 +625,22 @@ def write_report(run_dir: Path, out: Path | None = None, extra_sections: list[st
                             "(`raw_readout`), paired by held-out capture and seed; a fault's cell is the mean recall of "
                             "its held-out captures over the pairs (their number). The difference is encoder minus raw "
                             "readout, mean (population SD) over pairs.\n")
+        fusion = fusion_rows(records)
+        if fusion:
+            sections.append(_write_table(
+                out, "fusion", ["Fused readouts", "profile", "seeds", "folds", "1-frame recall", "10-frame recall",
+                                "10-frame BA", "10-frame F1", *(f"{f} recall" for f in FAULT_NAMES),
+                                "first part, 10-frame", "second part, 10-frame", "params"],
+                [[r["method"], r["profile"], r["seeds"], r["folds"], r.get("recall_1", (np.nan, np.nan)), r["recall_10"],
+                  r["ba_10"], r["f1_10"], *(f"{r['class_recall_10'].get(f, np.nan):.1f}" for f in FAULT_NAMES),
+                  *(p["recall_10"] if p and "recall_10" in p else "" for p in r["parts"]), r["n_params"]]
+                 for r in fusion],
+                "Beyond the paper: late fusion of SCORE's and the raw readout's cosines (recall, %)"))
+            sections.append("Each window scored by the mean of the two readouts' four cosines, decided by argmax "
+                            "(`protocol/fusion.py`): equal weights fixed by construction, nothing fitted or chosen, "
+                            "computed from the stored records of both parts' jobs (same folds, seeds and windows); "
+                            "the parts' columns are their own 10-frame recall over the same jobs, mean (population SD) "
+                            "over seeds; per-fault recalls pooled at ten frames.\n")
         partial = [f"{r['method']} (seeds {', '.join(map(str, r['incomplete_seeds']))})" for r in prim if r["incomplete_seeds"]]
         if partial:
             sections.append("Seeds that do not cover every fold are left out of the means: " + "; ".join(partial) + ".\n")
