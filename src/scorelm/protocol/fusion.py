@@ -22,7 +22,7 @@ import numpy as np
 
 from ..errors import DataError
 
-__all__ = ["FUSIONS", "fusion_label", "fuse_pair", "fused_records"]
+__all__ = ["FUSIONS", "fusion_label", "fuse_pair", "fused_records", "job_key", "all_window_records"]
 
 #: (encoder model, encoder-free readout on the same input coordinates), by method label
 FUSIONS = (("score", "raw_readout"),
@@ -38,9 +38,15 @@ def fusion_label(first: str, second: str) -> str:
     return f"{first}+{second}"
 
 
-def _key(r: dict) -> tuple:
-    j = r["job"]
-    return (j["target"], int(j["seed"]), j["profile"])
+def job_key(r: dict) -> tuple[str, int, str]:
+    """A record's (held-out capture, seed, profile): what two methods' records are paired on."""
+    return r["job"]["target"], int(r["job"]["seed"]), r["job"]["profile"]
+
+
+def all_window_records(records: list[dict]) -> list[dict]:
+    """The done all-window primary records with horizons (label-budget, gap and skipped jobs left out)."""
+    return [r for r in records if r["job"]["experiment"] == "primary" and r["job"]["budget"] is None
+            and "horizons" in r]
 
 
 def fuse_pair(first: dict, second: dict) -> dict:
@@ -82,13 +88,12 @@ def fuse_pair(first: dict, second: dict) -> dict:
 
 
 def fused_records(records: list[dict], fusions=FUSIONS) -> list[dict]:
-    """The fused records of every job that both parts of a pair in ``fusions`` completed (all-window
-    primary records with horizons; label-budget, gap and skipped jobs stay out)."""
-    prim = [r for r in records if r["job"]["experiment"] == "primary" and r["job"]["budget"] is None
-            and "horizons" in r]
+    """The fused records of every job that both parts of a pair in ``fusions`` completed
+    (:func:`all_window_records`)."""
+    prim = all_window_records(records)
     out = []
     for first, second in fusions:
-        others = {_key(r): r for r in prim if r["method_label"] == second}
-        fused = [fuse_pair(r, others[_key(r)]) for r in prim if r["method_label"] == first and _key(r) in others]
+        others = {job_key(r): r for r in prim if r["method_label"] == second}
+        fused = [fuse_pair(r, others[job_key(r)]) for r in prim if r["method_label"] == first and job_key(r) in others]
         out += [r for r in fused if r["horizons"]]          # pairs without per-window scores fuse nothing
     return out

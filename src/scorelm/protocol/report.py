@@ -17,7 +17,7 @@ from ..methods.registry import available, get
 from ..recordings import FAULT_NAMES, FAULT_RECORDINGS, CLASS_NAMES, recording_spec
 from .metrics import (balanced_accuracy_4, capture_mean_recall, fault_confusion, macro_f1_4,
                       per_class_recall, summarise)
-from .fusion import FUSIONS, fused_records
+from .fusion import FUSIONS, all_window_records, fused_records, job_key
 from .paper_reference import PAPER_PRIMARY, base_label, comparison_markdown
 from .recipes import flat_settings, json_value
 from .sweep import (collect, horizon_decisions, label_name, parse_label, record_fit_cpu_seconds, record_fit_seconds,
@@ -187,11 +187,6 @@ def variant_notes(labels: list[str]) -> list[str]:
     return [line for _, line in sorted(lines, key=lambda x: x[0])]
 
 
-def _job_key(r: dict) -> tuple[str, int, str]:
-    """A record's (held-out capture, seed, profile): what two methods' records are paired on."""
-    return r["job"]["target"], int(r["job"]["seed"]), r["job"]["profile"]
-
-
 def _capture_recall(r: dict, horizon: str) -> float:
     """The held-out capture's recall (%) of one primary record at ``horizon`` frames."""
     return capture_mean_recall(*_pooled([r], horizon)) * PCT
@@ -201,7 +196,7 @@ def _pairs(recs: list[dict], other: dict[tuple, dict], horizon: str) -> list[tup
     """(job key, recall of ``recs``' record, recall of ``other``'s record) for every job key both hold at
     ``horizon``."""
     return [(k, _capture_recall(r, horizon), _capture_recall(other[k], horizon))
-            for k, r in ((_job_key(r), r) for r in recs)
+            for k, r in ((job_key(r), r) for r in recs)
             if k in other and horizon in r["horizons"] and horizon in other[k]["horizons"]]
 
 
@@ -236,7 +231,7 @@ def paired_variant_rows(records: list[dict], horizon: str = "10", base: str | No
     full: dict[str, dict] = {}
     for name, recs in groups.items():
         if "[" not in base_label(name):
-            full.setdefault(base_label(name), {}).update({_job_key(r): r for r in recs})
+            full.setdefault(base_label(name), {}).update({job_key(r): r for r in recs})
     rows = []
     for label, recs in groups.items():
         method = label_name(label)
@@ -277,7 +272,7 @@ def encoder_contrast_rows(records: list[dict], horizon: str = "10", encoder: str
     rows = []
     for inputs, variant in INPUT_SETS:
         pairs = _pairs(groups.get(variant_label(encoder, variant), []),
-                       {_job_key(r): r for r in groups.get(variant_label(control, variant), [])}, horizon)
+                       {job_key(r): r for r in groups.get(variant_label(control, variant), [])}, horizon)
         if not pairs:
             continue
         row = _pair_summary(pairs)
@@ -306,15 +301,14 @@ def fusion_rows(records: list[dict], fusions=FUSIONS) -> list[dict]:
         fused = fused_records(records, [(first, second)])
         if not fused:
             continue
-        keys = {(r["job"]["target"], int(r["job"]["seed"]), r["job"]["profile"]) for r in fused}
-        used = [r for r in records if r["job"]["experiment"] == "primary" and r["job"]["budget"] is None
-                and r["method_label"] in (first, second) and "horizons" in r
-                and (r["job"]["target"], int(r["job"]["seed"]), r["job"]["profile"]) in keys]
-        parts = {(r["method"].split(" (")[0], r["profile"]): r for r in primary_rows(used, folds=run_folds)}
+        keys = {job_key(r) for r in fused}
+        used = [r for r in all_window_records(records) if job_key(r) in keys]
+        parts = {m: {row["profile"]: row for row in primary_rows([r for r in used if r["method_label"] == m],
+                                                                 folds=run_folds)}
+                 for m in (first, second)}
         for row in primary_rows(fused, folds=run_folds):
-            if "recall_10" not in row:
-                continue
-            out.append({**row, "parts": [parts.get((m, row["profile"])) for m in (first, second)]})
+            if "recall_10" in row:
+                out.append({**row, "parts": [parts[m].get(row["profile"]) for m in (first, second)]})
     return out
 
 
@@ -758,12 +752,19 @@ def _confusion_figure(rows: list[dict], path: Path) -> None:
     _save(fig, path)
 
 
+def unnamed_profile(name: str, profile: str | None) -> str | None:
+    """The profile a figure must add to the row name ``name``: ``profile`` when it is another recipe than
+    the paper's and the name does not already say so (:func:`row_label`), else None."""
+    profile = profile or "paper"
+    return None if profile == "paper" or name.endswith(f"({profile})") else profile
+
+
 def recipe_name(row: dict) -> str:
-    """A primary row's name in a figure: its row name, with its profile in parentheses when it ran another
-    recipe than the paper's and the name does not already say so ('dwcn (quick)'), so a reduced profile's
-    point is never read as the paper recipe's."""
-    name, profile = row["method"], row.get("profile") or "paper"
-    return name if profile == "paper" or name.endswith(f"({profile})") else f"{name} ({profile})"
+    """A primary row's name in a figure: its row name, with its profile in parentheses when
+    :func:`unnamed_profile` says so ('dwcn (quick)'), so a reduced profile's point is never read as the
+    paper recipe's."""
+    extra = unnamed_profile(row["method"], row.get("profile"))
+    return row["method"] if extra is None else f"{row['method']} ({extra})"
 
 
 def is_paper_row(label: str) -> bool:
@@ -815,8 +816,8 @@ def label_legend(method: str, rows: list[dict]) -> str:
     own = [r for r in rows if r["method"] == method]
     n_seeds = len(set().union(*(r["seeds"] for r in own)))
     n_res = max((r["resamples"] for r in own if not r["budget"].startswith("all")), default=1)
-    profile = own[0]["profile"] if own else "paper"
-    recipe = "" if profile == "paper" or method.endswith(f"({profile})") else f"{profile}; "
+    extra = unnamed_profile(method, own[0]["profile"] if own else None)
+    recipe = "" if extra is None else f"{extra}; "
     return f"{method} ({recipe}{_count(n_seeds, 'seed')}, {_count(n_res, 'resample')})"
 
 
