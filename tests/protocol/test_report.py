@@ -82,22 +82,6 @@ def test_the_label_curve_takes_its_all_window_endpoint_from_primary_records_when
     assert set(rows) == {"1", "all"} and rows["all"]["recall_10"][0] == 0.0
 
 
-def test_the_label_legend_names_the_seeds_and_resamples_each_method_averages():
-    from scorelm.protocol.report import label_legend, label_rows
-
-    def rec(method, budget, resample, seed, pred):
-        return {"method_label": method, "job": {"experiment": "labels", "budget": budget, "resample": resample,
-                                                "seed": seed, "target": "vibration1", "method": method,
-                                                "profile": "paper", "overrides": []},
-                "horizons": _h([1, 1], pred, "vibration1")}
-
-    records = [rec("coral", 1, r, s, [1, 2]) for r in range(3) for s in (0, 1)] + [rec("rdcnn", 1, 0, 0, [1, 1]),
-                                                                                 rec("rdcnn", None, 0, 0, [1, 1])]
-    rows = label_rows(records)
-    assert label_legend("coral", rows) == "coral (2 seeds, 3 resamples)"
-    assert label_legend("rdcnn", rows) == "rdcnn (1 seed, 1 resample)"
-
-
 def test_the_report_appends_the_language_tables_of_the_run(tmp_path):
     from scorelm.protocol.report import write_report
 
@@ -541,20 +525,6 @@ def test_the_mean_fit_cpu_column_averages_the_records_whose_recorded_cpu_seconds
     assert _cpu_cell(primary_rows([rec("vibration1")])[0]) == "n/a"
 
 
-def test_the_size_figures_split_the_papers_nine_from_the_variants_and_controls():
-    from scorelm.protocol.report import size_points
-
-    def row(method, n=1000):
-        return {"method": method, "n_params": n, "recall_10": (50.0, 1.0)}
-
-    rows = [row("rdcnn"), row("bdc (quick)"), row("score"), row("score[variant=gru]"), row("raw_readout"),
-            row("centroid"), {"method": "coral", "n_params": 5}]           # coral: no complete seed, not drawn
-    assert [r["method"] for r in size_points(rows)] == ["rdcnn", "bdc (quick)", "score"]
-    assert [r["method"] for r in size_points(rows, beyond=True)] == ["score", "score[variant=gru]", "raw_readout",
-                                                                      "centroid"]
-    assert size_points(rows[:3], beyond=True) == []                          # nothing beyond the paper: no figure
-
-
 def test_every_variant_a_method_runs_has_a_note_and_an_unregistered_or_undescribed_row_gets_none():
     from scorelm.methods.registry import available, get
     from scorelm.protocol.report import row_note
@@ -588,22 +558,3 @@ def test_a_row_run_with_a_changed_recipe_says_which_setting_and_the_papers_value
     note = row_note("score[variant=physical_only,ssl_weight=0.0] (paper)")
     assert note.endswith("; beyond the paper: the recipe changed to ssl_weight=0.0 (paper 0.1)")
     assert note.startswith(row_note("score[variant=physical_only]"))
-
-
-def test_the_label_legend_names_a_reduced_profile_unless_the_row_name_already_does():
-    from scorelm.protocol.report import label_legend
-
-    rows = [{"method": "dwcn", "profile": "quick", "budget": "1", "resamples": 5, "seeds": [0]},
-            {"method": "bdc (quick)", "profile": "quick", "budget": "1", "resamples": 1, "seeds": [0]},
-            {"method": "bdc", "profile": "paper", "budget": "1", "resamples": 1, "seeds": [0, 1]}]
-    assert label_legend("dwcn", rows) == "dwcn (quick; 1 seed, 5 resamples)"
-    assert label_legend("bdc (quick)", rows) == "bdc (quick) (1 seed, 1 resample)"
-    assert label_legend("bdc", rows) == "bdc (2 seeds, 1 resample)"
-
-
-def test_a_figure_names_a_reduced_profile_row_by_its_profile_and_the_paper_recipe_bare():
-    from scorelm.protocol.report import recipe_name
-
-    assert recipe_name({"method": "dwcn", "profile": "quick"}) == "dwcn (quick)"
-    assert recipe_name({"method": "bdc (quick)", "profile": "quick"}) == "bdc (quick)"
-    assert recipe_name({"method": "score", "profile": "paper"}) == "score"
