@@ -890,6 +890,10 @@ def train(recordings: Path = typer.Option(..., "--recordings", help="token-store
           profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | paper"),
           seed: int = typer.Option(0, help="training seed"),
           workers: int = typer.Option(0, help="front-end processes when RECORDINGS is raw input"),
+          readout: str = typer.Option("score", help="score: SCORE's directional readout (the paper's); fused: beyond "
+                                                    "the paper, the mean of SCORE's cosines and those of the raw "
+                                                    "readout on the same standardised coordinates (no encoder), the "
+                                                    "report's late fusion"),
           radr_key: list[str] = typer.Option([], "--radr-key", help=RADR_KEY_HELP)) -> None:
     """Fit SCORE on every given recording and save encoder, standardiser and centres (safetensors + JSON), and the
     evidence channel's antenna reference from the healthy frames' levels."""
@@ -897,12 +901,15 @@ def train(recordings: Path = typer.Option(..., "--recordings", help="token-store
     from .methods.base import FitData
     from .methods.fit_device import fit_device
     from .methods.score.bundle import save_bundle
+    from .methods.score.fused import READOUTS, FusedScore
     from .methods.score.method import ScoreMethod
     from .pipeline import open_frames
     from .protocol.windows import CENTRE_WINDOW, make_windows, window_labels
     from .recordings import FAULT_NAMES
 
     _check_profile(profile)
+    if readout not in READOUTS:
+        raise typer.BadParameter(f"--readout must be one of {', '.join(READOUTS)}; got {readout!r}")
     fit_device()                             # a bad SCORELM_DEVICE is refused before the input is read
     with _progress() as p:
         frames = open_frames(recordings, workers=_workers(workers), progress=_RecordingBars(p, "front end"),
@@ -918,9 +925,12 @@ def train(recordings: Path = typer.Option(..., "--recordings", help="token-store
         task = p.add_task("pretraining", total=m.config.pretrain.epochs)
         m.progress = lambda epoch, n_epochs, stats: p.update(task, completed=epoch,
                                                              description=f"pretraining (loss {stats.get('loss', float('nan')):.3f})")
-        m.fit(FitData(frames, windows, labels), seed)
-    save_bundle(m, out, frontend=recorded_config(frames.meta))
-    console.print(f"SCORE bundle ({m.n_inference_params():,} inference coefficients, {len(windows)} ten-frame "
+        data = FitData(frames, windows, labels)
+        m.fit(data, seed)
+    model = FusedScore.fit(m, data) if readout == "fused" else m
+    save_bundle(model, out, frontend=recorded_config(frames.meta))
+    kind = "SCORE + raw readout (fused)" if readout == "fused" else "SCORE"
+    console.print(f"{kind} bundle ({model.n_inference_params():,} inference coefficients, {len(windows)} ten-frame "
                   f"windows from {len(frames.recordings())} recordings) written to [bold]{out}[/bold]")
     from .errors import DataError
     from .methods.score.bundle import remove_antenna_reference, save_antenna_reference
@@ -947,6 +957,7 @@ def _diagnose_rows(bundle: Path, input: Path, window: int, workers: int, recordi
     import numpy as np
 
     from .methods.score.bundle import bundle_frontend, load_antenna_reference, load_bundle
+    from .methods.score.fused import FusedScore
     from .methods.score.readout import certified_radius, margins
     from .pipeline import open_frames
     from .protocol.windows import make_windows
@@ -973,13 +984,22 @@ def _diagnose_rows(bundle: Path, input: Path, window: int, workers: int, recordi
             rows.append({"recording": rec, "error": f"no valid {window}-frame window "
                                                     f"({int(sub.quality.sum())}/{len(sub)} frames pass the quality check)"})
             continue
-        s = m.scores(sub, wins)
+        parts = m.part_scores(sub, wins) if isinstance(m, FusedScore) else None
+        s = m.scores(sub, wins) if parts is None else FusedScore.combine(*parts)
         lv = sub.antenna_levels if ref is not None else None
-        for w, sc, mg, rad in zip(wins, s, margins(s), certified_radius(s)):
+
+        def named(sc):
+            return {FAULT_NAMES[c - 1]: float(v) for c, v in zip(m.classes, sc)}
+
+        for j, (w, sc, mg, rad) in enumerate(zip(wins, s, margins(s), certified_radius(s))):
             row = {"recording": rec, "first_frame": int(sub.index[w[0]]), "frames": len(w),
-                   "scores": {FAULT_NAMES[c - 1]: float(v) for c, v in zip(m.classes, sc)},
+                   "scores": named(sc),
                    "decision": FAULT_NAMES[int(m.classes[int(np.argmax(sc))]) - 1],
                    "margin": float(mg), "certified_radius": float(rad)}
+            if parts is not None:               # the fused scores' two parts, each with its own decision
+                row["readout"] = "fused"
+                row["parts"] = {name: {"scores": named(p[j]), "decision": FAULT_NAMES[int(m.classes[int(np.argmax(p[j]))]) - 1]}
+                                for name, p in zip(("score", "raw_readout"), parts)}
             if lv is not None:
                 row["antennas"] = ref.window_evidence(lv[w])
             rows.append(row)
@@ -1012,18 +1032,27 @@ def diagnose(input: Path = typer.Argument(..., help="TI capture folder, Rad-R ca
     from .recordings import FAULT_NAMES
 
     evidence = any("antennas" in r for r in rows)
-    t = Table(title=f"SCORE diagnosis ({window}-frame windows); radius = margin / 2 (Cauchy-Schwarz)")
-    for c in ["recording", "first frame", *FAULT_NAMES, "decision", "margin", "radius",
+    fused = any("parts" in r for r in rows)
+    kind = "SCORE + raw readout (fused)" if fused else "SCORE"
+    t = Table(title=f"{kind} diagnosis ({window}-frame windows); radius = margin / 2 (Cauchy-Schwarz)")
+    part_cols = ["SCORE alone", "raw readout alone"] if fused else []
+    for c in ["recording", "first frame", *FAULT_NAMES, "decision", *part_cols, "margin", "radius",
               *(["RX below ref.", "TX below ref."] if evidence else [])]:
         t.add_column(c, justify="right")
     for r in rows:
         if "error" in r:
-            t.add_row(r["recording"], "-", *["-"] * 4, r["error"], "-", "-", *(["-", "-"] if evidence else []))
+            t.add_row(r["recording"], "-", *["-"] * 4, r["error"], *["-"] * len(part_cols), "-", "-",
+                      *(["-", "-"] if evidence else []))
             continue
         cells = [_antenna_cell(r["antennas"], side) for side in ("rx", "tx")] if evidence else []
+        parts = [r["parts"][k]["decision"] for k in ("score", "raw_readout")] if fused else []
         t.add_row(r["recording"], str(r["first_frame"]), *[f"{r['scores'][f]:+.3f}" for f in FAULT_NAMES],
-                  r["decision"], f"{r['margin']:.3f}", f"{r['certified_radius']:.3f}", *cells)
+                  r["decision"], *parts, f"{r['margin']:.3f}", f"{r['certified_radius']:.3f}", *cells)
     console.print(t)
+    if fused:
+        console.print("Fused scores: the mean of SCORE's cosines and the raw readout's on the same standardised "
+                      "coordinates (beyond the paper); the radius bounds a perturbation of both readouts' query "
+                      "vectors at once.")
     console.print("SCORE has no Healthy output: its decision assumes a fault is present.")
     if evidence:
         console.print("RX/TX below ref.: antennas (1-based) reading more than the bundle's threshold below its "

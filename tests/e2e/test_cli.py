@@ -48,6 +48,31 @@ def test_train_then_diagnose_a_ti_capture_as_json(ci_campaign, ci_tokens, tmp_pa
     assert np.isclose(r["margin"], top[-1] - top[-2]) and np.isclose(r["certified_radius"], r["margin"] / 2)
 
 
+def test_a_fused_bundle_diagnoses_with_the_mean_of_both_readouts_and_names_each_parts_decision(ci_tokens, tmp_path):
+    bundle = tmp_path / "fused"
+    res = runner.invoke(app, ["train", "--recordings", str(ci_tokens), "--out", str(bundle), "--profile", "ci",
+                              "--readout", "fused"])
+    assert res.exit_code == 0, res.output
+    assert "SCORE + raw readout (fused) bundle" in res.output
+    res = runner.invoke(app, ["diagnose", str(ci_tokens), "--bundle", str(bundle), "--json", "--recording",
+                              "blockage1", "--no-antennas"])
+    assert res.exit_code == 0, res.output
+    rows = json.loads(res.stdout)
+    assert rows
+    for r in rows:
+        assert r["readout"] == "fused" and set(r["parts"]) == {"score", "raw_readout"}
+        for f, v in r["scores"].items():
+            assert np.isclose(v, (r["parts"]["score"]["scores"][f] + r["parts"]["raw_readout"]["scores"][f]) / 2)
+        assert r["decision"] == max(r["scores"], key=r["scores"].get)
+    res = runner.invoke(app, ["diagnose", str(ci_tokens), "--bundle", str(bundle), "--recording", "blockage1",
+                              "--no-antennas"])
+    assert res.exit_code == 0 and "(fused) diagnosis" in res.output and "Fused scores: the mean" in res.output
+    res = runner.invoke(app, ["train", "--recordings", str(ci_tokens), "--out", str(tmp_path / "x"), "--profile",
+                              "ci", "--readout", "median"])
+    assert res.exit_code != 0 and "--readout must be one of score, fused" in res.output + res.stderr
+    assert not (tmp_path / "x").exists()                   # refused before anything is read or written
+
+
 def test_token_stores_carry_the_evidence_channel_through_train_and_diagnose(ci_campaign, ci_tokens, raw_bundle,
                                                                             tmp_path):
     import shutil

@@ -8,6 +8,9 @@ A bundle is a folder with two files, never a pickle:
                           and the front-end settings of the tokens it was fitted on (``frontend``;
                           bundles written before that field read as the paper's settings), and the
                           device that pretrained the encoder (``fit_device``; null in older bundles)
+    (fused bundles)       raw_readout.mu0 (k,), raw_readout.directions (4, k): the raw readout beside
+                          SCORE's (``fused.py``); config.json then says ``"readout": "fused"``
+                          (bundles without the key read as ``"score"``, SCORE's readout alone)
     antennas.json         optional: the healthy per-antenna reference of the evidence channel
                           (:class:`scorelm.dsp.antennas.AntennaReference`), present when the
                           bundle was trained on raw input with IQ
@@ -27,6 +30,7 @@ from safetensors.numpy import load_file, save_file
 from ...atomic import atomic_path, read_json, write_json
 from ...errors import DataError
 from .encoder import EncoderConfig, ScoreEncoder
+from .fused import READOUTS, FusedScore
 from .method import ScoreConfig, ScoreMethod
 from .pretrain import Standardiser
 from .readout import DirectionalReadout
@@ -41,11 +45,14 @@ CONFIG = "config.json"
 ANTENNAS = "antennas.json"
 
 
-def save_bundle(method: ScoreMethod, folder: str | Path, frontend: "FrontEndConfig | None" = None) -> Path:
-    """Write ``method``'s fitted parts to ``folder``, with the front-end settings of the tokens it was
-    fitted on (default: the paper's); returns the folder."""
+def save_bundle(model: ScoreMethod | FusedScore, folder: str | Path, frontend: "FrontEndConfig | None" = None) -> Path:
+    """Write ``model``'s fitted parts (a :class:`ScoreMethod`, or a :class:`FusedScore` with its raw readout)
+    to ``folder``, with the front-end settings of the tokens it was fitted on (default: the paper's);
+    returns the folder."""
     from ...dsp.frontend import FrontEndConfig
 
+    fused = isinstance(model, FusedScore)
+    method = model.score if fused else model
     method._check_fitted()
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -54,6 +61,9 @@ def save_bundle(method: ScoreMethod, folder: str | Path, frontend: "FrontEndConf
     tensors["standardiser.scale"] = method.standardiser.scale
     tensors["readout.mu0"] = method.readout.mu0
     tensors["readout.directions"] = method.readout.directions
+    if fused:
+        tensors["raw_readout.mu0"] = model.raw.mu0
+        tensors["raw_readout.directions"] = model.raw.directions
     with atomic_path(folder / WEIGHTS, ".safetensors.part") as tmp:
         save_file({k: np.ascontiguousarray(v) for k, v in tensors.items()}, str(tmp))
     write_json(folder / CONFIG, {"format": FORMAT, "profile": method.profile, "seed": method.seed,
@@ -61,7 +71,8 @@ def save_bundle(method: ScoreMethod, folder: str | Path, frontend: "FrontEndConf
                                  "encoder_config": method.encoder.cfg.to_dict(),
                                  "classes": list(method.readout.classes),
                                  "frontend": (frontend or FrontEndConfig()).to_dict(),
-                                 "fit_device": method.fitted_on})
+                                 "fit_device": method.fitted_on,
+                                 "readout": "fused" if fused else "score"})
     return folder
 
 
@@ -79,8 +90,9 @@ def bundle_frontend(folder: str | Path) -> "FrontEndConfig":
         raise DataError(path, f"front-end settings are not valid: {exc}") from None
 
 
-def load_bundle(folder: str | Path) -> ScoreMethod:
-    """Rebuild a fitted :class:`ScoreMethod` from :func:`save_bundle`'s folder."""
+def load_bundle(folder: str | Path) -> ScoreMethod | FusedScore:
+    """Rebuild a fitted :class:`ScoreMethod` from :func:`save_bundle`'s folder, or a :class:`FusedScore`
+    when the bundle carries the raw readout (``"readout": "fused"``)."""
     folder = Path(folder)
     cfg_path, w_path = folder / CONFIG, folder / WEIGHTS
     for p in (cfg_path, w_path):
@@ -89,6 +101,9 @@ def load_bundle(folder: str | Path) -> ScoreMethod:
     meta = read_json(cfg_path, "a bundle config")
     if meta.get("format") != FORMAT:
         raise DataError(cfg_path, f"format must be {FORMAT!r}; got {meta.get('format')!r}")
+    readout = meta.get("readout", "score")            # bundles written before fused ones carry SCORE's alone
+    if readout not in READOUTS:
+        raise DataError(cfg_path, f"readout must be one of {READOUTS}; got {readout!r}")
     absent = [k for k in ("score_config", "profile", "encoder_config", "classes") if k not in meta]
     if absent:
         raise DataError(cfg_path, f"missing keys {absent}; expected a config written by save_bundle")
@@ -96,7 +111,8 @@ def load_bundle(folder: str | Path) -> ScoreMethod:
         tensors = load_file(str(w_path))
     except (OSError, SafetensorError) as exc:
         raise DataError(w_path, f"not readable as safetensors ({type(exc).__name__}: {exc})") from None
-    absent = [k for k in ("standardiser.mean", "standardiser.scale", "readout.mu0", "readout.directions")
+    raw_keys = ("raw_readout.mu0", "raw_readout.directions") if readout == "fused" else ()
+    absent = [k for k in ("standardiser.mean", "standardiser.scale", "readout.mu0", "readout.directions", *raw_keys)
               if k not in tensors]
     if absent:
         raise DataError(w_path, f"missing tensors {absent}; expected the weights written by save_bundle")
@@ -116,7 +132,13 @@ def load_bundle(folder: str | Path) -> ScoreMethod:
                                         tuple(int(c) for c in meta["classes"]))
     method.seed = meta.get("seed")
     method.fitted_on = meta.get("fit_device")          # None for a bundle written before it was recorded
-    return method
+    if readout == "score":
+        return method
+    try:
+        return FusedScore(method, DirectionalReadout(tensors["raw_readout.mu0"], tensors["raw_readout.directions"],
+                                                     method.readout.classes))
+    except ValueError as exc:
+        raise DataError(w_path, f"the raw readout does not fit the saved encoder: {exc}") from None
 
 
 def save_antenna_reference(reference: "AntennaReference", folder: str | Path) -> Path:
