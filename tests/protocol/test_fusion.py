@@ -71,3 +71,44 @@ def test_a_fusion_whose_jobs_cover_only_some_of_the_runs_folds_gives_no_row():
     records = [_rec("score", "vibration1", 0, s, [1]), _rec("raw_readout", "vibration1", 0, s, [1]),
                _rec("raw_readout", "vibration2", 0, s, [1])]           # SCORE never ran vibration2
     assert fusion_rows(records) == []
+
+
+def _skip(label, target, seed, budget, resample=0):
+    return {"key": f"labels__{label}__{target}__s{seed}__b{budget}r{resample}", "method_label": label, "done": True,
+            "skipped": "too few source windows",
+            "job": {"method": label, "target": target, "seed": seed, "profile": "paper", "experiment": "labels",
+                    "budget": budget, "resample": resample, "overrides": []}}
+
+
+def test_label_budget_jobs_are_fused_per_budget_and_resample_and_a_skip_of_both_parts_stays_a_skip():
+    from scorelm.protocol.fusion import fused_label_records
+
+    s = [[1, 0, 0, 0]]
+    records = [_rec("score", "vibration1", 1, s, [1], experiment="labels", budget=1),
+               _rec("raw_readout", "vibration1", 1, s, [1], experiment="labels", budget=1),
+               _rec("raw_readout", "vibration1", 1, s, [1], experiment="labels", budget=2),   # no SCORE job
+               _skip("score", "blockage1", 1, 20), _skip("raw_readout", "blockage1", 1, 20),
+               _rec("score", "vibration1", 1, s, [1])]                                          # primary: not here
+    r2 = _rec("raw_readout", "vibration1", 1, s, [1], experiment="labels", budget=1)
+    r2["job"]["resample"] = 1                                                   # another stored selection
+    fused = fused_label_records(records + [r2])
+    assert [(r["job"]["target"], r["job"]["budget"], r["job"]["resample"], "skipped" in r) for r in fused] == [
+        ("vibration1", 1, 0, False), ("blockage1", 20, 0, True)]
+    assert all(r["method_label"] == "score+raw_readout" for r in fused)
+
+
+def test_the_fused_label_curve_ends_at_the_fused_primary_jobs_and_counts_a_joint_skip_as_a_skip():
+    from scorelm.protocol.fusion import fused_label_records
+    from scorelm.protocol.report import label_rows
+
+    right, wrong = [[1.0, 0.0, 0.0, 0.0]], [[0.0, 1.0, 0.0, 0.0]]
+    base = [_rec("score", "vibration1", 1, right, [1]), _rec("raw_readout", "vibration1", 1, wrong, [1]),
+            _rec("score", "blockage1", 1, wrong, [3]), _rec("raw_readout", "blockage1", 1, [[0, 0, 1.0, 0]], [3]),
+            _rec("score", "vibration1", 1, right, [1], experiment="labels", budget=20),
+            _rec("raw_readout", "vibration1", 1, [[0.2, 0.1, 0, 0]], [1], experiment="labels", budget=20),
+            _skip("score", "blockage1", 1, 20), _skip("raw_readout", "blockage1", 1, 20)]
+    rows = {(r["method"], r["budget"]): r for r in label_rows(base + fused_label_records(base) + fused_records(base))}
+    f20 = rows[("score+raw_readout", "20")]
+    assert f20["recall_10"][0] == 100.0 and f20["skipped_folds"] == ["blockage1"] and f20["seeds"] == [1]
+    # all windows: vibration1 fused (1.0 + 0, 0 + 1.0) ties at argmax 1 -> right; blockage1 (0,1,0,0)+(0,0,1,0): 2 -> wrong
+    assert rows[("score+raw_readout", "all (primary)")]["recall_10"][0] == 50.0

@@ -15,6 +15,11 @@ coefficients (both are needed at inference).
 
 :data:`FUSIONS` names the pairs fused: full SCORE with the raw readout of all coordinates, and the
 physical-only variant with the raw readout of the same 54 descriptor coordinates.
+
+:func:`fused_label_records` does the same for the label-budget jobs (same fold, seed, profile, budget
+and stored resample): both parts' readouts are then fitted on the same labelled source windows, so the
+fused label curve asks whether the fusion keeps what each part does with few labels. A budget both
+parts skipped (too few source windows) stays a skip of the fused row.
 """
 from __future__ import annotations
 
@@ -22,7 +27,8 @@ import numpy as np
 
 from ..errors import DataError
 
-__all__ = ["FUSIONS", "fusion_label", "fuse_pair", "fused_records", "job_key", "all_window_records"]
+__all__ = ["FUSIONS", "fusion_label", "fuse_pair", "fused_records", "fused_label_records", "job_key", "label_job_key",
+           "all_window_records"]
 
 #: (encoder model, encoder-free readout on the same input coordinates), by method label
 FUSIONS = (("score", "raw_readout"),
@@ -87,13 +93,42 @@ def fuse_pair(first: dict, second: dict) -> dict:
             "n_params": sum(n) if all(n) else None, "fused_from": [first.get("key"), second.get("key")]}
 
 
+def label_job_key(r: dict) -> tuple:
+    """A label-budget record's (held-out capture, seed, profile, budget, resample)."""
+    j = r["job"]
+    return j["target"], int(j["seed"]), j["profile"], j["budget"], int(j["resample"])
+
+
+def _fuse_matching(records: list[dict], fusions, key) -> list[dict]:
+    """Fused records of the pairs in ``fusions`` over ``records`` matched by ``key``; both parts' skips of a job
+    give one fused skip."""
+    out = []
+    for first, second in fusions:
+        others = {key(r): r for r in records if r["method_label"] == second}
+        for r in records:
+            other = others.get(key(r)) if r["method_label"] == first else None
+            if other is None:
+                continue
+            if "skipped" in r and "skipped" in other:
+                label = fusion_label(first, second)
+                out.append({"job": {**r["job"], "method": label, "overrides": []}, "method_label": label,
+                            "key": f"{r.get('key')}+{other.get('key')}", "done": True, "skipped": r["skipped"]})
+            elif "horizons" in r and "horizons" in other:
+                fused = fuse_pair(r, other)
+                if fused["horizons"]:                   # pairs without per-window scores fuse nothing
+                    out.append(fused)
+    return out
+
+
 def fused_records(records: list[dict], fusions=FUSIONS) -> list[dict]:
     """The fused records of every job that both parts of a pair in ``fusions`` completed
     (:func:`all_window_records`)."""
-    prim = all_window_records(records)
-    out = []
-    for first, second in fusions:
-        others = {job_key(r): r for r in prim if r["method_label"] == second}
-        fused = [fuse_pair(r, others[job_key(r)]) for r in prim if r["method_label"] == first and job_key(r) in others]
-        out += [r for r in fused if r["horizons"]]          # pairs without per-window scores fuse nothing
-    return out
+    return _fuse_matching(all_window_records(records), fusions, job_key)
+
+
+def fused_label_records(records: list[dict], fusions=FUSIONS) -> list[dict]:
+    """The fused label-budget records (experiment ``labels``) of every job both parts of a pair ran,
+    matched by :func:`label_job_key`; a job both skipped gives a fused skip."""
+    lab = [r for r in records if r["job"]["experiment"] == "labels" and r["job"]["budget"] is not None
+           and ("horizons" in r or "skipped" in r)]
+    return _fuse_matching(lab, fusions, label_job_key)

@@ -17,7 +17,7 @@ from ..methods.registry import available, get
 from ..recordings import FAULT_NAMES, FAULT_RECORDINGS, recording_spec
 from .metrics import (balanced_accuracy_4, capture_mean_recall, fault_confusion, macro_f1_4,
                       per_class_recall, summarise)
-from .fusion import FUSIONS, all_window_records, fused_records, job_key
+from .fusion import FUSIONS, all_window_records, fused_label_records, fused_records, job_key
 from .paper_reference import PAPER_PRIMARY, base_label, comparison_markdown
 from .recipes import flat_settings, json_value
 from .report_figures import confusion_figure, label_figure, size_figure, tsne_figure
@@ -667,7 +667,8 @@ def write_report(run_dir: Path, out: Path | None = None, extra_sections: list[st
             sections.append("### Recipe deviations of the profiles used, against each method's paper recipe\n")
             sections += [f"- **{k}**: " + ("; ".join(v) if v else "none") for k, v in devs.items()]
             sections.append("")
-    lab = label_rows(records)
+    # beyond the paper: the late fusion's label curve beside its parts' (its all-window end: the fused primary jobs)
+    lab = label_rows(records + fused_label_records(records) + fused_records(records))
     if lab:
         sections.append(_write_table(out, "labels", ["Method", "profile", "windows/class", "10-frame recall",
                                                       "resamples", "seeds", "folds", "skipped folds"],
