@@ -112,3 +112,23 @@ def test_the_fused_label_curve_ends_at_the_fused_primary_jobs_and_counts_a_joint
     assert f20["recall_10"][0] == 100.0 and f20["skipped_folds"] == ["blockage1"] and f20["seeds"] == [1]
     # all windows: vibration1 fused (1.0 + 0, 0 + 1.0) ties at argmax 1 -> right; blockage1 (0,1,0,0)+(0,0,1,0): 2 -> wrong
     assert rows[("score+raw_readout", "all (primary)")]["recall_10"][0] == 50.0
+
+
+def test_source_window_scores_are_fused_too_so_the_fusion_gets_a_selective_prediction_row():
+    from scorelm.protocol.report import selective_rows
+
+    src = {"recording": ["healthy", "vibration2"], "start_index": [0, 10], "true": [0, 1]}
+    a = _rec("score", "vibration1", 0, [[0.9, 0.1, 0.0, 0.0]], [1])
+    b = _rec("raw_readout", "vibration1", 0, [[0.5, 0.3, 0.0, 0.0]], [1])
+    a["source_windows"] = {**src, "scores": [[0.2, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]]}
+    b["source_windows"] = {**src, "scores": [[0.0, 0.4, 0.0, 0.0], [0.6, 0.0, 0.0, 0.0]]}
+    f = fuse_pair(a, b)
+    assert f["source_windows"]["scores"] == [pytest.approx([0.1, 0.2, 0.0, 0.0]), pytest.approx([0.8, 0.0, 0.0, 0.0])]
+    rows = selective_rows([a, b, f], method="score+raw_readout")
+    # fused target (0.7, 0.2, 0, 0): max softmax 0.385 above the 10 % quantile of the fused source windows' (0.296)
+    assert [(r["coverage"], r["selective_recall"], r["recordings_accepted"]) for r in rows] == [(100.0, 100.0, 1)]
+    b["source_windows"] = {**src, "start_index": [0, 20], "scores": b["source_windows"]["scores"]}
+    with pytest.raises(DataError, match="source windows differ in `start_index`"):
+        fuse_pair(a, b)
+    del b["source_windows"]
+    assert "source_windows" not in fuse_pair(a, b)              # a part that kept none: no fused threshold

@@ -59,7 +59,8 @@ def fuse_pair(first: dict, second: dict) -> dict:
     """One fused record from two done primary records of the same job (fold, seed, profile).
 
     Every horizon both hold with per-window scores is fused: scores (n_windows, 4) averaged, ``pred``
-    their argmax mapped to ``classes``. Raises DataError naming both records' keys when they do not describe the same windows
+    their argmax mapped to ``classes``; so are the source windows' scores where both records kept them
+    (the selective-prediction threshold's). Raises DataError naming both records' keys when they do not describe the same windows
     (recordings, start indices, true labels) or the same classes, since a fused score over different
     windows would mean nothing.
     """
@@ -69,28 +70,39 @@ def fuse_pair(first: dict, second: dict) -> dict:
     classes = np.asarray(first["classes"])
     horizons = {}
     for h in sorted(set(first["horizons"]) & set(second["horizons"]), key=int):
-        a, b = first["horizons"][h], second["horizons"][h]
-        if "scores" not in a or "scores" not in b:       # a horizon kept without per-window scores
-            continue
-        for f in _WINDOW_FIELDS:
-            if f not in a or f not in b:             # records written before the field was stored
-                continue
-            if list(a[f]) != list(b[f]):
-                raise DataError(names, f"the {h}-frame windows differ in `{f}`; expected the same windows of "
-                                           f"the same held-out capture")
-        sa, sb = np.asarray(a["scores"], float), np.asarray(b["scores"], float)
-        if sa.shape != sb.shape or (sa.size and sa.shape[1] != len(classes)):
-            raise DataError(names, f"{h}-frame scores of shapes {sa.shape} and {sb.shape}; expected "
-                                   f"(windows, {len(classes)}) both")
-        fused = (sa + sb) / 2
-        pred = classes[fused.argmax(axis=1)] if fused.size else np.zeros(0, int)
-        horizons[h] = {**{f: list(a[f]) for f in _WINDOW_FIELDS if f in a}, "scores": fused.tolist(),
-                       "pred": pred.tolist()}
+        block = _fuse_block(first["horizons"][h], second["horizons"][h], classes, names, f"{h}-frame")
+        if block is not None:
+            horizons[h] = block
+    extra = {}
+    if "source_windows" in first and "source_windows" in second:      # the selective-prediction threshold's windows
+        block = _fuse_block(first["source_windows"], second["source_windows"], classes, names, "source")
+        if block is not None:
+            extra["source_windows"] = block
     label = fusion_label(first["method_label"], second["method_label"])
     n = [first.get("n_params"), second.get("n_params")]
     return {"job": {**first["job"], "method": label, "overrides": []}, "key": f"{first.get('key')}+{second.get('key')}",
             "method_label": label, "classes": list(first["classes"]), "horizons": horizons, "done": True,
-            "n_params": sum(n) if all(n) else None, "fused_from": [first.get("key"), second.get("key")]}
+            "n_params": sum(n) if all(n) else None, "fused_from": [first.get("key"), second.get("key")], **extra}
+
+
+def _fuse_block(a: dict, b: dict, classes: np.ndarray, names: str, what: str) -> dict | None:
+    """The fused windows of two records' blocks of per-window scores (a horizon, or the source windows):
+    their window fields, the mean scores and its argmax; None when either block kept no scores."""
+    if "scores" not in a or "scores" not in b:       # a block kept without per-window scores
+        return None
+    for f in _WINDOW_FIELDS:
+        if f not in a or f not in b:             # records written before the field was stored
+            continue
+        if list(a[f]) != list(b[f]):
+            raise DataError(names, f"the {what} windows differ in `{f}`; expected the same windows of "
+                                   f"the same held-out capture")
+    sa, sb = np.asarray(a["scores"], float), np.asarray(b["scores"], float)
+    if sa.shape != sb.shape or (sa.size and sa.shape[1] != len(classes)):
+        raise DataError(names, f"{what} scores of shapes {sa.shape} and {sb.shape}; expected "
+                               f"(windows, {len(classes)}) both")
+    fused = (sa + sb) / 2
+    pred = classes[fused.argmax(axis=1)] if fused.size else np.zeros(0, int)
+    return {**{f: list(a[f]) for f in _WINDOW_FIELDS if f in a}, "scores": fused.tolist(), "pred": pred.tolist()}
 
 
 def label_job_key(r: dict) -> tuple:

@@ -17,7 +17,7 @@ from ..methods.registry import available, get
 from ..recordings import FAULT_NAMES, FAULT_RECORDINGS, recording_spec
 from .metrics import (balanced_accuracy_4, capture_mean_recall, fault_confusion, macro_f1_4,
                       per_class_recall, summarise)
-from .fusion import FUSIONS, all_window_records, fused_label_records, fused_records, job_key
+from .fusion import FUSIONS, all_window_records, fused_label_records, fused_records, fusion_label, job_key
 from .paper_reference import PAPER_PRIMARY, base_label, comparison_markdown
 from .recipes import flat_settings, json_value
 from .report_figures import confusion_figure, label_figure, size_figure, tsne_figure
@@ -677,14 +677,16 @@ def write_report(run_dir: Path, out: Path | None = None, extra_sections: list[st
                                        " ".join(r["skipped_folds"]) or "-"] for r in lab],
                                      "Label efficiency: mean (SD across resample means)"))
         label_figure(lab, out / "labels.png", sorted({r["method"] for r in lab}, key=method_order))
-    sel = selective_rows(records) + selective_rows(records, method="raw_readout")
+    fused_prim = [r for r in fused_records(records) if r["method_label"] == fusion_label(*FUSIONS[0])]
+    sel = (selective_rows(records) + selective_rows(records, method="raw_readout")
+           + selective_rows(records + fused_prim, method=fusion_label(*FUSIONS[0])))
     if sel:
         sections.append(_write_table(out, "selective", ["method", "seed", "target coverage %", "selective recall %",
                                                          "recordings accepted"],
                                      [[r["method"], r["seed"], f"{r['coverage']:.2f}", f"{r['selective_recall']:.2f}",
                                        r["recordings_accepted"]] for r in sel],
                                      "SCORE selective prediction (max softmax, 90% source coverage; beyond the "
-                                     "paper, the raw readout's too)"))
+                                     "paper, the raw readout's and their late fusion's too)"))
     gaps = gap_rows(records)
     if gaps:
         sections.append(_write_table(out, "gaps", ["Method", "central gap %", "10-frame recall", "decisions/seed"],
