@@ -1214,8 +1214,12 @@ def ask(input: Path = typer.Argument(..., help="recording input (as for diagnose
     iface = load_interface(interface, load_backbone(backbone))
     ans = generate_answer(iface, scores, question, max_new_tokens)
     g = guard_answer(ans.text, decision, question)
-    console.print(f"window {r['recording']} from frame {r['first_frame']}: SCORE decision {r['decision']} "
+    kind = "fused (SCORE + raw readout)" if r.get("readout") == "fused" else "SCORE"
+    console.print(f"window {r['recording']} from frame {r['first_frame']}: {kind} decision {r['decision']} "
                   f"(margin {r['margin']:.3f})")
+    if r.get("readout") == "fused":
+        console.print("[yellow]the language interface reads these fused scores as it reads SCORE's cosines (same "
+                      "range, one per fault); it was trained on SCORE's own, and the guard keeps the decision[/yellow]")
     console.print(g.text)
     if g.fired:
         console.print(f"[yellow](generated answer replaced by the deterministic guidance: {'; '.join(g.reasons)})[/yellow]")

@@ -73,6 +73,38 @@ def test_a_fused_bundle_diagnoses_with_the_mean_of_both_readouts_and_names_each_
     assert not (tmp_path / "x").exists()                   # refused before anything is read or written
 
 
+def test_ask_with_a_fused_bundle_names_the_fused_decision_and_warns_the_interface_read_scores_alone(
+        ci_tokens, tiny_backbone_dir, tmp_path):
+    from scorelm.language.backbone import load_backbone
+    from scorelm.language.guard import guard_answer
+    from scorelm.language.projector import ProjectorConfig
+    from scorelm.language.qa_data import EVAL_QUESTIONS, ScoredWindow, build_training_pairs
+    from scorelm.language.train import LMTrainConfig, save_interface, train_interface
+
+    bundle = tmp_path / "fused"
+    res = runner.invoke(app, ["train", "--recordings", str(ci_tokens), "--out", str(bundle), "--profile", "ci",
+                              "--readout", "fused"])
+    assert res.exit_code == 0, res.output
+    tiny = load_backbone(str(tiny_backbone_dir))
+    windows = [ScoredWindow(f"{f}", "vibration1", 0, f, f, np.eye(4, dtype=np.float32)[f - 1], (f,))
+               for f in range(1, 5)]
+    iface = train_interface(tiny, build_training_pairs(windows), ProjectorConfig(tiny.d_model, hidden=(16, 32)),
+                            LMTrainConfig(epochs=1, lr=1e-2, max_updates=2, grad_accum=1), "t")
+    save_interface(iface, tmp_path / "interface")
+    question = EVAL_QUESTIONS[0]
+    res = runner.invoke(app, ["ask", str(ci_tokens), question, "--bundle", str(bundle), "--interface",
+                              str(tmp_path / "interface"), "--backbone", str(tiny_backbone_dir), "--recording",
+                              "blockage1", "--max-new-tokens", "12"])
+    assert res.exit_code == 0, res.output
+    out = " ".join(res.stdout.split())
+    (row, *_) = json.loads(runner.invoke(app, ["diagnose", str(ci_tokens), "--bundle", str(bundle), "--json",
+                                               "--recording", "blockage1", "--no-antennas"]).stdout)
+    assert f"fused (SCORE + raw readout) decision {row['decision']}" in out
+    assert "it was trained on SCORE's own, and the guard keeps the decision" in out
+    decision = ["vibration", "misalignment", "blockage", "degradation"].index(row["decision"]) + 1
+    assert " ".join(guard_answer("", decision, question).text.split()) in out      # the fused decision's guidance
+
+
 def test_token_stores_carry_the_evidence_channel_through_train_and_diagnose(ci_campaign, ci_tokens, raw_bundle,
                                                                             tmp_path):
     import shutil
