@@ -18,6 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 #: script -> (tiny arguments, a line fragment its output must hold)
 TINY = {
     "batch_norm": (["--repeats", "1"], "ms"),
+    "blas_products": (["--rows", "256", "--repeats", "1"], "input Linear, weight gradient"),
     "bn_relu_pool": (["--repeats", "1"], "ms"),
     "competitor_fit_times": (["--epochs", "1", "--frames", "12", "--methods", "rdcnn"], "rdcnn"),
     "competitor_timing": (["--profile", "ci", "--methods", "rdcnn", "--repeats", "2", "--warmups", "1"], "rdcnn"),
