@@ -73,24 +73,33 @@ def test_a_fused_bundle_diagnoses_with_the_mean_of_both_readouts_and_names_each_
     assert not (tmp_path / "x").exists()                   # refused before anything is read or written
 
 
+def _tiny_interface(backbone_dir, folder):
+    """A language interface on the tiny test backbone, trained two updates on one window per fault; saved to
+    ``folder``, which is returned."""
+    from scorelm.language.backbone import load_backbone
+    from scorelm.language.projector import ProjectorConfig
+    from scorelm.language.qa_data import ScoredWindow, build_training_pairs
+    from scorelm.language.train import LMTrainConfig, save_interface, train_interface
+
+    tiny = load_backbone(str(backbone_dir))
+    windows = [ScoredWindow(f"{f}", "vibration1", 0, f, f, np.eye(4, dtype=np.float32)[f - 1], (f,))
+               for f in range(1, 5)]
+    iface = train_interface(tiny, build_training_pairs(windows), ProjectorConfig(tiny.d_model, hidden=(16, 32)),
+                            LMTrainConfig(epochs=1, lr=1e-2, max_updates=2, grad_accum=1), "t")
+    save_interface(iface, folder)
+    return folder
+
+
 def test_ask_with_a_fused_bundle_names_the_fused_decision_and_warns_the_interface_read_scores_alone(
         ci_tokens, tiny_backbone_dir, tmp_path):
-    from scorelm.language.backbone import load_backbone
     from scorelm.language.guard import guard_answer
-    from scorelm.language.projector import ProjectorConfig
-    from scorelm.language.qa_data import EVAL_QUESTIONS, ScoredWindow, build_training_pairs
-    from scorelm.language.train import LMTrainConfig, save_interface, train_interface
+    from scorelm.language.qa_data import EVAL_QUESTIONS
 
     bundle = tmp_path / "fused"
     res = runner.invoke(app, ["train", "--recordings", str(ci_tokens), "--out", str(bundle), "--profile", "ci",
                               "--readout", "fused"])
     assert res.exit_code == 0, res.output
-    tiny = load_backbone(str(tiny_backbone_dir))
-    windows = [ScoredWindow(f"{f}", "vibration1", 0, f, f, np.eye(4, dtype=np.float32)[f - 1], (f,))
-               for f in range(1, 5)]
-    iface = train_interface(tiny, build_training_pairs(windows), ProjectorConfig(tiny.d_model, hidden=(16, 32)),
-                            LMTrainConfig(epochs=1, lr=1e-2, max_updates=2, grad_accum=1), "t")
-    save_interface(iface, tmp_path / "interface")
+    _tiny_interface(tiny_backbone_dir, tmp_path / "interface")
     question = EVAL_QUESTIONS[0]
     res = runner.invoke(app, ["ask", str(ci_tokens), question, "--bundle", str(bundle), "--interface",
                               str(tmp_path / "interface"), "--backbone", str(tiny_backbone_dir), "--recording",
@@ -171,19 +180,11 @@ def test_ask_answers_a_ti_capture_guarded_from_a_saved_backbone_and_interface(ci
                                                                              tiny_backbone_dir, tmp_path):
     """The whole user path: a backbone folder on disk, a trained interface checkpoint, a SCORE bundle and a
     raw capture; the printed answer is the guard's, and the measured antenna step names the foiled receivers."""
-    from scorelm.language.backbone import load_backbone
     from scorelm.language.guard import guard_answer
-    from scorelm.language.projector import ProjectorConfig
-    from scorelm.language.qa_data import EVAL_QUESTIONS, ScoredWindow, build_training_pairs
-    from scorelm.language.train import LMTrainConfig, save_interface, train_interface
+    from scorelm.language.qa_data import EVAL_QUESTIONS
 
     backbone = tiny_backbone_dir
-    tiny = load_backbone(str(backbone))
-    windows = [ScoredWindow(f"{f}", "vibration1", 0, f, f, np.eye(4, dtype=np.float32)[f - 1], (f,))
-               for f in range(1, 5)]
-    iface = train_interface(tiny, build_training_pairs(windows), ProjectorConfig(tiny.d_model, hidden=(16, 32)),
-                            LMTrainConfig(epochs=1, lr=1e-2, max_updates=2, grad_accum=1), "t")
-    save_interface(iface, tmp_path / "interface")
+    _tiny_interface(backbone, tmp_path / "interface")
     cap, camp = _capture(ci_campaign, tmp_path / "deg1_capture", "degradation1")
     question = EVAL_QUESTIONS[0]
     res = runner.invoke(app, ["ask", str(cap), question, "--bundle", str(raw_bundle), "--interface",
