@@ -304,7 +304,7 @@ def test_a_bundle_keeps_its_front_end_settings_and_diagnose_refuses_stores_of_ot
 
 
 def test_evaluate_shows_a_fitting_jobs_epochs_and_times_only_the_epochs_after_its_first_report():
-    from scorelm.cli import _EpochTasks
+    from scorelm.cli.common import _EpochTasks
     from scorelm.console_progress import LineProgress
     from scorelm.protocol.sweep import Job
 
@@ -323,7 +323,7 @@ def test_evaluate_shows_a_fitting_jobs_epochs_and_times_only_the_epochs_after_it
 
 
 def test_a_recordings_task_starts_at_its_first_report_and_times_only_the_frames_after_it():
-    from scorelm.cli import _RecordingBars
+    from scorelm.cli.common import _RecordingBars
     from scorelm.console_progress import LineProgress
 
     lines, clock = [], iter(range(0, 10_000, 10))
@@ -350,7 +350,8 @@ def test_bad_input_at_the_command_line_prints_the_message_without_a_traceback(tm
 def test_radr_dataset_names_are_given_as_role_equals_name_and_a_bad_one_is_refused(ci_campaign, tmp_path):
     from typer.testing import CliRunner
 
-    from scorelm.cli import _radr_keys, app
+    from scorelm.cli import app
+    from scorelm.cli.common import _radr_keys
 
     assert _radr_keys([]) is None
     assert _radr_keys(["iq=cube_data", " capture = cap "]) == {"iq": "cube_data", "capture": "cap"}

@@ -1,5 +1,5 @@
 """The evaluate command's job grid: experiments, label budgets and resamples."""
-from scorelm.cli import _jobs
+from scorelm.cli.evaluation import _jobs
 from scorelm.protocol.budgets import BUDGETS, N_RESAMPLES
 
 TARGETS = ["vibration1", "blockage2"]
@@ -62,7 +62,7 @@ def test_a_raw_readout_coordinate_group_runs_only_for_the_raw_readout_and_only_w
 
 
 def test_the_ablation_lists_are_the_encoders_variants_other_than_full():
-    from scorelm.cli import ABLATIONS, MIXER_ABLATIONS
+    from scorelm.cli.evaluation import ABLATIONS, MIXER_ABLATIONS
     from scorelm.methods.score.encoder import MIXER_VARIANTS, PAPER_VARIANTS, VARIANTS
 
     assert ABLATIONS == tuple(v for v in PAPER_VARIANTS if v != "full")
@@ -81,7 +81,7 @@ def test_the_printed_primary_table_keeps_a_variant_label_whole(tmp_path, monkeyp
     """Method labels like score[variant=gru] hold brackets, which the console must not take for markup."""
     from rich.console import Console
 
-    from scorelm import cli
+    from scorelm.cli import evaluation as cli
     from scorelm.protocol import report
 
     row = {"method": "score[variant=gru]", "profile": "quick", "seeds": 2, "folds": 8, "recall_10": (50.0, 1.0),
@@ -153,7 +153,7 @@ def test_an_unknown_profile_fold_or_a_zero_window_is_refused_by_name_before_anyt
 
 
 def test_fold_names_are_taken_in_any_spelling_the_label_table_knows():
-    from scorelm.cli import _fold_targets
+    from scorelm.cli.common import _fold_targets
 
     assert _fold_targets("all") is None
     assert _fold_targets("yaw1, degrade1,blockage2") == ["misalignment1", "degradation2", "blockage2"]

@@ -1,0 +1,4 @@
+"""``python -m scorelm.cli``: the ``scorelm`` command."""
+from . import main
+
+main()
