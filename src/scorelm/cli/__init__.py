@@ -26,6 +26,7 @@ from __future__ import annotations
 from .common import app, lm_app
 from . import data, evaluation, studies, bundle, language, demo  # isort: skip (the order --help lists them in)
 
+
 #: the modules whose import registered their commands on ``app``, in the order ``--help`` lists them
 COMMAND_MODULES = (data, evaluation, studies, bundle, language, demo)
 

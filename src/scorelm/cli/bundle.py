@@ -79,6 +79,8 @@ def train(recordings: Path = typer.Option(..., "--recordings", help="token-store
     save_antenna_reference(ref, out)
     console.print(f"antenna reference ({ref.n_frames} healthy frames, {ref.n_rx} receivers, {ref.n_tx} "
                   f"transmitters, flag above {ref.threshold_db:.0f} dB) written to [bold]{out}[/bold]")
+
+
 def _diagnose_rows(bundle: Path, input: Path, window: int, workers: int, recording: Optional[str] = None,
                    quiet: bool = False, antennas: bool = True, radr_keys: Optional[dict] = None):
     """Per-window rows; with ``antennas``, a bundle antenna reference and frames with levels, each row also
@@ -133,6 +135,8 @@ def _diagnose_rows(bundle: Path, input: Path, window: int, workers: int, recordi
                 row["antennas"] = ref.window_evidence(lv[w])
             rows.append(row)
     return rows
+
+
 @app.command()
 def diagnose(input: Path = typer.Argument(..., help="TI capture folder, Rad-R cache, IQ store, campaign or token stores"),
              bundle: Path = typer.Option(Path("runs/bundle"), help="bundle from `scorelm train`"),
@@ -185,6 +189,8 @@ def diagnose(input: Path = typer.Argument(..., help="TI capture folder, Rad-R ca
         console.print("RX/TX below ref.: antennas (1-based) reading more than the bundle's threshold below its "
                       "healthy reference, with the range of their deficits in dB; measured evidence, independent "
                       "of the decision.")
+
+
 def _antenna_cell(evidence: dict, side: str) -> str:
     """'2,3,4 (20-24 dB)' for one side of a window's antenna evidence, or 'none'."""
     k = sorted(evidence[f"attenuated_{side}"])
@@ -192,6 +198,8 @@ def _antenna_cell(evidence: dict, side: str) -> str:
         return "none"
     d = [evidence[f"deficit_{side}_db"][i - 1] for i in k]
     return f"{','.join(map(str, k))} ({min(d):.0f}-{max(d):.0f} dB)"
+
+
 @app.command()
 def ask(input: Path = typer.Argument(..., help="recording input (as for diagnose)"),
         question: str = typer.Argument(..., help="the operator's question (no fault names needed)"),

@@ -30,22 +30,36 @@ class CommandLine(typer.Typer):
         except ScoreLMError as exc:
             Console(stderr=True).print(f"[bold red]Error:[/bold red] {escape(str(exc))}")
             raise SystemExit(1) from None
+
+
 app = CommandLine(add_completion=False, no_args_is_help=True, help="Radar hardware-fault diagnosis (SCORE) "
                   "and maintenance guidance through a local language model (SCORE-LM).")
 lm_app = typer.Typer(no_args_is_help=True, help="The score-to-language interface.")
+
+
 app.add_typer(lm_app, name="lm")
+
+
 console = Console()
+
+
 @app.callback()
 def _process_setup() -> None:
     """Before any command: keep freed memory in the process (``allocator``; SCORELM_MALLOC=system opts out)."""
     from ..allocator import keep_freed_memory
 
     keep_freed_memory()
+
+
 err_console = Console(stderr=True)
+
+
 def _progress(to_stderr: bool = False):
     """Progress on the console (stderr when stdout carries machine-readable output): bars on a
     terminal, timestamped lines in a log (``console_progress.make_progress``)."""
     return make_progress(err_console if to_stderr else console)
+
+
 class _RecordingBars:
     """A progress task (bar or log lines) per recording for ``(recording, done, total)`` callbacks.
 
@@ -59,8 +73,12 @@ class _RecordingBars:
         if rec not in self.tasks:
             self.tasks[rec] = self.p.add_task(f"{self.verb} {rec}", total=total, completed=done)
         self.p.update(self.tasks[rec], completed=done)
+
+
 def _workers(workers: int) -> int:
     return workers if workers > 0 else max(1, os.cpu_count() or 1)
+
+
 def _int_list(text: str, option: str) -> list[int]:
     """'0,1,2' -> [0, 1, 2]; a BadParameter naming the option otherwise."""
     try:
@@ -70,17 +88,23 @@ def _int_list(text: str, option: str) -> list[int]:
     if not values:
         raise typer.BadParameter(f"{option} takes comma-separated integers such as 0,1,2; got {text!r}")
     return values
+
+
 def _check_profile(name: str) -> str:
     """:func:`profiles.check_profile` for a ``--profile`` option: an unknown name is a BadParameter."""
     try:
         return check_profile(name)
     except ValueError as exc:
         raise typer.BadParameter(str(exc)) from None
+
+
 def _check_window(window: int, option: str = "--window") -> int:
     """A window length option: at least one frame, else BadParameter."""
     if window < 1:
         raise typer.BadParameter(f"{option} must be at least 1 frame; got {window}")
     return window
+
+
 def _fold_targets(folds: str) -> Optional[list[str]]:
     """``--folds``: None for 'all', else the canonical held-out recordings; BadParameter naming an unknown one."""
     from ..protocol.folds import make_folds
@@ -100,9 +124,13 @@ def _fold_targets(folds: str) -> Optional[list[str]]:
                                      f"{', '.join(sorted(faults))}, or 'all'")
         out.append(canon)
     return out
+
+
 # --------------------------------------------------------------------------- raw-input options
 RADR_KEY_HELP = ("ROLE=NAME: the Rad-R cache's dataset for ROLE (capture, frame_idx, iq, rd_map, fault, severity, "
                  "time, ego_speed) when it is not among the names tried by default; repeatable")
+
+
 def _radr_keys(values: Optional[list[str]]) -> Optional[dict]:
     """``--radr-key ROLE=NAME`` options as a key map (None when none is given); BadParameter naming a bad one."""
     from ..io.radr import DEFAULT_KEYS
@@ -118,6 +146,8 @@ def _radr_keys(values: Optional[list[str]]) -> Optional[dict]:
                                      f"got {v!r}")
         out[role] = name
     return out
+
+
 class _EpochTasks:
     """One progress task per fitting job, advanced after each training epoch.
 
@@ -138,6 +168,8 @@ class _EpochTasks:
         task = self.tasks.pop(job, None)
         if task is not None and hasattr(self.p, "remove_task"):
             self.p.remove_task(task)                 # a live bar leaves the terminal; log lines stay
+
+
 def _emit_section(section: str, report_dir: Optional[Path], name: str) -> None:
     """Print a study's Markdown section (plain, unwrapped) and, when asked, copy it into ``report_dir``."""
     if report_dir is not None:

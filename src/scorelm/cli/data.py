@@ -65,6 +65,8 @@ def info(avx2_env: bool = typer.Option(False, "--avx2-env", help="only print the
     cuda = f"{torch.cuda.device_count()} CUDA device(s)" if torch.cuda.is_available() else "no CUDA device"
     t.add_row(f"fit device ({ENV})", f"{device} (torch {torch.__version__}, {cuda})")
     console.print(t)
+
+
 def _model_counts() -> list[tuple[str, object]]:
     rows: list[tuple[str, object]] = []
     try:
@@ -99,6 +101,8 @@ def _model_counts() -> list[tuple[str, object]]:
     except Exception as exc:  # a competitor failing to build must not hide the rest
         rows.append(("competitors", f"unavailable: {exc}"))
     return rows
+
+
 # --------------------------------------------------------------------------- data
 @app.command()
 def simulate(profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | paper"),
@@ -125,6 +129,8 @@ def simulate(profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick 
         write_campaign(out, profile, seed, store_iq=store_iq, workers=_workers(workers),
                        progress=_RecordingBars(p, "simulate"), overrides=overrides)
     console.print(f"campaign written to [bold]{out}[/bold]")
+
+
 @app.command()
 def extract(input: Path = typer.Option(..., "--input", help="campaign folder, IQ store, Rad-R cache or TI capture"),
             out: Path = typer.Option(Path("runs/tokens"), help="token-store folder"),
@@ -154,11 +160,15 @@ def extract(input: Path = typer.Option(..., "--input", help="campaign folder, IQ
         paths = extract_tokens(src, out, workers=_workers(workers), progress=_RecordingBars(p, "extract"),
                                fe_config=fe_config)
     console.print(f"{len(paths)} token stores in [bold]{out}[/bold] ({time.perf_counter() - t0:.1f} s)")
+
+
 @app.command()
 def summary(tokens: Path = typer.Option(Path("runs/tokens"), help="token-store folder"),
             figures: Optional[Path] = typer.Option(None, help="write one RD-map PNG per recording here")) -> None:
     """Per-recording table of frames, valid frames, peaks and fault-signature statistics."""
     _print_summary(tokens, figures)
+
+
 def _print_summary(tokens: Path, figures: Optional[Path]) -> list[dict]:
     from ..io.stores import load_frameset
     from ..summary import rd_figure, recording_summary

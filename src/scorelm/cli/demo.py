@@ -62,6 +62,8 @@ def demo(profile: str = typer.Option(DEFAULT_PROFILE_NAME, help="ci | quick | pa
     if language:
         _demo_language(out, profile, seed)
     console.print(f"demo finished in {time.perf_counter() - t0:.0f} s; results in [bold]{out}[/bold]")
+
+
 def _demo_compound(tokens, out: Path, profile: str, seed: int, workers: int) -> None:
     """The demo's simultaneous-fault step: blockage1 and degradation1, alone and together, on an independent
     session, scored by the fresh fold encoders and read by the evidence channel."""
@@ -78,6 +80,8 @@ def _demo_compound(tokens, out: Path, profile: str, seed: int, workers: int) -> 
         v = per["source"]
         console.print(f"{name}: both faults named by the scores alone {100 * v['scores_top2']:.0f} %, with the "
                       f"evidence step {100 * v['with_evidence']:.0f} % of windows")
+
+
 def _demo_language(out: Path, profile: str, seed: int) -> None:
     try:
         from ..language.demo import run_language_demo

@@ -18,6 +18,8 @@ from .common import (RADR_KEY_HELP, _EpochTasks, _check_profile, _fold_targets, 
 EXPERIMENTS = ("primary", "labels", "ablations")
 ABLATIONS = ("physical_only", "temporal_only", "no_legacy")    # the paper's component ablations of SCORE
 MIXER_ABLATIONS = ("non_selective", "gru")     # beyond the paper: the temporal mixer swapped (see encoder.py)
+
+
 def _jobs(methods: list[str], experiments: list[str], seeds: list[int], profile: str, targets: list[str],
           budgets: tuple | None = None, resamples: int | None = None, variants: tuple = ABLATIONS,
           recipe: tuple = ()):
@@ -43,6 +45,8 @@ def _jobs(methods: list[str], experiments: list[str], seeds: list[int], profile:
             ran = [v for v in variants if v in registry.get(m).variants]      # the variants each method has
             jobs += [Job(m, t, s, profile, overrides=(("variant", v),)) for v in ran for t in targets for s in seeds]
     return [dataclasses.replace(j, overrides=j.overrides + tuple(recipe)) for j in jobs] if recipe else jobs
+
+
 @app.command()
 def evaluate(methods: str = typer.Option("score", help="comma-separated registered methods, or 'all'"),
              tokens: Path = typer.Option(Path("runs/tokens"), help="token-store folder"),
@@ -108,6 +112,8 @@ def evaluate(methods: str = typer.Option("score", help="comma-separated register
                    address=address, campaign=campaign, budgets=grid, resamples=resamples,
                    variants=ablations, refit_changed=refit_changed, radr_keys=_radr_keys(radr_key), plan=plan,
                    times_from=times_from, recipe=_recipe(recipe, names, profile))
+
+
 def _recipe(items: list[str], methods: list[str], profile: str) -> tuple:
     """``--recipe`` items as job overrides (``registry.recipe_overrides``), each method built once with
     them so an out-of-range value is refused before any job starts."""
@@ -121,6 +127,8 @@ def _recipe(items: list[str], methods: list[str], profile: str) -> tuple:
     except ValueError as exc:
         raise typer.BadParameter(str(exc))
     return recipe
+
+
 def run_evaluation(methods: list[str], tokens: Path, out: Path, profile: str, seeds: list[int], experiments: list[str],
                    targets: Optional[list[str]] = None, executor: str = "local", workers: int = 1,
                    address: Optional[str] = None, campaign: Optional[Path] = None, budgets: tuple | None = None,
@@ -158,6 +166,8 @@ def run_evaluation(methods: list[str], tokens: Path, out: Path, profile: str, se
                   epoch_progress=epochs, notice=lambda line: p.console.print(f"note: {line}", markup=False),
                   refit_changed=refit_changed)
     _print_primary(out)
+
+
 def _print_plan(jobs, ctx, refit_changed: bool, reference: Optional[Path] = None) -> None:
     """One line per (experiment, method) group of :func:`protocol.plan.plan_sweep`, then the total
     (lines rather than a table, so that a log or a narrow terminal keeps every name)."""
@@ -184,6 +194,8 @@ def _print_plan(jobs, ctx, refit_changed: bool, reference: Optional[Path] = None
     raw = sorted({r.method for r in rows if r.reads_raw_iq and r.to_run})
     if raw and ctx.iq_factory is None:
         say(f"note: {', '.join(raw)} read raw IQ frames: the run needs --campaign")
+
+
 class _IQFactory:
     """Picklable factory giving workers the raw-IQ source."""
 
@@ -195,6 +207,8 @@ class _IQFactory:
         from ..pipeline import open_source
 
         return open_source(self.path, radr_keys=self.radr_keys or None)
+
+
 def _print_primary(run: Path) -> None:
     from ..protocol.report import format_cell, primary_rows, primary_table
     from ..protocol.sweep import collect
@@ -210,6 +224,8 @@ def _print_primary(run: Path) -> None:
     for r in cells:
         t.add_row(*[escape(format_cell(x)) for x in r])
     console.print(t)
+
+
 @app.command()
 def report(run: Path = typer.Option(Path("runs/eval"), help="run folder"),
            out: Optional[Path] = typer.Option(None, help="report folder (default RUN/report)")) -> None:
@@ -221,6 +237,8 @@ def report(run: Path = typer.Option(Path("runs/eval"), help="run folder"),
     except (FileNotFoundError, ValueError) as exc:
         raise typer.BadParameter(str(exc))
     console.print(f"report: [bold]{path}[/bold]")
+
+
 @app.command()
 def archive(run: Path = typer.Option(Path("runs/eval"), help="run folder written by `scorelm evaluate`"),
             out: Path = typer.Option(Path("results/eval"), help="archive folder (records as jobs/<key>.json.gz)"),
@@ -242,6 +260,8 @@ def archive(run: Path = typer.Option(Path("runs/eval"), help="run folder written
         e = s.encoders
         console.print(f"{out / 'encoder_cache'}: {len(e['added'])} encoders added, {len(e['unchanged'])} unchanged, "
                       f"{len(e['replaced'])} replaced")
+
+
 @app.command()
 def replay(run: Path = typer.Option(..., help="run folder (or archive) holding the fresh jobs"),
            reference: Path = typer.Option(..., help="run folder or archive holding the same jobs from before"),

@@ -31,6 +31,8 @@ def lm_info_cmd(backbone: Optional[str] = typer.Option(None, help="local path or
     t.add_row("LoRA (rank 8, alpha 32, attention + MLP projections)", f"{lora:,}")
     t.add_row("total", f"{parameter_count(proj) + lora:,}")
     console.print(t)
+
+
 @lm_app.command("evaluate")
 def lm_evaluate(run: Path = typer.Option(Path("runs/eval"), help="radar run folder with SCORE primary records"),
                 out: Optional[Path] = typer.Option(None, help="language output folder (default RUN/language)"),

@@ -55,6 +55,8 @@ def sessions(tokens: Path = typer.Option(Path("runs/tokens"), help="main-session
                                fold_progress=lambda t, what: p.console.print(f"fold {t}-excluded: {what}"))
     _emit_section(section_markdown(summary), report_dir, "sessions.section.md")
     console.print(f"records in [bold]{out / 'folds'}[/bold]; summary [bold]{out / 'sessions.json'}[/bold]")
+
+
 # The options every per-fold study (severity, geometry, scaling, compound) takes, declared once.
 StudyTokens = Annotated[Path, typer.Option(help="token-store folder of the evaluation campaign")]
 StudyRun = Annotated[Path, typer.Option(help="evaluation run folder whose encoder_cache holds the fold encoders "
@@ -66,6 +68,8 @@ StudyVariants = Annotated[str, typer.Option(help="comma-separated: full, or SCOR
 StudyFolds = Annotated[str, typer.Option(help="comma-separated held-out fault recordings, or 'all'")]
 StudyReportDir = Annotated[Optional[Path], typer.Option(help="also copy the study's section (COMMAND.section.md) "
                                                              "here, e.g. RUN/report, so `scorelm report` includes it")]
+
+
 @app.command()
 def severity(tokens: StudyTokens = Path("runs/tokens"), run: StudyRun = Path("runs/eval"),
              out: StudyOut = Path("runs/severity"), profile: StudyProfile = DEFAULT_PROFILE_NAME,
@@ -75,6 +79,8 @@ def severity(tokens: StudyTokens = Path("runs/tokens"), run: StudyRun = Path("ru
     from ..protocol.severity import run_severity
 
     _fold_study(run_severity, "severity", tokens, run, out, profile, seeds, variants, folds, report_dir)
+
+
 def _fold_study(run_study, name: str, tokens: Path, run: Path, out: Path, profile: str, seeds: str, variants: str,
                 folds: str, report_dir: Optional[Path], config_cls=None, config_kw: Optional[dict] = None,
                 **study_kw) -> None:
@@ -100,6 +106,8 @@ def _fold_study(run_study, name: str, tokens: Path, run: Path, out: Path, profil
         raise typer.BadParameter(str(exc))
     _emit_section((Path(out) / f"{name}.section.md").read_text(), report_dir, f"{name}.section.md")
     console.print(f"records in [bold]{out / 'folds'}[/bold]; summary [bold]{out / (name + '.json')}[/bold]")
+
+
 @app.command()
 def geometry(tokens: StudyTokens = Path("runs/tokens"), run: StudyRun = Path("runs/eval"),
              out: StudyOut = Path("runs/geometry"), profile: StudyProfile = DEFAULT_PROFILE_NAME,
@@ -109,6 +117,8 @@ def geometry(tokens: StudyTokens = Path("runs/tokens"), run: StudyRun = Path("ru
     from ..protocol.geometry import run_geometry
 
     _fold_study(run_geometry, "geometry", tokens, run, out, profile, seeds, variants, folds, report_dir)
+
+
 @app.command()
 def scaling(tokens: StudyTokens = Path("runs/tokens"), run: StudyRun = Path("runs/eval"),
             out: StudyOut = Path("runs/scaling"), profile: StudyProfile = DEFAULT_PROFILE_NAME,
@@ -125,6 +135,8 @@ def scaling(tokens: StudyTokens = Path("runs/tokens"), run: StudyRun = Path("run
         raise typer.BadParameter(f"--scales must be comma-separated numbers; got {scales!r}")
     _fold_study(run_scaling, "scaling", tokens, run, out, profile, seeds, variants, folds, report_dir,
                 config_cls=ScalingConfig, config_kw=kw)
+
+
 @app.command()
 def compound(tokens: StudyTokens = Path("runs/tokens"), run: StudyRun = Path("runs/eval"),
              out: Path = typer.Option(Path("runs/compound"), help="study folder (session stores, fold records, summary)"),
@@ -148,6 +160,8 @@ def compound(tokens: StudyTokens = Path("runs/tokens"), run: StudyRun = Path("ru
         _fold_study(run_compound, "compound", tokens, run, out, profile, seeds, variants, folds, report_dir,
                     config_cls=CompoundConfig, config_kw=kw, workers=_workers(workers),
                     store_progress=_RecordingBars(p, "session"))
+
+
 @app.command(name="detector-study")
 def detector_study(entry: list[str] = typer.Option(..., "--entry", help="NAME=RUN_DIR,TOKEN_DIR, repeatable; the "
                                                     "first is the reference (the paper's detector settings)"),
@@ -173,6 +187,8 @@ def detector_study(entry: list[str] = typer.Option(..., "--entry", help="NAME=RU
     except DataError as exc:
         raise typer.BadParameter(str(exc))
     _emit_section(section_markdown(summary["rows"], method), report_dir, "detector.section.md")
+
+
 @app.command(name="session-ranking")
 def session_ranking(entry: list[str] = typer.Option(..., "--entry", help="NAME=RUN_DIR, repeatable, at least two: "
                                                      "one evaluate run or archive per independent session"),
@@ -198,6 +214,8 @@ def session_ranking(entry: list[str] = typer.Option(..., "--entry", help="NAME=R
     except (DataError, ValueError) as exc:
         raise typer.BadParameter(str(exc))
     _emit_section(section_markdown(summary), report_dir, "session_ranking.section.md")
+
+
 @app.command()
 def antennas(input: Path = typer.Option(..., "--input", help="raw input with a 'healthy' recording: campaign "
                                                               "folder, IQ store, TI capture folder"),
