@@ -139,3 +139,32 @@ def test_the_cpu_median_counts_only_records_that_kept_all_their_cpu_seconds(ctx,
     fresh = SweepContext(ctx.token_dir, tmp_path / "fresh", horizons=(1, 10))
     (ref,) = plan_sweep(jobs, fresh, reference=ctx.out_dir)                            # the reference's, too
     assert (ref.timed_from, ref.median_cpu_s, ref.estimate_cpu_s) == ("reference", 6.0, 24.0)
+
+
+def test_score_label_jobs_add_one_full_fit_per_fold_and_seed_whose_encoder_the_cache_lacks(ci_tokens, tmp_path):
+    import shutil
+
+    c = SweepContext(token_dir=ci_tokens, out_dir=tmp_path / "run")
+    prim = [Job("score", t, 0, "ci") for t in ("vibration1", "blockage1")]
+    run_sweep(prim, c)                                         # pretrains both folds' encoders into the cache
+    for job, s in zip(prim, (100.0, 300.0)):
+        _set_recorded_seconds(c, job, s)
+    labels = [Job("score", t, seed, "ci", experiment="labels", budget=1) for t in ("vibration1", "blockage1", "misalignment1")
+              for seed in (0, 1)]
+    (row,) = plan_sweep(labels, c)
+    # misalignment1 at seed 0 and all three folds at seed 1 have no cached encoder
+    assert (row.to_run, row.shared_fits, row.shared_fit_s) == (6, 4, 200.0)
+    assert row.median_job_s is None and row.estimate_s is None           # no label job timed yet
+    (prim_row,) = plan_sweep(prim, c)
+    assert prim_row.shared_fits is None                                   # a primary job fits in full anyway
+    shutil.rmtree(c.out_dir / "encoder_cache")
+    (row,) = plan_sweep(labels, c)
+    assert row.shared_fits == 6
+
+
+def test_methods_without_a_shared_fit_count_none_and_their_estimate_is_the_median_alone(ctx):
+    jobs = [Job("toy_centroid", "vibration1", 0, "ci", experiment="labels", budget=b) for b in (1, 2)]
+    run_sweep(jobs[:1], ctx)
+    _set_recorded_seconds(ctx, jobs[0], 7.0)
+    (row,) = plan_sweep(jobs, ctx)
+    assert row.shared_fits is None and row.estimate_s == 7.0

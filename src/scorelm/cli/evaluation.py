@@ -185,8 +185,10 @@ def _print_plan(jobs, ctx, refit_changed: bool, reference: Optional[Path] = None
         source = " (--times-from)" if r.timed_from == "reference" else ""
         cpu = (f" (CPU {format_duration(r.median_cpu_s)}, left {format_duration(r.estimate_cpu_s)})"
                if r.median_cpu_s is not None else "")
+        shared = (f"; {r.shared_fits} fold encoder{'s' if r.shared_fits != 1 else ''} to pretrain first, "
+                  f"{format_duration(r.shared_fit_s)} each (the primary jobs' median)" if r.shared_fits else "")
         say(f"  {r.experiment} {r.method}: {r.jobs} jobs, {r.done} done{changed}, {r.to_run} left "
-            f"({r.resumable} resumable); median job {format_duration(r.median_job_s)}{source}, time left "
+            f"({r.resumable} resumable); median job {format_duration(r.median_job_s)}{source}{shared}, time left "
             f"{format_duration(r.estimate_s)}{cpu}")
     left, timed, untimed = plan_total(rows)
     more = f", and {untimed} jobs of methods with no timed record here" if untimed else ""

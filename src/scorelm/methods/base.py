@@ -111,6 +111,13 @@ class Method(ABC):
         a variant the method does not describe."""
         return None
 
+    def shared_fit_cached(self, data: "FitData", seed: int) -> bool | None:
+        """For a method whose label-budget jobs of one (fold, seed) share one label-free fit kept in a cache
+        (SCORE: the pretrained encoder in ``ENCODER_CACHE_ENV``): whether the fit for ``data``'s source
+        frames at ``seed`` is in the cache now, so that those jobs only fit their readout; None for a method
+        without such a fit (every job fits in full). Reads the cache only; fits nothing."""
+        return None
+
     @classmethod
     def recipe_fields(cls) -> dict[str, object]:
         """The recipe settings ``evaluate --recipe KEY=VALUE`` may change for this method, each with its

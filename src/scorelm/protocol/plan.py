@@ -14,6 +14,12 @@ wall times of the machine and sitting that ran them, so the estimate holds for t
 under the same load; a job that resumes a saved fit takes less than its group's median. Beside it,
 the median CPU time of the records that kept all of theirs (``record_fit_cpu_seconds`` plus the
 scoring): what a job takes on a core of its own, whatever else shared the machine when it ran.
+
+Label-budget jobs of a method whose (fold, seed) jobs share one label-free fit kept in a cache (SCORE's
+pretrained encoder, ``Method.shared_fit_cached``) take their group's median only where that fit is
+cached; the records of such jobs mostly time the readout alone. The plan therefore counts the (fold,
+seed) pairs left whose fit the cache lacks (``shared_fits``) and adds, for each, the median job time of
+the method's primary records of the same label and profile (its full fit) to the estimate.
 """
 from __future__ import annotations
 
@@ -25,8 +31,10 @@ import numpy as np
 
 from ..errors import DataError
 from ..methods import registry
-from .sweep import (Job, SweepContext, changed_recipes, collect, done_record, frames_identity, record_fit_cpu_seconds,
-                    record_fit_seconds)
+from ..methods.base import Method
+from .folds import get_fold
+from .sweep import (Job, SweepContext, changed_recipes, collect, done_record, encoder_cache, frames_identity, load_frames,
+                    record_fit_cpu_seconds, record_fit_seconds, source_fit_data)
 
 
 @dataclass(frozen=True)
@@ -45,24 +53,34 @@ class PlanRow:
     reads_raw_iq: bool
     timed_from: str = "run"        # whose records gave ``median_job_s``: "run", "reference" or "" (none)
     median_cpu_s: float | None = None   # CPU time of the same records where all of it was kept; None: none
+    # label jobs whose (fold, seed) share one cached fit: the pairs left whose fit the cache lacks (None: no
+    # such fit), and the median full-fit time (wall, CPU) of the method's primary records that each adds
+    shared_fits: int | None = None
+    shared_fit_s: float | None = None
+    shared_fit_cpu_s: float | None = None
 
     @property
     def to_run(self) -> int:
         return self.jobs - self.done + (self.changed if self.refit else 0)
 
-    @property
-    def estimate_s(self) -> float | None:
-        """Seconds left at the group's median job time; 0 with nothing to run, None when untimed."""
+    def _estimate(self, per_job: float | None, per_fit: float | None) -> float | None:
         if self.to_run == 0:
             return 0.0
-        return None if self.median_job_s is None else self.median_job_s * self.to_run
+        if per_job is None or (self.shared_fits and per_fit is None):
+            return None
+        return per_job * self.to_run + (per_fit * self.shared_fits if self.shared_fits else 0.0)
+
+    @property
+    def estimate_s(self) -> float | None:
+        """Seconds left at the group's median job time (plus the shared fits the cache lacks); 0 with nothing
+        to run, None when untimed."""
+        return self._estimate(self.median_job_s, self.shared_fit_s)
 
     @property
     def estimate_cpu_s(self) -> float | None:
-        """CPU seconds left at the group's median CPU job time; 0 with nothing to run, None when unknown."""
-        if self.to_run == 0:
-            return 0.0
-        return None if self.median_cpu_s is None else self.median_cpu_s * self.to_run
+        """CPU seconds left at the group's median CPU job time (plus the shared fits); 0 with nothing to run,
+        None when unknown."""
+        return self._estimate(self.median_cpu_s, self.shared_fit_cpu_s)
 
 
 def job_seconds(record: dict, cpu: bool = False) -> float | None:
@@ -103,6 +121,9 @@ def plan_sweep(jobs: Sequence[Job], ctx: SweepContext, refit_changed: bool = Fal
     groups: dict[tuple[str, str, str], list[Job]] = {}
     for j in jobs:
         groups.setdefault((j.experiment, j.method_label, j.profile), []).append(j)
+    done_records = [r for r in records.values() if r is not None]
+    run_times, run_cpu = group_times(done_records), group_times(done_records, cpu=True)
+    folder_times = None                  # every record of the run folder, for the shared fits' primary times
     rows = []
     for key, members in groups.items():
         done = [records[j] for j in members if records[j] is not None]
@@ -111,12 +132,44 @@ def plan_sweep(jobs: Sequence[Job], ctx: SweepContext, refit_changed: bool = Fal
         cpu = [t for t in (job_seconds(r, cpu=True) for r in done) if t is not None]
         if not times:
             times, cpu, source = ref_times.get(key, []), ref_cpu.get(key, []), "reference"
+        shared = shared_fits_left(left, ctx) if key[0] == "labels" and left else None
+        full = ("primary", key[1], key[2])
+        if shared and full not in run_times and folder_times is None:    # the run's primary records, read once
+            folder = collect(ctx.out_dir)
+            folder_times = (group_times(folder), group_times(folder, cpu=True))
+        fit_s = run_times.get(full) or (folder_times or ({}, {}))[0].get(full) or ref_times.get(full)
+        fit_cpu = run_cpu.get(full) or (folder_times or ({}, {}))[1].get(full) or ref_cpu.get(full)
         rows.append(PlanRow(*key, len(members), len(done), sum(1 for j in members if j in changed), refit_changed,
                             sum(1 for j in left if ctx.resume_path(j).is_file()),
                             float(np.median(times)) if times else None,
                             registry.get(members[0].method).reads_raw_iq, source if times else "",
-                            median_cpu_s=float(np.median(cpu)) if cpu else None))
+                            median_cpu_s=float(np.median(cpu)) if cpu else None, shared_fits=shared,
+                            shared_fit_s=float(np.median(fit_s)) if shared and fit_s else None,
+                            shared_fit_cpu_s=float(np.median(fit_cpu)) if shared and fit_cpu else None))
     return rows
+
+
+def shared_fits_left(jobs: Sequence[Job], ctx: SweepContext) -> int | None:
+    """How many distinct (fold, seed) pairs of ``jobs`` (label-budget jobs of one method label and profile)
+    would first run their shared label-free fit, which the run folder's encoder cache lacks; None when the
+    method has no such fit (``Method.shared_fit_cached``). Hashes each fold's source tokens once per seed;
+    fits nothing."""
+    first = jobs[0]
+    probe = registry.create(first.method, profile=first.profile, **dict(first.overrides))
+    if type(probe).shared_fit_cached is Method.shared_fit_cached:
+        return None                                      # the base class's: no shared fit
+    frames = load_frames(ctx)
+    missing = 0
+    with encoder_cache(Path(ctx.out_dir) / "encoder_cache"):
+        for target in sorted({j.target for j in jobs}):
+            data = source_fit_data(frames, get_fold(target, frames.recordings()))[0]   # every budget's frames
+            for seed in sorted({j.seed for j in jobs if j.target == target}):
+                method = registry.create(first.method, profile=first.profile, **dict(first.overrides))
+                cached = method.shared_fit_cached(data, seed)
+                if cached is None:
+                    return None
+                missing += not cached
+    return missing
 
 
 def format_duration(seconds: float | None) -> str:

@@ -311,6 +311,13 @@ class ScoreMethod(Method):
                                               classes=self.classes)
         return self
 
+    def shared_fit_cached(self, data: FitData, seed: int) -> bool:
+        """Whether the encoder cache holds the pretraining of ``data``'s source frames at ``seed`` under this
+        configuration (the key :meth:`fit` would look up); False when no cache folder is set."""
+        self.seed = int(seed)
+        path = EncoderCache.for_fit(self, data.frames).weights_path
+        return path is not None and path.is_file()
+
     def _check_fitted(self) -> None:
         if self.encoder is None or self.standardiser is None or self.readout is None:
             raise RuntimeError("ScoreMethod: call fit() (or load_bundle) before scoring")
