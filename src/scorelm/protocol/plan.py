@@ -121,9 +121,13 @@ def plan_sweep(jobs: Sequence[Job], ctx: SweepContext, refit_changed: bool = Fal
     groups: dict[tuple[str, str, str], list[Job]] = {}
     for j in jobs:
         groups.setdefault((j.experiment, j.method_label, j.profile), []).append(j)
-    done_records = [r for r in records.values() if r is not None]
-    run_times, run_cpu = group_times(done_records), group_times(done_records, cpu=True)
-    folder_times = None                  # every record of the run folder, for the shared fits' primary times
+    folder: dict[bool, dict] = {}        # the run folder's job times (wall, CPU), read once where a shared fit needs them
+
+    def full_fit_times(key: tuple[str, str, str], cpu: bool) -> list[float]:
+        """Job times of ``key``'s primary records: the run folder's, else the reference's."""
+        if cpu not in folder:
+            folder[cpu] = group_times(collect(ctx.out_dir), cpu=cpu)
+        return folder[cpu].get(key) or (ref_cpu if cpu else ref_times).get(key, [])
     rows = []
     for key, members in groups.items():
         done = [records[j] for j in members if records[j] is not None]
@@ -134,11 +138,8 @@ def plan_sweep(jobs: Sequence[Job], ctx: SweepContext, refit_changed: bool = Fal
             times, cpu, source = ref_times.get(key, []), ref_cpu.get(key, []), "reference"
         shared = shared_fits_left(left, ctx) if key[0] == "labels" and left else None
         full = ("primary", key[1], key[2])
-        if shared and full not in run_times and folder_times is None:    # the run's primary records, read once
-            folder = collect(ctx.out_dir)
-            folder_times = (group_times(folder), group_times(folder, cpu=True))
-        fit_s = run_times.get(full) or (folder_times or ({}, {}))[0].get(full) or ref_times.get(full)
-        fit_cpu = run_cpu.get(full) or (folder_times or ({}, {}))[1].get(full) or ref_cpu.get(full)
+        fit_s = full_fit_times(full, cpu=False) if shared else []
+        fit_cpu = full_fit_times(full, cpu=True) if shared else []
         rows.append(PlanRow(*key, len(members), len(done), sum(1 for j in members if j in changed), refit_changed,
                             sum(1 for j in left if ctx.resume_path(j).is_file()),
                             float(np.median(times)) if times else None,
